@@ -1,0 +1,264 @@
+//! Exact delayed IMU samples from the analytic truth.
+//!
+//! Sample `k >= 1` has the nominal time `t_k = k / rate_hz`. With per-axis delays
+//! `tau_a_i`, `tau_g_i` (PHYSICS.md, "Sensor delay model", paper eqs. 1-2):
+//! - rates: `omega_i = omega_ib_i(t_k - tau_g_i)`, `f_i = f_i(t_k - tau_a_i)`;
+//! - increments: `dtheta_i` integrates `omega_ib_i` over `[t_{k-1} - tau_g_i, t_k - tau_g_i]`,
+//!   `dv_i` integrates `f_i` over the window shifted by `tau_a_i`; stamped `t_k`.
+//!
+//! The increments integrate the truth by Gauss–Legendre quadrature on each piece where
+//! the motion is analytic (split at every phase change of the plan), with the node count
+//! chosen from the motion's frequency content for a relative error below 1e-15
+//! ([`sins_core::quadrature`]). Channels that share a delay share their evaluations.
+
+use crate::config::{ImuParams, OutputForm};
+use crate::errors::ChannelState;
+use nalgebra::Vector3;
+use sins_core::quadrature::integrate;
+use std::ops::{Add, Mul};
+use std::sync::Arc;
+use table_sim::Plan;
+
+/// Increments over `[t_{k-1}, t_k]` (per-axis delayed windows), body axes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Increments {
+    pub dtheta_body_rad: Vector3<f64>,
+    pub dv_body_mps: Vector3<f64>,
+}
+
+/// Instantaneous values at `t_k` (per-axis delayed), body axes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Rates {
+    pub omega_body_rad_s: Vector3<f64>,
+    pub f_body_mps2: Vector3<f64>,
+}
+
+/// One IMU sample.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ImuSample {
+    /// Sample index k (1 for the first sample).
+    pub index: u64,
+    /// Nominal time `t_k = k / rate_hz`, rounded to the nanosecond.
+    pub t_ns: i64,
+    pub increments: Option<Increments>,
+    pub rates: Option<Rates>,
+}
+
+/// Gyro (0..3) and accelerometer (3..6) values, summed by quadrature.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct Six([f64; 6]);
+
+impl Add for Six {
+    type Output = Six;
+    fn add(mut self, o: Six) -> Six {
+        for (a, b) in self.0.iter_mut().zip(o.0) {
+            *a += b;
+        }
+        self
+    }
+}
+
+impl Mul<f64> for Six {
+    type Output = Six;
+    fn mul(mut self, k: f64) -> Six {
+        for a in &mut self.0 {
+            *a *= k;
+        }
+        self
+    }
+}
+
+/// Channels sharing one delay value.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct DelayGroup {
+    delay_s: f64,
+    /// Which of the six channels (gyro 1-3, accel 1-3) have this delay.
+    channels: [bool; 6],
+}
+
+impl DelayGroup {
+    fn needs_gyro(&self) -> bool {
+        self.channels[..3].iter().any(|&c| c)
+    }
+    fn needs_accel(&self) -> bool {
+        self.channels[3..].iter().any(|&c| c)
+    }
+}
+
+/// The IMU emulator: yields samples 1, 2, ... of a plan.
+#[derive(Clone, Debug)]
+pub struct Imu {
+    plan: Arc<Plan>,
+    params: ImuParams,
+    h_s: f64,
+    next_index: u64,
+    groups: Vec<DelayGroup>,
+    accel_centres_body_m: [Vector3<f64>; 3],
+    gyro_inc: ChannelState,
+    accel_inc: ChannelState,
+    gyro_rate: ChannelState,
+    accel_rate: ChannelState,
+}
+
+fn delay_groups(gyro_ns: [i64; 3], accel_ns: [i64; 3]) -> Vec<DelayGroup> {
+    let all: Vec<i64> = gyro_ns.iter().chain(accel_ns.iter()).copied().collect();
+    let mut groups: Vec<DelayGroup> = Vec::new();
+    for (c, &d) in all.iter().enumerate() {
+        let delay_s = d as f64 * 1e-9;
+        match groups.iter_mut().find(|g| g.delay_s == delay_s) {
+            Some(g) => g.channels[c] = true,
+            None => {
+                let mut channels = [false; 6];
+                channels[c] = true;
+                groups.push(DelayGroup { delay_s, channels });
+            }
+        }
+    }
+    groups
+}
+
+impl Imu {
+    /// An IMU on `plan`; its first sample will be k = 1 (covering `[0, h]`).
+    pub fn new(plan: Arc<Plan>, params: ImuParams) -> Self {
+        let e = &params.errors;
+        let table = &plan.table;
+        Self {
+            h_s: params.interval_s(),
+            next_index: 1,
+            groups: delay_groups(params.gyro_delay_ns, params.accel_delay_ns),
+            accel_centres_body_m: [0, 1, 2].map(|i| table.accel_centre_body_m(i)),
+            gyro_inc: ChannelState::new(e.gyro.clone(), e.seed, 0),
+            accel_inc: ChannelState::new(e.accel.clone(), e.seed, 1),
+            gyro_rate: ChannelState::new(e.gyro.clone(), e.seed, 2),
+            accel_rate: ChannelState::new(e.accel.clone(), e.seed, 3),
+            plan,
+            params,
+        }
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &ImuParams {
+        &self.params
+    }
+
+    /// The plan the IMU samples.
+    pub fn plan(&self) -> &Arc<Plan> {
+        &self.plan
+    }
+
+    /// Index of the next sample.
+    pub fn next_index(&self) -> u64 {
+        self.next_index
+    }
+
+    /// Nominal time of sample `k` (s), `k / rate_hz`.
+    pub fn nominal_time_s(&self, k: u64) -> f64 {
+        k as f64 / f64::from(self.params.rate_hz)
+    }
+
+    /// Nominal time of sample `k` rounded to the nanosecond.
+    pub fn nominal_time_ns(&self, k: u64) -> i64 {
+        let r = u128::from(self.params.rate_hz);
+        ((u128::from(k) * 1_000_000_000 + r / 2) / r) as i64
+    }
+
+    /// True sensor values at `t_s`: gyro (absolute rate, body) and accelerometer
+    /// (specific force, each axis at its own centre), only the triads asked for.
+    fn sensed(&self, t_s: f64, gyro: bool, accel: bool) -> Six {
+        let kin = self.plan.kinematics(t_s);
+        let mut out = [0.0; 6];
+        if gyro {
+            let w = self.plan.omega_ib_body(&kin);
+            out[..3].copy_from_slice(w.as_slice());
+        }
+        if accel {
+            if self.plan.table.single_accel_centre() {
+                let f = self
+                    .plan
+                    .specific_force_body(&kin, &self.accel_centres_body_m[0]);
+                out[3..].copy_from_slice(f.as_slice());
+            } else {
+                for i in 0..3 {
+                    out[3 + i] = self
+                        .plan
+                        .specific_force_body(&kin, &self.accel_centres_body_m[i])[i];
+                }
+            }
+        }
+        Six(out)
+    }
+
+    /// Exact delayed increments of sample `k` (no instrument errors).
+    pub fn exact_increments(&self, k: u64) -> Increments {
+        let (t0, t1) = (self.nominal_time_s(k - 1), self.nominal_time_s(k));
+        let mut out = [0.0; 6];
+        for g in &self.groups {
+            let (a, b) = (t0 - g.delay_s, t1 - g.delay_s);
+            let (gy, ac) = (g.needs_gyro(), g.needs_accel());
+            let mut sum = Six::default();
+            self.plan.for_each_smooth_piece(a, b, |lo, hi, w| {
+                sum = sum + integrate(|t| self.sensed(t, gy, ac), lo, hi, w);
+            });
+            for (c, used) in g.channels.iter().enumerate() {
+                if *used {
+                    out[c] = sum.0[c];
+                }
+            }
+        }
+        Increments {
+            dtheta_body_rad: Vector3::new(out[0], out[1], out[2]),
+            dv_body_mps: Vector3::new(out[3], out[4], out[5]),
+        }
+    }
+
+    /// Exact delayed instantaneous values of sample `k` (no instrument errors).
+    pub fn exact_rates(&self, k: u64) -> Rates {
+        let t = self.nominal_time_s(k);
+        let mut out = [0.0; 6];
+        for g in &self.groups {
+            let v = self.sensed(t - g.delay_s, g.needs_gyro(), g.needs_accel());
+            for (c, used) in g.channels.iter().enumerate() {
+                if *used {
+                    out[c] = v.0[c];
+                }
+            }
+        }
+        Rates {
+            omega_body_rad_s: Vector3::new(out[0], out[1], out[2]),
+            f_body_mps2: Vector3::new(out[3], out[4], out[5]),
+        }
+    }
+
+    /// The next sample, with instrument errors applied.
+    pub fn next_sample(&mut self) -> ImuSample {
+        let k = self.next_index;
+        self.next_index += 1;
+        let h = self.h_s;
+        let form = self.params.form;
+        let increments = matches!(form, OutputForm::Increments | OutputForm::Both).then(|| {
+            let x = self.exact_increments(k);
+            Increments {
+                dtheta_body_rad: self.gyro_inc.increment(x.dtheta_body_rad, h),
+                dv_body_mps: self.accel_inc.increment(x.dv_body_mps, h),
+            }
+        });
+        let rates = matches!(form, OutputForm::Rates | OutputForm::Both).then(|| {
+            let x = self.exact_rates(k);
+            Rates {
+                omega_body_rad_s: self.gyro_rate.rate(x.omega_body_rad_s, h),
+                f_body_mps2: self.accel_rate.rate(x.f_body_mps2, h),
+            }
+        });
+        ImuSample {
+            index: k,
+            t_ns: self.nominal_time_ns(k),
+            increments,
+            rates,
+        }
+    }
+
+    /// Index of the last sample whose nominal time is at or before `t_s`.
+    pub fn last_index_at(&self, t_s: f64) -> u64 {
+        (t_s * f64::from(self.params.rate_hz) + 1e-9).floor().max(0.0) as u64
+    }
+}

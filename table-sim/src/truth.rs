@@ -1,0 +1,125 @@
+//! Truth of the table and of the IMU body at any time, from the analytic plan.
+
+use crate::plan::Plan;
+use crate::profile::AxisKin;
+use nalgebra::{Matrix3, Vector3};
+use sins_core::rotation::about_axis;
+
+/// Maximum number of gimbal axes.
+pub const MAX_AXES: usize = 3;
+
+/// Rotation kinematics of the body relative to ENU at one instant: everything the
+/// sensor models need, computed once per evaluation time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Kinematics {
+    pub t_s: f64,
+    /// Gimbal states, outer first; entries past the table's axis count are zero.
+    pub axis: [AxisKin; MAX_AXES],
+    pub nav_from_body: Matrix3<f64>,
+    /// Angular rate of the body relative to ENU (Earth-fixed), ENU components.
+    pub omega_eb_enu_rad_s: Vector3<f64>,
+    /// Its time derivative (ENU components of the angular acceleration).
+    pub omega_eb_dot_enu_rad_s2: Vector3<f64>,
+}
+
+/// Full truth at one instant.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Truth {
+    pub kin: Kinematics,
+    /// Index of the segment running at `t` (0 before the start, the last after the end).
+    pub segment: usize,
+    /// Absolute angular rate (Earth rate included), body components (rad/s).
+    pub omega_ib_body_rad_s: Vector3<f64>,
+    /// Local time derivative of those components (rad/s^2).
+    pub omega_ib_dot_body_rad_s2: Vector3<f64>,
+    /// Specific force at the common measurement centre (lever arm), body (m/s^2).
+    pub f_body_mps2: Vector3<f64>,
+    /// What each accelerometer axis measures at its own centre (size effect), m/s^2;
+    /// equal to `f_body_mps2` without per-axis offsets.
+    pub f_axis_mps2: Vector3<f64>,
+    /// Position of the measurement centre relative to the axes' intersection, ENU (m).
+    pub centre_enu_m: Vector3<f64>,
+    /// Velocity of the measurement centre relative to Earth, ENU (m/s).
+    pub centre_vel_enu_mps: Vector3<f64>,
+}
+
+impl Plan {
+    /// Rotation kinematics at plan time `t_s` (any `t`, also before the start and after
+    /// the end, where the table rests).
+    pub fn kinematics(&self, t_s: f64) -> Kinematics {
+        let axis = self.axis_states(t_s);
+        let table = &self.table;
+        let mut nav_from_gimbal = Matrix3::identity();
+        let mut omega = Vector3::zeros();
+        let mut omega_dot = Vector3::zeros();
+        for (a, k) in table.axes.iter().zip(axis.iter()) {
+            // Direction of this axis in ENU: the parent's rotation applied to its
+            // direction in the parent frame (the axis' own rotation leaves it fixed).
+            let d = nav_from_gimbal * a.direction_parent;
+            // d/dt (d * rate) = d * accel + (omega_parent x d) * rate.
+            omega_dot += d * k.accel_rad_s2 + omega.cross(&d) * k.rate_rad_s;
+            omega += d * k.rate_rad_s;
+            nav_from_gimbal *= about_axis(&a.direction_parent, k.angle_rad);
+        }
+        Kinematics {
+            t_s,
+            axis,
+            nav_from_body: nav_from_gimbal * table.inner_from_body,
+            omega_eb_enu_rad_s: omega,
+            omega_eb_dot_enu_rad_s2: omega_dot,
+        }
+    }
+
+    /// Absolute angular rate in body components: `D_px (omega_eb + u)` (rad/s).
+    pub fn omega_ib_body(&self, kin: &Kinematics) -> Vector3<f64> {
+        kin.nav_from_body.transpose() * (kin.omega_eb_enu_rad_s + self.table.earth_rate_enu_rad_s)
+    }
+
+    /// Specific force at a point `r_body_m` fixed in the body, body components: the
+    /// point's acceleration relative to Earth, plus Coriolis, minus normal gravity there
+    /// (which includes the centrifugal term): `f = a_rel + 2 u x v_rel - g_vec`.
+    pub fn specific_force_body(&self, kin: &Kinematics, r_body_m: &Vector3<f64>) -> Vector3<f64> {
+        let c = &kin.nav_from_body;
+        if *r_body_m == Vector3::zeros() {
+            return c.transpose() * self.table.minus_gravity_enu_mps2(&Vector3::zeros());
+        }
+        let r = c * r_body_m;
+        let w = &kin.omega_eb_enu_rad_s;
+        let v = w.cross(&r);
+        let a = kin.omega_eb_dot_enu_rad_s2.cross(&r) + w.cross(&v);
+        let u = &self.table.earth_rate_enu_rad_s;
+        c.transpose() * (a + 2.0 * u.cross(&v) + self.table.minus_gravity_enu_mps2(&r))
+    }
+
+    /// Full truth at plan time `t_s`.
+    pub fn truth(&self, t_s: f64) -> Truth {
+        let kin = self.kinematics(t_s);
+        let table = &self.table;
+        let c_t = kin.nav_from_body.transpose();
+        let omega_eb_body = c_t * kin.omega_eb_enu_rad_s;
+        let u_body = c_t * table.earth_rate_enu_rad_s;
+        // d/dt (D_px omega_eb) = D_px d/dt(omega_eb) since omega x omega = 0; and
+        // d/dt (D_px u) = -omega_eb_body x u_body (u is constant in ENU).
+        let omega_ib_dot = c_t * kin.omega_eb_dot_enu_rad_s2 - omega_eb_body.cross(&u_body);
+        let lever = table.lever_arm_body_m;
+        let f_body = self.specific_force_body(&kin, &lever);
+        let f_axis = if table.single_accel_centre() {
+            f_body
+        } else {
+            Vector3::from_fn(|i, _| {
+                self.specific_force_body(&kin, &table.accel_centre_body_m(i))[i]
+            })
+        };
+        let centre = kin.nav_from_body * lever;
+        Truth {
+            segment: self.segment_index_at(t_s),
+            omega_ib_body_rad_s: omega_eb_body + u_body,
+            omega_ib_dot_body_rad_s2: omega_ib_dot,
+            f_body_mps2: f_body,
+            f_axis_mps2: f_axis,
+            centre_enu_m: centre,
+            centre_vel_enu_mps: kin.omega_eb_enu_rad_s.cross(&centre),
+            kin,
+        }
+    }
+}
