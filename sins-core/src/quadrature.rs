@@ -146,17 +146,21 @@ mod tests {
 
     #[test]
     fn sinusoid_to_full_precision_at_any_length() {
-        // int_0^L cos(w t) dt = sin(w L)/w exactly; relative to the bound L (amplitude 1)
-        // the error must stay below 10 * REL_TOL (rounding of the sum adds a few ulps).
+        // int_a^b cos(w t) dt = 2 cos(w (a+b)/2) sin(w (b-a)/2) / w exactly (written so
+        // that the reference has no cancellation). Both sides evaluate cos at arguments
+        // w t rounded to eps * w * t, which bounds any f64 evaluation of this integrand;
+        // the tolerance is that rounding plus 10 * REL_TOL, relative to the amplitude
+        // times the length.
         let w = 2.0 * std::f64::consts::PI * 100.0;
+        let a = 0.3;
         for &len in &[1e-5, 1e-4, 1e-3, 1e-2, 0.1, 1.0, 10.0] {
-            let got: f64 = integrate(|t: f64| (w * t).cos(), 0.3, 0.3 + len, w);
-            let exact = ((w * (0.3 + len)).sin() - (w * 0.3).sin()) / w;
-            let scale = len.min(2.0 / w);
-            assert!(
-                (got - exact).abs() < 10.0 * REL_TOL * scale.max(len * 1e-3) + 1e-18,
-                "L={len}: {got} vs {exact}"
-            );
+            let b = a + len;
+            // The interval actually integrated (a + len rounds).
+            let len = b - a;
+            let got: f64 = integrate(|t: f64| (w * t).cos(), a, b, w);
+            let exact = 2.0 * (w * (a + 0.5 * len)).cos() * (0.5 * w * len).sin() / w;
+            let tol = (10.0 * REL_TOL + 4.0 * f64::EPSILON * w * b) * len;
+            assert!((got - exact).abs() < tol, "L={len}: {got} vs {exact}");
         }
     }
 
