@@ -14,10 +14,11 @@
 use crate::config::{ImuParams, OutputForm};
 use crate::errors::ChannelState;
 use nalgebra::Vector3;
-use sins_core::quadrature::integrate;
+use sins_core::quadrature::{self, MAX_NODES, chebyshev, integrate};
 use std::ops::{Add, Mul};
 use std::sync::Arc;
 use table_sim::Plan;
+use table_sim::plan::Piece;
 
 /// Increments over `[t_{k-1}, t_k]` (per-axis delayed windows), body axes.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -93,6 +94,8 @@ pub struct Imu {
     h_s: f64,
     next_index: u64,
     groups: Vec<DelayGroup>,
+    min_delay_s: f64,
+    max_delay_s: f64,
     accel_centres_body_m: [Vector3<f64>; 3],
     gyro_inc: ChannelState,
     accel_inc: ChannelState,
@@ -122,10 +125,14 @@ impl Imu {
     pub fn new(plan: Arc<Plan>, params: ImuParams) -> Self {
         let e = &params.errors;
         let table = &plan.table;
+        let groups = delay_groups(params.gyro_delay_ns, params.accel_delay_ns);
+        let delays = groups.iter().map(|g| g.delay_s);
         Self {
+            min_delay_s: delays.clone().fold(f64::INFINITY, f64::min),
+            max_delay_s: delays.fold(f64::NEG_INFINITY, f64::max),
+            groups,
             h_s: params.interval_s(),
             next_index: 1,
-            groups: delay_groups(params.gyro_delay_ns, params.accel_delay_ns),
             accel_centres_body_m: [0, 1, 2].map(|i| table.accel_centre_body_m(i)),
             gyro_inc: ChannelState::new(e.gyro.clone(), e.seed, 0),
             accel_inc: ChannelState::new(e.accel.clone(), e.seed, 1),
@@ -164,8 +171,8 @@ impl Imu {
 
     /// True sensor values at `t_s`: gyro (absolute rate, body) and accelerometer
     /// (specific force, each axis at its own centre), only the triads asked for.
-    fn sensed(&self, t_s: f64, gyro: bool, accel: bool) -> Six {
-        let kin = self.plan.kinematics(t_s);
+    fn sensed(&self, piece: Piece, t_s: f64, gyro: bool, accel: bool) -> Six {
+        let kin = self.plan.kinematics_on(piece, t_s);
         let mut out = [0.0; 6];
         if gyro {
             let w = self.plan.omega_ib_body(&kin);
@@ -189,15 +196,31 @@ impl Imu {
     }
 
     /// Exact delayed increments of sample `k` (no instrument errors).
+    ///
+    /// Two exact methods, whichever needs fewer truth evaluations: Gauss–Legendre on each
+    /// delay group's window, or (when the channels have several delays) one Chebyshev
+    /// interpolant of all six signals on the union of the windows, integrated exactly
+    /// over each window. Both keep the error below [`sins_core::quadrature::REL_TOL`].
     pub fn exact_increments(&self, k: u64) -> Increments {
         let (t0, t1) = (self.nominal_time_s(k - 1), self.nominal_time_s(k));
+        if self.groups.len() > 1
+            && let Some(x) = self.increments_by_interpolation(t0, t1)
+        {
+            return x;
+        }
         let mut out = [0.0; 6];
         for g in &self.groups {
             let (a, b) = (t0 - g.delay_s, t1 - g.delay_s);
             let (gy, ac) = (g.needs_gyro(), g.needs_accel());
             let mut sum = Six::default();
-            self.plan.for_each_smooth_piece(a, b, |lo, hi, w| {
-                sum = sum + integrate(|t| self.sensed(t, gy, ac), lo, hi, w);
+            self.plan.for_each_smooth_piece(a, b, |lo, hi, piece| {
+                sum = sum
+                    + integrate(
+                        |t| self.sensed(piece, t, gy, ac),
+                        lo,
+                        hi,
+                        piece.content_rad_s,
+                    );
             });
             for (c, used) in g.channels.iter().enumerate() {
                 if *used {
@@ -211,12 +234,47 @@ impl Imu {
         }
     }
 
+    /// The interpolation method of [`Self::exact_increments`], or `None` when the union
+    /// of the windows crosses a phase change or Gauss–Legendre is cheaper.
+    fn increments_by_interpolation(&self, t0: f64, t1: f64) -> Option<Increments> {
+        let (lo, hi) = (t0 - self.max_delay_s, t1 - self.min_delay_s);
+        let piece = self.plan.single_piece(lo, hi)?;
+        let m = chebyshev::points_for(piece.content_rad_s, hi - lo)?;
+        let (n, parts) = quadrature::plan(piece.content_rad_s, t1 - t0);
+        if m >= self.groups.len() * n * parts {
+            return None;
+        }
+        let rule = chebyshev::rule(m);
+        let (mid, half) = (0.5 * (lo + hi), 0.5 * (hi - lo));
+        let mut values = [[0.0; 6]; MAX_NODES];
+        for (v, x) in values.iter_mut().zip(&rule.nodes) {
+            *v = self.sensed(piece, mid + half * x, true, true).0;
+        }
+        let mut coef = [[0.0; 6]; MAX_NODES];
+        chebyshev::coefficients_into(rule, &values[..m], &mut coef[..m]);
+        let to_x = |t: f64| (t - mid) / half;
+        let mut out = [0.0; 6];
+        for g in &self.groups {
+            let ints = chebyshev::integral(&coef[..m], to_x(t0 - g.delay_s), to_x(t1 - g.delay_s));
+            for (c, used) in g.channels.iter().enumerate() {
+                if *used {
+                    out[c] = ints[c] * half;
+                }
+            }
+        }
+        Some(Increments {
+            dtheta_body_rad: Vector3::new(out[0], out[1], out[2]),
+            dv_body_mps: Vector3::new(out[3], out[4], out[5]),
+        })
+    }
+
     /// Exact delayed instantaneous values of sample `k` (no instrument errors).
     pub fn exact_rates(&self, k: u64) -> Rates {
         let t = self.nominal_time_s(k);
         let mut out = [0.0; 6];
         for g in &self.groups {
-            let v = self.sensed(t - g.delay_s, g.needs_gyro(), g.needs_accel());
+            let t = t - g.delay_s;
+            let v = self.sensed(self.plan.piece_at(t), t, g.needs_gyro(), g.needs_accel());
             for (c, used) in g.channels.iter().enumerate() {
                 if *used {
                     out[c] = v.0[c];

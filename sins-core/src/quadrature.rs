@@ -13,8 +13,10 @@
 use std::ops::{Add, Mul};
 use std::sync::OnceLock;
 
-/// Target relative error bound of [`integrate`] (relative to amplitude × length).
-pub const REL_TOL: f64 = 1e-15;
+/// Target relative error bound of [`integrate`] (relative to amplitude × length):
+/// ten times below the 1e-12 that the IMU emulator promises, and close to the rounding
+/// floor of f64 time stamps (an ulp of t = 100 s is 1.4e-14 s).
+pub const REL_TOL: f64 = 1e-13;
 
 /// Largest node count kept in the table.
 pub const MAX_NODES: usize = 12;
@@ -127,6 +129,138 @@ where
     acc
 }
 
+/// Chebyshev interpolation on an interval, integrated exactly over sub-intervals.
+///
+/// When several integrals over nearby, overlapping windows are needed (an IMU whose six
+/// channels have different delays), one interpolant of the integrand on the union of the
+/// windows serves them all. Interpolating at the m Chebyshev points of an interval of
+/// length `L` has the error bound `|f - p| <= 2 (L/4)^m max|f^(m)| / m!`; for content up
+/// to `w` that is `2 (w L / 4)^m / m!` relative to the amplitude, and the same bound holds
+/// for the integral over any sub-window relative to amplitude × window length.
+pub mod chebyshev {
+    use super::{MAX_NODES, REL_TOL, ln_factorial};
+    use std::f64::consts::PI;
+    use std::sync::OnceLock;
+
+    /// Nodes and the values-to-coefficients matrix for m points.
+    pub struct Rule {
+        pub m: usize,
+        /// Nodes on [-1, 1]: `cos(pi (j + 1/2) / m)`.
+        pub nodes: Vec<f64>,
+        /// `coef[n * m + j]`: weight of value j in coefficient n.
+        coef: Vec<f64>,
+    }
+
+    struct Tables {
+        rules: Vec<Rule>,
+        max_wl: [f64; MAX_NODES],
+    }
+
+    fn tables() -> &'static Tables {
+        static T: OnceLock<Tables> = OnceLock::new();
+        T.get_or_init(|| {
+            let rules = (1..=MAX_NODES)
+                .map(|m| {
+                    let nodes: Vec<f64> = (0..m)
+                        .map(|j| (PI * (j as f64 + 0.5) / m as f64).cos())
+                        .collect();
+                    let mut coef = vec![0.0; m * m];
+                    for n in 0..m {
+                        for j in 0..m {
+                            let tn = (n as f64 * PI * (j as f64 + 0.5) / m as f64).cos();
+                            let scale = if n == 0 { 1.0 } else { 2.0 };
+                            coef[n * m + j] = scale * tn / m as f64;
+                        }
+                    }
+                    Rule { m, nodes, coef }
+                })
+                .collect();
+            let mut max_wl = [0.0; MAX_NODES];
+            for (i, x) in max_wl.iter_mut().enumerate() {
+                let m = (i + 1) as f64;
+                // 2 (wL/4)^m / m! <= REL_TOL  <=>  wL <= 4 (REL_TOL m! / 2)^(1/m)
+                *x = 4.0 * (((REL_TOL / 2.0).ln() + ln_factorial(i + 1)) / m).exp();
+            }
+            Tables { rules, max_wl }
+        })
+    }
+
+    /// The m-point rule (1 <= m <= [`MAX_NODES`]).
+    pub fn rule(m: usize) -> &'static Rule {
+        &tables().rules[m.clamp(1, MAX_NODES) - 1]
+    }
+
+    /// Fewest points that meet [`REL_TOL`] on an interval of length `len_s` with content
+    /// up to `w_rad_s`, or `None` if more than [`MAX_NODES`] would be needed.
+    pub fn points_for(w_rad_s: f64, len_s: f64) -> Option<usize> {
+        let wl = (w_rad_s * len_s).abs();
+        tables().max_wl.iter().position(|&m| wl <= m).map(|i| i + 1)
+    }
+
+    /// Chebyshev coefficients of the interpolant of `N`-vector values at the rule's nodes,
+    /// written to `out[..m]`.
+    pub fn coefficients_into<const N: usize>(
+        rule: &Rule,
+        values: &[[f64; N]],
+        out: &mut [[f64; N]],
+    ) {
+        let m = rule.m;
+        for (n, c) in out.iter_mut().enumerate().take(m) {
+            *c = [0.0; N];
+            for (j, v) in values.iter().enumerate().take(m) {
+                let w = rule.coef[n * m + j];
+                for (ci, vi) in c.iter_mut().zip(v) {
+                    *ci += w * vi;
+                }
+            }
+        }
+    }
+
+    /// [`coefficients_into`] returning a vector.
+    pub fn coefficients<const N: usize>(rule: &Rule, values: &[[f64; N]]) -> Vec<[f64; N]> {
+        let mut out = vec![[0.0; N]; rule.m];
+        coefficients_into(rule, values, &mut out);
+        out
+    }
+
+    /// Antiderivatives `A_n(x)` of `T_n` (with `A_n` chosen so the formula is uniform):
+    /// `A_0 = x`, `A_1 = x^2/2`, `A_n = (T_{n+1}/(n+1) - T_{n-1}/(n-1))/2` for n >= 2.
+    fn antiderivatives(x: f64, m: usize, out: &mut [f64]) {
+        // T_0 .. T_m at x by the recurrence.
+        let mut t = [0.0; MAX_NODES + 2];
+        t[0] = 1.0;
+        t[1] = x;
+        for n in 2..=m {
+            t[n] = 2.0 * x * t[n - 1] - t[n - 2];
+        }
+        for (n, o) in out.iter_mut().enumerate().take(m) {
+            *o = match n {
+                0 => x,
+                1 => 0.5 * x * x,
+                _ => 0.5 * (t[n + 1] / (n + 1) as f64 - t[n - 1] / (n - 1) as f64),
+            };
+        }
+    }
+
+    /// Integral over `[alpha, beta]` (in the rule's coordinate on [-1, 1]) of the
+    /// interpolant with coefficients `coef`, in that coordinate (multiply by L/2).
+    pub fn integral<const N: usize>(coef: &[[f64; N]], alpha: f64, beta: f64) -> [f64; N] {
+        let m = coef.len();
+        let mut aa = [0.0; MAX_NODES];
+        let mut ab = [0.0; MAX_NODES];
+        antiderivatives(alpha, m, &mut aa);
+        antiderivatives(beta, m, &mut ab);
+        let mut out = [0.0; N];
+        for (n, c) in coef.iter().enumerate() {
+            let d = ab[n] - aa[n];
+            for (o, ci) in out.iter_mut().zip(c) {
+                *o += ci * d;
+            }
+        }
+        out
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -162,6 +296,44 @@ mod tests {
             let tol = (10.0 * REL_TOL + 4.0 * f64::EPSILON * w * b) * len;
             assert!((got - exact).abs() < tol, "L={len}: {got} vs {exact}");
         }
+    }
+
+    #[test]
+    fn chebyshev_interpolant_integrates_sub_windows() {
+        // f = cos(w t) on [a, a + L]; integrals over three sub-windows against the exact
+        // 2 cos(w mid) sin(w half)/w. The bound 2 (wL/4)^m/m! <= REL_TOL is relative to
+        // amplitude x window length; rounding adds ~1e-16. Tolerance: 2 REL_TOL x window.
+        let w = 40.0;
+        let (a, len) = (1.7, 2.5e-3);
+        let m = chebyshev::points_for(w, len).unwrap();
+        let rule = chebyshev::rule(m);
+        let vals: Vec<[f64; 1]> = rule
+            .nodes
+            .iter()
+            .map(|x| [(w * (a + 0.5 * len * (1.0 + x))).cos()])
+            .collect();
+        let coef = chebyshev::coefficients(rule, &vals);
+        for (lo, hi) in [(a, a + 1e-3), (a + 0.4e-3, a + 1.4e-3), (a + 1.5e-3, a + len)] {
+            let to_x = |t: f64| 2.0 * (t - a) / len - 1.0;
+            let got = chebyshev::integral(&coef, to_x(lo), to_x(hi))[0] * 0.5 * len;
+            let exact = 2.0 * (w * 0.5 * (lo + hi)).cos() * (0.5 * w * (hi - lo)).sin() / w;
+            let tol = 2.0 * REL_TOL * (hi - lo) + 1e-18;
+            assert!((got - exact).abs() < tol, "m={m}: {got} vs {exact}");
+        }
+        // Too few points must fail the same check (the test can fail): with m - 2
+        // points the sub-window integral is off by more than the tolerance.
+        let rule = chebyshev::rule(m - 2);
+        let vals: Vec<[f64; 1]> = rule
+            .nodes
+            .iter()
+            .map(|x| [(w * (a + 0.5 * len * (1.0 + x))).cos()])
+            .collect();
+        let coef = chebyshev::coefficients(rule, &vals);
+        let (lo, hi) = (a, a + 1e-3);
+        let to_x = |t: f64| 2.0 * (t - a) / len - 1.0;
+        let got = chebyshev::integral(&coef, to_x(lo), to_x(hi))[0] * 0.5 * len;
+        let exact = 2.0 * (w * 0.5 * (lo + hi)).cos() * (0.5 * w * (hi - lo)).sin() / w;
+        assert!((got - exact).abs() > 2.0 * REL_TOL * (hi - lo));
     }
 
     #[test]

@@ -3,18 +3,21 @@
 use nalgebra::{Matrix3, Vector3};
 
 /// Skew-symmetric matrix `[v x]`, so that `skew(a) * b == a.cross(&b)`.
+#[inline]
 pub fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
 }
 
 /// Right-handed rotation by `angle_rad` about the unit vector `axis` (Rodrigues), as the
 /// matrix taking components in the rotated frame to the fixed frame.
+#[inline]
 pub fn about_axis(axis: &Vector3<f64>, angle_rad: f64) -> Matrix3<f64> {
     let (s, c) = angle_rad.sin_cos();
     about_axis_sin_cos(axis, s, c)
 }
 
 /// [`about_axis`] from a precomputed sine and cosine of the angle.
+#[inline]
 pub fn about_axis_sin_cos(axis: &Vector3<f64>, s: f64, c: f64) -> Matrix3<f64> {
     let (x, y, z) = (axis.x, axis.y, axis.z);
     let v = 1.0 - c;
@@ -44,12 +47,41 @@ pub fn from_euler_zyx(yaw_rad: f64, pitch_rad: f64, roll_rad: f64) -> Matrix3<f6
         * about_axis(&Vector3::x(), roll_rad)
 }
 
-/// Small rotation vector `phi` with `a ≈ (I + [phi x]) b`, i.e. the rotation taking `b`
-/// to `a` (both `nav_from_body`), exact for any angle below pi: the rotation vector of
-/// `a * b^T`.
+/// Rotation vector `phi` of the rotation taking `b` to `a` (both `nav_from_body`), so
+/// that `a = exp([phi x]) b`, i.e. `a ≈ (I + [phi x]) b` for small errors. Accurate to
+/// rounding at every angle up to pi: from the skew part (`sin(angle) * axis`) and the
+/// trace (`cos(angle)`) with `atan2`, and from the symmetric part near pi.
 pub fn rotation_vector_between(a: &Matrix3<f64>, b: &Matrix3<f64>) -> Vector3<f64> {
-    let r = nalgebra::Rotation3::from_matrix_unchecked(a * b.transpose());
-    r.scaled_axis()
+    rotation_vector(&(a * b.transpose()))
+}
+
+/// Rotation vector (axis × angle, angle in [0, pi]) of a rotation matrix.
+pub fn rotation_vector(r: &Matrix3<f64>) -> Vector3<f64> {
+    let v = 0.5 * Vector3::new(r[(2, 1)] - r[(1, 2)], r[(0, 2)] - r[(2, 0)], r[(1, 0)] - r[(0, 1)]);
+    let cos = 0.5 * (r.trace() - 1.0);
+    let sin = v.norm();
+    let angle = sin.atan2(cos);
+    if cos > -0.5 {
+        // angle < 120 deg: v = sin(angle) axis; angle/sin -> 1 + angle^2/6 as sin -> 0.
+        let k = if sin < 1e-8 { 1.0 + sin * sin / 6.0 } else { angle / sin };
+        return v * k;
+    }
+    // Near pi the skew part vanishes: take the axis from the symmetric part,
+    // (R + R^T)/2 - cos I = (1 - cos) axis axis^T, its largest column, and its sign
+    // from v.
+    let s = 0.5 * (r + r.transpose()) - Matrix3::identity() * cos;
+    let (mut best, mut col) = (0, s[(0, 0)]);
+    for i in 1..3 {
+        if s[(i, i)] > col {
+            best = i;
+            col = s[(i, i)];
+        }
+    }
+    let mut axis = s.column(best).into_owned().normalize();
+    if axis.dot(&v) < 0.0 {
+        axis = -axis;
+    }
+    axis * angle
 }
 
 #[cfg(test)]
@@ -80,12 +112,16 @@ mod tests {
 
         #[test]
         fn rotation_vector_round_trip(
-            v in prop::array::uniform3(-1.0f64..1.0), angle in -3.0f64..3.0
+            v in prop::array::uniform3(-1.0f64..1.0),
+            angle in prop_oneof![-3.14f64..3.14, -1e-6f64..1e-6]
         ) {
             if let Some(axis) = unit(v) {
                 let r = about_axis(&axis, angle);
                 let phi = rotation_vector_between(&r, &Matrix3::identity());
-                prop_assert!((phi - axis * angle).norm() < 1e-12);
+                // Rounding of the matrix entries (~1e-16) maps to ~1e-15 in the angle,
+                // at every angle including tiny ones (atan2 of the skew part, not acos).
+                prop_assert!((phi - axis * angle).norm() < 1e-14 * (1.0 + angle.abs()),
+                    "{phi} vs {}", axis * angle);
             }
         }
     }

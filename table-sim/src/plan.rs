@@ -68,9 +68,27 @@ pub struct Plan {
     pub segments: Vec<Segment>,
     /// Sorted times (0, phase changes, end) between which the motion is analytic.
     breaks_s: Vec<f64>,
-    /// Frequency content (rad/s) on each piece between consecutive breaks.
-    content_rad_s: Vec<f64>,
+    /// What holds on each piece between consecutive breaks.
+    pieces: Vec<Piece>,
+    initial_angle_rad: Vec<f64>,
     final_angle_rad: Vec<f64>,
+}
+
+/// One interval of plan time on which the motion is analytic.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Piece {
+    /// The segment running, or `None` outside the plan (the table rests).
+    pub segment: Option<usize>,
+    /// Bound of the frequency content of the sensor signals (rad/s).
+    pub content_rad_s: f64,
+}
+
+impl Piece {
+    /// The table at rest, before or after the plan.
+    pub const REST: Piece = Piece {
+        segment: None,
+        content_rad_s: 0.0,
+    };
 }
 
 /// Relative slack on limit checks, so that a plan exactly at a limit passes despite the
@@ -82,7 +100,8 @@ impl Plan {
     /// against the table's limits and the continuity of the axis rates.
     pub fn new(table: Table, specs: Vec<SegmentSpec>) -> Result<Self, TableError> {
         let n_axes = table.axes.len();
-        let mut angles: Vec<f64> = table.axes.iter().map(|a| a.initial_angle_rad).collect();
+        let initial_angle_rad: Vec<f64> = table.axes.iter().map(|a| a.initial_angle_rad).collect();
+        let mut angles = initial_angle_rad.clone();
         let mut prev_end_rate = vec![0.0; n_axes];
         let mut segments = Vec::with_capacity(specs.len());
         let mut t = 0.0;
@@ -184,33 +203,43 @@ impl Plan {
                 )));
             }
         }
-        let (breaks_s, content_rad_s) = Self::pieces(&segments);
+        let lever_arms = table.lever_arm_body_m != nalgebra::Vector3::zeros()
+            || !table.single_accel_centre();
+        let (breaks_s, pieces) = Self::pieces(&segments, lever_arms);
         Ok(Self {
             table,
             segments,
             breaks_s,
-            content_rad_s,
+            pieces,
+            initial_angle_rad,
             final_angle_rad: angles,
         })
     }
 
-    fn pieces(segments: &[Segment]) -> (Vec<f64>, Vec<f64>) {
+    fn pieces(segments: &[Segment], lever_arms: bool) -> (Vec<f64>, Vec<Piece>) {
         let mut breaks = vec![0.0];
-        let mut content = Vec::new();
-        for s in segments {
+        let mut pieces = Vec::new();
+        // Signals are products of the axes' trigonometric functions (content: the sum of
+        // the axes' content) and, with a lever arm, quadratic in the rates (twice that).
+        let factor = if lever_arms { 2.0 } else { 1.0 };
+        for (index, s) in segments.iter().enumerate() {
             let mut local: Vec<f64> = s.profiles.iter().flat_map(|p| p.breakpoints_s()).collect();
             local.push(s.duration_s);
             local.sort_by(f64::total_cmp);
             local.dedup();
-            // Signals are products of the axes' trigonometric functions and, with a lever
-            // arm, quadratic in the rates: twice the sum of the axes' content bounds them.
-            let w = 2.0 * s.profiles.iter().map(|p| p.content_rad_s()).sum::<f64>();
+            let mut lo = 0.0;
             for b in local {
+                let mid = 0.5 * (lo + b);
+                let w: f64 = s.profiles.iter().map(|p| p.content_rad_s(mid)).sum();
                 breaks.push(s.start_s + b);
-                content.push(w);
+                pieces.push(Piece {
+                    segment: Some(index),
+                    content_rad_s: factor * w,
+                });
+                lo = b;
             }
         }
-        (breaks, content)
+        (breaks, pieces)
     }
 
     /// Plan duration (s).
@@ -230,23 +259,53 @@ impl Plan {
             .saturating_sub(1)
     }
 
+    /// The analytic piece containing `t_s`.
+    #[inline]
+    pub fn piece_at(&self, t_s: f64) -> Piece {
+        let i = self.breaks_s.partition_point(|&x| x <= t_s);
+        if i == 0 || i > self.pieces.len() {
+            Piece::REST
+        } else {
+            self.pieces[i - 1]
+        }
+    }
+
+    /// The piece holding all of `[a, b]`, or `None` when a phase change lies inside.
+    #[inline]
+    pub fn single_piece(&self, a: f64, b: f64) -> Option<Piece> {
+        let i = self.breaks_s.partition_point(|&x| x <= a);
+        if self.breaks_s.get(i).is_some_and(|&next| next < b) {
+            return None;
+        }
+        Some(if i == 0 || i > self.pieces.len() {
+            Piece::REST
+        } else {
+            self.pieces[i - 1]
+        })
+    }
+
     /// Gimbal states at `t_s`; the table rests at its initial pose before 0 and at its
     /// final pose after the end.
     pub fn axis_states(&self, t_s: f64) -> [AxisKin; MAX_AXES] {
+        self.axis_states_on(self.piece_at(t_s), t_s)
+    }
+
+    /// Gimbal states at `t_s`, which must lie in `piece` (its closure).
+    #[inline]
+    pub fn axis_states_on(&self, piece: Piece, t_s: f64) -> [AxisKin; MAX_AXES] {
         let mut out = [AxisKin::default(); MAX_AXES];
-        if t_s < 0.0 || self.segments.is_empty() {
-            for (o, a) in out.iter_mut().zip(&self.table.axes) {
-                o.angle_rad = a.initial_angle_rad;
-            }
-            return out;
-        }
-        if t_s >= self.duration_s() {
-            for (o, a) in out.iter_mut().zip(&self.final_angle_rad) {
+        let Some(index) = piece.segment else {
+            let angles = if t_s < 0.0 {
+                &self.initial_angle_rad
+            } else {
+                &self.final_angle_rad
+            };
+            for (o, a) in out.iter_mut().zip(angles) {
                 o.angle_rad = *a;
             }
             return out;
-        }
-        let seg = &self.segments[self.segment_index_at(t_s)];
+        };
+        let seg = &self.segments[index];
         let s = t_s - seg.start_s;
         for ((o, p), a0) in out.iter_mut().zip(&seg.profiles).zip(&seg.start_angle_rad) {
             *o = p.eval(s);
@@ -255,27 +314,20 @@ impl Plan {
         out
     }
 
-    /// Calls `f(lo, hi, content_rad_s)` for each piece of `[a, b]` on which the motion is
-    /// analytic (split at every phase change), in order. Outside the plan the table
-    /// rests and the content is 0.
-    pub fn for_each_smooth_piece(&self, a: f64, b: f64, mut f: impl FnMut(f64, f64, f64)) {
-        let content = |lo: f64| -> f64 {
-            let i = self.breaks_s.partition_point(|&x| x <= lo);
-            if i == 0 || i > self.content_rad_s.len() {
-                0.0
-            } else {
-                self.content_rad_s[i - 1]
-            }
-        };
+    /// Calls `f(lo, hi, piece)` for each piece of `[a, b]` on which the motion is
+    /// analytic (split at every phase change), in order.
+    pub fn for_each_smooth_piece(&self, a: f64, b: f64, mut f: impl FnMut(f64, f64, Piece)) {
         let mut lo = a;
         let first = self.breaks_s.partition_point(|&x| x <= a);
-        for &brk in &self.breaks_s[first..] {
+        let mut piece = self.piece_at(a);
+        for (i, &brk) in self.breaks_s.iter().enumerate().skip(first) {
             if brk >= b {
                 break;
             }
-            f(lo, brk, content(lo));
+            f(lo, brk, piece);
             lo = brk;
+            piece = self.pieces.get(i).copied().unwrap_or(Piece::REST);
         }
-        f(lo, b, content(lo));
+        f(lo, b, piece);
     }
 }

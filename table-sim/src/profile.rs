@@ -41,12 +41,14 @@ pub enum Profile {
 }
 
 /// Ramp-up part of a slew at time `s` in `[0, ramp]`: relative angle, rate, acceleration.
+#[inline]
 fn ramp_up(rate: f64, ramp: f64, s: f64) -> AxisKin {
     let k = rate / ramp;
-    let x = TAU * s / ramp;
-    let (sx, _) = x.sin_cos();
-    // 1 - cos x = 2 sin^2(x/2), without cancellation at small x.
-    let one_minus_cos = 2.0 * (0.5 * x).sin().powi(2);
+    // With x = 2 pi s / ramp: sin x = 2 sin(x/2) cos(x/2) and 1 - cos x = 2 sin^2(x/2)
+    // (no cancellation at small x), from one sin_cos.
+    let (sh, ch) = (PI * s / ramp).sin_cos();
+    let sx = 2.0 * sh * ch;
+    let one_minus_cos = 2.0 * sh * sh;
     let r = ramp / TAU;
     AxisKin {
         angle_rad: k * (0.5 * s * s - r * r * one_minus_cos),
@@ -56,15 +58,18 @@ fn ramp_up(rate: f64, ramp: f64, s: f64) -> AxisKin {
 }
 
 /// Envelope of a rocking ramp-up at `x = s/ramp` in `[0, 1]`: (E, dE/ds, d2E/ds2).
+#[inline]
 fn envelope_up(ramp: f64, s: f64) -> (f64, f64, f64) {
     let x = s / ramp;
-    let (s2, _) = (TAU * x).sin_cos();
-    let one_minus_cos = 2.0 * (PI * x).sin().powi(2);
+    let (sh, ch) = (PI * x).sin_cos();
+    let s2 = 2.0 * sh * ch;
+    let one_minus_cos = 2.0 * sh * sh;
     (x - s2 / TAU, one_minus_cos / ramp, TAU * s2 / (ramp * ramp))
 }
 
 impl Profile {
     /// Duration of the profile (s).
+    #[inline]
     pub fn duration_s(&self) -> f64 {
         match *self {
             Profile::Hold { duration_s } | Profile::Rocking { duration_s, .. } => duration_s,
@@ -88,6 +93,7 @@ impl Profile {
     }
 
     /// State at time `s` from the segment start; `s` is clamped to `[0, duration]`.
+    #[inline]
     pub fn eval(&self, s: f64) -> AxisKin {
         let s = s.clamp(0.0, self.duration_s());
         match *self {
@@ -156,24 +162,29 @@ impl Profile {
         v.into_iter().filter(|&t| t > 0.0 && t < d).collect()
     }
 
-    /// An upper bound of the angular frequencies in the motion (rad/s): the largest rate
-    /// plus the frequencies of the profile's own shape. Quadrature uses it as the time
-    /// scale of the sensor signals, which are trigonometric functions of the angle.
-    pub fn content_rad_s(&self) -> f64 {
+    /// An upper bound of the angular frequencies in the motion around time `s` (rad/s),
+    /// constant on each phase: the largest rate plus the frequencies of the profile's own
+    /// shape there. Quadrature uses it as the time scale of the sensor signals, which are
+    /// trigonometric functions of the angle and linear in its derivatives.
+    pub fn content_rad_s(&self, s: f64) -> f64 {
         match *self {
             Profile::Hold { .. } => 0.0,
             Profile::Slew {
                 peak_rate_rad_s,
                 ramp_s,
-                ..
-            } => peak_rate_rad_s.abs() + TAU / ramp_s,
+                cruise_s,
+            } => {
+                let in_ramp = s < ramp_s || s > ramp_s + cruise_s;
+                peak_rate_rad_s.abs() + if in_ramp { TAU / ramp_s } else { 0.0 }
+            }
             Profile::Rocking {
                 amplitude_rad,
                 omega_rad_s,
                 ramp_s,
-                ..
+                duration_s,
             } => {
-                let env = if ramp_s > 0.0 { TAU / ramp_s } else { 0.0 };
+                let in_ramp = ramp_s > 0.0 && (s < ramp_s || s > duration_s - ramp_s);
+                let env = if in_ramp { TAU / ramp_s } else { 0.0 };
                 // Carson's rule for sin(A sin wt): content up to (A + 1) w.
                 (1.0 + amplitude_rad.abs()) * (omega_rad_s.abs() + env)
             }
@@ -334,13 +345,14 @@ mod tests {
                 let k = p.eval(s);
                 assert!(k.rate_rad_s.abs() < 1e-15 && k.accel_rad_s2.abs() < 1e-15, "{p:?}");
             }
-            // Continuity at each phase change: values just before and after agree to
-            // first order in the 1e-9 s step (limits of rate*dt and jerk*dt).
+            // Continuity at each phase change: values 1e-12 s before and after differ by
+            // at most (rate, accel, jerk) x 2e-12 s, below 1e-9 for these motions (jerk
+            // < 1e3 rad/s^3), while a jump would be of the size of the quantity itself.
             for b in p.breakpoints_s() {
-                let (l, r) = (p.eval(b - 1e-9), p.eval(b + 1e-9));
-                assert!((l.angle_rad - r.angle_rad).abs() < 1e-8);
-                assert!((l.rate_rad_s - r.rate_rad_s).abs() < 1e-8);
-                assert!((l.accel_rad_s2 - r.accel_rad_s2).abs() < 1e-7);
+                let (l, r) = (p.eval(b - 1e-12), p.eval(b + 1e-12));
+                assert!((l.angle_rad - r.angle_rad).abs() < 1e-9, "{p:?} at {b}");
+                assert!((l.rate_rad_s - r.rate_rad_s).abs() < 1e-9, "{p:?} at {b}");
+                assert!((l.accel_rad_s2 - r.accel_rad_s2).abs() < 1e-9, "{p:?} at {b}");
             }
         }
     }

@@ -1,6 +1,6 @@
 //! Truth of the table and of the IMU body at any time, from the analytic plan.
 
-use crate::plan::Plan;
+use crate::plan::{Piece, Plan};
 use crate::profile::AxisKin;
 use nalgebra::{Matrix3, Vector3};
 use sins_core::rotation::about_axis;
@@ -47,30 +47,43 @@ impl Plan {
     /// Rotation kinematics at plan time `t_s` (any `t`, also before the start and after
     /// the end, where the table rests).
     pub fn kinematics(&self, t_s: f64) -> Kinematics {
-        let axis = self.axis_states(t_s);
+        self.kinematics_on(self.piece_at(t_s), t_s)
+    }
+
+    /// Rotation kinematics at `t_s` within a known analytic `piece` (saves the search).
+    #[inline]
+    pub fn kinematics_on(&self, piece: Piece, t_s: f64) -> Kinematics {
+        let axis = self.axis_states_on(piece, t_s);
         let table = &self.table;
         let mut nav_from_gimbal = Matrix3::identity();
         let mut omega = Vector3::zeros();
         let mut omega_dot = Vector3::zeros();
-        for (a, k) in table.axes.iter().zip(axis.iter()) {
+        for (j, (a, k)) in table.axes.iter().zip(axis.iter()).enumerate() {
             // Direction of this axis in ENU: the parent's rotation applied to its
             // direction in the parent frame (the axis' own rotation leaves it fixed).
             let d = nav_from_gimbal * a.direction_parent;
             // d/dt (d * rate) = d * accel + (omega_parent x d) * rate.
             omega_dot += d * k.accel_rad_s2 + omega.cross(&d) * k.rate_rad_s;
             omega += d * k.rate_rad_s;
-            nav_from_gimbal *= about_axis(&a.direction_parent, k.angle_rad);
+            let r = about_axis(&a.direction_parent, k.angle_rad);
+            nav_from_gimbal = if j == 0 { r } else { nav_from_gimbal * r };
         }
+        let nav_from_body = if table.mount_is_identity {
+            nav_from_gimbal
+        } else {
+            nav_from_gimbal * table.inner_from_body
+        };
         Kinematics {
             t_s,
             axis,
-            nav_from_body: nav_from_gimbal * table.inner_from_body,
+            nav_from_body,
             omega_eb_enu_rad_s: omega,
             omega_eb_dot_enu_rad_s2: omega_dot,
         }
     }
 
     /// Absolute angular rate in body components: `D_px (omega_eb + u)` (rad/s).
+    #[inline]
     pub fn omega_ib_body(&self, kin: &Kinematics) -> Vector3<f64> {
         kin.nav_from_body.transpose() * (kin.omega_eb_enu_rad_s + self.table.earth_rate_enu_rad_s)
     }
@@ -78,6 +91,7 @@ impl Plan {
     /// Specific force at a point `r_body_m` fixed in the body, body components: the
     /// point's acceleration relative to Earth, plus Coriolis, minus normal gravity there
     /// (which includes the centrifugal term): `f = a_rel + 2 u x v_rel - g_vec`.
+    #[inline]
     pub fn specific_force_body(&self, kin: &Kinematics, r_body_m: &Vector3<f64>) -> Vector3<f64> {
         let c = &kin.nav_from_body;
         if *r_body_m == Vector3::zeros() {
