@@ -254,11 +254,12 @@ impl Imu {
         chebyshev::coefficients_into(rule, &values[..m], &mut coef[..m]);
         let to_x = |t: f64| (t - mid) / half;
         let mut out = [0.0; 6];
+        let mut d = [0.0; MAX_NODES];
         for g in &self.groups {
-            let ints = chebyshev::integral(&coef[..m], to_x(t0 - g.delay_s), to_x(t1 - g.delay_s));
+            chebyshev::window_weights(m, to_x(t0 - g.delay_s), to_x(t1 - g.delay_s), &mut d);
             for (c, used) in g.channels.iter().enumerate() {
                 if *used {
-                    out[c] = ints[c] * half;
+                    out[c] = half * coef[..m].iter().zip(&d).map(|(cn, dn)| cn[c] * dn).sum::<f64>();
                 }
             }
         }

@@ -223,22 +223,39 @@ pub mod chebyshev {
         out
     }
 
-    /// Antiderivatives `A_n(x)` of `T_n` (with `A_n` chosen so the formula is uniform):
-    /// `A_0 = x`, `A_1 = x^2/2`, `A_n = (T_{n+1}/(n+1) - T_{n-1}/(n-1))/2` for n >= 2.
-    fn antiderivatives(x: f64, m: usize, out: &mut [f64]) {
-        // T_0 .. T_m at x by the recurrence.
-        let mut t = [0.0; MAX_NODES + 2];
-        t[0] = 1.0;
-        t[1] = x;
-        for n in 2..=m {
-            t[n] = 2.0 * x * t[n - 1] - t[n - 2];
+    /// `RECIP[k] = 1/k` (k >= 1), for the antiderivative weights.
+    const RECIP: [f64; MAX_NODES + 2] = {
+        let mut r = [0.0; MAX_NODES + 2];
+        let mut k = 1;
+        while k < MAX_NODES + 2 {
+            r[k] = 1.0 / k as f64;
+            k += 1;
         }
-        for (n, o) in out.iter_mut().enumerate().take(m) {
-            *o = match n {
-                0 => x,
-                1 => 0.5 * x * x,
-                _ => 0.5 * (t[n + 1] / (n + 1) as f64 - t[n - 1] / (n - 1) as f64),
-            };
+        r
+    };
+
+    /// Weights `d_n = A_n(beta) - A_n(alpha)` with `A_n` an antiderivative of `T_n`
+    /// (`A_0 = x`, `A_1 = x^2/2`, `A_n = (T_{n+1}/(n+1) - T_{n-1}/(n-1))/2`), so that
+    /// the integral over `[alpha, beta]` of `sum c_n T_n` is `sum c_n d_n`. Written to
+    /// `out[..m]`.
+    #[inline]
+    pub fn window_weights(m: usize, alpha: f64, beta: f64, out: &mut [f64]) {
+        out[0] = beta - alpha;
+        if m == 1 {
+            return;
+        }
+        out[1] = 0.5 * (beta * beta - alpha * alpha);
+        // D[k] = T_k(beta) - T_k(alpha) for k = 0..=m, by the three-term recurrence.
+        let mut d = [0.0; MAX_NODES + 2];
+        let (mut a0, mut a1, mut b0, mut b1) = (1.0, alpha, 1.0, beta);
+        d[1] = beta - alpha;
+        for dk in d.iter_mut().take(m + 1).skip(2) {
+            let (a2, b2) = (2.0 * alpha * a1 - a0, 2.0 * beta * b1 - b0);
+            *dk = b2 - a2;
+            (a0, a1, b0, b1) = (a1, a2, b1, b2);
+        }
+        for n in 2..m {
+            out[n] = 0.5 * (d[n + 1] * RECIP[n + 1] - d[n - 1] * RECIP[n - 1]);
         }
     }
 
@@ -246,15 +263,12 @@ pub mod chebyshev {
     /// interpolant with coefficients `coef`, in that coordinate (multiply by L/2).
     pub fn integral<const N: usize>(coef: &[[f64; N]], alpha: f64, beta: f64) -> [f64; N] {
         let m = coef.len();
-        let mut aa = [0.0; MAX_NODES];
-        let mut ab = [0.0; MAX_NODES];
-        antiderivatives(alpha, m, &mut aa);
-        antiderivatives(beta, m, &mut ab);
+        let mut d = [0.0; MAX_NODES];
+        window_weights(m, alpha, beta, &mut d);
         let mut out = [0.0; N];
-        for (n, c) in coef.iter().enumerate() {
-            let d = ab[n] - aa[n];
+        for (c, dn) in coef.iter().zip(&d) {
             for (o, ci) in out.iter_mut().zip(c) {
-                *o += ci * d;
+                *o += ci * dn;
             }
         }
         out
