@@ -75,7 +75,10 @@ fn bench(c: &mut Criterion) {
     let params = ImuConfig::from_toml(IMU).unwrap().to_params().unwrap();
     let mut group = c.benchmark_group("imu_generation");
     group.throughput(Throughput::Elements(N));
-    for (name, table) in [("roll_1axis_1khz", one_axis()), ("precession_3axis_1khz", three_axis())] {
+    for (name, table) in [
+        ("roll_1axis_1khz", one_axis()),
+        ("precession_3axis_1khz", three_axis()),
+    ] {
         let plan = Arc::new(BenchConfig::from_toml(table).unwrap().to_plan().unwrap());
         let mut start = Imu::new(plan, params.clone());
         // Start inside the motion (past the ramps).

@@ -243,3 +243,68 @@ impl ImuConfig {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn err(toml: &str) -> String {
+        match ImuConfig::from_toml(toml).and_then(|c| c.to_params()) {
+            Ok(_) => panic!("accepted: {toml}"),
+            Err(e) => e.to_string(),
+        }
+    }
+
+    #[test]
+    fn defaults_are_an_ideal_imu() {
+        let p = ImuConfig::from_toml("rate_hz = 1000")
+            .unwrap()
+            .to_params()
+            .unwrap();
+        assert_eq!(p, ImuParams::ideal(1000, OutputForm::Increments));
+    }
+
+    #[test]
+    fn bad_values_name_the_field_and_the_limit() {
+        let e = err("rate_hz = 0");
+        assert!(
+            e.contains("imu.rate_hz") && e.contains("[1, 200000]"),
+            "{e}"
+        );
+        let e = err("rate_hz = 1000\naccel_delay_ns = [0, 2000000000, 0]");
+        assert!(
+            e.contains("imu.accel_delay_ns[2]") && e.contains("1000000000"),
+            "{e}"
+        );
+        let e =
+            err("rate_hz = 1000\n[gyro_errors]\nmisalignment_urad = [[1.0,0,0],[0,0,0],[0,0,0]]");
+        assert!(
+            e.contains("misalignment_urad[1][1]") && e.contains("diagonal"),
+            "{e}"
+        );
+        let e = err("rate_hz = 1000\n[gyro_errors]\narw_deg_sqrt_h = [0.1, -0.1, 0.1]");
+        assert!(e.contains("arw_deg_sqrt_h[2]") && e.contains(">= 0"), "{e}");
+        let e = err("rate_hz = 1000\n[accel_errors]\nbias_mps2 = [0.0, nan, 0.0]");
+        assert!(e.contains("bias_mps2[2]") && e.contains("finite"), "{e}");
+        let e = err("rate_hz = 1000\nform = \"deltas\"");
+        assert!(e.contains("unknown variant `deltas`"), "{e}");
+        let e = err("rate_hz = 1000\ngyro_delay = [0, 0, 0]");
+        assert!(e.contains("unknown field `gyro_delay`"), "{e}");
+    }
+
+    #[test]
+    fn edge_units_convert_to_si() {
+        // 1 deg/h = pi/180/3600 rad/s; ARW 1 deg/sqrt(h) = pi/180/60 rad/sqrt(s).
+        let p = ImuConfig::from_toml(
+            "rate_hz = 100\n[gyro_errors]\nbias_deg_h = [1, 0, 0]\narw_deg_sqrt_h = [1, 0, 0]\n\
+             scale_factor_ppm = [10, 0, 0]",
+        )
+        .unwrap()
+        .to_params()
+        .unwrap();
+        let g = &p.errors.gyro;
+        assert!((g.bias.x - std::f64::consts::PI / 180.0 / 3600.0).abs() < 1e-20);
+        assert!((g.white_density.x - std::f64::consts::PI / 180.0 / 60.0).abs() < 1e-18);
+        assert!((g.matrix[(0, 0)] - 1.00001).abs() < 1e-15);
+    }
+}

@@ -259,7 +259,12 @@ impl Imu {
             chebyshev::window_weights(m, to_x(t0 - g.delay_s), to_x(t1 - g.delay_s), &mut d);
             for (c, used) in g.channels.iter().enumerate() {
                 if *used {
-                    out[c] = half * coef[..m].iter().zip(&d).map(|(cn, dn)| cn[c] * dn).sum::<f64>();
+                    out[c] = half
+                        * coef[..m]
+                            .iter()
+                            .zip(&d)
+                            .map(|(cn, dn)| cn[c] * dn)
+                            .sum::<f64>();
                 }
             }
         }
@@ -318,6 +323,8 @@ impl Imu {
 
     /// Index of the last sample whose nominal time is at or before `t_s`.
     pub fn last_index_at(&self, t_s: f64) -> u64 {
-        (t_s * f64::from(self.params.rate_hz) + 1e-9).floor().max(0.0) as u64
+        (t_s * f64::from(self.params.rate_hz) + 1e-9)
+            .floor()
+            .max(0.0) as u64
     }
 }

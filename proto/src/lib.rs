@@ -41,7 +41,10 @@ mod tests {
     #[test]
     fn descriptor_set_names_the_versioned_package() {
         let fds = prost_types_free_decode(super::FILE_DESCRIPTOR_SET);
-        assert!(fds.contains("sinsbench.v1"), "descriptor lacks package name");
+        assert!(
+            fds.contains("sinsbench.v1"),
+            "descriptor lacks package name"
+        );
     }
 
     /// The descriptor set is a protobuf message; its package names appear as plain

@@ -25,8 +25,8 @@ pub const WGS84_E2: f64 = WGS84_F * (2.0 - WGS84_F);
 /// Somigliana's constant k = b*gamma_p / (a*gamma_e) - 1.
 const SOMIGLIANA_K: f64 = WGS84_B_M * GAMMA_P_MPS2 / (WGS84_A_M * GAMMA_E_MPS2) - 1.0;
 /// m = U^2 a^2 b / GM.
-const WGS84_M: f64 = EARTH_RATE_RAD_S * EARTH_RATE_RAD_S * WGS84_A_M * WGS84_A_M * WGS84_B_M
-    / WGS84_GM_M3_S2;
+const WGS84_M: f64 =
+    EARTH_RATE_RAD_S * EARTH_RATE_RAD_S * WGS84_A_M * WGS84_A_M * WGS84_B_M / WGS84_GM_M3_S2;
 
 /// Normal gravity magnitude (m/s^2) at geodetic latitude `lat_rad` and ellipsoidal height
 /// `height_m`: Somigliana's closed formula on the ellipsoid with the second-order height

@@ -36,9 +36,8 @@ fn tables() -> &'static Tables {
         for (i, m) in max_wl.iter_mut().enumerate() {
             let n = (i + 1) as f64;
             // ln c_n = 4 ln n! - ln(2n+1) - 3 ln (2n)!
-            let ln_c = 4.0 * ln_factorial(i + 1)
-                - (2.0 * n + 1.0).ln()
-                - 3.0 * ln_factorial(2 * (i + 1));
+            let ln_c =
+                4.0 * ln_factorial(i + 1) - (2.0 * n + 1.0).ln() - 3.0 * ln_factorial(2 * (i + 1));
             *m = ((REL_TOL.ln() - ln_c) / (2.0 * n)).exp();
         }
         Tables { rules, max_wl }
@@ -287,7 +286,10 @@ mod tests {
             let d = 2 * n - 2;
             let even: f64 = rule(n).iter().map(|&(x, w)| w * x.powi(d as i32)).sum();
             let odd: f64 = rule(n).iter().map(|&(x, w)| w * x.powi(d as i32 + 1)).sum();
-            assert!((even - 2.0 / (d as f64 + 1.0)).abs() < 1e-14, "n={n}: {even}");
+            assert!(
+                (even - 2.0 / (d as f64 + 1.0)).abs() < 1e-14,
+                "n={n}: {even}"
+            );
             assert!(odd.abs() < 1e-14, "n={n}: {odd}");
         }
     }
@@ -327,7 +329,11 @@ mod tests {
             .map(|x| [(w * (a + 0.5 * len * (1.0 + x))).cos()])
             .collect();
         let coef = chebyshev::coefficients(rule, &vals);
-        for (lo, hi) in [(a, a + 1e-3), (a + 0.4e-3, a + 1.4e-3), (a + 1.5e-3, a + len)] {
+        for (lo, hi) in [
+            (a, a + 1e-3),
+            (a + 0.4e-3, a + 1.4e-3),
+            (a + 1.5e-3, a + len),
+        ] {
             let to_x = |t: f64| 2.0 * (t - a) / len - 1.0;
             let got = chebyshev::integral(&coef, to_x(lo), to_x(hi))[0] * 0.5 * len;
             let exact = 2.0 * (w * 0.5 * (lo + hi)).cos() * (0.5 * w * (hi - lo)).sin() / w;

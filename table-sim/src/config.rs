@@ -165,7 +165,10 @@ fn finite(field: &str, v: f64) -> Result<f64, TableError> {
     if v.is_finite() {
         Ok(v)
     } else {
-        Err(TableError::field(field, format!("must be a finite number, got {v}")))
+        Err(TableError::field(
+            field,
+            format!("must be a finite number, got {v}"),
+        ))
     }
 }
 
@@ -181,7 +184,10 @@ fn in_range(field: &str, v: f64, lo: f64, hi: f64) -> Result<f64, TableError> {
     if v.is_finite() && (lo..=hi).contains(&v) {
         Ok(v)
     } else {
-        Err(TableError::field(field, format!("must be in [{lo}, {hi}], got {v}")))
+        Err(TableError::field(
+            field,
+            format!("must be in [{lo}, {hi}], got {v}"),
+        ))
     }
 }
 
@@ -190,7 +196,10 @@ fn unit_vector(field: &str, v: [f64; 3]) -> Result<Vector3<f64>, TableError> {
     if v.iter().all(|x| x.is_finite()) && v.norm() > 1e-9 {
         Ok(v.normalize())
     } else {
-        Err(TableError::field(field, "must be a finite, non-zero vector"))
+        Err(TableError::field(
+            field,
+            "must be a finite, non-zero vector",
+        ))
     }
 }
 
@@ -261,7 +270,10 @@ impl TableConfig {
                 ));
             }
             axes.push(GimbalAxis {
-                name: a.name.clone().unwrap_or_else(|| default_names[i].to_string()),
+                name: a
+                    .name
+                    .clone()
+                    .unwrap_or_else(|| default_names[i].to_string()),
                 direction_parent: unit_vector(&f("direction_enu"), a.direction_enu)?,
                 limits: AxisLimits {
                     max_rate_rad_s: opt_pos("max_rate_deg_s", a.max_rate_deg_s)?,
@@ -281,7 +293,7 @@ impl TableConfig {
             (Some(rows), None) => {
                 let m = Matrix3::from_fn(|r, c| rows[r][c]);
                 let err = orthonormality_error(&m);
-                if !(err < 1e-9) || m.determinant() < 0.0 {
+                if err.is_nan() || err >= 1e-9 || m.determinant() < 0.0 {
                     return Err(TableError::field(
                         "table.mount.inner_from_body",
                         format!(
@@ -365,7 +377,9 @@ impl SegmentConfig {
             if (1..=n).contains(&axis) {
                 Ok(axis - 1)
             } else {
-                Err(err(format!("axis = {axis}, but the table has axes 1..={n}")))
+                Err(err(format!(
+                    "axis = {axis}, but the table has axes 1..={n}"
+                )))
             }
         };
         let rate = |j: usize, v: Option<f64>| -> Result<f64, TableError> {
@@ -393,7 +407,13 @@ impl SegmentConfig {
         let single = |j: usize, p: Profile| -> Vec<Profile> {
             let d = p.duration_s();
             (0..n)
-                .map(|k| if k == j { p } else { Profile::Hold { duration_s: d } })
+                .map(|k| {
+                    if k == j {
+                        p
+                    } else {
+                        Profile::Hold { duration_s: d }
+                    }
+                })
                 .collect()
         };
         let slew = |axis: usize, angle: f64, r: Option<f64>, a: Option<f64>| {
@@ -482,14 +502,12 @@ impl SegmentConfig {
                 ..
             } => {
                 let j = axis_index(axis)?;
-                if !(amplitude_deg.is_finite() && amplitude_deg > 0.0 && amplitude_deg <= 180.0)
-                {
+                if !(amplitude_deg.is_finite() && amplitude_deg > 0.0 && amplitude_deg <= 180.0) {
                     return Err(err(format!(
                         "amplitude_deg must be in (0, 180], got {amplitude_deg}"
                     )));
                 }
-                if !(frequency_hz.is_finite() && frequency_hz > 0.0 && frequency_hz <= 10_000.0)
-                {
+                if !(frequency_hz.is_finite() && frequency_hz > 0.0 && frequency_hz <= 10_000.0) {
                     return Err(err(format!(
                         "frequency_hz must be in (0, 10000], got {frequency_hz}"
                     )));
@@ -529,7 +547,9 @@ impl SegmentConfig {
                 ..
             } => {
                 if n != 3 {
-                    return Err(err(format!("precession needs a 3-axis table, this has {n}")));
+                    return Err(err(format!(
+                        "precession needs a 3-axis table, this has {n}"
+                    )));
                 }
                 if !outer_rate_deg_s.is_finite() || outer_rate_deg_s == 0.0 {
                     return Err(err(format!(
@@ -596,10 +616,30 @@ impl SegmentConfig {
     }
 }
 
+/// Top-level sections of a scenario file besides the table's own.
+pub const OTHER_SECTIONS: &[&str] = &["imu", "nav", "run"];
+
 impl BenchConfig {
     /// Parses the table part of a scenario from TOML.
     pub fn from_toml(text: &str) -> Result<Self, TableError> {
         toml::from_str(text).map_err(|e| TableError::Parse(e.to_string()))
+    }
+
+    /// Parses a whole scenario file: the table part strictly, and returns the other
+    /// known sections ([`OTHER_SECTIONS`]) as raw TOML for their owners to parse; any
+    /// other top-level key is an error.
+    pub fn from_scenario_toml(text: &str) -> Result<(Self, toml::Table), TableError> {
+        let mut all: toml::Table =
+            toml::from_str(text).map_err(|e| TableError::Parse(e.to_string()))?;
+        let mut others = toml::Table::new();
+        for key in OTHER_SECTIONS {
+            if let Some(v) = all.remove(*key) {
+                others.insert((*key).to_string(), v);
+            }
+        }
+        let bench = BenchConfig::deserialize(toml::Value::Table(all))
+            .map_err(|e| TableError::Parse(e.to_string()))?;
+        Ok((bench, others))
     }
 
     /// Validates everything into a [`Plan`].

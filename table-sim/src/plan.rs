@@ -203,8 +203,8 @@ impl Plan {
                 )));
             }
         }
-        let lever_arms = table.lever_arm_body_m != nalgebra::Vector3::zeros()
-            || !table.single_accel_centre();
+        let lever_arms =
+            table.lever_arm_body_m != nalgebra::Vector3::zeros() || !table.single_accel_centre();
         let (breaks_s, pieces) = Self::pieces(&segments, lever_arms);
         Ok(Self {
             table,

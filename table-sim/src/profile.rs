@@ -343,7 +343,10 @@ mod tests {
             let d = p.duration_s();
             for s in [0.0, d] {
                 let k = p.eval(s);
-                assert!(k.rate_rad_s.abs() < 1e-15 && k.accel_rad_s2.abs() < 1e-15, "{p:?}");
+                assert!(
+                    k.rate_rad_s.abs() < 1e-15 && k.accel_rad_s2.abs() < 1e-15,
+                    "{p:?}"
+                );
             }
             // Continuity at each phase change: values 1e-12 s before and after differ by
             // at most (rate, accel, jerk) x 2e-12 s, below 1e-9 for these motions (jerk
@@ -352,7 +355,10 @@ mod tests {
                 let (l, r) = (p.eval(b - 1e-12), p.eval(b + 1e-12));
                 assert!((l.angle_rad - r.angle_rad).abs() < 1e-9, "{p:?} at {b}");
                 assert!((l.rate_rad_s - r.rate_rad_s).abs() < 1e-9, "{p:?} at {b}");
-                assert!((l.accel_rad_s2 - r.accel_rad_s2).abs() < 1e-9, "{p:?} at {b}");
+                assert!(
+                    (l.accel_rad_s2 - r.accel_rad_s2).abs() < 1e-9,
+                    "{p:?} at {b}"
+                );
             }
         }
     }

@@ -63,7 +63,10 @@ fn increments_over_constant_rate_equal_their_closed_form() {
         let imu = imu(&plan, rate_hz, OutputForm::Increments, gyro_ns, accel_ns);
         let h = 1.0 / f64::from(rate_hz);
         // Cruise runs from 2 s (ramp = 2 * rate / accel) to 12 s.
-        let (first, last) = ((2.1 * f64::from(rate_hz)) as u64, (11.9 * f64::from(rate_hz)) as u64);
+        let (first, last) = (
+            (2.1 * f64::from(rate_hz)) as u64,
+            (11.9 * f64::from(rate_hz)) as u64,
+        );
         for k in (first..last).step_by((rate_hz / 50) as usize) {
             let x = imu.exact_increments(k);
             let window = |tau_ns: i64| {
@@ -71,22 +74,42 @@ fn increments_over_constant_rate_equal_their_closed_form() {
                 let (a, b) = (imu.nominal_time_s(k - 1) - tau, imu.nominal_time_s(k) - tau);
                 let th = |t: f64| plan.axis_states(t)[0].angle_rad;
                 let (mid, half) = (0.5 * (th(a) + th(b)), 0.5 * rate * (b - a));
-                (b - a, cos_diff(mid, half) / rate, sin_diff(mid, half) / rate, b)
+                (
+                    b - a,
+                    cos_diff(mid, half) / rate,
+                    sin_diff(mid, half) / rate,
+                    b,
+                )
             };
             let (_, int_sin, _, t) = window(gyro_ns[0]);
             let want = -su * int_sin;
-            assert!((x.dtheta_body_rad.x - want).abs() < tol(rate, t, h), "k={k} gyro 1");
+            assert!(
+                (x.dtheta_body_rad.x - want).abs() < tol(rate, t, h),
+                "k={k} gyro 1"
+            );
             let (dt, _, _, t) = window(gyro_ns[1]);
             let want = (rate + cu) * dt;
-            assert!((x.dtheta_body_rad.y - want).abs() < tol(rate, t, h), "k={k} gyro 2");
+            assert!(
+                (x.dtheta_body_rad.y - want).abs() < tol(rate, t, h),
+                "k={k} gyro 2"
+            );
             let (_, _, int_cos, t) = window(gyro_ns[2]);
             let want = su * int_cos;
-            assert!((x.dtheta_body_rad.z - want).abs() < tol(rate, t, h), "k={k} gyro 3");
+            assert!(
+                (x.dtheta_body_rad.z - want).abs() < tol(rate, t, h),
+                "k={k} gyro 3"
+            );
             let (_, int_sin, _, t) = window(accel_ns[0]);
-            assert!((x.dv_body_mps.x + g * int_sin).abs() < tol(g, t, h), "k={k} accel 1");
+            assert!(
+                (x.dv_body_mps.x + g * int_sin).abs() < tol(g, t, h),
+                "k={k} accel 1"
+            );
             assert!(x.dv_body_mps.y.abs() < tol(g, 12.0, h), "k={k} accel 2");
             let (_, _, int_cos, t) = window(accel_ns[2]);
-            assert!((x.dv_body_mps.z - g * int_cos).abs() < tol(g, t, h), "k={k} accel 3");
+            assert!(
+                (x.dv_body_mps.z - g * int_cos).abs() < tol(g, t, h),
+                "k={k} accel 3"
+            );
         }
     }
 }
@@ -148,10 +171,16 @@ fn increments_over_sinusoidal_rocking_equal_their_closed_form() {
             let want_g = Vector3::new(-su * is, d_angle + cu * (b - a), su * ic);
             let want_a = Vector3::new(-g * is, 0.0, g * ic);
             let amp_g = k0 * w;
-            assert!((x.dtheta_body_rad - want_g).amax() < tol(amp_g, b, h) + 1e-16 * h,
-                "{rate_hz} Hz k={k}: {} vs {want_g}", x.dtheta_body_rad);
-            assert!((x.dv_body_mps - want_a).amax() < tol(g, b, h),
-                "{rate_hz} Hz k={k}: {} vs {want_a}", x.dv_body_mps);
+            assert!(
+                (x.dtheta_body_rad - want_g).amax() < tol(amp_g, b, h) + 1e-16 * h,
+                "{rate_hz} Hz k={k}: {} vs {want_g}",
+                x.dtheta_body_rad
+            );
+            assert!(
+                (x.dv_body_mps - want_a).amax() < tol(g, b, h),
+                "{rate_hz} Hz k={k}: {} vs {want_a}",
+                x.dv_body_mps
+            );
         }
     }
 }
@@ -214,12 +243,18 @@ fn a_delayed_increment_is_the_undelayed_one_shifted_by_tau() {
         let x = delayed.exact_increments(k);
         let t = delayed.nominal_time_s(k);
         for i in 0..3 {
-            let m = (gyro_ns[i] / 1_000_000) as i64;
+            let m = gyro_ns[i] / 1_000_000;
             let y = undelayed.exact_increments((k as i64 - m) as u64);
-            assert!((x.dtheta_body_rad[i] - y.dtheta_body_rad[i]).abs() < tol(2.0, t, h), "k={k} g{i}");
-            let m = (accel_ns[i] / 1_000_000) as i64;
+            assert!(
+                (x.dtheta_body_rad[i] - y.dtheta_body_rad[i]).abs() < tol(2.0, t, h),
+                "k={k} g{i}"
+            );
+            let m = accel_ns[i] / 1_000_000;
             let y = undelayed.exact_increments((k as i64 - m) as u64);
-            assert!((x.dv_body_mps[i] - y.dv_body_mps[i]).abs() < tol(10.0, t, h), "k={k} a{i}");
+            assert!(
+                (x.dv_body_mps[i] - y.dv_body_mps[i]).abs() < tol(10.0, t, h),
+                "k={k} a{i}"
+            );
         }
     }
 }
@@ -239,7 +274,10 @@ fn increments_integrate_the_rates_and_sum_to_the_angle() {
     }
     let t_end = imu.nominal_time_s(n);
     let want = TAU + EARTH_RATE_RAD_S * deg_to_rad(55.75).cos() * t_end;
-    assert!((sum - want).abs() < 1e-15 * n as f64 * 2.0 + 1e-14, "{sum} vs {want}");
+    assert!(
+        (sum - want).abs() < 1e-15 * n as f64 * 2.0 + 1e-14,
+        "{sum} vs {want}"
+    );
 }
 
 fn imu_from(plan: &Plan, toml: &str) -> Imu {

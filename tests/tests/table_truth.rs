@@ -2,8 +2,8 @@
 
 use nalgebra::{Matrix3, Vector3};
 use proptest::prelude::*;
-use sinsbench_tests::{north_axis_plan, plan_error, plan_from};
 use sins_core::rotation::orthonormality_error;
+use sinsbench_tests::{north_axis_plan, plan_error, plan_from};
 use std::f64::consts::TAU;
 use table_sim::Plan;
 
@@ -70,9 +70,14 @@ fn three_axis_plan() -> Plan {
 /// `C' = C [w x]` (check only; the truth is analytic).
 fn fd_body_rate(plan: &Plan, t: f64, h: f64) -> Vector3<f64> {
     let c = plan.kinematics(t).nav_from_body;
-    let dc = (plan.kinematics(t + h).nav_from_body - plan.kinematics(t - h).nav_from_body) / (2.0 * h);
+    let dc =
+        (plan.kinematics(t + h).nav_from_body - plan.kinematics(t - h).nav_from_body) / (2.0 * h);
     let w: Matrix3<f64> = c.transpose() * dc;
-    Vector3::new(w[(2, 1)] - w[(1, 2)], w[(0, 2)] - w[(2, 0)], w[(1, 0)] - w[(0, 1)]) * 0.5
+    Vector3::new(
+        w[(2, 1)] - w[(1, 2)],
+        w[(0, 2)] - w[(2, 0)],
+        w[(1, 0)] - w[(0, 1)],
+    ) * 0.5
 }
 
 proptest! {
@@ -126,14 +131,19 @@ fn specific_force_at_rest_is_g_up_in_enu() {
         duration_s = 5.0
         "#,
     );
-    let g = sins_core::earth::normal_gravity_mps2(
-        sins_core::units::deg_to_rad(55.75),
-        150.0,
-    );
-    for t in [-1.0, 0.0, plan.segments[1].start_s + 1.0, plan.duration_s() + 3.0] {
+    let g = sins_core::earth::normal_gravity_mps2(sins_core::units::deg_to_rad(55.75), 150.0);
+    for t in [
+        -1.0,
+        0.0,
+        plan.segments[1].start_s + 1.0,
+        plan.duration_s() + 3.0,
+    ] {
         let truth = plan.truth(t);
         let f_enu = truth.kin.nav_from_body * truth.f_body_mps2;
-        assert!((f_enu - Vector3::new(0.0, 0.0, g)).norm() < 1e-14, "t={t}: {f_enu}");
+        assert!(
+            (f_enu - Vector3::new(0.0, 0.0, g)).norm() < 1e-14,
+            "t={t}: {f_enu}"
+        );
     }
     // And it is rotated: at the hold the body is turned by 37 deg about North.
     let f = plan.truth(plan.segments[1].start_s + 1.0).f_body_mps2;
@@ -203,8 +213,16 @@ fn every_motion_ends_where_it_should() {
         let end_exact = plan.axis_states(seg.end_s())[0];
         // Angle to 1e-12 rad (rounding of 3 turns' worth of cruise); rate and
         // acceleration vanish at the end to the step times jerk (1e-12 s).
-        assert!((end_exact.angle_rad - want).abs() < 1e-12, "{}: {}", seg.label, end_exact.angle_rad);
-        assert!(end.rate_rad_s.abs() < 1e-9 && end.accel_rad_s2.abs() < 1e-9, "{end:?}");
+        assert!(
+            (end_exact.angle_rad - want).abs() < 1e-12,
+            "{}: {}",
+            seg.label,
+            end_exact.angle_rad
+        );
+        assert!(
+            end.rate_rad_s.abs() < 1e-9 && end.accel_rad_s2.abs() < 1e-9,
+            "{end:?}"
+        );
     }
     assert!((plan.final_angles_rad()[0] + TAU / 4.0).abs() < 1e-12);
     // After the plan the table rests at its final pose.
@@ -241,18 +259,27 @@ fn limits_are_checked_when_the_plan_loads() {
         "[[plan.segment]]\nkind = \"hold\"\nduration_s = 1.0\n\
          [[plan.segment]]\nkind = \"roll\"\naxis = 1\nturns = 5\nrate_deg_s = 150.0",
     ));
-    assert!(e.contains("plan segment 2 (roll)") && e.contains("max_rate_deg_s = 100"), "{e}");
+    assert!(
+        e.contains("plan segment 2 (roll)") && e.contains("max_rate_deg_s = 100"),
+        "{e}"
+    );
     assert!(e.contains("axis 1 (roll)"), "{e}");
 
     let e = plan_error(&limited(
         "[[plan.segment]]\nkind = \"roll\"\naxis = 1\nturns = 1\naccel_deg_s2 = 80.0",
     ));
-    assert!(e.contains("plan segment 1 (roll)") && e.contains("max_accel_deg_s2 = 50"), "{e}");
+    assert!(
+        e.contains("plan segment 1 (roll)") && e.contains("max_accel_deg_s2 = 50"),
+        "{e}"
+    );
 
     let e = plan_error(&limited(
         "[[plan.segment]]\nkind = \"move_to\"\naxis = 2\nangle_deg = 60.0",
     ));
-    assert!(e.contains("axis 2 (tilt)") && e.contains("range_deg = [-45"), "{e}");
+    assert!(
+        e.contains("axis 2 (tilt)") && e.contains("range_deg = [-45"),
+        "{e}"
+    );
 
     let e = plan_error(&limited(
         "[[plan.segment]]\nkind = \"rocking\"\naxis = 2\namplitude_deg = 4.0\n\
@@ -261,7 +288,10 @@ fn limits_are_checked_when_the_plan_loads() {
          frequency_hz = 10.0\nduration_s = 10.0",
     ));
     // 1 deg at 10 Hz: peak rate 62.8 deg/s (fine), peak accel 3948 deg/s^2 (not).
-    assert!(e.contains("plan segment 2 (rocking)") && e.contains("max_accel_deg_s2"), "{e}");
+    assert!(
+        e.contains("plan segment 2 (rocking)") && e.contains("max_accel_deg_s2"),
+        "{e}"
+    );
 
     let e = plan_error(&limited(
         "[[plan.segment]]\nkind = \"rocking\"\naxis = 2\namplitude_deg = 4.0\n\
@@ -279,11 +309,26 @@ fn limits_are_checked_when_the_plan_loads() {
 #[test]
 fn malformed_plans_are_rejected_with_the_field_named() {
     let cases: &[(&str, &str)] = &[
-        ("[[plan.segment]]\nkind = \"roll\"\naxis = 3\nturns = 1", "axis = 3"),
-        ("[[plan.segment]]\nkind = \"roll\"\naxis = 1\nturns = 0", "turns must be non-zero"),
-        ("[[plan.segment]]\nkind = \"roll\"\naxis = 1\nturn = 1", "unknown field `turn`"),
-        ("[[plan.segment]]\nkind = \"spin\"\naxis = 1", "unknown variant `spin`"),
-        ("[[plan.segment]]\nkind = \"hold\"\nduration_s = -1.0", "duration_s"),
+        (
+            "[[plan.segment]]\nkind = \"roll\"\naxis = 3\nturns = 1",
+            "axis = 3",
+        ),
+        (
+            "[[plan.segment]]\nkind = \"roll\"\naxis = 1\nturns = 0",
+            "turns must be non-zero",
+        ),
+        (
+            "[[plan.segment]]\nkind = \"roll\"\naxis = 1\nturn = 1",
+            "unknown field `turn`",
+        ),
+        (
+            "[[plan.segment]]\nkind = \"spin\"\naxis = 1",
+            "unknown variant `spin`",
+        ),
+        (
+            "[[plan.segment]]\nkind = \"hold\"\nduration_s = -1.0",
+            "duration_s",
+        ),
         (
             "[[plan.segment]]\nkind = \"rocking\"\naxis = 1\namplitude_deg = 1.0\n\
              frequency_hz = 1.0\nduration_s = 10.0\nramp_s = 0.5",
@@ -312,7 +357,10 @@ fn malformed_plans_are_rejected_with_the_field_named() {
         duration_s = 1.0
         "#,
     );
-    assert!(e.contains("site.latitude_deg") && e.contains("[-90, 90]"), "{e}");
+    assert!(
+        e.contains("site.latitude_deg") && e.contains("[-90, 90]"),
+        "{e}"
+    );
     let e = plan_error(
         r#"
         [site]
@@ -328,7 +376,10 @@ fn malformed_plans_are_rejected_with_the_field_named() {
         duration_s = 1.0
         "#,
     );
-    assert!(e.contains("table.mount.inner_from_body") && e.contains("proper rotation"), "{e}");
+    assert!(
+        e.contains("table.mount.inner_from_body") && e.contains("proper rotation"),
+        "{e}"
+    );
     let e = plan_error(
         r#"
         [site]
@@ -343,7 +394,10 @@ fn malformed_plans_are_rejected_with_the_field_named() {
         turns = 1
         "#,
     );
-    assert!(e.contains("rate_deg_s is required") && e.contains("no max_rate_deg_s"), "{e}");
+    assert!(
+        e.contains("rate_deg_s is required") && e.contains("no max_rate_deg_s"),
+        "{e}"
+    );
 }
 
 #[test]
