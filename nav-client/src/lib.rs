@@ -1,3 +1,24 @@
-//! Strapdown navigation client. The navigation library (mechanization, error analysis,
-//! the paper's predictions) is the subject of issue #3 and is not written yet; this crate
-//! only holds its place in the workspace.
+//! Strapdown navigation client library: a full nonlinear SINS on WGS-84, its errors
+//! against the table's truth, the paper's linear error model integrated alongside, and
+//! the closed-form predictions (PHYSICS.md).
+//!
+//! - [`strapdown`]: mechanization (two-sample coning, second-order rotation and
+//!   two-sample sculling compensation, trapezoidal position; vertical channel held by
+//!   default).
+//! - [`compensation`]: advancing each channel by a known delay.
+//! - [`errors`]: errors against the truth, heading-drift fit.
+//! - [`linear_model`]: the 7-state error model with the delay forcing from the truth.
+//! - [`predictions`]: closed forms (roll steps, unequal delays, rocking `J1` drift,
+//!   precession mean forcing) and the three-roll estimator.
+//! - [`session`]: a run fed sample by sample, and the in-process run.
+
+pub mod compensation;
+pub mod config;
+pub mod errors;
+pub mod linear_model;
+pub mod predictions;
+pub mod session;
+pub mod strapdown;
+
+pub use session::{KnownDelays, NavOptions, NavReport, NavSession, run_in_process};
+pub use strapdown::{NavState, Strapdown, StrapdownOptions, VerticalChannel};

@@ -23,6 +23,13 @@ fn every_shipped_scenario_parses() {
         imu_emu::ImuConfig::from_toml(&toml::to_string(imu).unwrap())
             .and_then(|c| c.to_params())
             .unwrap_or_else(|e| panic!("{}: [imu]: {e}", path.display()));
+        let nav = others
+            .get("nav")
+            .map(|v| toml::to_string(v).unwrap())
+            .unwrap_or_default();
+        nav_client::config::NavConfig::from_toml(&nav)
+            .and_then(|c| c.to_options())
+            .unwrap_or_else(|e| panic!("{}: [nav]: {e}", path.display()));
         n += 1;
     }
     assert!(

@@ -1,0 +1,161 @@
+//! `[nav]` section of a scenario, validated into [`NavOptions`].
+
+use crate::session::{KnownDelays, NavOptions};
+use crate::strapdown::VerticalChannel;
+use serde::Deserialize;
+
+/// A rejected `[nav]` section.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum NavConfigError {
+    #[error("{field}: {message}")]
+    Field { field: String, message: String },
+    #[error("{0}")]
+    Parse(String),
+}
+
+/// Vertical channel handling.
+#[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum VerticalConfig {
+    /// Held at the known height (bench default).
+    #[default]
+    Held,
+    /// Damped towards the known height with `vertical_time_constant_s`.
+    Damped,
+    /// Free inertial (unstable; for study only).
+    Free,
+}
+
+/// `[nav]`.
+#[derive(Clone, Debug, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct NavConfig {
+    #[serde(default)]
+    pub vertical: VerticalConfig,
+    /// Time constant of the damped vertical channel (s).
+    pub vertical_time_constant_s: Option<f64>,
+    /// Known accelerometer delays to compensate (ns, per instrument axis).
+    pub compensate_accel_delay_ns: Option<[i64; 3]>,
+    /// Known gyro delays to compensate (ns, per instrument axis).
+    pub compensate_gyro_delay_ns: Option<[i64; 3]>,
+    /// Integrate the linear error model alongside (default true).
+    pub linear_model: Option<bool>,
+    /// Window `[t0, t1]` (s) of the heading-drift fit (default: the whole run).
+    pub drift_window_s: Option<[f64; 2]>,
+    /// Seconds to navigate past the end of the plan (default 0).
+    #[serde(default)]
+    pub tail_s: f64,
+}
+
+fn field(field: &str, message: String) -> NavConfigError {
+    NavConfigError::Field {
+        field: field.into(),
+        message,
+    }
+}
+
+impl NavConfig {
+    pub fn from_toml(text: &str) -> Result<Self, NavConfigError> {
+        toml::from_str(text).map_err(|e| NavConfigError::Parse(e.to_string()))
+    }
+
+    /// Validates into run options.
+    pub fn to_options(&self) -> Result<NavOptions, NavConfigError> {
+        let vertical = match (self.vertical, self.vertical_time_constant_s) {
+            (VerticalConfig::Damped, Some(t)) if t.is_finite() && t > 0.0 => {
+                VerticalChannel::damped_with_time_constant(t)
+            }
+            (VerticalConfig::Damped, t) => {
+                return Err(field(
+                    "nav.vertical_time_constant_s",
+                    format!("a damped vertical channel needs a time constant > 0 s, got {t:?}"),
+                ));
+            }
+            (_, Some(_)) => {
+                return Err(field(
+                    "nav.vertical_time_constant_s",
+                    "only applies to vertical = \"damped\"".into(),
+                ));
+            }
+            (VerticalConfig::Held, None) => VerticalChannel::Held,
+            (VerticalConfig::Free, None) => VerticalChannel::Free,
+        };
+        let compensate = match (
+            self.compensate_accel_delay_ns,
+            self.compensate_gyro_delay_ns,
+        ) {
+            (None, None) => None,
+            (a, g) => Some(KnownDelays {
+                accel_delay_ns: a.unwrap_or_default(),
+                gyro_delay_ns: g.unwrap_or_default(),
+            }),
+        };
+        if let Some(k) = &compensate {
+            for (name, d) in [
+                ("nav.compensate_accel_delay_ns", k.accel_delay_ns),
+                ("nav.compensate_gyro_delay_ns", k.gyro_delay_ns),
+            ] {
+                if let Some(i) = d.iter().position(|x| x.abs() > 1_000_000_000) {
+                    return Err(field(
+                        &format!("{name}[{}]", i + 1),
+                        format!("|delay| must be <= 1000000000 ns, got {}", d[i]),
+                    ));
+                }
+            }
+        }
+        let drift_window_s = match self.drift_window_s {
+            None => None,
+            Some([a, b]) if a.is_finite() && b.is_finite() && a < b => Some((a, b)),
+            Some(w) => {
+                return Err(field(
+                    "nav.drift_window_s",
+                    format!("must be [t0, t1] with t0 < t1, got {w:?}"),
+                ));
+            }
+        };
+        if !(self.tail_s.is_finite() && self.tail_s >= 0.0) {
+            return Err(field(
+                "nav.tail_s",
+                format!("must be >= 0, got {}", self.tail_s),
+            ));
+        }
+        Ok(NavOptions {
+            vertical,
+            compensate,
+            linear_model: self.linear_model.unwrap_or(true),
+            drift_window_s,
+            ..NavOptions::default()
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_and_errors() {
+        let o = NavConfig::from_toml("").unwrap().to_options().unwrap();
+        assert_eq!(o, NavOptions::default());
+        let e = NavConfig::from_toml("vertical = \"damped\"")
+            .unwrap()
+            .to_options()
+            .unwrap_err();
+        assert!(
+            e.to_string().contains("nav.vertical_time_constant_s"),
+            "{e}"
+        );
+        let e = NavConfig::from_toml("drift_window_s = [5.0, 1.0]")
+            .unwrap()
+            .to_options()
+            .unwrap_err();
+        assert!(e.to_string().contains("nav.drift_window_s"), "{e}");
+        let e = NavConfig::from_toml("compensate_gyro_delay_ns = [0, 5000000000, 0]")
+            .unwrap()
+            .to_options()
+            .unwrap_err();
+        assert!(e.to_string().contains("compensate_gyro_delay_ns[2]"), "{e}");
+        let e = NavConfig::from_toml("verticle = \"held\"").unwrap_err();
+        assert!(e.to_string().contains("unknown field `verticle`"), "{e}");
+    }
+}

@@ -1,0 +1,127 @@
+//! Navigation errors against the table's truth.
+//!
+//! Conventions (also in the report): velocity and position errors are computed minus
+//! true, in ENU; the attitude error `att_err_enu_rad` is the small rotation `phi` with
+//! `C_true C_computed^T = exp([phi x])`, i.e. the computed ENU frame is turned by `phi`
+//! relative to the true one (PHYSICS.md "Linear error model"); the heading error is its
+//! Up component, computed minus true heading (see [`heading_error_rad`]).
+
+use crate::strapdown::NavState;
+use nalgebra::{Matrix3, Vector3};
+use sins_core::earth;
+use sins_core::rotation::rotation_vector_between;
+use table_sim::Plan;
+
+/// True navigation quantities of the accelerometer measurement centre at one time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TruePoint {
+    pub t_s: f64,
+    pub latitude_rad: f64,
+    pub longitude_rad: f64,
+    pub height_m: f64,
+    pub vel_enu_mps: Vector3<f64>,
+    pub nav_from_body: Matrix3<f64>,
+}
+
+/// The truth of the measurement centre at `t_s`: the site plus the lever arm rotated
+/// with the body (latitude and longitude to first order in the offset / radius).
+pub fn true_point(plan: &Plan, t_s: f64) -> TruePoint {
+    let tr = plan.truth(t_s);
+    let site = &plan.table.site;
+    let off = tr.centre_enu_m;
+    let r_n = earth::meridian_radius_m(site.latitude_rad) + site.height_m;
+    let r_e = earth::prime_vertical_radius_m(site.latitude_rad) + site.height_m;
+    TruePoint {
+        t_s,
+        latitude_rad: site.latitude_rad + off.y / r_n,
+        longitude_rad: site.longitude_rad + off.x / (r_e * site.latitude_rad.cos()),
+        height_m: site.height_m + off.z,
+        vel_enu_mps: tr.centre_vel_enu_mps,
+        nav_from_body: tr.kin.nav_from_body,
+    }
+}
+
+/// The navigator's initial state: the truth at `t_s` (exact alignment).
+pub fn initial_state(truth: &TruePoint) -> NavState {
+    NavState {
+        t_s: truth.t_s,
+        latitude_rad: truth.latitude_rad,
+        longitude_rad: truth.longitude_rad,
+        height_m: truth.height_m,
+        vel_enu_mps: truth.vel_enu_mps,
+        nav_from_body: nalgebra::UnitQuaternion::from_matrix(&truth.nav_from_body),
+    }
+}
+
+/// Errors of one solution against the truth.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct NavErrors {
+    pub t_s: f64,
+    pub vel_err_enu_mps: Vector3<f64>,
+    pub pos_err_enu_m: Vector3<f64>,
+    pub att_err_enu_rad: Vector3<f64>,
+    pub heading_err_rad: f64,
+}
+
+/// Heading error from the attitude error: the Up component of `phi`. The computed ENU
+/// frame is turned counterclockwise (seen from above) by `phi_up`; azimuths count
+/// clockwise from North, so every body direction's computed heading is larger by
+/// `phi_up`: the heading error, computed minus true, is `+phi_up`.
+pub fn heading_error_rad(att_err_enu_rad: &Vector3<f64>) -> f64 {
+    att_err_enu_rad.z
+}
+
+/// Errors of `nav` against `truth` (both at the same time).
+pub fn nav_errors(nav: &NavState, truth: &TruePoint) -> NavErrors {
+    let lat = truth.latitude_rad;
+    let r_n = earth::meridian_radius_m(lat) + truth.height_m;
+    let r_e = earth::prime_vertical_radius_m(lat) + truth.height_m;
+    let c_nav = nav.nav_from_body.to_rotation_matrix().into_inner();
+    let att = rotation_vector_between(&truth.nav_from_body, &c_nav);
+    NavErrors {
+        t_s: nav.t_s,
+        vel_err_enu_mps: nav.vel_enu_mps - truth.vel_enu_mps,
+        pos_err_enu_m: Vector3::new(
+            (nav.longitude_rad - truth.longitude_rad) * r_e * lat.cos(),
+            (nav.latitude_rad - truth.latitude_rad) * r_n,
+            nav.height_m - truth.height_m,
+        ),
+        att_err_enu_rad: att,
+        heading_err_rad: heading_error_rad(&att),
+    }
+}
+
+/// Least-squares line `y = a + b t` over the points pushed, by running sums (O(1)
+/// memory); times are taken relative to the first point for conditioning.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct LineFit {
+    t0: Option<f64>,
+    n: f64,
+    st: f64,
+    stt: f64,
+    sy: f64,
+    sty: f64,
+}
+
+impl LineFit {
+    pub fn push(&mut self, t: f64, y: f64) {
+        let t0 = *self.t0.get_or_insert(t);
+        let x = t - t0;
+        self.n += 1.0;
+        self.st += x;
+        self.stt += x * x;
+        self.sy += y;
+        self.sty += x * y;
+    }
+
+    /// Number of points.
+    pub fn count(&self) -> usize {
+        self.n as usize
+    }
+
+    /// The slope `b`, or `None` with fewer than two distinct times.
+    pub fn slope(&self) -> Option<f64> {
+        let d = self.n * self.stt - self.st * self.st;
+        (self.n >= 2.0 && d > 0.0).then(|| (self.n * self.sty - self.st * self.sy) / d)
+    }
+}

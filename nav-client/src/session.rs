@@ -1,0 +1,405 @@
+//! A navigation run: IMU samples in, the nonlinear solution, its errors against the
+//! truth, the linear model beside it, and the report out. Streaming (one sample at a
+//! time, as the service receives them) or in-process from the IMU emulator.
+
+use crate::compensation::TriadCompensator;
+use crate::errors::{LineFit, NavErrors, TruePoint, initial_state, nav_errors, true_point};
+use crate::linear_model::{Forcing, LinearErrorModel, delay_forcing};
+use crate::predictions;
+use crate::strapdown::{NavState, Strapdown, StrapdownOptions, VerticalChannel};
+use imu_emu::{ImuParams, ImuSample, OutputForm, generator::Imu};
+use nalgebra::Vector3;
+use serde::Serialize;
+use sins_core::units::rad_s_to_deg_h;
+use std::sync::Arc;
+use table_sim::Plan;
+
+/// Known delays to compensate (ns, per instrument axis).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct KnownDelays {
+    pub accel_delay_ns: [i64; 3],
+    pub gyro_delay_ns: [i64; 3],
+}
+
+/// Options of a navigation run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NavOptions {
+    pub vertical: VerticalChannel,
+    pub coning: bool,
+    pub sculling: bool,
+    /// Compensate these delays (PHYSICS.md "Compensation").
+    pub compensate: Option<KnownDelays>,
+    /// Integrate the linear error model alongside.
+    pub linear_model: bool,
+    /// Window `[t0, t1]` (s) of the heading-drift fit; the whole run by default.
+    pub drift_window_s: Option<(f64, f64)>,
+    /// Keep a time series of the errors every this many seconds (for plots).
+    pub series_every_s: Option<f64>,
+}
+
+impl Default for NavOptions {
+    fn default() -> Self {
+        Self {
+            vertical: VerticalChannel::Held,
+            coning: true,
+            sculling: true,
+            compensate: None,
+            linear_model: true,
+            drift_window_s: None,
+            series_every_s: None,
+        }
+    }
+}
+
+/// One point of the error time series.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct SeriesPoint {
+    pub t_s: f64,
+    pub axis_angle_rad: [f64; 3],
+    pub vel_err_enu_mps: [f64; 3],
+    pub att_err_enu_rad: [f64; 3],
+    pub linear_vel_err_enu_mps: Option<[f64; 3]>,
+}
+
+/// IMU stream statistics.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ImuStats {
+    pub rate_hz: u32,
+    pub form: &'static str,
+    pub samples: u64,
+    pub lost: u64,
+    pub out_of_order: u64,
+}
+
+/// Errors at the end of the run.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct FinalErrors {
+    pub t_s: f64,
+    pub vel_err_enu_mps: [f64; 3],
+    pub pos_err_enu_m: [f64; 3],
+    pub att_err_enu_rad: [f64; 3],
+    pub heading_err_rad: f64,
+}
+
+impl From<&NavErrors> for FinalErrors {
+    fn from(e: &NavErrors) -> Self {
+        Self {
+            t_s: e.t_s,
+            vel_err_enu_mps: e.vel_err_enu_mps.into(),
+            pos_err_enu_m: e.pos_err_enu_m.into(),
+            att_err_enu_rad: e.att_err_enu_rad.into(),
+            heading_err_rad: e.heading_err_rad,
+        }
+    }
+}
+
+/// Velocity change over one motion segment, measured and predicted.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SegmentReport {
+    pub index: usize,
+    pub kind: &'static str,
+    pub label: String,
+    pub start_s: f64,
+    pub end_s: f64,
+    /// Measured (nonlinear SINS): velocity error at the end minus at the start.
+    pub dv_enu_mps: [f64; 3],
+    /// Linear error model, same difference.
+    pub linear_dv_enu_mps: Option<[f64; 3]>,
+    /// Closed form (rotation segments only).
+    pub closed_form_dv_enu_mps: Option<[f64; 3]>,
+}
+
+/// Predictions reported next to the measured errors.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Predicted {
+    /// Linear error model at the end of the run.
+    pub linear_model: Option<FinalErrors>,
+    /// Heading drift of the linear model over the same window (deg/h).
+    pub linear_heading_drift_deg_h: Option<f64>,
+}
+
+/// The result of a navigation run.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct NavReport {
+    pub imu: ImuStats,
+    pub vertical_channel: &'static str,
+    pub delays_compensated: bool,
+    #[serde(rename = "final")]
+    pub final_errors: FinalErrors,
+    pub heading_drift_deg_h: Option<f64>,
+    pub segments: Vec<SegmentReport>,
+    pub predicted: Predicted,
+    pub series: Vec<SeriesPoint>,
+}
+
+/// Errors at a segment boundary, measured and linear.
+#[derive(Clone, Copy, Debug)]
+struct Mark {
+    vel: Vector3<f64>,
+    lin: Option<Vector3<f64>>,
+}
+
+/// A navigation run fed one IMU sample at a time.
+pub struct NavSession {
+    plan: Arc<Plan>,
+    imu: ImuParams,
+    opts: NavOptions,
+    nav: Strapdown,
+    comp: Option<(TriadCompensator, TriadCompensator)>,
+    lin: Option<(LinearErrorModel, Forcing)>,
+    accel_delay_s: [f64; 3],
+    gyro_delay_s: [f64; 3],
+    expected_index: u64,
+    stats: ImuStats,
+    /// Segment boundary times (start of each segment, then the plan's end).
+    boundaries_s: Vec<f64>,
+    marks: Vec<Option<Mark>>,
+    fit: LineFit,
+    lin_fit: LineFit,
+    last: NavErrors,
+    last_lin: Option<NavErrors>,
+    series: Vec<SeriesPoint>,
+    next_series_t: f64,
+}
+
+impl NavSession {
+    /// A run on `plan` for an IMU with `imu` parameters; the navigator starts from the
+    /// truth at the start of the first sample's interval (increments) or at the first
+    /// sample (rates).
+    pub fn new(plan: Arc<Plan>, imu: ImuParams, opts: NavOptions) -> Self {
+        let h = imu.interval_s();
+        let t_start = match imu.form {
+            OutputForm::Rates => h,
+            _ => 0.0,
+        };
+        let truth0 = true_point(&plan, t_start);
+        let nav = Strapdown::new(
+            initial_state(&truth0),
+            StrapdownOptions {
+                vertical: opts.vertical,
+                reference_height_m: truth0.height_m,
+                coning: opts.coning,
+                sculling: opts.sculling,
+            },
+        );
+        let to_s = |d: [i64; 3]| d.map(|x| x as f64 * 1e-9);
+        let comp = opts.compensate.map(|k| {
+            (
+                TriadCompensator::new(Vector3::from(to_s(k.gyro_delay_ns)), h),
+                TriadCompensator::new(Vector3::from(to_s(k.accel_delay_ns)), h),
+            )
+        });
+        let accel_delay_s = to_s(imu.accel_delay_ns);
+        let gyro_delay_s = to_s(imu.gyro_delay_ns);
+        let lin = opts.linear_model.then(|| {
+            let f0 = delay_forcing(&plan, t_start, &accel_delay_s, &gyro_delay_s);
+            (LinearErrorModel::new(&plan), f0)
+        });
+        let mut boundaries_s: Vec<f64> = plan.segments.iter().map(|s| s.start_s).collect();
+        boundaries_s.push(plan.duration_s());
+        let stats = ImuStats {
+            rate_hz: imu.rate_hz,
+            form: match imu.form {
+                OutputForm::Increments => "increments",
+                OutputForm::Rates => "rates",
+                OutputForm::Both => "increments",
+            },
+            samples: 0,
+            lost: 0,
+            out_of_order: 0,
+        };
+        let zero = nav_errors(nav.state(), &truth0);
+        Self {
+            marks: vec![None; boundaries_s.len()],
+            boundaries_s,
+            last_lin: lin.as_ref().map(|_| zero),
+            last: zero,
+            next_series_t: t_start,
+            plan,
+            imu,
+            nav,
+            comp,
+            lin,
+            accel_delay_s,
+            gyro_delay_s,
+            expected_index: 1,
+            stats,
+            fit: LineFit::default(),
+            lin_fit: LineFit::default(),
+            series: Vec::new(),
+            opts,
+        }
+    }
+
+    /// The current navigation solution.
+    pub fn state(&self) -> &NavState {
+        self.nav.state()
+    }
+
+    /// The latest errors against the truth.
+    pub fn errors(&self) -> &NavErrors {
+        &self.last
+    }
+
+    /// Feeds one sample. A sample older than the next expected one is counted as out of
+    /// order and dropped; a gap is counted as lost samples (the navigator then goes on,
+    /// and the missing increments show in its errors).
+    pub fn push(&mut self, s: &ImuSample) {
+        if s.index < self.expected_index {
+            self.stats.out_of_order += 1;
+            return;
+        }
+        self.stats.lost += s.index - self.expected_index;
+        self.expected_index = s.index + 1;
+        self.stats.samples += 1;
+        let h = self.imu.interval_s();
+        let t = s.index as f64 * h;
+        let stepped = match (self.imu.form, s.increments, s.rates) {
+            (OutputForm::Increments | OutputForm::Both, Some(x), _) => {
+                let (mut dth, mut dv) = (x.dtheta_body_rad, x.dv_body_mps);
+                if let Some((cg, ca)) = &mut self.comp {
+                    dth = cg.increment(dth);
+                    dv = ca.increment(dv);
+                }
+                self.nav.step_increments(t, dth, dv, h);
+                true
+            }
+            (OutputForm::Rates, _, Some(r)) => {
+                let (mut w, mut f) = (r.omega_body_rad_s, r.f_body_mps2);
+                if let Some((cg, ca)) = &mut self.comp {
+                    w = cg.rate(w);
+                    f = ca.rate(f);
+                }
+                self.nav.step_rates(t, w, f, h).is_some()
+            }
+            _ => {
+                // A sample without the configured form: count it as lost.
+                self.stats.lost += 1;
+                false
+            }
+        };
+        if !stepped {
+            return;
+        }
+        let truth = true_point(&self.plan, t);
+        self.last = nav_errors(self.nav.state(), &truth);
+        if let Some((lin, f0)) = &mut self.lin {
+            let fm = delay_forcing(
+                &self.plan,
+                t - 0.5 * h,
+                &self.accel_delay_s,
+                &self.gyro_delay_s,
+            );
+            let f1 = delay_forcing(&self.plan, t, &self.accel_delay_s, &self.gyro_delay_s);
+            lin.step(h, f0, &fm, &f1);
+            *f0 = f1;
+            let att = lin.att_err_enu_rad();
+            self.last_lin = Some(NavErrors {
+                t_s: t,
+                vel_err_enu_mps: lin.vel_err_enu_mps(),
+                pos_err_enu_m: lin.pos_err_enu_m(),
+                att_err_enu_rad: att,
+                heading_err_rad: crate::errors::heading_error_rad(&att),
+            });
+        }
+        self.record(t, &truth);
+    }
+
+    fn record(&mut self, t: f64, truth: &TruePoint) {
+        let in_window = self
+            .opts
+            .drift_window_s
+            .is_none_or(|(a, b)| (a..=b).contains(&t));
+        if in_window {
+            self.fit.push(t, self.last.heading_err_rad);
+            if let Some(l) = &self.last_lin {
+                self.lin_fit.push(t, l.heading_err_rad);
+            }
+        }
+        for (b, m) in self.boundaries_s.iter().zip(self.marks.iter_mut()) {
+            if m.is_none() && t >= *b {
+                *m = Some(Mark {
+                    vel: self.last.vel_err_enu_mps,
+                    lin: self.last_lin.map(|l| l.vel_err_enu_mps),
+                });
+            }
+        }
+        if let Some(dt) = self.opts.series_every_s
+            && t >= self.next_series_t
+        {
+            self.next_series_t += dt;
+            let axes = self.plan.axis_states(truth.t_s);
+            self.series.push(SeriesPoint {
+                t_s: t,
+                axis_angle_rad: axes.map(|k| k.angle_rad),
+                vel_err_enu_mps: self.last.vel_err_enu_mps.into(),
+                att_err_enu_rad: self.last.att_err_enu_rad.into(),
+                linear_vel_err_enu_mps: self.last_lin.map(|l| l.vel_err_enu_mps.into()),
+            });
+        }
+    }
+
+    /// The report so far (normally called once the stream has ended).
+    pub fn report(&self) -> NavReport {
+        let end_mark = Mark {
+            vel: self.last.vel_err_enu_mps,
+            lin: self.last_lin.map(|l| l.vel_err_enu_mps),
+        };
+        let mark = |i: usize| self.marks.get(i).copied().flatten().unwrap_or(end_mark);
+        let segments = self
+            .plan
+            .segments
+            .iter()
+            .enumerate()
+            .map(|(i, s)| {
+                let (a, b) = (mark(i), mark(i + 1));
+                SegmentReport {
+                    index: i + 1,
+                    kind: s.kind.name(),
+                    label: s.label.clone(),
+                    start_s: s.start_s,
+                    end_s: s.end_s(),
+                    dv_enu_mps: (b.vel - a.vel).into(),
+                    linear_dv_enu_mps: a.lin.zip(b.lin).map(|(x, y)| (y - x).into()),
+                    closed_form_dv_enu_mps: predictions::segment_velocity_change(
+                        &self.plan,
+                        i,
+                        &self.accel_delay_s,
+                        &self.gyro_delay_s,
+                    )
+                    .map(Into::into),
+                }
+            })
+            .collect();
+        NavReport {
+            imu: self.stats.clone(),
+            vertical_channel: self.opts.vertical.name(),
+            delays_compensated: self.opts.compensate.is_some(),
+            final_errors: (&self.last).into(),
+            heading_drift_deg_h: self.fit.slope().map(rad_s_to_deg_h),
+            segments,
+            predicted: Predicted {
+                linear_model: self.last_lin.as_ref().map(Into::into),
+                linear_heading_drift_deg_h: self
+                    .opts
+                    .linear_model
+                    .then(|| self.lin_fit.slope().map(rad_s_to_deg_h))
+                    .flatten(),
+            },
+            series: self.series.clone(),
+        }
+    }
+}
+
+/// Runs `plan` through the IMU emulator and the navigator in-process, until `tail_s`
+/// seconds after the plan's end.
+pub fn run_in_process(plan: Arc<Plan>, imu: ImuParams, opts: NavOptions, tail_s: f64) -> NavReport {
+    let mut imu_gen = Imu::new(plan.clone(), imu.clone());
+    let mut session = NavSession::new(plan.clone(), imu, opts);
+    let last = imu_gen.last_index_at(plan.duration_s() + tail_s);
+    for _ in 0..last {
+        let s = imu_gen.next_sample();
+        session.push(&s);
+    }
+    session.report()
+}
