@@ -128,6 +128,50 @@ pub fn heading_drift_from_nu_up(nu_up_rad_s: f64) -> f64 {
     -nu_up_rad_s
 }
 
+/// The rocking prediction for segment `index` of `plan`: the heading drift (rad/s) by
+/// the exact `J1` law and by the small-amplitude form, with `psi0` taken from the
+/// geometry (heading, clockwise, of instrument axis 2 from the rocking axis) and
+/// `dtau = tau_g1 - tau_g2`. `None` unless the segment rocks one horizontal axis with
+/// instrument axis 3 vertical (the law's assumptions).
+pub fn rocking_heading_drift(plan: &Plan, index: usize, tau_g_s: &[f64; 3]) -> Option<(f64, f64)> {
+    let seg = plan.segments.get(index)?;
+    if seg.kind != SegmentKind::Rocking {
+        return None;
+    }
+    let (j, (kappa0, omega)) = seg
+        .profiles
+        .iter()
+        .enumerate()
+        .find_map(|(j, p)| match *p {
+            table_sim::profile::Profile::Rocking {
+                amplitude_rad,
+                omega_rad_s,
+                ..
+            } => Some((j, (amplitude_rad, omega_rad_s))),
+            _ => None,
+        })?;
+    let kin = plan.kinematics(seg.start_s);
+    let mut nav_from_parent = Matrix3::identity();
+    for (a, k) in plan.table.axes.iter().zip(kin.axis.iter()).take(j) {
+        nav_from_parent *= sins_core::rotation::about_axis(&a.direction_parent, k.angle_rad);
+    }
+    let a = nav_from_parent * plan.table.axes[j].direction_parent;
+    let c = kin.nav_from_body;
+    let up = Vector3::z();
+    let e2 = c * Vector3::y();
+    let e3 = c * Vector3::z();
+    if a.z.abs() > 1e-9 || (e3 - up).norm() > 1e-9 {
+        return None;
+    }
+    // Counterclockwise angle from the rocking axis to axis 2, negated: a heading.
+    let psi0 = -(a.cross(&e2).dot(&up)).atan2(a.dot(&e2));
+    let dtau = tau_g_s[0] - tau_g_s[1];
+    Some((
+        heading_drift_from_nu_up(rocking_mean_nu_up(kappa0, omega, psi0, dtau)),
+        heading_drift_from_nu_up(rocking_mean_nu_up_small(kappa0, omega, psi0, dtau)),
+    ))
+}
+
 /// Mean of the gyro-delay forcing `D_xp nu_p` over `[t0, t1]` (ENU, rad/s), by the
 /// midpoint rule with `n` points (exact for trigonometric polynomials over whole periods):
 /// the reference value for the 1:2 precession (PHYSICS.md "1:2 precession").

@@ -13,6 +13,7 @@ use serde::Serialize;
 use sins_core::units::rad_s_to_deg_h;
 use std::sync::Arc;
 use table_sim::Plan;
+use table_sim::plan::SegmentKind;
 
 /// Known delays to compensate (ns, per instrument axis).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -107,6 +108,15 @@ pub struct SegmentReport {
     pub linear_dv_enu_mps: Option<[f64; 3]>,
     /// Closed form (rotation segments only).
     pub closed_form_dv_enu_mps: Option<[f64; 3]>,
+    /// Heading drift fitted over the segment (nonlinear SINS), deg/h.
+    pub heading_drift_deg_h: Option<f64>,
+    /// Rocking segments: the heading drift by the exact `J1` law and by the
+    /// small-amplitude form (PHYSICS.md eqs. 26-31), deg/h.
+    pub closed_form_heading_drift_deg_h: Option<f64>,
+    pub closed_form_small_amplitude_heading_drift_deg_h: Option<f64>,
+    /// Precession segments: the time average of the gyro-delay forcing `D_xp nu_p`
+    /// over the segment (ENU, deg/h); the attitude error drifts at minus this.
+    pub mean_gyro_forcing_enu_deg_h: Option<[f64; 3]>,
 }
 
 /// Predictions reported next to the measured errors.
@@ -156,6 +166,7 @@ pub struct NavSession {
     marks: Vec<Option<Mark>>,
     fit: LineFit,
     lin_fit: LineFit,
+    segment_fits: Vec<LineFit>,
     last: NavErrors,
     last_lin: Option<NavErrors>,
     series: Vec<SeriesPoint>,
@@ -209,6 +220,7 @@ impl NavSession {
             out_of_order: 0,
         };
         let zero = nav_errors(nav.state(), &truth0);
+        let plan_segments = plan.segments.len();
         Self {
             marks: vec![None; boundaries_s.len()],
             boundaries_s,
@@ -226,6 +238,7 @@ impl NavSession {
             stats,
             fit: LineFit::default(),
             lin_fit: LineFit::default(),
+            segment_fits: vec![LineFit::default(); plan_segments],
             series: Vec::new(),
             opts,
         }
@@ -316,6 +329,14 @@ impl NavSession {
                 self.lin_fit.push(t, l.heading_err_rad);
             }
         }
+        if let Some(i) = self
+            .plan
+            .segments
+            .iter()
+            .position(|s| t >= s.start_s && t <= s.end_s())
+        {
+            self.segment_fits[i].push(t, self.last.heading_err_rad);
+        }
         for (b, m) in self.boundaries_s.iter().zip(self.marks.iter_mut()) {
             if m.is_none() && t >= *b {
                 *m = Some(Mark {
@@ -353,6 +374,7 @@ impl NavSession {
             .enumerate()
             .map(|(i, s)| {
                 let (a, b) = (mark(i), mark(i + 1));
+                let rocking = predictions::rocking_heading_drift(&self.plan, i, &self.gyro_delay_s);
                 SegmentReport {
                     index: i + 1,
                     kind: s.kind.name(),
@@ -368,6 +390,27 @@ impl NavSession {
                         &self.gyro_delay_s,
                     )
                     .map(Into::into),
+                    heading_drift_deg_h: self.segment_fits[i].slope().map(rad_s_to_deg_h),
+                    closed_form_heading_drift_deg_h: rocking.map(|r| rad_s_to_deg_h(r.0)),
+                    closed_form_small_amplitude_heading_drift_deg_h: rocking
+                        .map(|r| rad_s_to_deg_h(r.1)),
+                    mean_gyro_forcing_enu_deg_h: (s.kind == SegmentKind::Precession
+                        && self.gyro_delay_s.iter().any(|&d| d != 0.0))
+                    .then(|| {
+                        // Over the cruise at full rate (the ramps excluded), with 64
+                        // points per period of the fastest motion content.
+                        let ramp = match s.profiles[0] {
+                            table_sim::profile::Profile::Slew { ramp_s, .. } => ramp_s,
+                            _ => 0.0,
+                        };
+                        let (t0, t1) = (s.start_s + ramp, s.end_s() - ramp);
+                        let w = self.plan.piece_at(0.5 * (t0 + t1)).content_rad_s;
+                        let n =
+                            ((t1 - t0) * w / std::f64::consts::TAU * 64.0).clamp(1e3, 2e6) as usize;
+                        predictions::mean_gyro_forcing(&self.plan, t0, t1, n, &self.gyro_delay_s)
+                            .map(rad_s_to_deg_h)
+                            .into()
+                    }),
                 }
             })
             .collect();

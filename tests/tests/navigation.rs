@@ -301,8 +301,9 @@ fn the_three_roll_plan_recovers_the_accelerometer_delays() {
     assert!(g > 9.8);
 }
 
-/// Heading drift over the steady part of a rocking run, measured and linear.
-fn rocking_drift(plan: Plan, frequency_hz: f64, dtau_ns: i64) -> (f64, f64) {
+/// Heading drift over the steady part of a rocking run, measured and linear, and the
+/// report's own closed form (J1 law from the plan's geometry).
+fn rocking_drift(plan: Plan, frequency_hz: f64, dtau_ns: i64) -> (f64, f64, f64) {
     let ramp = ramp_s(frequency_hz);
     let opts = NavOptions {
         drift_window_s: Some((ramp, plan.duration_s() - ramp)),
@@ -317,6 +318,7 @@ fn rocking_drift(plan: Plan, frequency_hz: f64, dtau_ns: i64) -> (f64, f64) {
     (
         r.heading_drift_deg_h.unwrap(),
         r.predicted.linear_heading_drift_deg_h.unwrap(),
+        r.segments[0].closed_form_heading_drift_deg_h.unwrap_or(0.0),
     )
 }
 
@@ -337,7 +339,12 @@ fn rocking_gives_the_j1_heading_drift() {
             deg_to_rad(45.0),
             dtau as f64 * 1e-9,
         )));
-        let (got, lin) = rocking_drift(rocking_plan(amp_deg, f_hz, 45.0, 30.0), f_hz, dtau);
+        let (got, lin, report) = rocking_drift(rocking_plan(amp_deg, f_hz, 45.0, 30.0), f_hz, dtau);
+        // The report derives psi0 from the mount: the same law to rounding.
+        assert!(
+            (report / want - 1.0).abs() < 1e-12,
+            "report {report} vs {want}"
+        );
         println!(
             "rocking {amp_deg} deg {f_hz} Hz: SINS {got:.6} linear {lin:.6} J1 law {want:.6} deg/h"
         );
@@ -362,8 +369,8 @@ fn rocking_gives_the_j1_heading_drift() {
         }
     }
     // psi0 = 0: sin(2 psi0) = 0, no drift (below 1% of the 45 deg value).
-    let (got0, _) = rocking_drift(rocking_plan(8.0, 2.0, 0.0, 30.0), 2.0, dtau);
-    let (got45, _) = rocking_drift(rocking_plan(8.0, 2.0, 45.0, 30.0), 2.0, dtau);
+    let (got0, _, _) = rocking_drift(rocking_plan(8.0, 2.0, 0.0, 30.0), 2.0, dtau);
+    let (got45, _, _) = rocking_drift(rocking_plan(8.0, 2.0, 45.0, 30.0), 2.0, dtau);
     println!("rocking psi0 = 0: {got0:e} deg/h (45 deg: {got45})");
     assert!(
         got0.abs() < 1e-2 * got45.abs(),
@@ -394,6 +401,10 @@ fn precession_drift_matches_the_mean_forcing() {
         opts,
         0.0,
     );
+    let reported = r.segments[0].mean_gyro_forcing_enu_deg_h.unwrap();
+    // The report's mean uses 64 points per period instead of 200000 in all: both are
+    // exact for the trigonometric polynomial over whole periods, to 1e-6 here.
+    assert!((rad_s_to_deg_h(mean.x) - reported[0]).abs() < 1e-6 * rad_s_to_deg_h(mean.norm()));
     let mut fits = [nav_client::errors::LineFit::default(); 2];
     for p in r.series.iter().filter(|p| p.t_s >= t0 && p.t_s <= t1) {
         fits[0].push(p.t_s, p.att_err_enu_rad[0]);
