@@ -14,6 +14,8 @@
 pub mod config;
 pub mod errors;
 pub mod generator;
+pub mod service;
+pub mod wire;
 
 pub use config::{ImuConfig, ImuError, ImuParams, OutputForm};
 pub use generator::{Imu, ImuSample, Increments, Rates};

@@ -1,56 +1,39 @@
-//! `imu-emu`: generates the IMU samples of a scenario (its [imu] section on the table's
-//! plan) and writes them as CSV. (The Zenoh service: issue #4.)
+//! `imu-emu`: the IMU emulator. Serves the IMU over Zenoh (the default): takes the
+//! table's announced plan and publishes delayed samples in numbered batches; or with
+//! `--csv` generates a scenario's samples offline.
 use anyhow::{Context, Result};
 use clap::Parser;
-use imu_emu::{ImuConfig, generator::Imu};
+use imu_emu::{ImuConfig, ImuParams, generator::Imu};
+use sinsbench_bus::BusArgs;
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
+use std::process::ExitCode;
 use std::sync::Arc;
 
 #[derive(Parser)]
 #[command(
     version,
-    about = "IMU emulator: exact delayed samples of a scenario as CSV"
+    about = "IMU emulator: exact delayed samples over Zenoh, or as CSV"
 )]
 struct Cli {
-    /// Scenario file (TOML with [site], [table], [[plan.segment]] and [imu]).
+    /// Scenario file (TOML with [imu] and optional [run]; [site], [table] and [plan]
+    /// are used offline with --csv).
     scenario: PathBuf,
-    /// Output CSV file ("-" for stdout).
-    #[arg(long, default_value = "-")]
-    csv: String,
-    /// Seconds of samples past the end of the plan.
-    #[arg(long, default_value_t = 0.0)]
-    tail_s: f64,
+    /// Generate the samples offline into this CSV file ("-" for stdout) instead of
+    /// serving them over Zenoh.
+    #[arg(long)]
+    csv: Option<String>,
+    #[command(flatten)]
+    bus: BusArgs,
 }
 
-fn main() -> Result<()> {
-    let cli = Cli::parse();
-    let path = cli.scenario.display().to_string();
-    let text =
-        std::fs::read_to_string(&cli.scenario).with_context(|| format!("cannot read {path}"))?;
-    let (bench, others) =
-        table_sim::BenchConfig::from_scenario_toml(&text).with_context(|| path.clone())?;
-    let plan = Arc::new(bench.to_plan().with_context(|| path.clone())?);
-    let imu_toml = others
-        .get("imu")
-        .with_context(|| format!("{path}: the scenario has no [imu] section"))?;
-    let params = ImuConfig::from_toml(&toml::to_string(imu_toml)?)
-        .and_then(|c| c.to_params())
-        .with_context(|| format!("{path}: [imu]"))?;
-    anyhow::ensure!(
-        cli.tail_s.is_finite() && cli.tail_s >= 0.0,
-        "--tail-s must be >= 0, got {}",
-        cli.tail_s
-    );
+fn write_csv(plan: Arc<table_sim::Plan>, params: ImuParams, tail_s: f64, dest: &str) -> Result<()> {
     let mut imu = Imu::new(plan.clone(), params);
-    let last = imu.last_index_at(plan.duration_s() + cli.tail_s);
-    let out: Box<dyn Write> = if cli.csv == "-" {
+    let last = imu.last_index_at(plan.duration_s() + tail_s);
+    let out: Box<dyn Write> = if dest == "-" {
         Box::new(std::io::stdout().lock())
     } else {
-        Box::new(
-            std::fs::File::create(&cli.csv)
-                .with_context(|| format!("cannot create {}", cli.csv))?,
-        )
+        Box::new(std::fs::File::create(dest).with_context(|| format!("cannot create {dest}"))?)
     };
     let mut out = BufWriter::new(out);
     writeln!(
@@ -81,4 +64,79 @@ fn main() -> Result<()> {
     out.flush()?;
     eprintln!("imu-emu: {last} samples written");
     Ok(())
+}
+
+async fn serve(cli: &Cli, params: ImuParams, run: sinsbench_bus::RunConfig) -> Result<()> {
+    let session = cli.bus.open().await?;
+    let cfg = imu_emu::service::ImuService {
+        params,
+        keys: cli.bus.keys()?,
+        batch_samples: run.batch_samples,
+        ready_timeout_s: run.ready_timeout_s,
+    };
+    let outcome =
+        imu_emu::service::run(cfg, session.clone(), sinsbench_bus::shutdown_on_signals()).await?;
+    eprintln!(
+        "imu-emu: {} samples in {} batches{}",
+        outcome.samples,
+        outcome.batches,
+        if outcome.interrupted {
+            " (interrupted)"
+        } else {
+            ""
+        }
+    );
+    session
+        .close()
+        .await
+        .map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
+    anyhow::ensure!(!outcome.interrupted, "interrupted");
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let path = cli.scenario.display().to_string();
+    let loaded = (|| -> Result<_> {
+        let text = std::fs::read_to_string(&cli.scenario)
+            .with_context(|| format!("cannot read {path}"))?;
+        let (bench, others) =
+            table_sim::BenchConfig::from_scenario_toml(&text).with_context(|| path.clone())?;
+        let imu = others
+            .get("imu")
+            .with_context(|| format!("{path}: the scenario has no [imu] section"))?;
+        let params = ImuConfig::from_toml(&toml::to_string(imu)?)
+            .and_then(|c| c.to_params())
+            .with_context(|| format!("{path}: [imu]"))?;
+        let run = sinsbench_bus::run_config(&others).with_context(|| path.clone())?;
+        Ok((bench, params, run))
+    })();
+    let (bench, params, run) = match loaded {
+        Ok(x) => x,
+        Err(e) => {
+            eprintln!("imu-emu: {e:#}");
+            return ExitCode::from(2);
+        }
+    };
+    let result = match &cli.csv {
+        Some(dest) => bench
+            .to_plan()
+            .with_context(|| path.clone())
+            .and_then(|plan| write_csv(Arc::new(plan), params, run.tail_s, dest)),
+        None => {
+            let rt = tokio::runtime::Runtime::new().expect("tokio runtime");
+            rt.block_on(serve(&cli, params, run))
+        }
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("imu-emu: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
 }

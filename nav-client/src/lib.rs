@@ -17,6 +17,8 @@ pub mod config;
 pub mod errors;
 pub mod linear_model;
 pub mod predictions;
+pub mod report;
+pub mod service;
 pub mod session;
 pub mod strapdown;
 

@@ -1,93 +1,163 @@
-//! `nav-client`: runs a scenario in-process (table → IMU → strapdown, no network) and
-//! prints the errors beside the predictions, or the whole report as JSON.
-//! (The Zenoh service: issue #4.)
+//! `nav-client`: the strapdown navigation client. Over Zenoh (the default) it navigates
+//! the IMU stream of a run and writes the report (JSON) and time series (CSV); with
+//! `--in-process` it runs the whole scenario in this process, without a network.
 use anyhow::{Context, Result};
 use clap::Parser;
 use imu_emu::ImuConfig;
 use nav_client::config::NavConfig;
-use std::path::PathBuf;
+use nav_client::report::{Report, Status, StreamStats, series_csv};
+use sinsbench_bus::BusArgs;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
 use std::sync::Arc;
 
 #[derive(Parser)]
 #[command(
     version,
-    about = "Strapdown navigation client: run a scenario in-process"
+    about = "Strapdown navigation client: navigate a run and report its errors"
 )]
 struct Cli {
-    /// Scenario file (TOML with [site], [table], [[plan.segment]], [imu], [nav]).
+    /// Scenario file (TOML; [nav] and [run] are used, the rest comes from table-sim).
     scenario: PathBuf,
-    /// Write the full report as JSON to this file.
+    /// Directory for report.json and series.csv.
+    #[arg(long, default_value = "reports")]
+    report_dir: PathBuf,
+    /// Run table, IMU and navigation in this process (no Zenoh).
     #[arg(long)]
-    json: Option<PathBuf>,
+    in_process: bool,
+    /// Name of this algorithm in keys and reports.
+    #[arg(long, default_value = "sinsbench")]
+    algorithm: String,
+    #[command(flatten)]
+    bus: BusArgs,
 }
 
-fn main() -> Result<()> {
+fn write_report(
+    dir: &Path,
+    report: &Report,
+    series: &[nav_client::session::SeriesPoint],
+) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let json = dir.join("report.json");
+    std::fs::write(&json, serde_json::to_string_pretty(report)?)
+        .with_context(|| format!("cannot write {}", json.display()))?;
+    let csv = dir.join("series.csv");
+    std::fs::write(&csv, series_csv(series))
+        .with_context(|| format!("cannot write {}", csv.display()))?;
+    eprintln!("nav-client: wrote {} and {}", json.display(), csv.display());
+    Ok(())
+}
+
+fn summary(r: &Report) {
+    let f = &r.final_errors;
+    eprintln!(
+        "nav-client: {} samples at {} Hz ({}), lost {}, out of order {}; {}",
+        r.imu.samples, r.imu.rate_hz, r.imu.form, r.imu.lost, r.imu.out_of_order, r.status.reason
+    );
+    eprintln!(
+        "nav-client: final t = {:.3} s, vel err ENU [{:+.6e}, {:+.6e}, {:+.6e}] m/s",
+        f.t_s, f.vel_err_enu_mps[0], f.vel_err_enu_mps[1], f.vel_err_enu_mps[2]
+    );
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+        .with_writer(std::io::stderr)
+        .init();
     let cli = Cli::parse();
     let path = cli.scenario.display().to_string();
-    let text =
-        std::fs::read_to_string(&cli.scenario).with_context(|| format!("cannot read {path}"))?;
-    let (bench, others) =
-        table_sim::BenchConfig::from_scenario_toml(&text).with_context(|| path.clone())?;
-    let plan = Arc::new(bench.to_plan().with_context(|| path.clone())?);
-    let section = |name: &str| -> Result<String> {
-        Ok(others
-            .get(name)
-            .map(toml::to_string)
-            .transpose()?
-            .unwrap_or_default())
+    let loaded = (|| -> Result<_> {
+        let text = std::fs::read_to_string(&cli.scenario)
+            .with_context(|| format!("cannot read {path}"))?;
+        let (bench, others) =
+            table_sim::BenchConfig::from_scenario_toml(&text).with_context(|| path.clone())?;
+        let section = |name: &str| -> Result<String> {
+            Ok(others
+                .get(name)
+                .map(toml::to_string)
+                .transpose()?
+                .unwrap_or_default())
+        };
+        let nav_cfg =
+            NavConfig::from_toml(&section("nav")?).with_context(|| format!("{path}: [nav]"))?;
+        let mut opts = nav_cfg
+            .to_options()
+            .with_context(|| format!("{path}: [nav]"))?;
+        let run = sinsbench_bus::run_config(&others).with_context(|| path.clone())?;
+        opts.series_every_s = Some(run.series_every_s);
+        Ok((bench, others, nav_cfg, opts, run))
+    })();
+    let (bench, others, nav_cfg, opts, run) = match loaded {
+        Ok(x) => x,
+        Err(e) => {
+            eprintln!("nav-client: {e:#}");
+            return ExitCode::from(2);
+        }
     };
-    let imu_text = section("imu")?;
-    anyhow::ensure!(
-        !imu_text.is_empty(),
-        "{path}: the scenario has no [imu] section"
-    );
-    let imu = ImuConfig::from_toml(&imu_text)
-        .and_then(|c| c.to_params())
-        .with_context(|| format!("{path}: [imu]"))?;
-    let nav_cfg =
-        NavConfig::from_toml(&section("nav")?).with_context(|| format!("{path}: [nav]"))?;
-    let opts = nav_cfg
-        .to_options()
-        .with_context(|| format!("{path}: [nav]"))?;
-    let report = nav_client::run_in_process(plan, imu, opts, nav_cfg.tail_s);
-    let f = &report.final_errors;
-    println!(
-        "{} samples at {} Hz ({}), vertical channel {}",
-        report.imu.samples, report.imu.rate_hz, report.imu.form, report.vertical_channel
-    );
-    println!(
-        "final t = {:.3} s: vel err ENU {:+.6e} {:+.6e} {:+.6e} m/s, heading err {:+.3e} rad",
-        f.t_s, f.vel_err_enu_mps[0], f.vel_err_enu_mps[1], f.vel_err_enu_mps[2], f.heading_err_rad
-    );
-    if let Some(d) = report.heading_drift_deg_h {
-        println!(
-            "heading drift {d:+.6e} deg/h (linear model {:+.6e})",
-            report
-                .predicted
-                .linear_heading_drift_deg_h
-                .unwrap_or(f64::NAN)
-        );
+    let result: Result<(Report, Vec<_>)> = if cli.in_process {
+        (|| {
+            let plan = Arc::new(bench.to_plan().with_context(|| path.clone())?);
+            let imu = others
+                .get("imu")
+                .with_context(|| format!("{path}: no [imu] section"))?;
+            let imu = ImuConfig::from_toml(&toml::to_string(imu)?)
+                .and_then(|c| c.to_params())
+                .with_context(|| format!("{path}: [imu]"))?;
+            let nav =
+                nav_client::run_in_process(plan.clone(), imu, opts, run.tail_s.max(nav_cfg.tail_s));
+            let dvs: Vec<[f64; 3]> = nav.segments.iter().map(|s| s.dv_enu_mps).collect();
+            let est = nav_client::predictions::estimate_delays_from_rolls(&plan, &dvs);
+            let status = Status {
+                ok: nav.imu.lost == 0,
+                reason: "ok".into(),
+            };
+            let report = Report::new(
+                &nav,
+                est,
+                &path,
+                "in-process",
+                &cli.algorithm,
+                status,
+                StreamStats::default(),
+            );
+            Ok((report, nav.series))
+        })()
+    } else {
+        let rt = tokio::runtime::Runtime::new().expect("tokio runtime");
+        rt.block_on(async {
+            let session = cli.bus.open().await?;
+            let cfg = nav_client::service::NavService {
+                opts,
+                keys: cli.bus.keys()?,
+                algorithm: cli.algorithm.clone(),
+                scenario: path.clone(),
+                ready_timeout_s: run.ready_timeout_s,
+                silence_timeout_s: run.silence_timeout_s,
+            };
+            let out = nav_client::service::run(
+                cfg,
+                session.clone(),
+                sinsbench_bus::shutdown_on_signals(),
+            )
+            .await?;
+            session
+                .close()
+                .await
+                .map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
+            Ok((out.report, out.series))
+        })
+    };
+    match result.and_then(|(report, series)| {
+        summary(&report);
+        write_report(&cli.report_dir, &report, &series)?;
+        Ok(report.status.ok)
+    }) {
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::FAILURE,
+        Err(e) => {
+            eprintln!("nav-client: {e:#}");
+            ExitCode::FAILURE
+        }
     }
-    println!(
-        "{:>3} {:<14} {:>9} {:>9}  {:>13} {:>13} {:>13}",
-        "#", "segment", "start_s", "end_s", "dV_E SINS", "dV_E linear", "dV_E closed"
-    );
-    for s in &report.segments {
-        let opt = |v: Option<[f64; 3]>| v.map_or("-".to_string(), |v| format!("{:+.6e}", v[0]));
-        println!(
-            "{:>3} {:<14} {:>9.3} {:>9.3}  {:>+13.6e} {:>13} {:>13}",
-            s.index,
-            s.kind,
-            s.start_s,
-            s.end_s,
-            s.dv_enu_mps[0],
-            opt(s.linear_dv_enu_mps),
-            opt(s.closed_form_dv_enu_mps)
-        );
-    }
-    if let Some(p) = &cli.json {
-        std::fs::write(p, serde_json::to_string_pretty(&report)?)
-            .with_context(|| format!("cannot write {}", p.display()))?;
-    }
-    Ok(())
 }

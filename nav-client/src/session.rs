@@ -360,6 +360,25 @@ impl NavSession {
         }
     }
 
+    /// Counts samples up to index `last` that never arrived (a stream that ended early)
+    /// as lost.
+    pub fn count_missing_through(&mut self, last: u64) {
+        if last >= self.expected_index {
+            self.stats.lost += last + 1 - self.expected_index;
+            self.expected_index = last + 1;
+        }
+    }
+
+    /// Index of the last sample received.
+    pub fn last_index(&self) -> u64 {
+        self.expected_index - 1
+    }
+
+    /// The plan.
+    pub fn plan(&self) -> &Arc<Plan> {
+        &self.plan
+    }
+
     /// The report so far (normally called once the stream has ended).
     pub fn report(&self) -> NavReport {
         let end_mark = Mark {

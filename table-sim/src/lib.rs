@@ -15,8 +15,10 @@ pub mod config;
 pub mod error;
 pub mod plan;
 pub mod profile;
+pub mod service;
 pub mod table;
 pub mod truth;
+pub mod wire;
 
 pub use config::BenchConfig;
 pub use error::TableError;

@@ -1,78 +1,142 @@
-//! `table-sim`: loads a scenario's table and test plan, checks it against the table's
-//! limits, and prints the segments and sampled truth. (The Zenoh service: issue #4.)
+//! `table-sim`: the rate-table emulator. Runs a scenario's test plan over Zenoh (the
+//! default), or with `--check` only validates it and prints its segments and truth.
 use anyhow::{Context, Result};
 use clap::Parser;
 use sins_core::units::rad_to_deg;
+use sinsbench_bus::BusArgs;
 use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
 
 #[derive(Parser)]
 #[command(
     version,
-    about = "Rate-table emulator: check a test plan and print its truth"
+    about = "Rate-table emulator: runs a scenario's test plan over Zenoh"
 )]
 struct Cli {
-    /// Scenario file (TOML with [site], [table], [[plan.segment]]).
+    /// Scenario file (TOML with [site], [table], [[plan.segment]], optional [run]).
     scenario: PathBuf,
-    /// Also print the truth every this many seconds (CSV on stdout).
+    /// Only check the plan against the table's limits and print its segments.
+    #[arg(long)]
+    check: bool,
+    /// With --check: print the truth every this many seconds (CSV on stdout).
     #[arg(long, value_name = "SECONDS")]
     truth_every_s: Option<f64>,
+    #[command(flatten)]
+    bus: BusArgs,
 }
 
-fn main() -> Result<()> {
-    let cli = Cli::parse();
-    let text = std::fs::read_to_string(&cli.scenario)
-        .with_context(|| format!("cannot read {}", cli.scenario.display()))?;
-    let (bench, _) = table_sim::BenchConfig::from_scenario_toml(&text)
-        .with_context(|| format!("{}", cli.scenario.display()))?;
-    let plan = bench
-        .to_plan()
-        .with_context(|| format!("{}", cli.scenario.display()))?;
-    eprintln!(
-        "{}: {} segments, {:.3} s, g = {:.7} m/s^2",
-        cli.scenario.display(),
-        plan.segments.len(),
-        plan.duration_s(),
-        plan.table.gravity_mps2
+fn print_truth(plan: &table_sim::Plan, dt: f64) -> Result<()> {
+    anyhow::ensure!(
+        dt.is_finite() && dt > 0.0,
+        "--truth-every-s must be > 0, got {dt}"
     );
-    for (i, s) in plan.segments.iter().enumerate() {
-        eprintln!(
-            "{:>3} {:<14} {:<28} {:>10.3} s .. {:>10.3} s",
-            i + 1,
-            s.kind.name(),
-            s.label,
-            s.start_s,
-            s.end_s()
-        );
-    }
-    if let Some(dt) = cli.truth_every_s {
-        anyhow::ensure!(
-            dt.is_finite() && dt > 0.0,
-            "--truth-every-s must be > 0, got {dt}"
-        );
+    println!(
+        "t_s,segment,angle1_deg,angle2_deg,angle3_deg,omega_ib_x_rad_s,omega_ib_y_rad_s,omega_ib_z_rad_s,f_x_mps2,f_y_mps2,f_z_mps2"
+    );
+    let n = (plan.duration_s() / dt).floor() as u64;
+    for i in 0..=n {
+        let t = i as f64 * dt;
+        let tr = plan.truth(t);
+        let a = tr.kin.axis.map(|k| rad_to_deg(k.angle_rad));
+        let (w, f) = (tr.omega_ib_body_rad_s, tr.f_body_mps2);
         println!(
-            "t_s,segment,angle1_deg,angle2_deg,angle3_deg,omega_ib_x_rad_s,omega_ib_y_rad_s,omega_ib_z_rad_s,f_x_mps2,f_y_mps2,f_z_mps2"
+            "{t},{},{},{},{},{:e},{:e},{:e},{},{},{}",
+            tr.segment + 1,
+            a[0],
+            a[1],
+            a[2],
+            w.x,
+            w.y,
+            w.z,
+            f.x,
+            f.y,
+            f.z
         );
-        let n = (plan.duration_s() / dt).floor() as u64;
-        for i in 0..=n {
-            let t = i as f64 * dt;
-            let tr = plan.truth(t);
-            let a = tr.kin.axis.map(|k| rad_to_deg(k.angle_rad));
-            let w = tr.omega_ib_body_rad_s;
-            let f = tr.f_body_mps2;
-            println!(
-                "{t},{},{},{},{},{:e},{:e},{:e},{},{},{}",
-                tr.segment + 1,
-                a[0],
-                a[1],
-                a[2],
-                w.x,
-                w.y,
-                w.z,
-                f.x,
-                f.y,
-                f.z
-            );
-        }
     }
     Ok(())
+}
+
+async fn serve(cli: &Cli, plan: table_sim::Plan, run: sinsbench_bus::RunConfig) -> Result<()> {
+    let session = cli.bus.open().await?;
+    let cfg = table_sim::service::TableService {
+        plan: Arc::new(plan),
+        run,
+        keys: cli.bus.keys()?,
+    };
+    let outcome =
+        table_sim::service::run(cfg, session.clone(), sinsbench_bus::shutdown_on_signals()).await?;
+    eprintln!(
+        "table-sim: {} truth messages{}",
+        outcome.truth_messages,
+        if outcome.interrupted {
+            " (interrupted)"
+        } else {
+            ""
+        }
+    );
+    session
+        .close()
+        .await
+        .map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
+    anyhow::ensure!(!outcome.interrupted, "interrupted");
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let path = cli.scenario.display().to_string();
+    let loaded = (|| -> Result<_> {
+        let text = std::fs::read_to_string(&cli.scenario)
+            .with_context(|| format!("cannot read {path}"))?;
+        let (bench, others) =
+            table_sim::BenchConfig::from_scenario_toml(&text).with_context(|| path.clone())?;
+        let plan = bench.to_plan().with_context(|| path.clone())?;
+        let run = sinsbench_bus::run_config(&others).with_context(|| path.clone())?;
+        Ok((plan, run))
+    })();
+    let (plan, run) = match loaded {
+        Ok(x) => x,
+        Err(e) => {
+            eprintln!("table-sim: {e:#}");
+            return ExitCode::from(2);
+        }
+    };
+    if cli.check {
+        eprintln!(
+            "{path}: {} segments, {:.3} s, g = {:.7} m/s^2",
+            plan.segments.len(),
+            plan.duration_s(),
+            plan.table.gravity_mps2
+        );
+        for (i, s) in plan.segments.iter().enumerate() {
+            eprintln!(
+                "{:>3} {:<14} {:<28} {:>10.3} s .. {:>10.3} s",
+                i + 1,
+                s.kind.name(),
+                s.label,
+                s.start_s,
+                s.end_s()
+            );
+        }
+        if let Some(dt) = cli.truth_every_s
+            && let Err(e) = print_truth(&plan, dt)
+        {
+            eprintln!("table-sim: {e:#}");
+            return ExitCode::from(2);
+        }
+        return ExitCode::SUCCESS;
+    }
+    let rt = tokio::runtime::Runtime::new().expect("tokio runtime");
+    match rt.block_on(serve(&cli, plan, run)) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("table-sim: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
 }

@@ -19,6 +19,22 @@ pub enum SegmentKind {
 }
 
 impl SegmentKind {
+    /// Every kind.
+    pub const ALL: [SegmentKind; 7] = [
+        SegmentKind::Hold,
+        SegmentKind::Roll,
+        SegmentKind::Rotate,
+        SegmentKind::MoveTo,
+        SegmentKind::ConstantRate,
+        SegmentKind::Rocking,
+        SegmentKind::Precession,
+    ];
+
+    /// The kind with this name.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.name() == name)
+    }
+
     /// The name used in configs and reports.
     pub fn name(self) -> &'static str {
         match self {

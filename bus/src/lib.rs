@@ -1,0 +1,44 @@
+//! Zenoh plumbing of the bench, shared by the three services: every key in one place
+//! ([`keys`]), the session configuration ([`session`]), and the conversions between the
+//! wire schema and the domain types ([`wire`]).
+
+pub mod keys;
+pub mod run_config;
+pub mod session;
+pub mod wire;
+
+pub use keys::Keys;
+pub use run_config::{Pacing, RunConfig};
+pub use session::{BusArgs, BusError};
+
+/// A watch channel that turns true on SIGINT or SIGTERM (and stays true).
+pub fn shutdown_on_signals() -> tokio::sync::watch::Receiver<bool> {
+    let (tx, rx) = tokio::sync::watch::channel(false);
+    tokio::spawn(async move {
+        let ctrl_c = tokio::signal::ctrl_c();
+        #[cfg(unix)]
+        {
+            let mut term =
+                tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+                    .expect("SIGTERM handler");
+            tokio::select! {
+                _ = ctrl_c => {}
+                _ = term.recv() => {}
+            }
+        }
+        #[cfg(not(unix))]
+        let _ = ctrl_c.await;
+        let _ = tx.send(true);
+    });
+    rx
+}
+
+/// The `[run]` section of a scenario's other sections (defaults when absent).
+pub fn run_config(others: &toml::Table) -> Result<RunConfig, run_config::RunConfigError> {
+    match others.get("run") {
+        None => Ok(RunConfig::default()),
+        Some(v) => RunConfig::from_toml(
+            &toml::to_string(v).map_err(|e| run_config::RunConfigError::Parse(e.to_string()))?,
+        ),
+    }
+}

@@ -1,0 +1,99 @@
+//! Zenoh session configuration shared by the binaries: defaults to a peer on localhost
+//! with scouting off (deterministic, nothing else to install); `--listen`/`--connect`
+//! endpoints or a full Zenoh config file (TLS, user/password, router) for other setups.
+
+use clap::Args;
+use std::path::PathBuf;
+
+/// Zenoh and key-space options of every bench process.
+#[derive(Args, Clone, Debug)]
+pub struct BusArgs {
+    /// Zenoh endpoint to connect to (repeatable), e.g. tcp/127.0.0.1:7447.
+    #[arg(long = "connect", value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// Zenoh endpoint to listen on (repeatable), e.g. tcp/127.0.0.1:0.
+    #[arg(long = "listen", value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// Full Zenoh configuration file (JSON5); --connect/--listen are added to it.
+    #[arg(long = "zenoh-config", value_name = "FILE")]
+    pub zenoh_config: Option<PathBuf>,
+    /// Zenoh mode when no config file is given: peer, client or router.
+    #[arg(long, default_value = "peer")]
+    pub mode: String,
+    /// Key prefix shared by the processes of a bench.
+    #[arg(long, default_value = "sinsbench")]
+    pub prefix: String,
+    /// Run id: separates runs on one Zenoh network.
+    #[arg(long = "run-id", default_value = "default")]
+    pub run_id: String,
+}
+
+/// A rejected session setup.
+#[derive(Debug, thiserror::Error)]
+pub enum BusError {
+    #[error("--zenoh-config {path}: {message}")]
+    ConfigFile { path: String, message: String },
+    #[error("{field}: {message}")]
+    Field { field: String, message: String },
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+    #[error(transparent)]
+    Key(#[from] crate::keys::KeyError),
+}
+
+fn set(config: &mut zenoh::Config, key: &str, json: &str) -> Result<(), BusError> {
+    config.insert_json5(key, json).map_err(|e| BusError::Field {
+        field: key.to_string(),
+        message: e.to_string(),
+    })
+}
+
+impl BusArgs {
+    /// The Zenoh configuration these options describe.
+    pub fn zenoh_config(&self) -> Result<zenoh::Config, BusError> {
+        let mut config = match &self.zenoh_config {
+            Some(path) => zenoh::Config::from_file(path).map_err(|e| BusError::ConfigFile {
+                path: path.display().to_string(),
+                message: e.to_string(),
+            })?,
+            None => {
+                let mut c = zenoh::Config::default();
+                if !matches!(self.mode.as_str(), "peer" | "client" | "router") {
+                    return Err(BusError::Field {
+                        field: "--mode".into(),
+                        message: format!("must be peer, client or router, got {:?}", self.mode),
+                    });
+                }
+                set(&mut c, "mode", &format!("{:?}", self.mode))?;
+                // Deterministic localhost defaults: no multicast or gossip discovery;
+                // peers find each other through explicit endpoints.
+                set(&mut c, "scouting/multicast/enabled", "false")?;
+                set(&mut c, "scouting/gossip/enabled", "false")?;
+                if self.listen.is_empty() {
+                    set(&mut c, "listen/endpoints", "[\"tcp/127.0.0.1:0\"]")?;
+                }
+                c
+            }
+        };
+        let list = |v: &[String]| serde_json::to_string(v).expect("strings serialise");
+        if !self.listen.is_empty() {
+            set(&mut config, "listen/endpoints", &list(&self.listen))?;
+        }
+        if !self.connect.is_empty() {
+            set(&mut config, "connect/endpoints", &list(&self.connect))?;
+        }
+        Ok(config)
+    }
+
+    /// The run's key space.
+    pub fn keys(&self) -> Result<crate::keys::Keys, BusError> {
+        Ok(crate::keys::Keys::new(&self.prefix, &self.run_id)?)
+    }
+
+    /// Opens the Zenoh session.
+    pub async fn open(&self) -> Result<zenoh::Session, BusError> {
+        zenoh::open(self.zenoh_config()?)
+            .await
+            .map_err(|e| BusError::Zenoh(e.to_string()))
+    }
+}

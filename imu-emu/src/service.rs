@@ -1,0 +1,177 @@
+//! The `imu-emu` service over Zenoh: receives the table's plan (the exact analytic
+//! motion), samples it at its own (delayed) times, and publishes numbered batches, then
+//! an end-of-run message with the last sequence number. The IO shell of this crate.
+
+use crate::ImuParams;
+use crate::generator::Imu;
+use crate::wire::{BatchHeader, batch_to_wire};
+use prost::Message;
+use sinsbench_bus::wire::decode;
+use sinsbench_bus::{Keys, keys};
+use sinsbench_proto::v1;
+use std::sync::Arc;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use table_sim::Plan;
+use tokio::sync::watch;
+use zenoh::qos::CongestionControl;
+
+/// What the service runs.
+#[derive(Clone, Debug)]
+pub struct ImuService {
+    pub params: ImuParams,
+    pub keys: Keys,
+    pub batch_samples: u32,
+    pub ready_timeout_s: f64,
+}
+
+/// How the run ended.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ImuOutcome {
+    pub samples: u64,
+    pub batches: u64,
+    pub interrupted: bool,
+    /// Messages on the plan key that could not be used.
+    pub rejected_plans: u64,
+}
+
+/// A failed run.
+#[derive(Debug, thiserror::Error)]
+pub enum ImuServiceError {
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+    #[error("no valid plan from table-sim within {0} s")]
+    NoPlan(f64),
+    #[error("no subscriber for the IMU batches within {0} s (is nav-client running?)")]
+    NoSubscriber(f64),
+}
+
+fn z<E: std::fmt::Display>(e: E) -> ImuServiceError {
+    ImuServiceError::Zenoh(e.to_string())
+}
+
+/// Runs the IMU until its plan (and tail) is sampled or `shutdown` turns true.
+pub async fn run(
+    cfg: ImuService,
+    session: zenoh::Session,
+    mut shutdown: watch::Receiver<bool>,
+) -> Result<ImuOutcome, ImuServiceError> {
+    let k = &cfg.keys;
+    let plan_sub = session.declare_subscriber(k.plan()).await.map_err(z)?;
+    let batch_pub = session
+        .declare_publisher(k.imu_batch())
+        .congestion_control(CongestionControl::Block)
+        .await
+        .map_err(z)?;
+    let eor_pub = session
+        .declare_publisher(k.end_of_run(keys::IMU))
+        .congestion_control(CongestionControl::Block)
+        .await
+        .map_err(z)?;
+    let _alive = session
+        .liveliness()
+        .declare_token(k.alive(keys::IMU))
+        .await
+        .map_err(z)?;
+
+    // The plan: the first valid one; malformed or foreign messages are counted.
+    let mut rejected_plans = 0;
+    let timeout = Duration::from_secs_f64(cfg.ready_timeout_s);
+    let deadline = tokio::time::Instant::now() + timeout;
+    let wire_plan = loop {
+        tokio::select! {
+            s = plan_sub.recv_async() => {
+                let Ok(sample) = s else { return Err(ImuServiceError::NoPlan(cfg.ready_timeout_s)) };
+                match decode::<v1::TablePlan>("TablePlan", &sample.payload().to_bytes())
+                    .and_then(|m| Plan::try_from(&m).map(|p| (m, p)))
+                {
+                    Ok(x) => break x,
+                    Err(e) => {
+                        rejected_plans += 1;
+                        tracing::warn!("imu-emu: rejected a message on {}: {e}", k.plan());
+                    }
+                }
+            }
+            _ = tokio::time::sleep_until(deadline) => return Err(ImuServiceError::NoPlan(cfg.ready_timeout_s)),
+            _ = shutdown.changed() => return Ok(ImuOutcome { samples: 0, batches: 0, interrupted: true, rejected_plans }),
+        }
+    };
+    let (m, plan) = wire_plan;
+    let plan = Arc::new(plan);
+    let realtime = m.pacing == v1::Pacing::Realtime as i32;
+    let start = if realtime {
+        let now_unix = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map(|d| d.as_nanos() as i64)
+            .unwrap_or(0);
+        Instant::now() + Duration::from_nanos((m.start_unix_ns - now_unix).max(0) as u64)
+    } else {
+        Instant::now()
+    };
+    // Fast pacing is lossless only once the navigation client listens.
+    let deadline = Instant::now() + timeout;
+    while !batch_pub.matching_status().await.map_err(z)?.matching() {
+        if Instant::now() > deadline {
+            return Err(ImuServiceError::NoSubscriber(cfg.ready_timeout_s));
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+
+    let mut imu = Imu::new(plan.clone(), cfg.params.clone());
+    let last = imu.last_index_at(plan.duration_s() + m.tail_s.max(0.0));
+    let mut header = BatchHeader {
+        seq: 0,
+        first_index: 1,
+        rate_hz: cfg.params.rate_hz,
+        form: cfg.params.form,
+        accel_delay_ns: cfg.params.accel_delay_ns,
+        gyro_delay_ns: cfg.params.gyro_delay_ns,
+    };
+    let mut buf = Vec::with_capacity(cfg.batch_samples as usize);
+    let mut interrupted = false;
+    let mut samples = 0;
+    while imu.next_index() <= last {
+        if *shutdown.borrow() {
+            interrupted = true;
+            break;
+        }
+        buf.clear();
+        while buf.len() < cfg.batch_samples as usize && imu.next_index() <= last {
+            buf.push(imu.next_sample());
+        }
+        if realtime {
+            let t_last = imu.nominal_time_s(buf.last().map_or(0, |s| s.index));
+            let due = start + Duration::from_secs_f64(t_last);
+            tokio::select! {
+                _ = tokio::time::sleep_until(due.into()) => {}
+                _ = shutdown.changed() => { interrupted = true; break; }
+            }
+        }
+        header.first_index = buf[0].index;
+        batch_pub
+            .put(batch_to_wire(&header, &buf).encode_to_vec())
+            .await
+            .map_err(z)?;
+        samples += buf.len() as u64;
+        header.seq += 1;
+    }
+    let eor = v1::EndOfRun {
+        process: keys::IMU.into(),
+        t_end_ns: imu.nominal_time_ns(imu.next_index() - 1),
+        last_seq: header.seq.saturating_sub(1),
+        batches: header.seq,
+        last_sample_index: imu.next_index() - 1,
+        reason: if interrupted {
+            "interrupted"
+        } else {
+            "plan complete"
+        }
+        .into(),
+    };
+    eor_pub.put(eor.encode_to_vec()).await.map_err(z)?;
+    Ok(ImuOutcome {
+        samples,
+        batches: header.seq,
+        interrupted,
+        rejected_plans,
+    })
+}

@@ -1,0 +1,146 @@
+//! Wire conversions of IMU batches (`sinsbench.v1.ImuBatch`): encoding is infallible;
+//! decoding (`TryFrom`) checks the header, the value counts and that every value is
+//! finite.
+
+use crate::{ImuSample, Increments, OutputForm, Rates};
+use nalgebra::Vector3;
+use sinsbench_bus::wire::{WireError, bad};
+use sinsbench_proto::v1;
+
+/// What every batch says about the IMU.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BatchHeader {
+    pub seq: u64,
+    pub first_index: u64,
+    pub rate_hz: u32,
+    pub form: OutputForm,
+    pub accel_delay_ns: [i64; 3],
+    pub gyro_delay_ns: [i64; 3],
+}
+
+/// A decoded batch.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ImuBatch {
+    pub header: BatchHeader,
+    pub samples: Vec<ImuSample>,
+}
+
+/// Encodes consecutive samples as one batch.
+pub fn batch_to_wire(header: &BatchHeader, samples: &[ImuSample]) -> v1::ImuBatch {
+    let n = samples.len();
+    let mut b = v1::ImuBatch {
+        seq: header.seq,
+        first_index: samples.first().map_or(header.first_index, |s| s.index),
+        count: n as u32,
+        sample_rate_hz: header.rate_hz,
+        t_first_ns: samples.first().map_or(0, |s| s.t_ns),
+        form: match header.form {
+            OutputForm::Increments => v1::ImuForm::Increments,
+            OutputForm::Rates => v1::ImuForm::Rates,
+            OutputForm::Both => v1::ImuForm::Increments,
+        } as i32,
+        accel_delay_ns: header.accel_delay_ns.to_vec(),
+        gyro_delay_ns: header.gyro_delay_ns.to_vec(),
+        ..Default::default()
+    };
+    for s in samples {
+        if let Some(x) = &s.increments {
+            b.dtheta_body_rad
+                .extend_from_slice(x.dtheta_body_rad.as_slice());
+            b.dv_body_mps.extend_from_slice(x.dv_body_mps.as_slice());
+        }
+        if let Some(x) = &s.rates {
+            b.omega_body_rad_s
+                .extend_from_slice(x.omega_body_rad_s.as_slice());
+            b.f_body_mps2.extend_from_slice(x.f_body_mps2.as_slice());
+        }
+    }
+    b
+}
+
+impl TryFrom<&v1::ImuBatch> for ImuBatch {
+    type Error = WireError;
+
+    fn try_from(b: &v1::ImuBatch) -> Result<Self, WireError> {
+        const M: &str = "ImuBatch";
+        let (lo, hi) = crate::config::RATE_RANGE_HZ;
+        if !(lo..=hi).contains(&b.sample_rate_hz) {
+            return Err(bad(
+                M,
+                "sample_rate_hz",
+                format!("must be in [{lo}, {hi}], got {}", b.sample_rate_hz),
+            ));
+        }
+        let form = match v1::ImuForm::try_from(b.form) {
+            Ok(v1::ImuForm::Increments) => OutputForm::Increments,
+            Ok(v1::ImuForm::Rates) => OutputForm::Rates,
+            _ => return Err(bad(M, "form", format!("unknown form {}", b.form))),
+        };
+        let three = |field: &str, v: &[i64]| -> Result<[i64; 3], WireError> {
+            <[i64; 3]>::try_from(v).map_err(|_| bad(M, field, format!("3 values, got {}", v.len())))
+        };
+        let header = BatchHeader {
+            seq: b.seq,
+            first_index: b.first_index,
+            rate_hz: b.sample_rate_hz,
+            form,
+            accel_delay_ns: three("accel_delay_ns", &b.accel_delay_ns)?,
+            gyro_delay_ns: three("gyro_delay_ns", &b.gyro_delay_ns)?,
+        };
+        let n = b.count as usize;
+        if n == 0 || b.first_index == 0 {
+            return Err(bad(M, "count", "an empty batch or a first index of 0"));
+        }
+        let (a, c) = match form {
+            OutputForm::Rates => (&b.omega_body_rad_s, &b.f_body_mps2),
+            _ => (&b.dtheta_body_rad, &b.dv_body_mps),
+        };
+        if a.len() != 3 * n || c.len() != 3 * n {
+            return Err(bad(
+                M,
+                "values",
+                format!(
+                    "{} samples need {} values per triad, got {} and {}",
+                    n,
+                    3 * n,
+                    a.len(),
+                    c.len()
+                ),
+            ));
+        }
+        if let Some(i) = a.iter().chain(c.iter()).position(|x| !x.is_finite()) {
+            return Err(bad(M, "values", format!("value {i} is not finite")));
+        }
+        let rate = u128::from(b.sample_rate_hz);
+        let samples = (0..n)
+            .map(|i| {
+                let k = b.first_index + i as u64;
+                let g = Vector3::new(a[3 * i], a[3 * i + 1], a[3 * i + 2]);
+                let f = Vector3::new(c[3 * i], c[3 * i + 1], c[3 * i + 2]);
+                let (increments, rates) = match form {
+                    OutputForm::Rates => (
+                        None,
+                        Some(Rates {
+                            omega_body_rad_s: g,
+                            f_body_mps2: f,
+                        }),
+                    ),
+                    _ => (
+                        Some(Increments {
+                            dtheta_body_rad: g,
+                            dv_body_mps: f,
+                        }),
+                        None,
+                    ),
+                };
+                ImuSample {
+                    index: k,
+                    t_ns: ((u128::from(k) * 1_000_000_000 + rate / 2) / rate) as i64,
+                    increments,
+                    rates,
+                }
+            })
+            .collect();
+        Ok(ImuBatch { header, samples })
+    }
+}

@@ -1,0 +1,212 @@
+//! The run report: a public contract (`docs` in README.md "The report"). Field names
+//! are stable; new fields may be added.
+
+use crate::session::{FinalErrors, NavReport, SeriesPoint};
+use serde::Serialize;
+
+/// Schema tag written into every report.
+pub const REPORT_SCHEMA: &str = "sinsbench.report.v1";
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Status {
+    /// True when the run completed with every IMU sample received in order.
+    pub ok: bool,
+    /// Why not, or "ok".
+    pub reason: String,
+}
+
+/// Transport-level counts of the run (nav-client's view).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct StreamStats {
+    pub batches: u64,
+    pub lost_batches: u64,
+    pub out_of_order_batches: u64,
+    /// Messages on our keys that could not be decoded or did not fit the run.
+    pub malformed_messages: u64,
+    pub truth_messages: u64,
+    /// The IMU's end-of-run arrived.
+    pub imu_end_of_run: bool,
+    /// The IMU's liveliness token disappeared before its end of run.
+    pub imu_gone: bool,
+    /// No IMU batch for longer than the silence timeout.
+    pub imu_silent: bool,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SegmentOut {
+    pub index: usize,
+    pub kind: &'static str,
+    pub label: String,
+    pub start_s: f64,
+    pub end_s: f64,
+    pub dv_enu_mps: [f64; 3],
+    pub heading_drift_deg_h: Option<f64>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct LinearSegment {
+    pub index: usize,
+    pub dv_enu_mps: [f64; 3],
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct LinearModel {
+    #[serde(rename = "final")]
+    pub final_errors: Option<FinalErrors>,
+    pub heading_drift_deg_h: Option<f64>,
+    pub segments: Vec<LinearSegment>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ClosedFormSegment {
+    pub index: usize,
+    pub kind: &'static str,
+    /// Rotation segments: PHYSICS.md roll law (general axis, unequal delays).
+    pub dv_enu_mps: Option<[f64; 3]>,
+    /// Rocking: exact J1 law and small-amplitude form.
+    pub heading_drift_deg_h: Option<f64>,
+    pub heading_drift_small_amplitude_deg_h: Option<f64>,
+    /// Precession: time average of the gyro-delay forcing over the cruise.
+    pub mean_gyro_forcing_enu_deg_h: Option<[f64; 3]>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ClosedForm {
+    pub segments: Vec<ClosedFormSegment>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct EstimatedDelays {
+    pub method: &'static str,
+    /// Accelerometer delay minus the gyro delay of the roll axis, per instrument axis.
+    pub accel_minus_gyro_delay_ns: [f64; 3],
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Predicted {
+    pub closed_form: ClosedForm,
+    pub linear_model: Option<LinearModel>,
+    pub estimated_delays: Option<EstimatedDelays>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Report {
+    pub schema: &'static str,
+    pub scenario: String,
+    pub run_id: String,
+    pub algorithm: String,
+    pub status: Status,
+    pub imu: crate::session::ImuStats,
+    pub vertical_channel: &'static str,
+    pub delays_compensated: bool,
+    #[serde(rename = "final")]
+    pub final_errors: FinalErrors,
+    pub heading_drift_deg_h: Option<f64>,
+    pub segments: Vec<SegmentOut>,
+    pub predicted: Predicted,
+    pub stream: StreamStats,
+}
+
+impl Report {
+    /// Assembles the report of a navigation run.
+    pub fn new(
+        nav: &NavReport,
+        estimated: Option<[f64; 3]>,
+        scenario: &str,
+        run_id: &str,
+        algorithm: &str,
+        status: Status,
+        stream: StreamStats,
+    ) -> Self {
+        let linear = nav.predicted.linear_model.map(|f| LinearModel {
+            final_errors: Some(f),
+            heading_drift_deg_h: nav.predicted.linear_heading_drift_deg_h,
+            segments: nav
+                .segments
+                .iter()
+                .filter_map(|s| {
+                    s.linear_dv_enu_mps.map(|dv| LinearSegment {
+                        index: s.index,
+                        dv_enu_mps: dv,
+                    })
+                })
+                .collect(),
+        });
+        Self {
+            schema: REPORT_SCHEMA,
+            scenario: scenario.into(),
+            run_id: run_id.into(),
+            algorithm: algorithm.into(),
+            status,
+            imu: nav.imu.clone(),
+            vertical_channel: nav.vertical_channel,
+            delays_compensated: nav.delays_compensated,
+            final_errors: nav.final_errors,
+            heading_drift_deg_h: nav.heading_drift_deg_h,
+            segments: nav
+                .segments
+                .iter()
+                .map(|s| SegmentOut {
+                    index: s.index,
+                    kind: s.kind,
+                    label: s.label.clone(),
+                    start_s: s.start_s,
+                    end_s: s.end_s,
+                    dv_enu_mps: s.dv_enu_mps,
+                    heading_drift_deg_h: s.heading_drift_deg_h,
+                })
+                .collect(),
+            predicted: Predicted {
+                closed_form: ClosedForm {
+                    segments: nav
+                        .segments
+                        .iter()
+                        .map(|s| ClosedFormSegment {
+                            index: s.index,
+                            kind: s.kind,
+                            dv_enu_mps: s.closed_form_dv_enu_mps,
+                            heading_drift_deg_h: s.closed_form_heading_drift_deg_h,
+                            heading_drift_small_amplitude_deg_h: s
+                                .closed_form_small_amplitude_heading_drift_deg_h,
+                            mean_gyro_forcing_enu_deg_h: s.mean_gyro_forcing_enu_deg_h,
+                        })
+                        .collect(),
+                },
+                linear_model: linear,
+                estimated_delays: estimated.map(|e| EstimatedDelays {
+                    method: "three-roll",
+                    accel_minus_gyro_delay_ns: e.map(|x| x * 1e9),
+                }),
+            },
+            stream,
+        }
+    }
+}
+
+/// The time series as CSV: plan time, table angles, errors (and the linear model's).
+pub fn series_csv(series: &[SeriesPoint]) -> String {
+    let mut out = String::from(
+        "t_s,angle1_rad,angle2_rad,angle3_rad,vel_err_e_mps,vel_err_n_mps,vel_err_u_mps,\
+         att_err_e_rad,att_err_n_rad,att_err_u_rad,lin_vel_err_e_mps,lin_vel_err_n_mps\n",
+    );
+    for p in series {
+        let lin = p
+            .linear_vel_err_enu_mps
+            .map_or(",".to_string(), |v| format!("{:e},{:e}", v[0], v[1]));
+        out.push_str(&format!(
+            "{},{},{},{},{:e},{:e},{:e},{:e},{:e},{:e},{}\n",
+            p.t_s,
+            p.axis_angle_rad[0],
+            p.axis_angle_rad[1],
+            p.axis_angle_rad[2],
+            p.vel_err_enu_mps[0],
+            p.vel_err_enu_mps[1],
+            p.vel_err_enu_mps[2],
+            p.att_err_enu_rad[0],
+            p.att_err_enu_rad[1],
+            p.att_err_enu_rad[2],
+            lin
+        ));
+    }
+    out
+}
