@@ -67,6 +67,24 @@ pub async fn run(
         .congestion_control(CongestionControl::Block)
         .await
         .map_err(z)?;
+    // Announce ourselves only once the navigation client hears our batches: the table
+    // starts when every peer is up, and then nothing of the stream can be late or lost.
+    let timeout = Duration::from_secs_f64(cfg.ready_timeout_s);
+    let deadline = Instant::now() + timeout;
+    while !batch_pub.matching_status().await.map_err(z)?.matching() {
+        if Instant::now() > deadline {
+            return Err(ImuServiceError::NoSubscriber(cfg.ready_timeout_s));
+        }
+        if *shutdown.borrow() {
+            return Ok(ImuOutcome {
+                samples: 0,
+                batches: 0,
+                interrupted: true,
+                rejected_plans: 0,
+            });
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
     let _alive = session
         .liveliness()
         .declare_token(k.alive(keys::IMU))
@@ -75,7 +93,6 @@ pub async fn run(
 
     // The plan: the first valid one; malformed or foreign messages are counted.
     let mut rejected_plans = 0;
-    let timeout = Duration::from_secs_f64(cfg.ready_timeout_s);
     let deadline = tokio::time::Instant::now() + timeout;
     let wire_plan = loop {
         tokio::select! {
@@ -107,14 +124,6 @@ pub async fn run(
     } else {
         Instant::now()
     };
-    // Fast pacing is lossless only once the navigation client listens.
-    let deadline = Instant::now() + timeout;
-    while !batch_pub.matching_status().await.map_err(z)?.matching() {
-        if Instant::now() > deadline {
-            return Err(ImuServiceError::NoSubscriber(cfg.ready_timeout_s));
-        }
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
 
     let mut imu = Imu::new(plan.clone(), cfg.params.clone());
     let last = imu.last_index_at(plan.duration_s() + m.tail_s.max(0.0));

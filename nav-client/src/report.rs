@@ -30,6 +30,9 @@ pub struct StreamStats {
     pub imu_gone: bool,
     /// No IMU batch for longer than the silence timeout.
     pub imu_silent: bool,
+    /// Samples per second of wall-clock time: least-squares slope of the samples
+    /// received against the batches' arrival times.
+    pub received_rate_hz: Option<f64>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize)]

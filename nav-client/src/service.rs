@@ -141,6 +141,9 @@ pub async fn run(
     let mut expected_seq = 0u64;
     let mut imu_end: Option<v1::EndOfRun> = None;
     let mut last_batch = Instant::now();
+    let mut arrivals = crate::errors::LineFit::default();
+    let t_origin = Instant::now();
+    let mut samples_received = 0u64;
     let mut last_status = Instant::now();
     let mut interrupted = false;
     let mut tick = tokio::time::interval(Duration::from_millis(50));
@@ -176,6 +179,10 @@ pub async fn run(
                 stream.lost_batches += h.seq - expected_seq;
                 expected_seq = h.seq + 1;
                 stream.batches += 1;
+                // Least-squares slope of samples received against wall-clock arrival.
+                samples_received += batch.samples.len() as u64;
+                arrivals.push(last_batch.duration_since(t_origin).as_secs_f64(), samples_received as f64);
+                stream.received_rate_hz = arrivals.slope();
                 let ns = nav.get_or_insert_with(|| NavSession::new(plan.clone(), params_of(&h0), cfg.opts.clone()));
                 for s in &batch.samples {
                     ns.push(s);
@@ -194,6 +201,12 @@ pub async fn run(
                 }
                 if imu_end.as_ref().is_some_and(|e| expected_seq > e.last_seq || e.batches == 0) {
                     break;
+                }
+            }
+            s = plan_sub.recv_async() => {
+                // The run's plan is in; anything else on the plan key is foreign.
+                if s.is_ok() {
+                    stream.malformed_messages += 1;
                 }
             }
             s = imu_eor_sub.recv_async() => {

@@ -34,3 +34,65 @@ pub fn plan_error(toml: &str) -> String {
         Err(e) => e.to_string(),
     }
 }
+
+/// The directory of the workspace's binaries for the profile these tests were built
+/// with (`target/<profile>`), building `table-sim`, `imu-emu`, `nav-client` and
+/// `sinsbench` first if any is missing.
+pub fn bin_dir() -> std::path::PathBuf {
+    static BUILT: std::sync::OnceLock<std::path::PathBuf> = std::sync::OnceLock::new();
+    BUILT
+        .get_or_init(|| {
+            // tests run from target/<profile>/deps/<test binary>
+            let exe = std::env::current_exe().expect("test executable");
+            let dir = exe
+                .parent()
+                .and_then(|d| d.parent())
+                .expect("target dir")
+                .to_path_buf();
+            let names = ["table-sim", "imu-emu", "nav-client", "sinsbench"];
+            if names.iter().any(|n| !dir.join(n).exists()) {
+                let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+                let mut cmd = std::process::Command::new(cargo);
+                cmd.args([
+                    "build",
+                    "-p",
+                    "table-sim",
+                    "-p",
+                    "imu-emu",
+                    "-p",
+                    "nav-client",
+                    "-p",
+                    "sinsbench",
+                ]);
+                if dir.ends_with("release") {
+                    cmd.arg("--release");
+                }
+                let ok = cmd.status().expect("cargo build").success();
+                assert!(ok, "building the service binaries failed");
+            }
+            dir
+        })
+        .clone()
+}
+
+/// The workspace root.
+pub fn root() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// A fresh temporary directory under the target directory (cleaned at the start).
+pub fn temp_dir(name: &str) -> std::path::PathBuf {
+    let d = bin_dir().join("test-tmp").join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("temp dir");
+    d
+}
+
+/// A free TCP port on 127.0.0.1.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .expect("bind")
+        .local_addr()
+        .expect("addr")
+        .port()
+}

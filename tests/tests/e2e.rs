@@ -1,0 +1,339 @@
+//! The three services as separate processes over Zenoh on localhost.
+
+use sinsbench_tests::{bin_dir, free_port, root, temp_dir};
+use std::f64::consts::TAU;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn report(dir: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(dir.join("report.json")).expect("report.json");
+    serde_json::from_str(&text).expect("report JSON")
+}
+
+fn launcher(scenario: &Path, dir: &Path, run_id: &str) -> Output {
+    let out = Command::new(bin_dir().join("sinsbench"))
+        .arg(scenario)
+        .args([
+            "--quiet",
+            "--timeout-s",
+            "120",
+            "--run-id",
+            run_id,
+            "--report-dir",
+        ])
+        .arg(dir)
+        .output()
+        .expect("run sinsbench");
+    eprintln!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// Normal gravity at the default scenario's site (55.75 N, 150 m), from the same
+/// formula the bench uses (PHYSICS.md "Frames": Somigliana with height term).
+fn g_site() -> f64 {
+    sins_core::earth::normal_gravity_mps2(55.75f64.to_radians(), 150.0)
+}
+
+#[test]
+fn default_scenario_end_to_end_in_fast_mode() {
+    // PHYSICS.md "2pi roll" (paper eqs. 12-17): East step 2 pi g tau_a for tau_a = 1 ms,
+    // within 0.1% (the closed form neglects Schuler and Coriolis terms, ~5e-5 here), and
+    // nothing lost over Zenoh.
+    let dir = temp_dir("e2e-fast");
+    let out = launcher(
+        &root().join("scenarios/fig2_roll_north.toml"),
+        &dir,
+        "e2e-fast",
+    );
+    assert!(out.status.success(), "sinsbench failed");
+    let r = report(&dir);
+    assert_eq!(r["imu"]["lost"], 0);
+    assert_eq!(r["imu"]["out_of_order"], 0);
+    assert_eq!(r["imu"]["samples"], 44_000);
+    let roll = r["segments"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["kind"] == "roll")
+        .unwrap();
+    let dv_e = roll["dv_enu_mps"][0].as_f64().unwrap();
+    let step = TAU * g_site() * 1e-3;
+    assert!((dv_e / step - 1.0).abs() < 1e-3, "{dv_e} vs {step}");
+    // The series is written too.
+    let csv = std::fs::read_to_string(dir.join("series.csv")).unwrap();
+    assert!(csv.lines().count() > 1000);
+}
+
+fn write_scenario(dir: &Path, name: &str, body: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, body).unwrap();
+    p
+}
+
+const SHORT_PLAN: &str = r#"
+[site]
+latitude_deg = 55.75
+longitude_deg = 37.62
+height_m = 150.0
+[table]
+[[table.axis]]
+direction_enu = [0.0, 1.0, 0.0]
+max_rate_deg_s = 100.0
+max_accel_deg_s2 = 100.0
+[[plan.segment]]
+kind = "hold"
+duration_s = 0.5
+[[plan.segment]]
+kind = "rotate"
+axis = 1
+angle_deg = 90.0
+rate_deg_s = 90.0
+[[plan.segment]]
+kind = "hold"
+duration_s = 1.0
+[imu]
+rate_hz = 1000
+accel_delay_ns = [1000000, 1000000, 1000000]
+"#;
+
+#[test]
+fn realtime_run_keeps_the_nominal_sample_rate() {
+    // A 3.5 s wall-clock paced run at 1 kHz: the navigation client sees samples at the
+    // nominal rate within 1% (issue #4), with no losses.
+    let dir = temp_dir("e2e-realtime");
+    let sc = write_scenario(
+        &dir,
+        "rt.toml",
+        &format!("{SHORT_PLAN}\n[run]\npacing = \"realtime\"\nbatch_samples = 10\n"),
+    );
+    let t0 = Instant::now();
+    let out = launcher(&sc, &dir, "e2e-rt");
+    let wall = t0.elapsed().as_secs_f64();
+    assert!(out.status.success());
+    let r = report(&dir);
+    assert_eq!(r["imu"]["lost"], 0);
+    let rate = r["stream"]["received_rate_hz"].as_f64().unwrap();
+    assert!((rate / 1000.0 - 1.0).abs() < 1e-2, "received at {rate} Hz");
+    // And it really was paced: the plan lasts 3.5 s (hold, 90 deg move, hold).
+    assert!(wall > 3.0, "finished in {wall} s");
+}
+
+struct Procs {
+    children: Vec<(String, Child)>,
+}
+
+impl Drop for Procs {
+    fn drop(&mut self) {
+        for (_, c) in &mut self.children {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// Starts the three services on a mesh of fresh ports; returns them and the ports.
+fn start_services(scenario: &Path, report_dir: &Path, run_id: &str) -> (Procs, [u16; 3]) {
+    let ports = [free_port(), free_port(), free_port()];
+    let mut children = vec![];
+    for (i, name) in ["nav-client", "imu-emu", "table-sim"].iter().enumerate() {
+        let mut cmd = Command::new(bin_dir().join(name));
+        cmd.arg(scenario)
+            .args(["--run-id", run_id, "--listen"])
+            .arg(format!("tcp/127.0.0.1:{}", ports[i]));
+        for (j, p) in ports.iter().enumerate() {
+            if j != i {
+                cmd.arg("--connect").arg(format!("tcp/127.0.0.1:{p}"));
+            }
+        }
+        if *name == "nav-client" {
+            cmd.arg("--report-dir").arg(report_dir);
+        }
+        cmd.stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped());
+        children.push((name.to_string(), cmd.spawn().expect("spawn")));
+    }
+    (Procs { children }, ports)
+}
+
+fn wait_bounded(c: &mut Child, limit: Duration) -> std::process::ExitStatus {
+    let t0 = Instant::now();
+    loop {
+        if let Some(s) = c.try_wait().unwrap() {
+            return s;
+        }
+        assert!(
+            t0.elapsed() < limit,
+            "process did not exit within {limit:?}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn killing_imu_emu_mid_run_is_reported_as_a_lost_stream() {
+    // Realtime 10 s run; imu-emu is killed (SIGKILL) after ~1.5 s. nav-client must see
+    // the liveliness token vanish, report the lost stream and exit non-zero, within a
+    // bounded time.
+    let dir = temp_dir("e2e-kill");
+    let sc = write_scenario(
+        &dir,
+        "kill.toml",
+        &format!(
+            "{}\n[run]\npacing = \"realtime\"\nsilence_timeout_s = 2.0\n",
+            SHORT_PLAN.replace("duration_s = 1.0", "duration_s = 8.0")
+        ),
+    );
+    let (mut procs, _) = start_services(&sc, &dir, "e2e-kill");
+    std::thread::sleep(Duration::from_millis(1500));
+    let imu = &mut procs.children[1].1;
+    imu.kill().unwrap();
+    imu.wait().unwrap();
+    let t0 = Instant::now();
+    let nav = &mut procs.children[0].1;
+    let status = wait_bounded(nav, Duration::from_secs(15));
+    assert!(!status.success(), "nav-client must fail");
+    assert!(
+        t0.elapsed() < Duration::from_secs(5),
+        "loss detected in {:?}",
+        t0.elapsed()
+    );
+    let r = report(&dir);
+    assert_eq!(r["status"]["ok"], false);
+    assert_eq!(r["stream"]["imu_gone"], true);
+    assert!(
+        r["imu"]["lost"].as_u64().unwrap() > 1000,
+        "lost {}",
+        r["imu"]["lost"]
+    );
+    assert!(r["status"]["reason"].as_str().unwrap().contains("imu-emu"));
+}
+
+const ACCEL: &str = "accel_delay_ns = [1000000, 1000000, 1000000]";
+
+#[test]
+fn malformed_scenarios_are_refused_with_file_field_and_reason() {
+    let dir = temp_dir("e2e-badconfig");
+    let cases: &[(&str, &str, &str, &str)] = &[
+        (
+            "table-sim",
+            "rate_deg_s = 90.0",
+            "rate_deg_s = -90.0",
+            "rate_deg_s must be > 0",
+        ),
+        (
+            "table-sim",
+            "rate_deg_s = 90.0",
+            "rate_deg_s = 90.0\naccel_deg_s2 = 500.0",
+            "max_accel_deg_s2 = 100",
+        ),
+        (
+            "imu-emu",
+            "rate_hz = 1000",
+            "rate_hz = 1000\ngyro_delay_ns = [0, 2000000000, 0]",
+            "imu.gyro_delay_ns[2]",
+        ),
+        (
+            "imu-emu",
+            ACCEL,
+            "accel_delay_ns = [0, 0, 0]\n[imu.gyro_errors]\nbias_deg_h = [nan, 0, 0]",
+            "bias_deg_h[1]",
+        ),
+        (
+            "nav-client",
+            ACCEL,
+            "accel_delay_ns = [0, 0, 0]\n[nav]\nvertical = \"sideways\"",
+            "unknown variant `sideways`",
+        ),
+        ("table-sim", "[imu]", "[imus]", "unknown field `imus`"),
+    ];
+    for (i, (bin, from, to, want)) in cases.iter().enumerate() {
+        let sc = write_scenario(&dir, &format!("bad{i}.toml"), &SHORT_PLAN.replace(from, to));
+        let out = Command::new(bin_dir().join(bin))
+            .arg(&sc)
+            .args(["--run-id", "bad"])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{bin} on {to}: {err}");
+        assert!(
+            err.contains(&format!("bad{i}.toml")) && err.contains(want),
+            "{bin} on {to}: {err}"
+        );
+    }
+}
+
+#[test]
+fn foreign_and_malformed_messages_on_our_keys_are_counted_and_dropped() {
+    // While a realtime run goes on, a foreign session puts garbage on the IMU batch and
+    // plan keys, and a well-formed batch from a bogus IMU (different rate). nav-client
+    // counts them, drops them, and the run's result is unchanged (PHYSICS.md roll law
+    // for the 90 deg move: g tau (pi/2) East, 0.1%).
+    let dir = temp_dir("e2e-foreign");
+    let sc = write_scenario(
+        &dir,
+        "f.toml",
+        &format!("{SHORT_PLAN}\n[run]\npacing = \"realtime\"\n"),
+    );
+    let (mut procs, ports) = start_services(&sc, &dir, "e2e-foreign");
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let sent = rt.block_on(async {
+        let bus = sinsbench_bus::BusArgs {
+            connect: ports.iter().map(|p| format!("tcp/127.0.0.1:{p}")).collect(),
+            listen: vec!["tcp/127.0.0.1:0".into()],
+            zenoh_config: None,
+            mode: "peer".into(),
+            prefix: "sinsbench".into(),
+            run_id: "e2e-foreign".into(),
+        };
+        let keys = bus.keys().unwrap();
+        let s = bus.open().await.unwrap();
+        tokio::time::sleep(Duration::from_millis(1200)).await;
+        let bogus = sinsbench_proto::v1::ImuBatch {
+            seq: 3,
+            first_index: 5,
+            count: 1,
+            sample_rate_hz: 50,
+            form: 1,
+            accel_delay_ns: vec![0; 3],
+            gyro_delay_ns: vec![0; 3],
+            dtheta_body_rad: vec![1.0, 2.0, 3.0],
+            dv_body_mps: vec![0.0; 3],
+            ..Default::default()
+        };
+        let mut n = 0;
+        for i in 0..20 {
+            s.put(keys.imu_batch(), vec![0xff, 0x13, i as u8, 0x00])
+                .await
+                .unwrap();
+            s.put(keys.plan(), b"not a plan".to_vec()).await.unwrap();
+            s.put(keys.imu_batch(), prost::Message::encode_to_vec(&bogus))
+                .await
+                .unwrap();
+            n += 2;
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        s.close().await.unwrap();
+        n
+    });
+    let status = wait_bounded(&mut procs.children[0].1, Duration::from_secs(20));
+    let r = report(&dir);
+    assert!(status.success(), "{}", r["status"]);
+    assert_eq!(r["imu"]["lost"], 0);
+    let dropped = r["stream"]["malformed_messages"].as_u64().unwrap();
+    assert!(dropped >= sent, "dropped {dropped} of {sent}");
+    let mv = r["segments"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["kind"] == "rotate")
+        .unwrap();
+    let dv_e = mv["dv_enu_mps"][0].as_f64().unwrap();
+    let want = g_site() * 1e-3 * std::f64::consts::FRAC_PI_2;
+    assert!((dv_e / want - 1.0).abs() < 1e-3, "{dv_e} vs {want}");
+}
