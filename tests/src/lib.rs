@@ -36,40 +36,24 @@ pub fn plan_error(toml: &str) -> String {
 }
 
 /// The directory of the workspace's binaries for the profile these tests were built
-/// with (`target/<profile>`), building `table-sim`, `imu-emu`, `nav-client` and
-/// `sinsbench` first if any is missing.
+/// with (`target/<profile>`). `cargo test` does not rebuild other packages' binaries,
+/// so the first call builds every binary of the workspace (a no-op when they are up to
+/// date): the processes under test are always the current code.
 pub fn bin_dir() -> std::path::PathBuf {
     static BUILT: std::sync::OnceLock<std::path::PathBuf> = std::sync::OnceLock::new();
     BUILT
         .get_or_init(|| {
-            // tests run from target/<profile>/deps/<test binary>
+            // Tests run from target/<profile>/deps/<test binary>.
             let exe = std::env::current_exe().expect("test executable");
-            let dir = exe
-                .parent()
-                .and_then(|d| d.parent())
-                .expect("target dir")
-                .to_path_buf();
-            let names = ["table-sim", "imu-emu", "nav-client", "sinsbench"];
-            if names.iter().any(|n| !dir.join(n).exists()) {
-                let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-                let mut cmd = std::process::Command::new(cargo);
-                cmd.args([
-                    "build",
-                    "-p",
-                    "table-sim",
-                    "-p",
-                    "imu-emu",
-                    "-p",
-                    "nav-client",
-                    "-p",
-                    "sinsbench",
-                ]);
-                if dir.ends_with("release") {
-                    cmd.arg("--release");
-                }
-                let ok = cmd.status().expect("cargo build").success();
-                assert!(ok, "building the service binaries failed");
+            let dir = exe.parent().and_then(|d| d.parent()).expect("target dir").to_path_buf();
+            let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+            let mut cmd = std::process::Command::new(cargo);
+            cmd.current_dir(root()).args(["build", "--workspace", "--bins"]);
+            if dir.ends_with("release") {
+                cmd.arg("--release");
             }
+            let ok = cmd.status().expect("cargo build").success();
+            assert!(ok, "building the service binaries failed");
             dir
         })
         .clone()
