@@ -197,6 +197,44 @@ pub fn three_roll_estimate(s: [f64; 3]) -> [f64; 3] {
     [s[1] + s[2] - s[0], s[0] + s[2] - s[1], s[0] + s[1] - s[2]]
 }
 
+/// Three-roll estimate from a run: for every `roll` segment about an instrument axis
+/// (its rotation axis horizontal), `s_k = dV . (a x Up) / (g G |a x Up|^2)` with `G`
+/// the roll angle; when all three instrument axes have a roll, the accelerometer delays
+/// relative to the gyros (s) by [`three_roll_estimate`]. `dv_enu_mps[i]` is the
+/// measured velocity change of segment `i`.
+pub fn estimate_delays_from_rolls(plan: &Plan, dv_enu_mps: &[[f64; 3]]) -> Option<[f64; 3]> {
+    let mut s: [Option<f64>; 3] = [None; 3];
+    for (i, seg) in plan.segments.iter().enumerate() {
+        if seg.kind != SegmentKind::Roll {
+            continue;
+        }
+        let moving: Vec<usize> = (0..seg.profiles.len())
+            .filter(|&j| seg.profiles[j].end_angle_rad() != 0.0)
+            .collect();
+        let [j] = moving[..] else { continue };
+        let kin = plan.kinematics(seg.start_s);
+        let mut nav_from_parent = Matrix3::identity();
+        for (a, k) in plan.table.axes.iter().zip(kin.axis.iter()).take(j) {
+            nav_from_parent *= sins_core::rotation::about_axis(&a.direction_parent, k.angle_rad);
+        }
+        let a_n = nav_from_parent * plan.table.axes[j].direction_parent;
+        let d = a_n.cross(&Vector3::z());
+        if d.norm() < 0.5 {
+            continue;
+        }
+        let a_b = kin.nav_from_body.transpose() * a_n;
+        let Some(k) = (0..3).find(|&k| a_b[k].abs() > 1.0 - 1e-9) else {
+            continue;
+        };
+        let gamma = seg.profiles[j].end_angle_rad();
+        let dv = Vector3::from(*dv_enu_mps.get(i)?);
+        if s[k].is_none() {
+            s[k] = Some(dv.dot(&d) / (plan.table.gravity_mps2 * gamma * d.norm_squared()));
+        }
+    }
+    Some(three_roll_estimate([s[0]?, s[1]?, s[2]?]))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -250,42 +288,4 @@ mod tests {
         let b = rocking_mean_nu_up_small(k, w, 0.7, 1e-6);
         assert!((a / b - 1.0 + k * k / 8.0).abs() < 1e-8);
     }
-}
-
-/// Three-roll estimate from a run: for every `roll` segment about an instrument axis
-/// (its rotation axis horizontal), `s_k = dV . (a x Up) / (g G |a x Up|^2)` with `G`
-/// the roll angle; when all three instrument axes have a roll, the accelerometer delays
-/// relative to the gyros (s) by [`three_roll_estimate`]. `dv_enu_mps[i]` is the
-/// measured velocity change of segment `i`.
-pub fn estimate_delays_from_rolls(plan: &Plan, dv_enu_mps: &[[f64; 3]]) -> Option<[f64; 3]> {
-    let mut s: [Option<f64>; 3] = [None; 3];
-    for (i, seg) in plan.segments.iter().enumerate() {
-        if seg.kind != SegmentKind::Roll {
-            continue;
-        }
-        let moving: Vec<usize> = (0..seg.profiles.len())
-            .filter(|&j| seg.profiles[j].end_angle_rad() != 0.0)
-            .collect();
-        let [j] = moving[..] else { continue };
-        let kin = plan.kinematics(seg.start_s);
-        let mut nav_from_parent = Matrix3::identity();
-        for (a, k) in plan.table.axes.iter().zip(kin.axis.iter()).take(j) {
-            nav_from_parent *= sins_core::rotation::about_axis(&a.direction_parent, k.angle_rad);
-        }
-        let a_n = nav_from_parent * plan.table.axes[j].direction_parent;
-        let d = a_n.cross(&Vector3::z());
-        if d.norm() < 0.5 {
-            continue;
-        }
-        let a_b = kin.nav_from_body.transpose() * a_n;
-        let Some(k) = (0..3).find(|&k| a_b[k].abs() > 1.0 - 1e-9) else {
-            continue;
-        };
-        let gamma = seg.profiles[j].end_angle_rad();
-        let dv = Vector3::from(*dv_enu_mps.get(i)?);
-        if s[k].is_none() {
-            s[k] = Some(dv.dot(&d) / (plan.table.gravity_mps2 * gamma * d.norm_squared()));
-        }
-    }
-    Some(three_roll_estimate([s[0]?, s[1]?, s[2]?]))
 }

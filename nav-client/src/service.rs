@@ -286,7 +286,7 @@ pub async fn run(
         &nav_report,
         estimated,
         &cfg.scenario,
-        &cfg.keys.run_id(),
+        cfg.keys.run_id(),
         &cfg.algorithm,
         status,
         stream,

@@ -45,10 +45,15 @@ pub fn bin_dir() -> std::path::PathBuf {
         .get_or_init(|| {
             // Tests run from target/<profile>/deps/<test binary>.
             let exe = std::env::current_exe().expect("test executable");
-            let dir = exe.parent().and_then(|d| d.parent()).expect("target dir").to_path_buf();
+            let dir = exe
+                .parent()
+                .and_then(|d| d.parent())
+                .expect("target dir")
+                .to_path_buf();
             let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
             let mut cmd = std::process::Command::new(cargo);
-            cmd.current_dir(root()).args(["build", "--workspace", "--bins"]);
+            cmd.current_dir(root())
+                .args(["build", "--workspace", "--bins"]);
             if dir.ends_with("release") {
                 cmd.arg("--release");
             }

@@ -22,7 +22,11 @@ struct Cli {
 
 /// A batch message like the IMU's: `n` increment samples.
 fn batch_message(n: u32) -> Vec<u8> {
-    let v = |k: usize| (0..3 * n as usize).map(|i| (i + k) as f64 * 1.234_567e-6).collect::<Vec<_>>();
+    let v = |k: usize| {
+        (0..3 * n as usize)
+            .map(|i| (i + k) as f64 * 1.234_567e-6)
+            .collect::<Vec<_>>()
+    };
     sinsbench_proto::v1::ImuBatch {
         seq: 1,
         first_index: 1,
@@ -40,21 +44,35 @@ fn batch_message(n: u32) -> Vec<u8> {
 }
 
 async fn raw_zenoh(batch: Vec<u8>, seconds: f64) -> Result<(u64, f64)> {
-    let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port();
     let cfg = |listen: bool| -> Result<zenoh::Config> {
         let mut c = zenoh::Config::default();
-        c.insert_json5("scouting/multicast/enabled", "false").map_err(|e| anyhow::anyhow!("{e}"))?;
-        c.insert_json5("scouting/gossip/enabled", "false").map_err(|e| anyhow::anyhow!("{e}"))?;
+        c.insert_json5("scouting/multicast/enabled", "false")
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        c.insert_json5("scouting/gossip/enabled", "false")
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
         let ep = format!("[\"tcp/127.0.0.1:{port}\"]");
-        let key = if listen { "listen/endpoints" } else { "connect/endpoints" };
-        c.insert_json5(key, &ep).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let key = if listen {
+            "listen/endpoints"
+        } else {
+            "connect/endpoints"
+        };
+        c.insert_json5(key, &ep)
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
         if !listen {
-            c.insert_json5("listen/endpoints", "[]").map_err(|e| anyhow::anyhow!("{e}"))?;
+            c.insert_json5("listen/endpoints", "[]")
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
         }
         Ok(c)
     };
-    let sub_session = zenoh::open(cfg(true)?).await.map_err(|e| anyhow::anyhow!("{e}"))?;
-    let pub_session = zenoh::open(cfg(false)?).await.map_err(|e| anyhow::anyhow!("{e}"))?;
+    let sub_session = zenoh::open(cfg(true)?)
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let pub_session = zenoh::open(cfg(false)?)
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
     let count = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
     let c = count.clone();
     let _sub = sub_session
@@ -69,13 +87,21 @@ async fn raw_zenoh(batch: Vec<u8>, seconds: f64) -> Result<(u64, f64)> {
         .congestion_control(CongestionControl::Block)
         .await
         .map_err(|e| anyhow::anyhow!("{e}"))?;
-    while !publisher.matching_status().await.map_err(|e| anyhow::anyhow!("{e}"))?.matching() {
+    while !publisher
+        .matching_status()
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))?
+        .matching()
+    {
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
     let t0 = Instant::now();
     let mut sent = 0u64;
     while t0.elapsed().as_secs_f64() < seconds {
-        publisher.put(batch.clone()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
+        publisher
+            .put(batch.clone())
+            .await
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
         sent += 1;
     }
     // Let the last ones arrive.
@@ -93,8 +119,12 @@ async fn raw_zenoh(batch: Vec<u8>, seconds: f64) -> Result<(u64, f64)> {
 
 fn main() -> Result<()> {
     let cli = Cli::parse();
-    let dir = std::env::current_exe()?.parent().context("exe dir")?.to_path_buf();
-    let text = std::fs::read_to_string(&cli.scenario).with_context(|| format!("cannot read {}", cli.scenario.display()))?;
+    let dir = std::env::current_exe()?
+        .parent()
+        .context("exe dir")?
+        .to_path_buf();
+    let text = std::fs::read_to_string(&cli.scenario)
+        .with_context(|| format!("cannot read {}", cli.scenario.display()))?;
     let (_, others) = table_sim::BenchConfig::from_scenario_toml(&text)?;
     let run = sinsbench_bus::run_config(&others)?;
     let report_dir = std::env::temp_dir().join(format!("loop-bench-{}", std::process::id()));
@@ -107,10 +137,15 @@ fn main() -> Result<()> {
         .status()
         .context("cannot start sinsbench (build the workspace with --release)")?;
     let wall = t0.elapsed().as_secs_f64();
-    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(report_dir.join("report.json"))?)?;
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(report_dir.join("report.json"))?)?;
     let samples = report["imu"]["samples"].as_u64().unwrap_or(0);
     let lost = report["imu"]["lost"].as_u64().unwrap_or(u64::MAX);
-    println!("end to end: {samples} samples in {wall:.2} s = {:.0} samples/s (lost {lost}, status {})", samples as f64 / wall, report["status"]["reason"]);
+    println!(
+        "end to end: {samples} samples in {wall:.2} s = {:.0} samples/s (lost {lost}, status {})",
+        samples as f64 / wall,
+        report["status"]["reason"]
+    );
     let batch = batch_message(run.batch_samples);
     let rt = tokio::runtime::Runtime::new()?;
     let (n, rate) = rt.block_on(raw_zenoh(batch.clone(), cli.raw_s))?;
