@@ -26,7 +26,7 @@ const DEFAULT_SCENARIO: &str = "scenarios/fig2_roll_north.toml";
 struct Cli {
     /// Scenario file (default: the paper's Fig. 2, a 2π roll about North, tau_a = 1 ms).
     scenario: Option<PathBuf>,
-    /// Where report.json and series.csv go (default: reports/<scenario name>).
+    /// Where report.json and series.csv go (default: `reports/<scenario name>`).
     #[arg(long)]
     report_dir: Option<PathBuf>,
     /// Run id on the Zenoh network (default: derived from the process id).
