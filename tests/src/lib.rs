@@ -53,7 +53,7 @@ pub fn bin_dir() -> std::path::PathBuf {
             let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
             let mut cmd = std::process::Command::new(cargo);
             cmd.current_dir(root())
-                .args(["build", "--workspace", "--bins"]);
+                .args(["build", "--workspace", "--bins", "--tests"]);
             if dir.ends_with("release") {
                 cmd.arg("--release");
             }

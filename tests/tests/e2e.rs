@@ -337,3 +337,50 @@ fn foreign_and_malformed_messages_on_our_keys_are_counted_and_dropped() {
     let want = g_site() * 1e-3 * std::f64::consts::FRAC_PI_2;
     assert!((dv_e / want - 1.0).abs() < 1e-3, "{dv_e} vs {want}");
 }
+
+#[test]
+fn sigint_ends_every_service_cleanly_and_the_report_is_still_written() {
+    // SIGINT (and SIGTERM) end the services cleanly: each exits within a bounded time,
+    // and nav-client still writes its report, marked as interrupted (exit non-zero:
+    // the run did not complete).
+    let dir = temp_dir("e2e-sigint");
+    let sc = write_scenario(
+        &dir,
+        "int.toml",
+        &format!(
+            "{}\n[run]\npacing = \"realtime\"\n",
+            SHORT_PLAN.replace("duration_s = 1.0", "duration_s = 8.0")
+        ),
+    );
+    let (mut procs, _) = start_services(&sc, &dir, "e2e-sigint");
+    // Mid-run: start-up takes ~1 s (connections, 0.5 s start delay), the plan ~10 s.
+    std::thread::sleep(Duration::from_millis(2500));
+    for (_, c) in &procs.children {
+        let ok = Command::new("kill")
+            .args(["-INT", &c.id().to_string()])
+            .status()
+            .unwrap()
+            .success();
+        assert!(ok);
+    }
+    for (name, c) in &mut procs.children {
+        let status = wait_bounded(c, Duration::from_secs(10));
+        assert!(
+            status.code().is_some(),
+            "{name} died from the signal instead of exiting"
+        );
+    }
+    let r = report(&dir);
+    assert_eq!(r["status"]["ok"], false);
+    assert!(
+        r["status"]["reason"]
+            .as_str()
+            .unwrap()
+            .contains("interrupted"),
+        "{}",
+        r["status"]
+    );
+    // Navigated until the signal, and the cut-off rest of the plan is counted lost.
+    assert!(r["imu"]["samples"].as_u64().unwrap() > 0);
+    assert!(r["imu"]["lost"].as_u64().unwrap() > 0);
+}
