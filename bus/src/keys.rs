@@ -6,10 +6,9 @@
 //!
 //! | key | message | publisher |
 //! |---|---|---|
-//! | `{p}/{r}/table/plan` | `TablePlan` | table-sim, once at the start |
-//! | `{p}/{r}/table/segment` | `MotionSegment` | table-sim, before each commanded segment |
+//! | `{p}/{r}/table/plan` | `TablePlan` | table-sim, at the start and at each revision |
 //! | `{p}/{r}/table/truth` | `TruthState` | table-sim, at `truth_rate_hz` |
-//! | `{p}/{r}/table/control` | `RunControl` | an operator (remote commands) |
+//! | `{p}/{r}/table/control` | queryable: `RunControl` in, `ControlReply` out | table-sim in command mode |
 //! | `{p}/{r}/imu/batch` | `ImuBatch` | imu-emu |
 //! | `{p}/{r}/nav/{algorithm}/solution` | `NavSolution` | a navigation client |
 //! | `{p}/{r}/nav/{algorithm}/report` | `ErrorReport` | the evaluator (nav-client) |
@@ -82,9 +81,6 @@ impl Keys {
 
     pub fn plan(&self) -> String {
         self.key(format_args!("table/plan"))
-    }
-    pub fn segment(&self) -> String {
-        self.key(format_args!("table/segment"))
     }
     pub fn truth(&self) -> String {
         self.key(format_args!("table/truth"))

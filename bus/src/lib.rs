@@ -8,8 +8,16 @@ pub mod session;
 pub mod wire;
 
 pub use keys::Keys;
-pub use run_config::{Pacing, RunConfig};
+pub use run_config::{Control, Pacing, RunConfig};
 pub use session::{BusArgs, BusError};
+
+/// Logs to stderr, filtered by `RUST_LOG` (the services' one logging set-up).
+pub fn init_tracing() {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+        .with_writer(std::io::stderr)
+        .init();
+}
 
 /// A watch channel that turns true on SIGINT or SIGTERM (and stays true).
 pub fn shutdown_on_signals() -> tokio::sync::watch::Receiver<bool> {

@@ -14,18 +14,34 @@ pub enum Pacing {
     Realtime,
 }
 
+/// Who drives the table.
+#[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum Control {
+    /// The table runs the scenario's plan as soon as its peers are up.
+    #[default]
+    Plan,
+    /// The table waits for commands on the control key (`RunControl` queries): `start`
+    /// appends the scenario's plan, `run_segment`/`run_segment_toml` append one segment,
+    /// `stop` ends the run after the queued segments.
+    Command,
+}
+
 /// `[run]`.
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct RunConfig {
     pub pacing: Pacing,
+    /// Plan mode (default) or command mode.
+    pub control: Control,
     /// Rate of the table's truth stream (Hz).
     pub truth_rate_hz: f64,
     /// IMU samples per batch.
     pub batch_samples: u32,
     /// Seconds the IMU keeps sampling the rest pose after the plan.
     pub tail_s: f64,
-    /// Realtime: wall-clock lead between the plan announcement and plan time 0 (s).
+    /// Realtime: wall-clock lead between the plan announcement and plan time 0 (s), and
+    /// in command mode the least lead between a command and its segment's start.
     pub start_delay_s: f64,
     /// How long a process waits for its peers before it gives up (s).
     pub ready_timeout_s: f64,
@@ -40,6 +56,7 @@ impl Default for RunConfig {
     fn default() -> Self {
         Self {
             pacing: Pacing::Fast,
+            control: Control::Plan,
             truth_rate_hz: 100.0,
             batch_samples: 100,
             tail_s: 0.0,

@@ -86,6 +86,18 @@ impl DelayGroup {
     }
 }
 
+/// A plan revision the IMU cannot take.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum PlanUpdateError {
+    #[error("the new plan does not extend the current one (segments may only be appended)")]
+    NotAnExtension,
+    #[error(
+        "the new plan changes the motion at {change_s:.6} s, but samples up to {horizon_s:.6} s \
+         were already produced (raise [run] start_delay_s)"
+    )]
+    Late { change_s: f64, horizon_s: f64 },
+}
+
 /// The IMU emulator: yields samples 1, 2, ... of a plan.
 #[derive(Clone, Debug)]
 pub struct Imu {
@@ -319,6 +331,34 @@ impl Imu {
             increments,
             rates,
         }
+    }
+
+    /// Latest plan time that the samples produced so far depend on: sample `k` reads
+    /// the motion up to `k h - tau` for each delay `tau` (later for a leading channel).
+    pub fn horizon_s(&self) -> f64 {
+        self.nominal_time_s(self.next_index - 1) - self.min_delay_s
+    }
+
+    /// Index of the last sample that reads no motion after `t_s` (with every delay).
+    pub fn last_index_within(&self, t_s: f64) -> u64 {
+        self.last_index_at(t_s + self.min_delay_s)
+    }
+
+    /// Goes on with `plan`, which must extend the current one (segments appended)
+    /// without changing any motion the samples produced so far have read.
+    pub fn extend_plan(&mut self, plan: Arc<Plan>) -> Result<(), PlanUpdateError> {
+        let change_s = plan
+            .first_change_after(&self.plan)
+            .ok_or(PlanUpdateError::NotAnExtension)?;
+        let horizon_s = self.horizon_s();
+        if change_s < horizon_s {
+            return Err(PlanUpdateError::Late {
+                change_s,
+                horizon_s,
+            });
+        }
+        self.plan = plan;
+        Ok(())
     }
 
     /// Index of the last sample whose nominal time is at or before `t_s`.

@@ -95,41 +95,25 @@ async fn serve(cli: &Cli, params: ImuParams, run: sinsbench_bus::RunConfig) -> R
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
-        .with_writer(std::io::stderr)
-        .init();
+    sinsbench_bus::init_tracing();
     let cli = Cli::parse();
-    let path = cli.scenario.display().to_string();
-    let loaded = (|| -> Result<_> {
-        let text = std::fs::read_to_string(&cli.scenario)
-            .with_context(|| format!("cannot read {path}"))?;
-        let (bench, others) =
-            table_sim::BenchConfig::from_scenario_toml(&text).with_context(|| path.clone())?;
-        let imu = others
-            .get("imu")
-            .with_context(|| format!("{path}: the scenario has no [imu] section"))?;
-        let params = ImuConfig::from_toml(&toml::to_string(imu)?)
-            .and_then(|c| c.to_params())
-            .with_context(|| format!("{path}: [imu]"))?;
-        let run = sinsbench_bus::run_config(&others).with_context(|| path.clone())?;
-        Ok((bench, params, run))
-    })();
-    let (bench, params, run) = match loaded {
+    let loaded = table_sim::Scenario::load(&cli.scenario)
+        .and_then(|sc| Ok((ImuConfig::params_from_scenario(&sc)?, sc)));
+    let (params, scenario) = match loaded {
         Ok(x) => x,
         Err(e) => {
-            eprintln!("imu-emu: {e:#}");
+            eprintln!("imu-emu: {e}");
             return ExitCode::from(2);
         }
     };
     let result = match &cli.csv {
-        Some(dest) => bench
-            .to_plan()
-            .with_context(|| path.clone())
-            .and_then(|plan| write_csv(Arc::new(plan), params, run.tail_s, dest)),
+        Some(dest) => scenario
+            .plan()
+            .map_err(anyhow::Error::from)
+            .and_then(|plan| write_csv(Arc::new(plan), params, scenario.run.tail_s, dest)),
         None => {
             let rt = tokio::runtime::Runtime::new().expect("tokio runtime");
-            rt.block_on(serve(&cli, params, run))
+            rt.block_on(serve(&cli, params, scenario.run))
         }
     };
     match result {

@@ -3,10 +3,10 @@
 //! an end-of-run message with the last sequence number. The IO shell of this crate.
 
 use crate::ImuParams;
-use crate::generator::Imu;
+use crate::generator::{Imu, PlanUpdateError};
 use crate::wire::{BatchHeader, batch_to_wire};
 use prost::Message;
-use sinsbench_bus::wire::decode;
+use sinsbench_bus::wire::{WireError, decode};
 use sinsbench_bus::{Keys, keys};
 use sinsbench_proto::v1;
 use std::sync::Arc;
@@ -43,6 +43,8 @@ pub enum ImuServiceError {
     NoPlan(f64),
     #[error("no subscriber for the IMU batches within {0} s (is nav-client running?)")]
     NoSubscriber(f64),
+    #[error("plan revision: {0}")]
+    PlanUpdate(PlanUpdateError),
 }
 
 fn z<E: std::fmt::Display>(e: E) -> ImuServiceError {
@@ -94,13 +96,11 @@ pub async fn run(
     // The plan: the first valid one; malformed or foreign messages are counted.
     let mut rejected_plans = 0;
     let deadline = tokio::time::Instant::now() + timeout;
-    let wire_plan = loop {
+    let (m, plan) = loop {
         tokio::select! {
             s = plan_sub.recv_async() => {
                 let Ok(sample) = s else { return Err(ImuServiceError::NoPlan(cfg.ready_timeout_s)) };
-                match decode::<v1::TablePlan>("TablePlan", &sample.payload().to_bytes())
-                    .and_then(|m| Plan::try_from(&m).map(|p| (m, p)))
-                {
+                match decode_plan(&sample) {
                     Ok(x) => break x,
                     Err(e) => {
                         rejected_plans += 1;
@@ -112,8 +112,6 @@ pub async fn run(
             _ = shutdown.changed() => return Ok(ImuOutcome { samples: 0, batches: 0, interrupted: true, rejected_plans }),
         }
     };
-    let (m, plan) = wire_plan;
-    let plan = Arc::new(plan);
     let realtime = m.pacing == v1::Pacing::Realtime as i32;
     let start = if realtime {
         let now_unix = SystemTime::now()
@@ -124,9 +122,13 @@ pub async fn run(
     } else {
         Instant::now()
     };
+    let mut rev = Revision {
+        number: m.revision,
+        open: m.open,
+        tail_s: m.tail_s.max(0.0),
+    };
 
-    let mut imu = Imu::new(plan.clone(), cfg.params.clone());
-    let last = imu.last_index_at(plan.duration_s() + m.tail_s.max(0.0));
+    let mut imu = Imu::new(Arc::new(plan), cfg.params.clone());
     let mut header = BatchHeader {
         seq: 0,
         first_index: 1,
@@ -134,14 +136,41 @@ pub async fn run(
         form: cfg.params.form,
         accel_delay_ns: cfg.params.accel_delay_ns,
         gyro_delay_ns: cfg.params.gyro_delay_ns,
+        plan_revision: rev.number,
     };
     let mut buf = Vec::with_capacity(cfg.batch_samples as usize);
     let mut interrupted = false;
     let mut samples = 0;
-    while imu.next_index() <= last {
+    loop {
         if *shutdown.borrow() {
             interrupted = true;
             break;
+        }
+        // Later revisions of the plan (command mode), or foreign messages.
+        while let Ok(Some(sample)) = plan_sub.try_recv() {
+            apply_revision(&sample, &mut imu, &mut rev, &mut rejected_plans, k)?;
+        }
+        // The last sample that may be produced now: all of a closed plan (and its
+        // tail); of an open one, what it covers (fast) or what the wall clock reached
+        // (realtime, where the table starts each new segment `start_delay_s` ahead).
+        let last = match (rev.open, realtime) {
+            (false, _) => imu.last_index_at(imu.plan().duration_s() + rev.tail_s),
+            (true, false) => imu.last_index_within(imu.plan().duration_s()),
+            (true, true) => u64::MAX,
+        };
+        if imu.next_index() > last {
+            if !rev.open {
+                break;
+            }
+            // Wait for the next revision.
+            tokio::select! {
+                s = plan_sub.recv_async() => {
+                    let Ok(sample) = s else { break };
+                    apply_revision(&sample, &mut imu, &mut rev, &mut rejected_plans, k)?;
+                }
+                _ = shutdown.changed() => { interrupted = true; break; }
+            }
+            continue;
         }
         buf.clear();
         while buf.len() < cfg.batch_samples as usize && imu.next_index() <= last {
@@ -156,6 +185,7 @@ pub async fn run(
             }
         }
         header.first_index = buf[0].index;
+        header.plan_revision = rev.number;
         batch_pub
             .put(batch_to_wire(&header, &buf).encode_to_vec())
             .await
@@ -183,4 +213,61 @@ pub async fn run(
         interrupted,
         rejected_plans,
     })
+}
+
+/// What the IMU knows of the plan's current revision.
+struct Revision {
+    number: u32,
+    open: bool,
+    tail_s: f64,
+}
+
+fn decode_plan(sample: &zenoh::sample::Sample) -> Result<(v1::TablePlan, Plan), WireError> {
+    decode::<v1::TablePlan>("TablePlan", &sample.payload().to_bytes())
+        .and_then(|m| Plan::try_from(&m).map(|p| (m, p)))
+}
+
+/// Takes a later revision of the plan; a message that is not one is counted and
+/// dropped, and a revision that would change motion already sampled ends the run.
+fn apply_revision(
+    sample: &zenoh::sample::Sample,
+    imu: &mut Imu,
+    rev: &mut Revision,
+    rejected: &mut u64,
+    k: &Keys,
+) -> Result<(), ImuServiceError> {
+    let (m, plan) = match decode_plan(sample) {
+        Ok(x) => x,
+        Err(e) => {
+            *rejected += 1;
+            tracing::warn!("imu-emu: rejected a message on {}: {e}", k.plan());
+            return Ok(());
+        }
+    };
+    if m.revision <= rev.number || !rev.open {
+        *rejected += 1;
+        tracing::warn!(
+            "imu-emu: ignored plan revision {} (have {}, {})",
+            m.revision,
+            rev.number,
+            if rev.open { "open" } else { "closed" }
+        );
+        return Ok(());
+    }
+    match imu.extend_plan(Arc::new(plan)) {
+        Ok(()) => {
+            *rev = Revision {
+                number: m.revision,
+                open: m.open,
+                tail_s: m.tail_s.max(0.0),
+            };
+            Ok(())
+        }
+        Err(e @ PlanUpdateError::Late { .. }) => Err(ImuServiceError::PlanUpdate(e)),
+        Err(e) => {
+            *rejected += 1;
+            tracing::warn!("imu-emu: rejected plan revision {}: {e}", m.revision);
+            Ok(())
+        }
+    }
 }

@@ -16,6 +16,8 @@ pub struct BatchHeader {
     pub form: OutputForm,
     pub accel_delay_ns: [i64; 3],
     pub gyro_delay_ns: [i64; 3],
+    /// Revision of the table plan the samples measure.
+    pub plan_revision: u32,
 }
 
 /// A decoded batch.
@@ -41,6 +43,7 @@ pub fn batch_to_wire(header: &BatchHeader, samples: &[ImuSample]) -> v1::ImuBatc
         } as i32,
         accel_delay_ns: header.accel_delay_ns.to_vec(),
         gyro_delay_ns: header.gyro_delay_ns.to_vec(),
+        plan_revision: header.plan_revision,
         ..Default::default()
     };
     for s in samples {
@@ -86,6 +89,7 @@ impl TryFrom<&v1::ImuBatch> for ImuBatch {
             form,
             accel_delay_ns: three("accel_delay_ns", &b.accel_delay_ns)?,
             gyro_delay_ns: three("gyro_delay_ns", &b.gyro_delay_ns)?,
+            plan_revision: b.plan_revision,
         };
         let n = b.count as usize;
         if n == 0 || b.first_index == 0 {

@@ -61,49 +61,30 @@ fn summary(r: &Report) {
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
-        .with_writer(std::io::stderr)
-        .init();
+    sinsbench_bus::init_tracing();
     let cli = Cli::parse();
-    let path = cli.scenario.display().to_string();
-    let loaded = (|| -> Result<_> {
-        let text = std::fs::read_to_string(&cli.scenario)
-            .with_context(|| format!("cannot read {path}"))?;
-        let (bench, others) =
-            table_sim::BenchConfig::from_scenario_toml(&text).with_context(|| path.clone())?;
-        let section = |name: &str| -> Result<String> {
-            Ok(others
-                .get(name)
-                .map(toml::to_string)
-                .transpose()?
-                .unwrap_or_default())
-        };
-        let nav_cfg =
-            NavConfig::from_toml(&section("nav")?).with_context(|| format!("{path}: [nav]"))?;
+    let loaded = (|| -> Result<_, table_sim::ScenarioError> {
+        let sc = table_sim::Scenario::load(&cli.scenario)?;
+        let nav_cfg = NavConfig::from_toml(&sc.section_text("nav"))
+            .map_err(|e| sc.section_error("nav", e))?;
         let mut opts = nav_cfg
             .to_options()
-            .with_context(|| format!("{path}: [nav]"))?;
-        let run = sinsbench_bus::run_config(&others).with_context(|| path.clone())?;
-        opts.series_every_s = Some(run.series_every_s);
-        Ok((bench, others, nav_cfg, opts, run))
+            .map_err(|e| sc.section_error("nav", e))?;
+        opts.series_every_s = Some(sc.run.series_every_s);
+        Ok((sc, nav_cfg, opts))
     })();
-    let (bench, others, nav_cfg, opts, run) = match loaded {
+    let (scenario, nav_cfg, opts) = match loaded {
         Ok(x) => x,
         Err(e) => {
-            eprintln!("nav-client: {e:#}");
+            eprintln!("nav-client: {e}");
             return ExitCode::from(2);
         }
     };
+    let (path, run) = (scenario.path.clone(), scenario.run.clone());
     let result: Result<(Report, Vec<_>)> = if cli.in_process {
         (|| {
-            let plan = Arc::new(bench.to_plan().with_context(|| path.clone())?);
-            let imu = others
-                .get("imu")
-                .with_context(|| format!("{path}: no [imu] section"))?;
-            let imu = ImuConfig::from_toml(&toml::to_string(imu)?)
-                .and_then(|c| c.to_params())
-                .with_context(|| format!("{path}: [imu]"))?;
+            let plan = Arc::new(scenario.plan()?);
+            let imu = ImuConfig::params_from_scenario(&scenario)?;
             let nav =
                 nav_client::run_in_process(plan.clone(), imu, opts, run.tail_s.max(nav_cfg.tail_s));
             let dvs: Vec<[f64; 3]> = nav.segments.iter().map(|s| s.dv_enu_mps).collect();

@@ -24,6 +24,13 @@ pub struct StreamStats {
     /// Messages on our keys that could not be decoded or did not fit the run.
     pub malformed_messages: u64,
     pub truth_messages: u64,
+    /// Truth messages whose gimbal angles or attitude differ from the truth evaluated
+    /// here from the announced plan by more than their time-stamp rounding allows.
+    pub truth_mismatches: u64,
+    /// Largest angle difference seen in that cross-check (rad).
+    pub truth_max_angle_dev_rad: f64,
+    /// IMU batches still waiting, at the end, for a plan revision that never came.
+    pub held_batches: u64,
     /// The IMU's end-of-run arrived.
     pub imu_end_of_run: bool,
     /// The IMU's liveliness token disappeared before its end of run.

@@ -10,11 +10,10 @@ use crate::session::{NavOptions, NavSession};
 use imu_emu::ImuParams;
 use imu_emu::wire::ImuBatch;
 use prost::Message;
-use sinsbench_bus::wire::decode;
+use sinsbench_bus::wire::{WireError, decode};
 use sinsbench_bus::{Keys, keys};
 use sinsbench_proto::v1;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 use table_sim::Plan;
 use tokio::sync::watch;
@@ -76,15 +75,7 @@ pub async fn run(
         .declare_subscriber(k.end_of_run(keys::IMU))
         .await
         .map_err(z)?;
-    let truth_count = Arc::new(AtomicU64::new(0));
-    let tc = truth_count.clone();
-    let _truth_sub = session
-        .declare_subscriber(k.truth())
-        .callback(move |_| {
-            tc.fetch_add(1, Ordering::Relaxed);
-        })
-        .await
-        .map_err(z)?;
+    let truth_sub = session.declare_subscriber(k.truth()).await.map_err(z)?;
     let alive_sub = session
         .liveliness()
         .declare_subscriber(k.alive(keys::IMU))
@@ -118,9 +109,7 @@ pub async fn run(
         tokio::select! {
             s = plan_sub.recv_async() => {
                 let Ok(sample) = s else { return Err(NavServiceError::NoPlan(cfg.ready_timeout_s)) };
-                match decode::<v1::TablePlan>("TablePlan", &sample.payload().to_bytes())
-                    .and_then(|m| Plan::try_from(&m).map(|p| (p, m.tail_s)))
-                {
+                match decode_plan(&sample) {
                     Ok(p) => break p,
                     Err(e) => {
                         stream.malformed_messages += 1;
@@ -132,22 +121,35 @@ pub async fn run(
             _ = shutdown.changed() => return Err(NavServiceError::NoPlan(0.0)),
         }
     };
-    let (plan, tail_s) = plan;
-    let plan = Arc::new(plan);
+    let (m0, plan) = plan;
+    let mut plan = Arc::new(plan);
+    let (mut revision, mut open, mut tail_s) = (m0.revision, m0.open, m0.tail_s.max(0.0));
+    // Batches that measure a plan revision not yet received, and truth messages past
+    // the plan known so far (command mode): held back until the revision arrives.
+    let mut held_batches: std::collections::VecDeque<ImuBatch> = Default::default();
+    let mut held_truth: Vec<v1::TruthState> = Vec::new();
+    let mut truth_check = TruthCheck::default();
 
     let silence = Duration::from_secs_f64(cfg.silence_timeout_s);
-    let mut nav: Option<NavSession> = None;
-    let mut header0: Option<imu_emu::wire::BatchHeader> = None;
-    let mut expected_seq = 0u64;
+    let mut run = Navigating {
+        nav: None,
+        header0: None,
+        expected_seq: 0,
+        arrivals: crate::errors::LineFit::default(),
+        t_origin: Instant::now(),
+        samples_received: 0,
+        opts: cfg.opts.clone(),
+    };
     let mut imu_end: Option<v1::EndOfRun> = None;
     let mut last_batch = Instant::now();
-    let mut arrivals = crate::errors::LineFit::default();
-    let t_origin = Instant::now();
-    let mut samples_received = 0u64;
     let mut last_status = Instant::now();
     let mut interrupted = false;
     let mut tick = tokio::time::interval(Duration::from_millis(50));
     let first_wait = Instant::now() + ready;
+    let imu_done = |run: &Navigating, e: &Option<v1::EndOfRun>| {
+        e.as_ref()
+            .is_some_and(|e| run.expected_seq > e.last_seq || e.batches == 0)
+    };
     loop {
         tokio::select! {
             s = batch_sub.recv_async() => {
@@ -163,31 +165,19 @@ pub async fn run(
                         continue;
                     }
                 };
-                let h = batch.header;
-                let h0 = *header0.get_or_insert(h);
-                if (h.rate_hz, h.form, h.accel_delay_ns, h.gyro_delay_ns)
-                    != (h0.rate_hz, h0.form, h0.accel_delay_ns, h0.gyro_delay_ns)
+                if batch.header.plan_revision > revision || !held_batches.is_empty() {
+                    if held_batches.len() >= MAX_HELD_BATCHES {
+                        // Their plan revision never came: they cannot be navigated.
+                        stream.malformed_messages += 1;
+                        held_batches.pop_front();
+                    }
+                    held_batches.push_back(batch);
+                } else {
+                    run.accept(batch, &plan, &mut stream, last_batch);
+                }
+                if last_status.elapsed() > Duration::from_millis(200)
+                    && let Some(ns) = &run.nav
                 {
-                    stream.malformed_messages += 1;
-                    tracing::warn!("nav-client: dropped a batch whose IMU header changed mid-run");
-                    continue;
-                }
-                if h.seq < expected_seq {
-                    stream.out_of_order_batches += 1;
-                    continue;
-                }
-                stream.lost_batches += h.seq - expected_seq;
-                expected_seq = h.seq + 1;
-                stream.batches += 1;
-                // Least-squares slope of samples received against wall-clock arrival.
-                samples_received += batch.samples.len() as u64;
-                arrivals.push(last_batch.duration_since(t_origin).as_secs_f64(), samples_received as f64);
-                stream.received_rate_hz = arrivals.slope();
-                let ns = nav.get_or_insert_with(|| NavSession::new(plan.clone(), params_of(&h0), cfg.opts.clone()));
-                for s in &batch.samples {
-                    ns.push(s);
-                }
-                if last_status.elapsed() > Duration::from_millis(200) {
                     last_status = Instant::now();
                     let t = ns.state().t_s;
                     let msg = v1::RunStatus {
@@ -195,18 +185,61 @@ pub async fn run(
                         state: v1::RunState::Running as i32,
                         t_ns: sins_core::units::s_to_ns(t),
                         segment_index: plan.segment_index_at(t) as u32,
-                        message: format!("{:.1}/{:.1} s", t, plan.duration_s() + tail_s),
+                        message: if open {
+                            format!("{:.1} s (command mode, {:.1} s queued)", t, plan.duration_s())
+                        } else {
+                            format!("{:.1}/{:.1} s", t, plan.duration_s() + tail_s)
+                        },
                     };
                     let _ = status_pub.put(msg.encode_to_vec()).await;
                 }
-                if imu_end.as_ref().is_some_and(|e| expected_seq > e.last_seq || e.batches == 0) {
+                if imu_done(&run, &imu_end) {
                     break;
                 }
             }
             s = plan_sub.recv_async() => {
-                // The run's plan is in; anything else on the plan key is foreign.
-                if s.is_ok() {
-                    stream.malformed_messages += 1;
+                let Ok(sample) = s else { continue };
+                // A later revision (command mode) extends the plan; anything else on
+                // the plan key is foreign.
+                let next = decode_plan(&sample).map_err(|e| e.to_string()).and_then(|(m, p)| {
+                    if !open || m.revision <= revision {
+                        return Err(format!("revision {} after revision {revision} ({})", m.revision, if open { "open" } else { "closed" }));
+                    }
+                    let p = Arc::new(p);
+                    match &mut run.nav {
+                        Some(ns) => ns.extend_plan(p.clone()).map_err(|e| e.to_string())?,
+                        None => {
+                            p.first_change_after(&plan).ok_or("not an extension of the current plan")?;
+                        }
+                    }
+                    Ok((m, p))
+                });
+                match next {
+                    Ok((m, p)) => {
+                        plan = p;
+                        (revision, open, tail_s) = (m.revision, m.open, m.tail_s.max(0.0));
+                        while held_batches.front().is_some_and(|b| b.header.plan_revision <= revision) {
+                            let b = held_batches.pop_front().expect("checked");
+                            run.accept(b, &plan, &mut stream, last_batch);
+                        }
+                        for t in std::mem::take(&mut held_truth) {
+                            truth_check.check(&plan, open, t, &mut held_truth);
+                        }
+                        if imu_done(&run, &imu_end) {
+                            break;
+                        }
+                    }
+                    Err(e) => {
+                        stream.malformed_messages += 1;
+                        tracing::warn!("nav-client: rejected a message on {}: {e}", k.plan());
+                    }
+                }
+            }
+            s = truth_sub.recv_async() => {
+                let Ok(sample) = s else { continue };
+                match decode::<v1::TruthState>("TruthState", &sample.payload().to_bytes()) {
+                    Ok(t) => truth_check.check(&plan, open, t, &mut held_truth),
+                    Err(_) => stream.malformed_messages += 1,
                 }
             }
             s = imu_eor_sub.recv_async() => {
@@ -214,9 +247,8 @@ pub async fn run(
                 match decode::<v1::EndOfRun>("EndOfRun", &sample.payload().to_bytes()) {
                     Ok(e) => {
                         stream.imu_end_of_run = true;
-                        let done = e.batches == 0 || expected_seq > e.last_seq;
                         imu_end = Some(e);
-                        if done { break; }
+                        if imu_done(&run, &imu_end) && held_batches.is_empty() { break; }
                     }
                     Err(_) => stream.malformed_messages += 1,
                 }
@@ -235,18 +267,35 @@ pub async fn run(
                 if imu_end.is_some() && quiet > Duration::from_millis(500) {
                     break; // end announced, the rest never came: counted lost below
                 }
-                if nav.is_some() && quiet > silence {
+                // An open plan with nothing queued: the IMU is legitimately idle in
+                // fast pacing until the next command.
+                let idle = open && run.nav.as_ref().zip(run.header0).is_some_and(|(ns, h)| {
+                    let lead_s = h.accel_delay_ns.iter().chain(&h.gyro_delay_ns).map(|d| d.unsigned_abs()).max().unwrap_or(0) as f64 * 1e-9;
+                    ns.state().t_s >= plan.duration_s() - lead_s - 1.0 / f64::from(h.rate_hz)
+                });
+                if run.nav.is_some() && quiet > silence && !idle {
                     stream.imu_silent = true;
                     break;
                 }
-                if nav.is_none() && Instant::now() > first_wait {
+                if run.nav.is_none() && Instant::now() > first_wait && !open {
                     return Err(NavServiceError::NoImu(cfg.ready_timeout_s));
                 }
             }
             _ = shutdown.changed() => { interrupted = true; break; }
         }
     }
-    stream.truth_messages = truth_count.load(Ordering::Relaxed);
+    stream.held_batches = held_batches.len() as u64;
+    stream.truth_messages = truth_check.messages;
+    stream.truth_mismatches = truth_check.mismatches;
+    stream.truth_max_angle_dev_rad = truth_check.max_angle_dev_rad;
+    // Truth held back for a revision that never came: it matches no announced plan.
+    stream.truth_mismatches += held_truth.len() as u64;
+    let Navigating {
+        nav,
+        header0,
+        expected_seq,
+        ..
+    } = run;
     let Some(mut ns) = nav else {
         return Err(NavServiceError::NoImu(cfg.ready_timeout_s));
     };
@@ -273,6 +322,16 @@ pub async fn run(
         format!("{} IMU samples lost", nav_report.imu.lost)
     } else if nav_report.imu.out_of_order > 0 || stream.out_of_order_batches > 0 {
         "IMU batches out of order".to_string()
+    } else if stream.held_batches > 0 {
+        format!(
+            "{} IMU batches measured a plan revision that never arrived",
+            stream.held_batches
+        )
+    } else if stream.truth_mismatches > 0 {
+        format!(
+            "{} truth messages disagree with the announced plan (max angle deviation {:.3e} rad)",
+            stream.truth_mismatches, stream.truth_max_angle_dev_rad
+        )
     } else {
         "ok".to_string()
     };
@@ -343,4 +402,135 @@ pub async fn run(
         report,
         series: nav_report.series,
     })
+}
+
+/// Batches held back for a plan revision, at most (then the oldest are dropped and
+/// counted as malformed).
+const MAX_HELD_BATCHES: usize = 4096;
+
+fn decode_plan(sample: &zenoh::sample::Sample) -> Result<(v1::TablePlan, Plan), WireError> {
+    decode::<v1::TablePlan>("TablePlan", &sample.payload().to_bytes())
+        .and_then(|m| Plan::try_from(&m).map(|p| (m, p)))
+}
+
+/// The navigation side of a run: sequence bookkeeping and the session.
+struct Navigating {
+    nav: Option<NavSession>,
+    header0: Option<imu_emu::wire::BatchHeader>,
+    expected_seq: u64,
+    arrivals: crate::errors::LineFit,
+    t_origin: Instant,
+    samples_received: u64,
+    opts: NavOptions,
+}
+
+impl Navigating {
+    /// Navigates one batch (its plan revision is known), counting repeated,
+    /// out-of-order and lost batches by sequence number.
+    fn accept(
+        &mut self,
+        batch: ImuBatch,
+        plan: &Arc<Plan>,
+        stream: &mut StreamStats,
+        arrived: Instant,
+    ) {
+        let h = batch.header;
+        let h0 = *self.header0.get_or_insert(h);
+        if (h.rate_hz, h.form, h.accel_delay_ns, h.gyro_delay_ns)
+            != (h0.rate_hz, h0.form, h0.accel_delay_ns, h0.gyro_delay_ns)
+        {
+            stream.malformed_messages += 1;
+            tracing::warn!("nav-client: dropped a batch whose IMU header changed mid-run");
+            return;
+        }
+        if h.seq < self.expected_seq {
+            stream.out_of_order_batches += 1;
+            return;
+        }
+        stream.lost_batches += h.seq - self.expected_seq;
+        self.expected_seq = h.seq + 1;
+        stream.batches += 1;
+        // Least-squares slope of samples received against wall-clock arrival.
+        self.samples_received += batch.samples.len() as u64;
+        self.arrivals.push(
+            arrived.duration_since(self.t_origin).as_secs_f64(),
+            self.samples_received as f64,
+        );
+        stream.received_rate_hz = self.arrivals.slope();
+        let opts = &self.opts;
+        let ns = self
+            .nav
+            .get_or_insert_with(|| NavSession::new(plan.clone(), params_of(&h0), opts.clone()));
+        for s in &batch.samples {
+            ns.push(s);
+        }
+    }
+}
+
+/// Cross-check of the table's truth stream against the truth evaluated here from the
+/// announced plan: both must describe the same motion.
+#[derive(Default)]
+struct TruthCheck {
+    messages: u64,
+    mismatches: u64,
+    max_angle_dev_rad: f64,
+}
+
+impl TruthCheck {
+    /// Compares the gimbal angles and the attitude quaternion of `m` with the plan's.
+    /// The message carries its time rounded to the nanosecond, so the tolerance is
+    /// 1e-12 rad plus the motion over 0.5 ns at the message's own rates (x1.02).
+    /// Truth past an open plan's end is held back in `held` for the next revision.
+    fn check(
+        &mut self,
+        plan: &Plan,
+        open: bool,
+        m: v1::TruthState,
+        held: &mut Vec<v1::TruthState>,
+    ) {
+        let t = m.t_ns as f64 * 1e-9;
+        if open && t > plan.duration_s() {
+            held.push(m);
+            return;
+        }
+        self.messages += 1;
+        let truth = plan.truth(t);
+        let n = plan.table.axes.len();
+        let mut dev: f64 = 0.0;
+        let mut ok = m.axis_angle_rad.len() == n && m.axis_rate_rad_s.len() == n;
+        if ok {
+            for j in 0..n {
+                let d = (m.axis_angle_rad[j] - truth.kin.axis[j].angle_rad).abs();
+                let tol = 1e-12 * (1.0 + truth.kin.axis[j].angle_rad.abs())
+                    + 0.51e-9 * m.axis_rate_rad_s[j].abs();
+                ok &= d <= tol;
+                dev = dev.max(d);
+            }
+            let q = nalgebra::UnitQuaternion::from_matrix(&truth.kin.nav_from_body);
+            match &m.nav_from_body {
+                Some(w) => {
+                    let same = ((w.w - q.w).powi(2)
+                        + (w.x - q.i).powi(2)
+                        + (w.y - q.j).powi(2)
+                        + (w.z - q.k).powi(2))
+                    .sqrt();
+                    let flipped = ((w.w + q.w).powi(2)
+                        + (w.x + q.i).powi(2)
+                        + (w.y + q.j).powi(2)
+                        + (w.z + q.k).powi(2))
+                    .sqrt();
+                    // |dq| is half the rotation angle between the two attitudes.
+                    let d = 2.0 * same.min(flipped);
+                    let w_norm = truth.omega_ib_body_rad_s.norm();
+                    ok &= d <= 1e-12 + 0.51e-9 * w_norm * 1.02;
+                    dev = dev.max(d);
+                }
+                None => ok = false,
+            }
+        }
+        self.max_angle_dev_rad = self.max_angle_dev_rad.max(dev);
+        if !ok {
+            self.mismatches += 1;
+        }
+    }
 }

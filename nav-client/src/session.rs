@@ -7,7 +7,8 @@ use crate::errors::{LineFit, NavErrors, TruePoint, initial_state, nav_errors, tr
 use crate::linear_model::{Forcing, LinearErrorModel, delay_forcing};
 use crate::predictions;
 use crate::strapdown::{NavState, Strapdown, StrapdownOptions, VerticalChannel};
-use imu_emu::{ImuParams, ImuSample, OutputForm, generator::Imu};
+use imu_emu::generator::{Imu, PlanUpdateError};
+use imu_emu::{ImuParams, ImuSample, OutputForm};
 use nalgebra::Vector3;
 use serde::Serialize;
 use sins_core::units::rad_s_to_deg_h;
@@ -377,6 +378,36 @@ impl NavSession {
     /// The plan.
     pub fn plan(&self) -> &Arc<Plan> {
         &self.plan
+    }
+
+    /// Goes on with `plan`, a later revision of the current one (segments appended,
+    /// command mode), which must not change the motion at or before the samples
+    /// already processed (their truth and delayed forcing have been evaluated).
+    pub fn extend_plan(&mut self, plan: Arc<Plan>) -> Result<(), PlanUpdateError> {
+        let change_s = plan
+            .first_change_after(&self.plan)
+            .ok_or(PlanUpdateError::NotAnExtension)?;
+        // The truth was read at the sample times and, for the linear model's forcing,
+        // at t - tau: later than t only for a leading (negative) delay.
+        let lead_s = self
+            .accel_delay_s
+            .iter()
+            .chain(&self.gyro_delay_s)
+            .fold(0.0_f64, |m, d| m.max(-d));
+        let horizon_s = self.last_index() as f64 * self.imu.interval_s() + lead_s;
+        if self.last_index() > 0 && change_s < horizon_s {
+            return Err(PlanUpdateError::Late {
+                change_s,
+                horizon_s,
+            });
+        }
+        self.boundaries_s = plan.segments.iter().map(|s| s.start_s).collect();
+        self.boundaries_s.push(plan.duration_s());
+        self.marks.resize(self.boundaries_s.len(), None);
+        self.segment_fits
+            .resize(plan.segments.len(), LineFit::default());
+        self.plan = plan;
+        Ok(())
     }
 
     /// The report so far (normally called once the stream has ended).

@@ -146,9 +146,12 @@ pub enum SegmentConfig {
 }
 
 /// `[plan]`.
-#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Debug, Default, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct PlanConfig {
+    /// May be empty only when the table runs in command mode (`[run] control =
+    /// "command"`), where segments arrive over Zenoh.
+    #[serde(default)]
     pub segment: Vec<SegmentConfig>,
 }
 
@@ -158,6 +161,7 @@ pub struct PlanConfig {
 pub struct BenchConfig {
     pub site: SiteConfig,
     pub table: TableConfig,
+    #[serde(default)]
     pub plan: PlanConfig,
 }
 
@@ -642,22 +646,39 @@ impl BenchConfig {
         Ok((bench, others))
     }
 
-    /// Validates everything into a [`Plan`].
+    /// Validates everything into a [`Plan`], which must have a segment.
     pub fn to_plan(&self) -> Result<Plan, TableError> {
+        if self.plan.segment.is_empty() {
+            return Err(TableError::Plan(
+                "a plan needs at least one [[plan.segment]] (or [run] control = \"command\", \
+                 where segments arrive over Zenoh)"
+                    .into(),
+            ));
+        }
+        build_plan(&self.site, &self.table, &self.plan)
+    }
+
+    /// Like [`BenchConfig::to_plan`], but an empty plan is allowed (command mode).
+    pub fn to_plan_allow_empty(&self) -> Result<Plan, TableError> {
         build_plan(&self.site, &self.table, &self.plan)
     }
 }
 
-/// Validates site, table and plan configs into a [`Plan`].
+impl SegmentConfig {
+    /// Parses one segment written like a `[[plan.segment]]` table, e.g.
+    /// `kind = "roll"\naxis = 1\nturns = 1`.
+    pub fn from_toml(text: &str) -> Result<Self, TableError> {
+        toml::from_str(text).map_err(|e| TableError::Parse(format!("segment: {e}")))
+    }
+}
+
+/// Validates site, table and plan configs into a [`Plan`] (which may be empty).
 pub fn build_plan(
     site: &SiteConfig,
     table: &TableConfig,
     plan: &PlanConfig,
 ) -> Result<Plan, TableError> {
     let table = table.to_table(site.to_site()?)?;
-    if plan.segment.is_empty() {
-        return Err(TableError::Plan("a plan needs at least one segment".into()));
-    }
     let mut angles: Vec<f64> = table.axes.iter().map(|a| a.initial_angle_rad).collect();
     let mut specs = Vec::with_capacity(plan.segment.len());
     for (i, s) in plan.segment.iter().enumerate() {

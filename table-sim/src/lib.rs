@@ -6,6 +6,7 @@
 //! - [`table`]: geometry (gimbal axes, mounting, lever arms) and the site's gravity.
 //! - [`profile`]: closed-form one-axis motions (slews, rocking).
 //! - [`plan`]: sequences of segments, checked against the table's limits.
+//! - [`scenario`]: a whole scenario file as each process loads it.
 //! - [`truth`]: angles, `nav_from_body`, absolute angular rate and its derivative, and the
 //!   specific force at the measurement centre(s), at any time.
 //!
@@ -15,6 +16,7 @@ pub mod config;
 pub mod error;
 pub mod plan;
 pub mod profile;
+pub mod scenario;
 pub mod service;
 pub mod table;
 pub mod truth;
@@ -23,5 +25,6 @@ pub mod wire;
 pub use config::BenchConfig;
 pub use error::TableError;
 pub use plan::{Plan, Segment, SegmentKind};
+pub use scenario::{Scenario, ScenarioError};
 pub use table::{Site, Table};
 pub use truth::{Kinematics, Truth};

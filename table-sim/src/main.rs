@@ -1,6 +1,6 @@
 //! `table-sim`: the rate-table emulator. Runs a scenario's test plan over Zenoh (the
 //! default), or with `--check` only validates it and prints its segments and truth.
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Parser;
 use sins_core::units::rad_to_deg;
 use sinsbench_bus::BusArgs;
@@ -14,7 +14,8 @@ use std::sync::Arc;
     about = "Rate-table emulator: runs a scenario's test plan over Zenoh"
 )]
 struct Cli {
-    /// Scenario file (TOML with [site], [table], [[plan.segment]], optional [run]).
+    /// Scenario file (TOML with [site], [table], [[plan.segment]], optional [run]). With
+    /// [run] control = "command" the table waits for commands (see `table-ctl`).
     scenario: PathBuf,
     /// Only check the plan against the table's limits and print its segments.
     #[arg(long)]
@@ -84,28 +85,17 @@ async fn serve(cli: &Cli, plan: table_sim::Plan, run: sinsbench_bus::RunConfig) 
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
-        .with_writer(std::io::stderr)
-        .init();
+    sinsbench_bus::init_tracing();
     let cli = Cli::parse();
-    let path = cli.scenario.display().to_string();
-    let loaded = (|| -> Result<_> {
-        let text = std::fs::read_to_string(&cli.scenario)
-            .with_context(|| format!("cannot read {path}"))?;
-        let (bench, others) =
-            table_sim::BenchConfig::from_scenario_toml(&text).with_context(|| path.clone())?;
-        let plan = bench.to_plan().with_context(|| path.clone())?;
-        let run = sinsbench_bus::run_config(&others).with_context(|| path.clone())?;
-        Ok((plan, run))
-    })();
-    let (plan, run) = match loaded {
+    let loaded = table_sim::Scenario::load(&cli.scenario).and_then(|sc| Ok((sc.plan()?, sc)));
+    let (plan, scenario) = match loaded {
         Ok(x) => x,
         Err(e) => {
-            eprintln!("table-sim: {e:#}");
+            eprintln!("table-sim: {e}");
             return ExitCode::from(2);
         }
     };
+    let path = &scenario.path;
     if cli.check {
         eprintln!(
             "{path}: {} segments, {:.3} s, g = {:.7} m/s^2",
@@ -132,7 +122,7 @@ fn main() -> ExitCode {
         return ExitCode::SUCCESS;
     }
     let rt = tokio::runtime::Runtime::new().expect("tokio runtime");
-    match rt.block_on(serve(&cli, plan, run)) {
+    match rt.block_on(serve(&cli, plan, scenario.run)) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("table-sim: {e:#}");

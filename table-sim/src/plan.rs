@@ -258,6 +258,56 @@ impl Plan {
         (breaks, pieces)
     }
 
+    /// The segments as specs, in order (what [`Plan::new`] was given).
+    pub fn specs(&self) -> Vec<SegmentSpec> {
+        self.segments
+            .iter()
+            .map(|s| SegmentSpec {
+                kind: s.kind,
+                label: s.label.clone(),
+                profiles: s.profiles.clone(),
+            })
+            .collect()
+    }
+
+    /// This plan with `more` appended, validated as a whole like a new plan (limits,
+    /// rate continuity at the joint, angle ranges from the current final pose).
+    pub fn extended(&self, more: Vec<SegmentSpec>) -> Result<Plan, TableError> {
+        let mut specs = self.specs();
+        specs.extend(more);
+        Plan::new(self.table.clone(), specs)
+    }
+
+    /// A hold of all axes for `duration_s` (the table waits).
+    pub fn hold_spec(&self, label: &str, duration_s: f64) -> SegmentSpec {
+        SegmentSpec {
+            kind: SegmentKind::Hold,
+            label: label.to_string(),
+            profiles: vec![Profile::Hold { duration_s }; self.table.axes.len()],
+        }
+    }
+
+    /// When `self` is `earlier` with segments appended (same table, same first
+    /// segments), the first plan time at which their motions may differ: the start of
+    /// the first appended segment that is not a hold (after `earlier` ends the table
+    /// rests, so an appended hold changes nothing), or +inf when every appended segment
+    /// is a hold. `None` when `self` does not extend `earlier`.
+    pub fn first_change_after(&self, earlier: &Plan) -> Option<f64> {
+        let n = earlier.segments.len();
+        if self.table != earlier.table
+            || self.segments.len() < n
+            || self.segments[..n] != earlier.segments[..]
+        {
+            return None;
+        }
+        Some(
+            self.segments[n..]
+                .iter()
+                .find(|s| s.kind != SegmentKind::Hold)
+                .map_or(f64::INFINITY, |s| s.start_s),
+        )
+    }
+
     /// Plan duration (s).
     pub fn duration_s(&self) -> f64 {
         self.segments.last().map_or(0.0, Segment::end_s)

@@ -261,6 +261,8 @@ pub fn plan_to_wire(plan: &Plan) -> v1::TablePlan {
         pacing: v1::Pacing::Fast as i32,
         start_unix_ns: 0,
         tail_s: 0.0,
+        revision: 0,
+        open: false,
     }
 }
 

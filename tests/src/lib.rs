@@ -1,5 +1,8 @@
 //! Helpers shared by the integration tests in `tests/`.
 
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
 use table_sim::{BenchConfig, Plan};
 
 /// A bench at 55.75 N, 37.62 E, 150 m with one axis horizontal North (no limits: an ideal
@@ -84,4 +87,99 @@ pub fn free_port() -> u16 {
         .local_addr()
         .expect("addr")
         .port()
+}
+
+/// The report (`report.json`) a navigation client wrote into `dir`.
+pub fn report(dir: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(dir.join("report.json")).expect("report.json");
+    serde_json::from_str(&text).expect("report JSON")
+}
+
+/// Writes a scenario file `name` into `dir`.
+pub fn write_scenario(dir: &Path, name: &str, body: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, body).unwrap();
+    p
+}
+
+/// Child processes, killed when dropped (a failing test leaves nothing running).
+pub struct Procs {
+    pub children: Vec<(String, Child)>,
+}
+
+impl Procs {
+    /// The child named `name`.
+    pub fn get(&mut self, name: &str) -> &mut Child {
+        &mut self
+            .children
+            .iter_mut()
+            .find(|(n, _)| n == name)
+            .unwrap_or_else(|| panic!("no process {name}"))
+            .1
+    }
+}
+
+impl Drop for Procs {
+    fn drop(&mut self) {
+        for (_, c) in &mut self.children {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// Starts nav-client, imu-emu and table-sim on a mesh of fresh ports (each listens on
+/// its own and connects to the other two); returns them and the ports, in that order.
+pub fn start_services(scenario: &Path, report_dir: &Path, run_id: &str) -> (Procs, [u16; 3]) {
+    let ports = [free_port(), free_port(), free_port()];
+    (
+        start_services_on(scenario, report_dir, run_id, ports, &[]),
+        ports,
+    )
+}
+
+/// Like [`start_services`] on the given `ports`, each process also connecting to the
+/// `extra` ports (other processes of one shared Zenoh network).
+pub fn start_services_on(
+    scenario: &Path,
+    report_dir: &Path,
+    run_id: &str,
+    ports: [u16; 3],
+    extra: &[u16],
+) -> Procs {
+    let mut children = vec![];
+    for (i, name) in ["nav-client", "imu-emu", "table-sim"].iter().enumerate() {
+        let mut cmd = Command::new(bin_dir().join(name));
+        cmd.arg(scenario)
+            .args(["--run-id", run_id, "--listen"])
+            .arg(format!("tcp/127.0.0.1:{}", ports[i]));
+        for (j, p) in ports.iter().chain(extra).enumerate() {
+            if j != i {
+                cmd.arg("--connect").arg(format!("tcp/127.0.0.1:{p}"));
+            }
+        }
+        if *name == "nav-client" {
+            cmd.arg("--report-dir").arg(report_dir);
+        }
+        cmd.stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped());
+        children.push((name.to_string(), cmd.spawn().expect("spawn")));
+    }
+    Procs { children }
+}
+
+/// Waits for `c` to exit, failing the test after `limit`.
+pub fn wait_bounded(c: &mut Child, limit: Duration) -> std::process::ExitStatus {
+    let t0 = Instant::now();
+    loop {
+        if let Some(s) = c.try_wait().unwrap() {
+            return s;
+        }
+        assert!(
+            t0.elapsed() < limit,
+            "process did not exit within {limit:?}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
 }

@@ -1,15 +1,12 @@
 //! The three services as separate processes over Zenoh on localhost.
 
-use sinsbench_tests::{bin_dir, free_port, root, temp_dir};
+use sinsbench_tests::{
+    bin_dir, report, root, start_services, temp_dir, wait_bounded, write_scenario,
+};
 use std::f64::consts::TAU;
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::path::Path;
+use std::process::{Command, Output};
 use std::time::{Duration, Instant};
-
-fn report(dir: &Path) -> serde_json::Value {
-    let text = std::fs::read_to_string(dir.join("report.json")).expect("report.json");
-    serde_json::from_str(&text).expect("report JSON")
-}
 
 fn launcher(scenario: &Path, dir: &Path, run_id: &str) -> Output {
     let out = Command::new(bin_dir().join("sinsbench"))
@@ -69,12 +66,6 @@ fn default_scenario_end_to_end_in_fast_mode() {
     assert!(csv.lines().count() > 1000);
 }
 
-fn write_scenario(dir: &Path, name: &str, body: &str) -> PathBuf {
-    let p = dir.join(name);
-    std::fs::write(&p, body).unwrap();
-    p
-}
-
 const SHORT_PLAN: &str = r#"
 [site]
 latitude_deg = 55.75
@@ -121,58 +112,6 @@ fn realtime_run_keeps_the_nominal_sample_rate() {
     assert!((rate / 1000.0 - 1.0).abs() < 1e-2, "received at {rate} Hz");
     // And it really was paced: the plan lasts 3.5 s (hold, 90 deg move, hold).
     assert!(wall > 3.0, "finished in {wall} s");
-}
-
-struct Procs {
-    children: Vec<(String, Child)>,
-}
-
-impl Drop for Procs {
-    fn drop(&mut self) {
-        for (_, c) in &mut self.children {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
-
-/// Starts the three services on a mesh of fresh ports; returns them and the ports.
-fn start_services(scenario: &Path, report_dir: &Path, run_id: &str) -> (Procs, [u16; 3]) {
-    let ports = [free_port(), free_port(), free_port()];
-    let mut children = vec![];
-    for (i, name) in ["nav-client", "imu-emu", "table-sim"].iter().enumerate() {
-        let mut cmd = Command::new(bin_dir().join(name));
-        cmd.arg(scenario)
-            .args(["--run-id", run_id, "--listen"])
-            .arg(format!("tcp/127.0.0.1:{}", ports[i]));
-        for (j, p) in ports.iter().enumerate() {
-            if j != i {
-                cmd.arg("--connect").arg(format!("tcp/127.0.0.1:{p}"));
-            }
-        }
-        if *name == "nav-client" {
-            cmd.arg("--report-dir").arg(report_dir);
-        }
-        cmd.stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped());
-        children.push((name.to_string(), cmd.spawn().expect("spawn")));
-    }
-    (Procs { children }, ports)
-}
-
-fn wait_bounded(c: &mut Child, limit: Duration) -> std::process::ExitStatus {
-    let t0 = Instant::now();
-    loop {
-        if let Some(s) = c.try_wait().unwrap() {
-            return s;
-        }
-        assert!(
-            t0.elapsed() < limit,
-            "process did not exit within {limit:?}"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
 }
 
 #[test]
