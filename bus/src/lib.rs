@@ -50,3 +50,31 @@ pub fn run_config(others: &toml::Table) -> Result<RunConfig, run_config::RunConf
         ),
     }
 }
+
+/// Waits (at most `timeout`) until no liveliness token `key` is up: the table and the
+/// IMU stay until the navigation client has finished its report, so that a supervisor
+/// that stops everything once one process exits (docker compose
+/// `--exit-code-from`) never cuts the report short. Returns whether it is gone.
+pub async fn wait_until_gone(
+    session: &zenoh::Session,
+    key: &str,
+    timeout: std::time::Duration,
+    shutdown: &tokio::sync::watch::Receiver<bool>,
+) -> bool {
+    let deadline = std::time::Instant::now() + timeout;
+    loop {
+        let mut present = false;
+        if let Ok(replies) = session.liveliness().get(key).await {
+            while let Ok(reply) = replies.recv_async().await {
+                present |= reply.result().is_ok();
+            }
+        }
+        if !present {
+            return true;
+        }
+        if *shutdown.borrow() || std::time::Instant::now() > deadline {
+            return false;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
+}

@@ -207,6 +207,7 @@ pub async fn run(
         .into(),
     };
     eor_pub.put(eor.encode_to_vec()).await.map_err(z)?;
+    sinsbench_bus::wait_until_gone(&session, &k.alive(keys::NAV), timeout, &shutdown).await;
     Ok(ImuOutcome {
         samples,
         batches: header.seq,

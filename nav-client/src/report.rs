@@ -24,6 +24,9 @@ pub struct StreamStats {
     /// Messages on our keys that could not be decoded or did not fit the run.
     pub malformed_messages: u64,
     pub truth_messages: u64,
+    /// Truth messages the table sent (per its announced `truth_rate_hz`) that never
+    /// arrived.
+    pub truth_lost: u64,
     /// Truth messages whose gimbal angles or attitude differ from the truth evaluated
     /// here from the announced plan by more than their time-stamp rounding allows.
     pub truth_mismatches: u64,

@@ -13,7 +13,8 @@ use prost::Message;
 use sinsbench_bus::wire::{WireError, decode};
 use sinsbench_bus::{Keys, keys};
 use sinsbench_proto::v1;
-use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use table_sim::Plan;
 use tokio::sync::watch;
@@ -75,7 +76,25 @@ pub async fn run(
         .declare_subscriber(k.end_of_run(keys::IMU))
         .await
         .map_err(z)?;
-    let truth_sub = session.declare_subscriber(k.truth()).await.map_err(z)?;
+    // The truth stream must never slow the loop down (a blocked subscriber would
+    // back-pressure the table's whole transport): a callback decodes each message
+    // into an inbox that the loop checks every tick.
+    let truth_inbox: Arc<Mutex<Vec<v1::TruthState>>> = Arc::default();
+    let truth_bad = Arc::new(AtomicU64::new(0));
+    let (inbox, bad) = (truth_inbox.clone(), truth_bad.clone());
+    let _truth_sub = session
+        .declare_subscriber(k.truth())
+        .callback(move |sample| {
+            match decode::<v1::TruthState>("TruthState", &sample.payload().to_bytes()) {
+                Ok(t) => inbox.lock().unwrap_or_else(|e| e.into_inner()).push(t),
+                Err(_) => {
+                    bad.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+        })
+        .await
+        .map_err(z)?;
+    let take_truth = move || std::mem::take(&mut *truth_inbox.lock().unwrap_or_else(|e| e.into_inner()));
     let alive_sub = session
         .liveliness()
         .declare_subscriber(k.alive(keys::IMU))
@@ -124,6 +143,7 @@ pub async fn run(
     let (m0, plan) = plan;
     let mut plan = Arc::new(plan);
     let (mut revision, mut open, mut tail_s) = (m0.revision, m0.open, m0.tail_s.max(0.0));
+    let truth_rate_hz = m0.truth_rate_hz;
     // Batches that measure a plan revision not yet received, and truth messages past
     // the plan known so far (command mode): held back until the revision arrives.
     let mut held_batches: std::collections::VecDeque<ImuBatch> = Default::default();
@@ -235,13 +255,6 @@ pub async fn run(
                     }
                 }
             }
-            s = truth_sub.recv_async() => {
-                let Ok(sample) = s else { continue };
-                match decode::<v1::TruthState>("TruthState", &sample.payload().to_bytes()) {
-                    Ok(t) => truth_check.check(&plan, open, t, &mut held_truth),
-                    Err(_) => stream.malformed_messages += 1,
-                }
-            }
             s = imu_eor_sub.recv_async() => {
                 let Ok(sample) = s else { continue };
                 match decode::<v1::EndOfRun>("EndOfRun", &sample.payload().to_bytes()) {
@@ -260,6 +273,9 @@ pub async fn run(
                 }
             }
             _ = tick.tick() => {
+                for t in take_truth() {
+                    truth_check.check(&plan, open, t, &mut held_truth);
+                }
                 let quiet = last_batch.elapsed();
                 if stream.imu_gone && quiet > Duration::from_millis(200) {
                     break;
@@ -281,10 +297,38 @@ pub async fn run(
                     return Err(NavServiceError::NoImu(cfg.ready_timeout_s));
                 }
             }
-            _ = shutdown.changed() => { interrupted = true; break; }
+            _ = shutdown.changed() => {
+                interrupted = true;
+                // A signal often follows the loss that caused it (compose stops every
+                // container once one exits): give an IMU that is already gone 250 ms
+                // to show, so that the report names the loss, not just the signal.
+                let gone = tokio::time::timeout(Duration::from_millis(250), async {
+                    while let Ok(s) = alive_sub.recv_async().await {
+                        if s.kind() == SampleKind::Delete {
+                            return true;
+                        }
+                    }
+                    false
+                })
+                .await;
+                if gone == Ok(true) && imu_end.is_none() {
+                    stream.imu_gone = true;
+                }
+                break;
+            }
         }
     }
     stream.held_batches = held_batches.len() as u64;
+    // What is still in the inbox, then what never came: the table sends its truth at
+    // plan times 0, 1/truth_rate_hz, ... through the end of the plan and its tail.
+    for t in take_truth() {
+        truth_check.check(&plan, open, t, &mut held_truth);
+    }
+    stream.malformed_messages += truth_bad.load(Ordering::Relaxed);
+    if truth_rate_hz > 0.0 && !interrupted && !stream.imu_gone {
+        let expected = ((plan.duration_s() + tail_s) * truth_rate_hz + 1e-9).floor() as u64 + 1;
+        stream.truth_lost = expected.saturating_sub(truth_check.messages + held_truth.len() as u64);
+    }
     stream.truth_messages = truth_check.messages;
     stream.truth_mismatches = truth_check.mismatches;
     stream.truth_max_angle_dev_rad = truth_check.max_angle_dev_rad;
@@ -299,20 +343,39 @@ pub async fn run(
     let Some(mut ns) = nav else {
         return Err(NavServiceError::NoImu(cfg.ready_timeout_s));
     };
+    // Every sample the plan (and its tail) has and that never came is lost, also when
+    // the IMU says it ended early (an interrupted IMU's end-of-run is honest about what
+    // it sent, not about what the run needed).
+    let h = header0.expect("a session implies a batch");
+    let planned_last =
+        ((plan.duration_s() + tail_s) * f64::from(h.rate_hz) + 1e-9).floor() as u64;
     if let Some(e) = &imu_end {
         stream.lost_batches += (e.last_seq + 1).saturating_sub(expected_seq);
-        ns.count_missing_through(e.last_sample_index);
+        ns.count_missing_through(e.last_sample_index.max(planned_last));
     } else {
-        // The stream ended early: every sample the plan still had is lost.
-        let h = header0.expect("a session implies a batch");
-        let last = (plan.duration_s() + tail_s) * f64::from(h.rate_hz);
-        ns.count_missing_through((last + 1e-9).floor() as u64);
+        ns.count_missing_through(planned_last);
     }
+    let imu_cut_short = imu_end
+        .as_ref()
+        .filter(|e| e.reason != "plan complete")
+        .map(|e| e.reason.clone());
     let nav_report = ns.report();
-    let reason = if interrupted {
+    let reason = if stream.imu_gone && !stream.imu_end_of_run {
+        format!(
+            "imu-emu disappeared before the end of the run (stream lost){}",
+            if interrupted {
+                "; then interrupted by a signal"
+            } else {
+                ""
+            }
+        )
+    } else if let Some(why) = &imu_cut_short {
+        format!(
+            "imu-emu ended the stream early ({why}): {} IMU samples lost",
+            nav_report.imu.lost
+        )
+    } else if interrupted {
         "interrupted by a signal".to_string()
-    } else if stream.imu_gone && !stream.imu_end_of_run {
-        "imu-emu disappeared before the end of the run (stream lost)".to_string()
     } else if stream.imu_silent {
         format!(
             "the IMU stream fell silent for more than {} s",
@@ -327,6 +390,8 @@ pub async fn run(
             "{} IMU batches measured a plan revision that never arrived",
             stream.held_batches
         )
+    } else if stream.truth_lost > 0 {
+        format!("{} truth messages lost", stream.truth_lost)
     } else if stream.truth_mismatches > 0 {
         format!(
             "{} truth messages disagree with the announced plan (max angle deviation {:.3e} rad)",

@@ -261,6 +261,7 @@ pub async fn run(
     let start_instant = Instant::now() + lead;
     let mut base = v1::TablePlan {
         tail_s: cfg.run.tail_s,
+        truth_rate_hz: cfg.run.truth_rate_hz,
         pacing: if realtime {
             v1::Pacing::Realtime
         } else {
@@ -415,6 +416,7 @@ pub async fn run(
         ))
         .await
         .map_err(z)?;
+    sinsbench_bus::wait_until_gone(&session, &k.alive(keys::NAV), timeout, &shutdown).await;
     Ok(TableOutcome {
         truth_messages: sent,
         interrupted,

@@ -263,6 +263,7 @@ pub fn plan_to_wire(plan: &Plan) -> v1::TablePlan {
         tail_s: 0.0,
         revision: 0,
         open: false,
+        truth_rate_hz: 0.0,
     }
 }
 
