@@ -10,7 +10,7 @@ WORKDIR /src
 COPY . .
 RUN cargo build --release --bins -p table-sim -p imu-emu -p nav-client -p sinsbench-bus \
  && mkdir /out \
- && for b in table-sim imu-emu nav-client table-ctl zenoh-router; do \
+ && for b in table-sim imu-emu nav-client table-ctl zenoh-router zenoh-put; do \
       objcopy --strip-debug target/release/$b /out/$b; done
 
 FROM debian:bookworm-slim

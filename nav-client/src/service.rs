@@ -94,7 +94,8 @@ pub async fn run(
         })
         .await
         .map_err(z)?;
-    let take_truth = move || std::mem::take(&mut *truth_inbox.lock().unwrap_or_else(|e| e.into_inner()));
+    let take_truth =
+        move || std::mem::take(&mut *truth_inbox.lock().unwrap_or_else(|e| e.into_inner()));
     let alive_sub = session
         .liveliness()
         .declare_subscriber(k.alive(keys::IMU))
@@ -347,8 +348,7 @@ pub async fn run(
     // the IMU says it ended early (an interrupted IMU's end-of-run is honest about what
     // it sent, not about what the run needed).
     let h = header0.expect("a session implies a batch");
-    let planned_last =
-        ((plan.duration_s() + tail_s) * f64::from(h.rate_hz) + 1e-9).floor() as u64;
+    let planned_last = ((plan.duration_s() + tail_s) * f64::from(h.rate_hz) + 1e-9).floor() as u64;
     if let Some(e) = &imu_end {
         stream.lost_batches += (e.last_seq + 1).saturating_sub(expected_seq);
         ns.count_missing_through(e.last_sample_index.max(planned_last));

@@ -84,7 +84,7 @@ struct Down(&'static str);
 impl Drop for Down {
     fn drop(&mut self) {
         let _ = compose()
-            .args(["-p", self.0, "down", "-t", "2"])
+            .args(["-p", self.0, "down", "--remove-orphans", "-t", "2"])
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .status();
@@ -184,4 +184,253 @@ fn stopping_the_imu_container_fails_the_run_and_nothing_hangs() {
     );
     let reason = r["status"]["reason"].as_str().unwrap();
     assert!(reason.contains("imu-emu"), "{reason}");
+}
+
+/// Runs `cmd`, failing the test with its output when it fails.
+fn run_ok(cmd: &mut Command, what: &str) {
+    let out = cmd.output().unwrap_or_else(|e| panic!("{what}: {e}"));
+    assert!(
+        out.status.success(),
+        "{what}: {}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// A test CA and a certificate for the host name `router`, made here (never committed).
+fn make_certificates(dir: &Path) {
+    let openssl = |args: &[&str]| {
+        run_ok(
+            Command::new("openssl").current_dir(dir).args(args),
+            "openssl",
+        );
+    };
+    openssl(&[
+        "req",
+        "-x509",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-days",
+        "2",
+        "-keyout",
+        "ca.key",
+        "-out",
+        "ca.pem",
+        "-subj",
+        "/CN=sinsbench-test-ca",
+    ]);
+    openssl(&[
+        "req",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-keyout",
+        "router.key",
+        "-out",
+        "router.csr",
+        "-subj",
+        "/CN=router",
+    ]);
+    std::fs::write(dir.join("san.ext"), "subjectAltName=DNS:router\n").unwrap();
+    openssl(&[
+        "x509",
+        "-req",
+        "-in",
+        "router.csr",
+        "-CA",
+        "ca.pem",
+        "-CAkey",
+        "ca.key",
+        "-CAcreateserial",
+        "-days",
+        "2",
+        "-out",
+        "router.pem",
+        "-extfile",
+        "san.ext",
+    ]);
+}
+
+/// Zenoh configs for the secure topology: a TLS router with a password dictionary and
+/// an access-control list under which only imu-emu may put IMU samples and only
+/// table-sim the plan and the truth; every process a client of it.
+fn write_secure_configs(dir: &Path, users: &[(&str, &str)]) {
+    let dict: String = users.iter().map(|(u, p)| format!("{u}:{p}\n")).collect();
+    std::fs::write(dir.join("users.txt"), dict).unwrap();
+    let others = |who: &str| -> String {
+        let names: Vec<String> = users
+            .iter()
+            .filter(|(u, _)| *u != who)
+            .map(|(u, _)| format!("{u:?}"))
+            .collect();
+        names.join(", ")
+    };
+    let router = format!(
+        r#"{{
+  mode: "router",
+  listen: {{ endpoints: ["tls/0.0.0.0:7447"] }},
+  scouting: {{ multicast: {{ enabled: false }}, gossip: {{ enabled: false }} }},
+  transport: {{
+    link: {{ tls: {{ listen_certificate: "/config/router.pem", listen_private_key: "/config/router.key" }} }},
+    auth: {{ usrpwd: {{ user: "router", password: "router-pw", dictionary_file: "/config/users.txt" }} }},
+  }},
+  access_control: {{
+    enabled: true,
+    default_permission: "allow",
+    rules: [
+      {{ id: "imu-samples", permission: "deny", flows: ["ingress"], messages: ["put", "delete"],
+         key_exprs: ["**/imu/batch", "**/eor/imu-emu"] }},
+      {{ id: "table-truth", permission: "deny", flows: ["ingress"], messages: ["put", "delete"],
+         key_exprs: ["**/table/truth", "**/table/plan", "**/eor/table-sim"] }},
+    ],
+    subjects: [
+      {{ id: "all but imu-emu", usernames: [{not_imu}] }},
+      {{ id: "all but table-sim", usernames: [{not_table}] }},
+    ],
+    policies: [
+      {{ rules: ["imu-samples"], subjects: ["all but imu-emu"] }},
+      {{ rules: ["table-truth"], subjects: ["all but table-sim"] }},
+    ],
+  }},
+}}"#,
+        not_imu = others("imu-emu"),
+        not_table = others("table-sim"),
+    );
+    std::fs::write(dir.join("router.json5"), router).unwrap();
+    for (user, pw) in users {
+        let client = format!(
+            r#"{{
+  mode: "client",
+  connect: {{ endpoints: ["tls/router:7447"] }},
+  scouting: {{ multicast: {{ enabled: false }}, gossip: {{ enabled: false }} }},
+  transport: {{
+    link: {{ tls: {{ root_ca_certificate: "/config/ca.pem" }} }},
+    auth: {{ usrpwd: {{ user: {user:?}, password: {pw:?} }} }},
+  }},
+}}"#
+        );
+        std::fs::write(dir.join(format!("{user}.json5")), client).unwrap();
+    }
+    // Readable by the containers' user (test material only).
+    run_ok(Command::new("chmod").args(["-R", "a+rX"]).arg(dir), "chmod");
+}
+
+#[test]
+#[ignore = "needs a Docker engine; .ci/run runs it with --ignored"]
+fn tls_and_acl_keep_a_forged_imu_publisher_out() {
+    // The secure topology (compose.yaml + compose.secure.yaml): TLS router, user/password
+    // per process, ACL. An intruder in its own container, with valid credentials and
+    // network access but no rights, puts forged IMU batches on the run's IMU key for
+    // the whole run. The router must drop them: nav-client sees no foreign message, and
+    // its report is the undisturbed one — the same numbers, to the last digit, as the
+    // scenario navigated in-process on the host (the networked loop reproduces the
+    // in-process run exactly, ARCHITECTURE.md "Data flow over Zenoh"). Without the ACL
+    // the same forged batch is counted as malformed (e2e.rs, foreign messages).
+    image();
+    let name = "sinsbench-secure";
+    let _down = Down(name);
+    let config = shared_dir("docker-secure-config");
+    let scenarios = shared_dir("docker-secure-scenarios");
+    let reports = shared_dir("docker-secure");
+    make_certificates(&config);
+    write_secure_configs(
+        &config,
+        &[
+            ("table-sim", "t-pw-1"),
+            ("imu-emu", "i-pw-2"),
+            ("nav-client", "n-pw-3"),
+            ("intruder", "x-pw-4"),
+        ],
+    );
+    // Realtime, ~8 s, so that the intruder is at work during the whole run.
+    let text = std::fs::read_to_string(root().join("scenarios/fig2_roll_north.toml"))
+        .unwrap()
+        .replace("duration_s = 20.0", "duration_s = 2.0")
+        .replace("duration_s = 10.0", "duration_s = 2.0")
+        .replace("rate_deg_s = 30.0", "rate_deg_s = 90.0")
+        .replace("accel_deg_s2 = 30.0", "accel_deg_s2 = 90.0")
+        + "\n[run]\npacing = \"realtime\"\n";
+    let sc = write_scenario(&scenarios, "secure.toml", &text);
+    let forged = sinsbench_proto::v1::ImuBatch {
+        seq: 5,
+        first_index: 501,
+        count: 1,
+        sample_rate_hz: 1000,
+        form: 1,
+        accel_delay_ns: vec![0; 3],
+        gyro_delay_ns: vec![0; 3],
+        dtheta_body_rad: vec![0.1, 0.2, 0.3],
+        dv_body_mps: vec![1.0; 3],
+        ..Default::default()
+    };
+    std::fs::write(
+        config.join("forged.bin"),
+        prost::Message::encode_to_vec(&forged),
+    )
+    .unwrap();
+    let secure = || {
+        let mut c = project(name, &scenarios, "secure.toml", &reports);
+        c.args(["-f", "compose.yaml", "-f", "compose.secure.yaml"])
+            .env("SECURE_CONFIG", &config);
+        c
+    };
+    run_ok(secure().args(["up", "-d", "router"]), "compose up router");
+    let mut intruder = Command::new("docker")
+        .args(["run", "--rm", "--network", &format!("{name}_default")])
+        .args(["--user", "10001:10001", "--read-only", "-v"])
+        .arg(format!("{}:/config:ro", config.display()))
+        .args([
+            "sinsbench:ci",
+            "zenoh-put",
+            "--zenoh-config=/config/intruder.json5",
+        ])
+        .args([
+            "--key=sinsbench/default/imu/batch",
+            "--file=/config/forged.bin",
+        ])
+        .args(["--count=1000", "--interval-ms=15"])
+        .spawn()
+        .expect("docker run intruder");
+    let mut up = secure()
+        .args(["up", "--exit-code-from", "nav-client"])
+        .spawn()
+        .expect("compose up");
+    let status = wait_bounded(&mut up, Duration::from_secs(120));
+    let intruded = wait_bounded(&mut intruder, Duration::from_secs(60));
+    let r = report(&reports);
+    assert!(status.success(), "{}", r["status"]);
+    assert!(
+        intruded.success(),
+        "the intruder could not even connect: the test proves nothing"
+    );
+    assert_eq!(
+        r["stream"]["malformed_messages"], 0,
+        "forged batches got through"
+    );
+    assert_eq!(r["stream"]["out_of_order_batches"], 0);
+    assert_eq!(r["imu"]["lost"], 0);
+    // The undisturbed result, from the same scenario in-process on the host.
+    let local = temp_dir("docker-secure-local");
+    run_ok(
+        Command::new(bin_dir().join("nav-client"))
+            .arg(&sc)
+            .args(["--in-process", "--report-dir"])
+            .arg(&local),
+        "nav-client --in-process",
+    );
+    let l = report(&local);
+    assert_eq!(r["final"], l["final"]);
+    for (a, b) in r["segments"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(l["segments"].as_array().unwrap())
+    {
+        assert_eq!(a["dv_enu_mps"], b["dv_enu_mps"]);
+    }
+    let dv_e = r["segments"][1]["dv_enu_mps"][0].as_f64().unwrap();
+    let step = TAU * g_site() * 1e-3;
+    // PHYSICS.md "2π roll": 2 pi g tau_a within 0.1%, as in the other runs.
+    assert!((dv_e / step - 1.0).abs() < 1e-3, "{dv_e} vs {step}");
 }

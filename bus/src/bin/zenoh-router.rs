@@ -12,7 +12,10 @@ use sinsbench_bus::BusArgs;
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(version, about = "A Zenoh router for the bench (a session in router mode)")]
+#[command(
+    version,
+    about = "A Zenoh router for the bench (a session in router mode)"
+)]
 struct Cli {
     #[command(flatten)]
     bus: BusArgs,
