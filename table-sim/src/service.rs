@@ -104,8 +104,6 @@ struct Running {
     revision: u32,
     /// More segments may be commanded.
     open: bool,
-    /// `start` was accepted (or the run is in plan mode).
-    started: bool,
 }
 
 /// What a command did.
@@ -146,7 +144,7 @@ fn apply_command(
             });
         }
         Command::Start(_) => {
-            if run.started || !run.plan.segments.is_empty() {
+            if !run.plan.segments.is_empty() {
                 return Err("RunControl.start: the scenario's plan starts from the table's initial pose, so it is accepted only once and before any other segment".into());
             }
             if loaded.segments.is_empty() {
@@ -154,7 +152,6 @@ fn apply_command(
                     "RunControl.start: the scenario has no [[plan.segment]] to start".into(),
                 );
             }
-            run.started = true;
             loaded.specs()
         }
         Command::RunSegment(m) => {
@@ -189,7 +186,6 @@ fn apply_command(
         plan.duration_s()
     );
     run.plan = Arc::new(plan);
-    run.started = true;
     Ok(Accepted {
         message,
         first_new: Some(first_new),
@@ -288,7 +284,6 @@ pub async fn run(
         },
         revision: 0,
         open: command_mode,
-        started: !command_mode,
     };
     let announce = |run: &Running, base: &mut v1::TablePlan| {
         let w = plan_to_wire(&run.plan);
@@ -513,7 +508,6 @@ mod tests {
             plan: Arc::new(Plan::new(plan.table.clone(), vec![]).unwrap()),
             revision: 0,
             open: true,
-            started: false,
         }
     }
 

@@ -91,6 +91,19 @@ impl Drop for Down {
     }
 }
 
+/// The default scenario (one 2π roll about North, tau_a = 1 ms) shortened to ~8 s of
+/// realtime pacing (2 s holds, the roll at 90 deg/s): long enough to act during the
+/// run, short enough for CI.
+fn short_realtime_roll() -> String {
+    std::fs::read_to_string(root().join("scenarios/fig2_roll_north.toml"))
+        .unwrap()
+        .replace("duration_s = 20.0", "duration_s = 2.0")
+        .replace("duration_s = 10.0", "duration_s = 2.0")
+        .replace("rate_deg_s = 30.0", "rate_deg_s = 90.0")
+        .replace("accel_deg_s2 = 30.0", "accel_deg_s2 = 90.0")
+        + "\n[run]\npacing = \"realtime\"\n"
+}
+
 /// Normal gravity at the scenarios' site (55.75 N, 150 m), from the same formula the
 /// bench uses (PHYSICS.md "Frames": Somigliana with height term).
 fn g_site() -> f64 {
@@ -151,13 +164,7 @@ fn stopping_the_imu_container_fails_the_run_and_nothing_hangs() {
     let _down = Down("sinsbench-stop");
     let scenarios = shared_dir("docker-stop-scenarios");
     let reports = shared_dir("docker-stop");
-    let text = std::fs::read_to_string(root().join("scenarios/fig2_roll_north.toml"))
-        .unwrap()
-        .replace("duration_s = 20.0", "duration_s = 2.0")
-        .replace("duration_s = 10.0", "duration_s = 2.0")
-        .replace("rate_deg_s = 30.0", "rate_deg_s = 90.0")
-        .replace("accel_deg_s2 = 30.0", "accel_deg_s2 = 90.0")
-        + "\n[run]\npacing = \"realtime\"\n";
+    let text = short_realtime_roll();
     write_scenario(&scenarios, "stop.toml", &text);
     let mut up = project("sinsbench-stop", &scenarios, "stop.toml", &reports)
         .args(["up", "--exit-code-from", "nav-client"])
@@ -343,14 +350,8 @@ fn tls_and_acl_keep_a_forged_imu_publisher_out() {
             ("intruder", "x-pw-4"),
         ],
     );
-    // Realtime, ~8 s, so that the intruder is at work during the whole run.
-    let text = std::fs::read_to_string(root().join("scenarios/fig2_roll_north.toml"))
-        .unwrap()
-        .replace("duration_s = 20.0", "duration_s = 2.0")
-        .replace("duration_s = 10.0", "duration_s = 2.0")
-        .replace("rate_deg_s = 30.0", "rate_deg_s = 90.0")
-        .replace("accel_deg_s2 = 30.0", "accel_deg_s2 = 90.0")
-        + "\n[run]\npacing = \"realtime\"\n";
+    // So that the intruder is at work during the whole run.
+    let text = short_realtime_roll();
     let sc = write_scenario(&scenarios, "secure.toml", &text);
     let forged = sinsbench_proto::v1::ImuBatch {
         seq: 5,
