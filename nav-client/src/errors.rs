@@ -124,4 +124,33 @@ impl LineFit {
         let d = self.n * self.stt - self.st * self.st;
         (self.n >= 2.0 && d > 0.0).then(|| (self.n * self.sty - self.st * self.sy) / d)
     }
+
+    /// The fitted line's value at `t`, or `None` with fewer than two distinct times.
+    pub fn value_at(&self, t: f64) -> Option<f64> {
+        let b = self.slope()?;
+        let t0 = self.t0?;
+        // The line passes through the centroid of the points.
+        let (mean_x, mean_y) = (self.st / self.n, self.sy / self.n);
+        Some(mean_y + b * (t - t0 - mean_x))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::LineFit;
+
+    #[test]
+    fn a_line_fit_recovers_a_line_and_its_value_anywhere() {
+        // y = 3 - 0.5 t sampled on [10, 12]: exact up to rounding (values ~1, 1e-15).
+        let mut f = LineFit::default();
+        for k in 0..=200 {
+            let t = 10.0 + 0.01 * f64::from(k);
+            f.push(t, 3.0 - 0.5 * t);
+        }
+        assert!((f.slope().unwrap() + 0.5).abs() < 1e-12);
+        assert!((f.value_at(20.0).unwrap() - (3.0 - 10.0)).abs() < 1e-11);
+        let mut one = LineFit::default();
+        one.push(1.0, 1.0);
+        assert_eq!(one.value_at(2.0), None);
+    }
 }

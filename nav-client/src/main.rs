@@ -87,8 +87,7 @@ fn main() -> ExitCode {
             let imu = ImuConfig::params_from_scenario(&scenario)?;
             let nav =
                 nav_client::run_in_process(plan.clone(), imu, opts, run.tail_s.max(nav_cfg.tail_s));
-            let dvs: Vec<[f64; 3]> = nav.segments.iter().map(|s| s.dv_enu_mps).collect();
-            let est = nav_client::predictions::estimate_delays_from_rolls(&plan, &dvs);
+            let est = nav_client::predictions::estimate_delays_from_segments(&plan, &nav.segments);
             let status = Status {
                 ok: nav.imu.lost == 0,
                 reason: "ok".into(),

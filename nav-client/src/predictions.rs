@@ -235,6 +235,52 @@ pub fn estimate_delays_from_rolls(plan: &Plan, dv_enu_mps: &[[f64; 3]]) -> Optio
     Some(three_roll_estimate([s[0]?, s[1]?, s[2]?]))
 }
 
+/// A three-roll estimate and how its steps were taken.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RollEstimate {
+    /// Accelerometer delay minus the roll axis' gyro delay, per instrument axis (s).
+    pub accel_minus_gyro_delay_s: [f64; 3],
+    /// Every roll's step was bridged between line fits over the holds around it
+    /// (otherwise the plain end-minus-start steps were used).
+    pub bridged: bool,
+}
+
+impl RollEstimate {
+    pub fn method(&self) -> &'static str {
+        if self.bridged {
+            "three-roll, steps bridged between hold line fits"
+        } else {
+            "three-roll, end-minus-start steps"
+        }
+    }
+}
+
+/// [`estimate_delays_from_rolls`] from a run's segment reports: each step bridged
+/// between the holds around its roll when every roll has such holds, the plain
+/// end-minus-start steps otherwise.
+pub fn estimate_delays_from_segments(
+    plan: &Plan,
+    segments: &[crate::session::SegmentReport],
+) -> Option<RollEstimate> {
+    let rolls_bridged = plan
+        .segments
+        .iter()
+        .zip(segments)
+        .filter(|(p, _)| p.kind == SegmentKind::Roll)
+        .all(|(_, s)| s.bridged_dv_enu_mps.is_some());
+    let dvs: Vec<[f64; 3]> = segments
+        .iter()
+        .map(|s| match (rolls_bridged, s.bridged_dv_enu_mps) {
+            (true, Some(b)) => b,
+            _ => s.dv_enu_mps,
+        })
+        .collect();
+    estimate_delays_from_rolls(plan, &dvs).map(|e| RollEstimate {
+        accel_minus_gyro_delay_s: e,
+        bridged: rolls_bridged,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -36,6 +36,9 @@ pub struct StreamStats {
     pub held_batches: u64,
     /// The IMU's end-of-run arrived.
     pub imu_end_of_run: bool,
+    /// The table's end-of-run arrived (awaited, bounded, before `truth_lost` is
+    /// counted).
+    pub table_end_of_run: bool,
     /// The IMU's liveliness token disappeared before its end of run.
     pub imu_gone: bool,
     /// No IMU batch for longer than the silence timeout.
@@ -53,6 +56,8 @@ pub struct SegmentOut {
     pub start_s: f64,
     pub end_s: f64,
     pub dv_enu_mps: [f64; 3],
+    /// The step bridged between line fits over the holds around the segment.
+    pub bridged_dv_enu_mps: Option<[f64; 3]>,
     pub heading_drift_deg_h: Option<f64>,
 }
 
@@ -124,7 +129,7 @@ impl Report {
     /// Assembles the report of a navigation run.
     pub fn new(
         nav: &NavReport,
-        estimated: Option<[f64; 3]>,
+        estimated: Option<crate::predictions::RollEstimate>,
         scenario: &str,
         run_id: &str,
         algorithm: &str,
@@ -166,6 +171,7 @@ impl Report {
                     start_s: s.start_s,
                     end_s: s.end_s,
                     dv_enu_mps: s.dv_enu_mps,
+                    bridged_dv_enu_mps: s.bridged_dv_enu_mps,
                     heading_drift_deg_h: s.heading_drift_deg_h,
                 })
                 .collect(),
@@ -187,8 +193,8 @@ impl Report {
                 },
                 linear_model: linear,
                 estimated_delays: estimated.map(|e| EstimatedDelays {
-                    method: "three-roll",
-                    accel_minus_gyro_delay_ns: e.map(|x| x * 1e9),
+                    method: e.method(),
+                    accel_minus_gyro_delay_ns: e.accel_minus_gyro_delay_s.map(|x| x * 1e9),
                 }),
             },
             stream,

@@ -76,6 +76,10 @@ pub async fn run(
         .declare_subscriber(k.end_of_run(keys::IMU))
         .await
         .map_err(z)?;
+    let table_eor_sub = session
+        .declare_subscriber(k.end_of_run(keys::TABLE))
+        .await
+        .map_err(z)?;
     // The truth stream must never slow the loop down (a blocked subscriber would
     // back-pressure the table's whole transport): a callback decodes each message
     // into an inbox that the loop checks every tick.
@@ -320,6 +324,30 @@ pub async fn run(
         }
     }
     stream.held_batches = held_batches.len() as u64;
+    // The IMU may finish before the table has sent all its truth (in fast pacing the
+    // table publishes it as fast as it can, and nav-client can be quicker). The
+    // table's end-of-run follows its last truth message on the same session, so once
+    // it is here every truth message sent is in the inbox. Bounded: a table that never
+    // ends leaves its missing truth counted as lost, and says so.
+    if truth_rate_hz > 0.0 && !interrupted && !stream.imu_gone {
+        let bound = Duration::from_secs_f64(cfg.silence_timeout_s.max(1.0));
+        stream.table_end_of_run = tokio::time::timeout(bound, async {
+            loop {
+                tokio::select! {
+                    s = table_eor_sub.recv_async() => {
+                        let Ok(sample) = s else { return false };
+                        match decode::<v1::EndOfRun>("EndOfRun", &sample.payload().to_bytes()) {
+                            Ok(_) => return true,
+                            Err(_) => stream.malformed_messages += 1,
+                        }
+                    }
+                    _ = shutdown.changed() => return false,
+                }
+            }
+        })
+        .await
+        .unwrap_or(false);
+    }
     // What is still in the inbox, then what never came: the table sends its truth at
     // plan times 0, 1/truth_rate_hz, ... through the end of the plan and its tail.
     for t in take_truth() {
@@ -391,7 +419,15 @@ pub async fn run(
             stream.held_batches
         )
     } else if stream.truth_lost > 0 {
-        format!("{} truth messages lost", stream.truth_lost)
+        format!(
+            "{} truth messages lost{}",
+            stream.truth_lost,
+            if stream.table_end_of_run {
+                ""
+            } else {
+                " (no end-of-run from table-sim)"
+            }
+        )
     } else if stream.truth_mismatches > 0 {
         format!(
             "{} truth messages disagree with the announced plan (max angle deviation {:.3e} rad)",
@@ -404,8 +440,7 @@ pub async fn run(
         ok: reason == "ok",
         reason,
     };
-    let dvs: Vec<[f64; 3]> = nav_report.segments.iter().map(|s| s.dv_enu_mps).collect();
-    let estimated = crate::predictions::estimate_delays_from_rolls(&plan, &dvs);
+    let estimated = crate::predictions::estimate_delays_from_segments(&plan, &nav_report.segments);
     let report = Report::new(
         &nav_report,
         estimated,

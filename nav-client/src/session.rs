@@ -105,6 +105,12 @@ pub struct SegmentReport {
     pub end_s: f64,
     /// Measured (nonlinear SINS): velocity error at the end minus at the start.
     pub dv_enu_mps: [f64; 3],
+    /// Measured step bridged between the holds around the segment: the velocity error
+    /// line fitted over the next hold minus the one fitted over the previous hold, both
+    /// at the segment's mid time. It removes the drift that errors of earlier segments
+    /// cause during this one (Coriolis, Schuler) to first order. Only for a segment
+    /// with a hold of at least 0.5 s right before and right after it.
+    pub bridged_dv_enu_mps: Option<[f64; 3]>,
     /// Linear error model, same difference.
     pub linear_dv_enu_mps: Option<[f64; 3]>,
     /// Closed form (rotation segments only).
@@ -168,6 +174,8 @@ pub struct NavSession {
     fit: LineFit,
     lin_fit: LineFit,
     segment_fits: Vec<LineFit>,
+    /// Per segment, line fits of the three velocity error components (holds only).
+    hold_vel_fits: Vec<[LineFit; 3]>,
     last: NavErrors,
     last_lin: Option<NavErrors>,
     series: Vec<SeriesPoint>,
@@ -240,6 +248,7 @@ impl NavSession {
             fit: LineFit::default(),
             lin_fit: LineFit::default(),
             segment_fits: vec![LineFit::default(); plan_segments],
+            hold_vel_fits: vec![Default::default(); plan_segments],
             series: Vec::new(),
             opts,
         }
@@ -337,6 +346,14 @@ impl NavSession {
             .position(|s| t >= s.start_s && t <= s.end_s())
         {
             self.segment_fits[i].push(t, self.last.heading_err_rad);
+            if self.plan.segments[i].kind == SegmentKind::Hold {
+                for (f, v) in self.hold_vel_fits[i]
+                    .iter_mut()
+                    .zip(self.last.vel_err_enu_mps.iter())
+                {
+                    f.push(t, *v);
+                }
+            }
         }
         for (b, m) in self.boundaries_s.iter().zip(self.marks.iter_mut()) {
             if m.is_none() && t >= *b {
@@ -406,8 +423,32 @@ impl NavSession {
         self.marks.resize(self.boundaries_s.len(), None);
         self.segment_fits
             .resize(plan.segments.len(), LineFit::default());
+        self.hold_vel_fits
+            .resize(plan.segments.len(), Default::default());
         self.plan = plan;
         Ok(())
+    }
+
+    /// Segment `i`'s velocity step between line fits over the holds around it (see
+    /// [`SegmentReport::bridged_dv_enu_mps`]).
+    fn bridged_step(&self, i: usize) -> Option<[f64; 3]> {
+        const MIN_HOLD_S: f64 = 0.5;
+        let segs = &self.plan.segments;
+        let seg = segs.get(i)?;
+        let is_hold = |j: usize| {
+            segs.get(j)
+                .is_some_and(|s| s.kind == SegmentKind::Hold && s.duration_s >= MIN_HOLD_S)
+        };
+        if seg.kind == SegmentKind::Hold || i == 0 || !is_hold(i - 1) || !is_hold(i + 1) {
+            return None;
+        }
+        let t_mid = seg.start_s + 0.5 * seg.duration_s;
+        let (before, after) = (&self.hold_vel_fits[i - 1], &self.hold_vel_fits[i + 1]);
+        let mut dv = [0.0; 3];
+        for k in 0..3 {
+            dv[k] = after[k].value_at(t_mid)? - before[k].value_at(t_mid)?;
+        }
+        Some(dv)
     }
 
     /// The report so far (normally called once the stream has ended).
@@ -432,6 +473,7 @@ impl NavSession {
                     start_s: s.start_s,
                     end_s: s.end_s(),
                     dv_enu_mps: (b.vel - a.vel).into(),
+                    bridged_dv_enu_mps: self.bridged_step(i),
                     linear_dv_enu_mps: a.lin.zip(b.lin).map(|(x, y)| (y - x).into()),
                     closed_form_dv_enu_mps: predictions::segment_velocity_change(
                         &self.plan,
