@@ -4,17 +4,12 @@
 //! measured errors beside the predictions, writes the report files, and exits non-zero
 //! on any failure. Without an argument it runs the paper's Fig. 2 experiment.
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
-use prost::Message;
 use serde_json::Value;
-use sinsbench_bus::BusArgs;
-use sinsbench_proto::v1;
-use std::path::{Path, PathBuf};
-use std::process::{ExitCode, Stdio};
-use std::time::{Duration, Instant};
-use tokio::process::{Child, Command};
+use std::path::PathBuf;
+use std::process::ExitCode;
 
 const DEFAULT_SCENARIO: &str = "scenarios/fig2_roll_north.toml";
 
@@ -38,75 +33,6 @@ struct Cli {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
-}
-
-/// The directory holding the service binaries: next to this executable.
-fn bin_dir() -> Result<PathBuf> {
-    let exe = std::env::current_exe().context("cannot locate this executable")?;
-    Ok(exe
-        .parent()
-        .context("executable without a directory")?
-        .to_path_buf())
-}
-
-/// Makes sure the three service binaries exist next to this one, building them with
-/// cargo when this was started through `cargo run` (which sets $CARGO).
-fn ensure_binaries(dir: &Path) -> Result<()> {
-    let names = ["table-sim", "imu-emu", "nav-client"];
-    let missing: Vec<_> = names.iter().filter(|n| !dir.join(n).exists()).collect();
-    if missing.is_empty() {
-        return Ok(());
-    }
-    let cargo = std::env::var_os("CARGO")
-        .with_context(|| format!("{missing:?} not found in {} (build the workspace first: cargo build --release --workspace)", dir.display()))?;
-    let release = dir.ends_with("release");
-    eprintln!("sinsbench: building {missing:?} ...");
-    let mut cmd = std::process::Command::new(cargo);
-    cmd.args([
-        "build",
-        "-p",
-        "table-sim",
-        "-p",
-        "imu-emu",
-        "-p",
-        "nav-client",
-    ]);
-    if release {
-        cmd.arg("--release");
-    }
-    let status = cmd.status().context("cannot run cargo")?;
-    if !status.success() {
-        bail!("building the services failed");
-    }
-    Ok(())
-}
-
-fn free_port() -> Result<u16> {
-    let l = std::net::TcpListener::bind("127.0.0.1:0").context("no free local port")?;
-    Ok(l.local_addr()?.port())
-}
-
-fn spawn(
-    dir: &Path,
-    name: &str,
-    scenario: &Path,
-    extra: &[String],
-    ports: &[u16],
-    me: usize,
-    run_id: &str,
-) -> Result<Child> {
-    let mut cmd = Command::new(dir.join(name));
-    cmd.arg(scenario).args(extra).args(["--run-id", run_id]);
-    cmd.arg("--listen")
-        .arg(format!("tcp/127.0.0.1:{}", ports[me]));
-    for (i, p) in ports.iter().enumerate() {
-        if i != me {
-            cmd.arg("--connect").arg(format!("tcp/127.0.0.1:{p}"));
-        }
-    }
-    cmd.stdin(Stdio::null()).kill_on_drop(true);
-    cmd.spawn()
-        .with_context(|| format!("cannot start {}", dir.join(name).display()))
 }
 
 fn f(v: &Value) -> Option<f64> {
@@ -222,37 +148,16 @@ async fn run(cli: Cli) -> Result<bool> {
         .run_id
         .clone()
         .unwrap_or_else(|| format!("{stem}-{}", std::process::id()));
-    let dir = bin_dir()?;
-    ensure_binaries(&dir)?;
-
-    let ports = [free_port()?, free_port()?, free_port()?];
-    let nav_extra = vec!["--report-dir".to_string(), report_dir.display().to_string()];
-    let mut nav = spawn(
-        &dir,
-        "nav-client",
-        &scenario,
-        &nav_extra,
-        &ports,
-        0,
-        &run_id,
-    )?;
-    let mut imu = spawn(&dir, "imu-emu", &scenario, &[], &ports, 1, &run_id)?;
-    let mut table = spawn(&dir, "table-sim", &scenario, &[], &ports, 2, &run_id)?;
-
-    // Watch the navigator's progress on its status key.
-    let bus = BusArgs {
-        connect: ports.iter().map(|p| format!("tcp/127.0.0.1:{p}")).collect(),
-        listen: vec!["tcp/127.0.0.1:0".into()],
-        zenoh_config: None,
-        mode: "peer".into(),
+    let dir = sinsbench::bin_dir()?;
+    sinsbench::ensure_binaries(&dir)?;
+    let req = sinsbench::RunRequest {
+        scenario: scenario.clone(),
+        report_dir: report_dir.clone(),
         prefix: "sinsbench".into(),
-        run_id: run_id.clone(),
+        run_id,
+        connect: Vec::new(),
+        timeout_s: cli.timeout_s,
     };
-    let session = bus.open().await?;
-    let status = session
-        .declare_subscriber(bus.keys()?.status_all())
-        .await
-        .map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
     let bar = if cli.quiet {
         ProgressBar::hidden()
     } else {
@@ -262,70 +167,29 @@ async fn run(cli: Cli) -> Result<bool> {
         ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:40} {msg}")
             .expect("template"),
     );
-    let deadline = Instant::now() + Duration::from_secs_f64(cli.timeout_s);
-    let (mut nav_rc, mut imu_rc, mut table_rc) = (None, None, None);
-    while nav_rc.is_none() || imu_rc.is_none() || table_rc.is_none() {
-        tokio::select! {
-            s = status.recv_async() => {
-                if let Ok(s) = s && let Ok(st) = v1::RunStatus::decode(&*s.payload().to_bytes()) {
-                    if st.process == "nav-client" {
-                        bar.set_position((st.t_ns as f64 * 1e-6) as u64);
-                    }
-                    bar.set_message(format!("{}: {}", st.process, st.message));
-                }
-            }
-            r = nav.wait(), if nav_rc.is_none() => nav_rc = Some(r?),
-            r = imu.wait(), if imu_rc.is_none() => imu_rc = Some(r?),
-            r = table.wait(), if table_rc.is_none() => table_rc = Some(r?),
-            _ = tokio::time::sleep_until(deadline.into()) => {
-                bar.abandon_with_message("timed out");
-                for c in [&mut nav, &mut imu, &mut table] {
-                    let _ = c.kill().await;
-                }
-                bail!("the run took longer than --timeout-s {}", cli.timeout_s);
-            }
+    let result = sinsbench::run_scenario(&dir, &req, None, |st| {
+        if st.process == "nav-client" {
+            bar.set_position((st.t_ns as f64 * 1e-6) as u64);
         }
-        // Once the navigator has finished, the others have nothing left to do.
-        if nav_rc.is_some() {
-            for (c, rc) in [(&mut imu, &mut imu_rc), (&mut table, &mut table_rc)] {
-                if rc.is_none() {
-                    match tokio::time::timeout(Duration::from_secs(5), c.wait()).await {
-                        Ok(r) => *rc = Some(r?),
-                        Err(_) => {
-                            let _ = c.kill().await;
-                            *rc = Some(c.wait().await?);
-                        }
-                    }
-                }
-            }
-        }
-    }
+        bar.set_message(format!("{}: {}", st.process, st.message));
+    })
+    .await;
     bar.finish_and_clear();
-    let _ = session.close().await;
+    let result = result?;
+    let report = &result.report;
     let report_path = report_dir.join("report.json");
-    let report: Value = serde_json::from_str(
-        &std::fs::read_to_string(&report_path)
-            .with_context(|| format!("no report at {}", report_path.display()))?,
-    )?;
-    print_summary(&report);
+    print_summary(report);
     println!(
         "report: {}  series: {}",
         report_path.display(),
         report_dir.join("series.csv").display()
     );
-    let codes = [
-        ("table-sim", table_rc),
-        ("imu-emu", imu_rc),
-        ("nav-client", nav_rc),
-    ];
-    let mut ok = report["status"]["ok"].as_bool() == Some(true);
-    for (name, rc) in codes {
-        let rc = rc.expect("waited");
+    for (name, rc) in &result.exit {
         if !rc.success() {
             eprintln!("sinsbench: {name} exited with {rc}");
-            ok = false;
         }
     }
+    let ok = result.ok;
     Ok(ok)
 }
 

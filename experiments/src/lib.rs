@@ -1,0 +1,14 @@
+//! The paper's bench experiments run through the real services (`table-sim`, `imu-emu`,
+//! `nav-client` over Zenoh), with sweeps, delay estimation, compensation, figures and
+//! the generated page `docs/experiments.md`.
+//!
+//! - [`scenario`]: scenario files written as a user writes them.
+//! - [`sweep`]: many runs in parallel, each on its own key prefix and run id.
+//! - [`exps`]: the experiments; [`page`]: the markdown page; [`plot`]: the figures.
+
+pub mod exps;
+pub mod page;
+pub mod plot;
+pub mod report;
+pub mod scenario;
+pub mod sweep;

@@ -1,0 +1,206 @@
+//! Runs one scenario end to end on this machine: starts `table-sim`, `imu-emu` and
+//! `nav-client` as separate processes talking Zenoh over localhost (a full mesh of peers
+//! on free ports, no scouting), follows the navigator's progress on its status key, and
+//! returns the report. Used by the `sinsbench` command and by the sweep runner.
+
+use anyhow::{Context, Result, bail};
+use prost::Message;
+use serde_json::Value;
+use sinsbench_bus::BusArgs;
+use sinsbench_proto::v1;
+use std::path::{Path, PathBuf};
+use std::process::{ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+use tokio::process::{Child, Command};
+
+/// The three service binaries, in start order.
+pub const SERVICES: [&str; 3] = ["nav-client", "imu-emu", "table-sim"];
+
+/// One run to make.
+#[derive(Clone, Debug)]
+pub struct RunRequest {
+    pub scenario: PathBuf,
+    /// Where report.json and series.csv go.
+    pub report_dir: PathBuf,
+    /// Key prefix of the run's processes (`--prefix`).
+    pub prefix: String,
+    /// Run id on the Zenoh network (`--run-id`).
+    pub run_id: String,
+    /// Further endpoints every process connects to (a router shared by several hosts).
+    pub connect: Vec<String>,
+    /// Give up (and stop every process) after this many seconds of wall clock.
+    pub timeout_s: f64,
+}
+
+/// What a run gave.
+#[derive(Clone, Debug)]
+pub struct RunResult {
+    pub report: Value,
+    /// The report says ok and every process exited 0.
+    pub ok: bool,
+    /// Process name and exit status, in [`SERVICES`] order.
+    pub exit: Vec<(&'static str, ExitStatus)>,
+    pub wall_s: f64,
+}
+
+/// The directory holding the service binaries: next to this executable.
+pub fn bin_dir() -> Result<PathBuf> {
+    let exe = std::env::current_exe().context("cannot locate this executable")?;
+    Ok(exe
+        .parent()
+        .context("executable without a directory")?
+        .to_path_buf())
+}
+
+/// Makes sure the three service binaries exist in `dir`, building them with cargo when
+/// this was started through `cargo run` (which sets $CARGO).
+pub fn ensure_binaries(dir: &Path) -> Result<()> {
+    let missing: Vec<_> = SERVICES.iter().filter(|n| !dir.join(n).exists()).collect();
+    if missing.is_empty() {
+        return Ok(());
+    }
+    let cargo = std::env::var_os("CARGO")
+        .with_context(|| format!("{missing:?} not found in {} (build the workspace first: cargo build --release --workspace)", dir.display()))?;
+    eprintln!("sinsbench: building {missing:?} ...");
+    let mut cmd = std::process::Command::new(cargo);
+    cmd.args(["build", "-p", "table-sim", "-p", "imu-emu", "-p", "nav-client"]);
+    if dir.ends_with("release") {
+        cmd.arg("--release");
+    }
+    let status = cmd.status().context("cannot run cargo")?;
+    if !status.success() {
+        bail!("building the services failed");
+    }
+    Ok(())
+}
+
+fn free_port() -> Result<u16> {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").context("no free local port")?;
+    Ok(l.local_addr()?.port())
+}
+
+fn spawn(
+    dir: &Path,
+    name: &str,
+    req: &RunRequest,
+    extra: &[String],
+    ports: &[u16],
+    me: usize,
+    log: Option<&Path>,
+) -> Result<Child> {
+    let mut cmd = Command::new(dir.join(name));
+    cmd.arg(&req.scenario)
+        .args(extra)
+        .args(["--run-id", &req.run_id, "--prefix", &req.prefix]);
+    cmd.arg("--listen")
+        .arg(format!("tcp/127.0.0.1:{}", ports[me]));
+    for (i, p) in ports.iter().enumerate() {
+        if i != me {
+            cmd.arg("--connect").arg(format!("tcp/127.0.0.1:{p}"));
+        }
+    }
+    for e in &req.connect {
+        cmd.arg("--connect").arg(e);
+    }
+    cmd.stdin(Stdio::null()).kill_on_drop(true);
+    if let Some(path) = log {
+        let open = || {
+            std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(path)
+                .with_context(|| format!("cannot open {}", path.display()))
+        };
+        cmd.stdout(open()?).stderr(open()?);
+    }
+    cmd.spawn()
+        .with_context(|| format!("cannot start {}", dir.join(name).display()))
+}
+
+/// Runs `req` with the services in `dir`. `on_status` sees every status message of the
+/// run (the navigator's `t_ns` gives the progress). With `log`, the services' stdout
+/// and stderr go to that file instead of the terminal.
+pub async fn run_scenario(
+    dir: &Path,
+    req: &RunRequest,
+    log: Option<&Path>,
+    mut on_status: impl FnMut(&v1::RunStatus),
+) -> Result<RunResult> {
+    let started = Instant::now();
+    let ports = [free_port()?, free_port()?, free_port()?];
+    let nav_extra = vec![
+        "--report-dir".to_string(),
+        req.report_dir.display().to_string(),
+    ];
+    let mut nav = spawn(dir, SERVICES[0], req, &nav_extra, &ports, 0, log)?;
+    let mut imu = spawn(dir, SERVICES[1], req, &[], &ports, 1, log)?;
+    let mut table = spawn(dir, SERVICES[2], req, &[], &ports, 2, log)?;
+
+    // Watch the run's status key.
+    let bus = BusArgs {
+        connect: ports.iter().map(|p| format!("tcp/127.0.0.1:{p}")).collect(),
+        listen: vec!["tcp/127.0.0.1:0".into()],
+        zenoh_config: None,
+        mode: "peer".into(),
+        prefix: req.prefix.clone(),
+        run_id: req.run_id.clone(),
+    };
+    let session = bus.open().await?;
+    let status = session
+        .declare_subscriber(bus.keys()?.status_all())
+        .await
+        .map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
+    let deadline = Instant::now() + Duration::from_secs_f64(req.timeout_s);
+    let (mut nav_rc, mut imu_rc, mut table_rc) = (None, None, None);
+    while nav_rc.is_none() || imu_rc.is_none() || table_rc.is_none() {
+        tokio::select! {
+            s = status.recv_async() => {
+                if let Ok(s) = s && let Ok(st) = v1::RunStatus::decode(&*s.payload().to_bytes()) {
+                    on_status(&st);
+                }
+            }
+            r = nav.wait(), if nav_rc.is_none() => nav_rc = Some(r?),
+            r = imu.wait(), if imu_rc.is_none() => imu_rc = Some(r?),
+            r = table.wait(), if table_rc.is_none() => table_rc = Some(r?),
+            _ = tokio::time::sleep_until(deadline.into()) => {
+                for c in [&mut nav, &mut imu, &mut table] {
+                    let _ = c.kill().await;
+                }
+                bail!("{}: the run took longer than {} s", req.scenario.display(), req.timeout_s);
+            }
+        }
+        // Once the navigator has finished, the others have nothing left to do.
+        if nav_rc.is_some() {
+            for (c, rc) in [(&mut imu, &mut imu_rc), (&mut table, &mut table_rc)] {
+                if rc.is_none() {
+                    match tokio::time::timeout(Duration::from_secs(5), c.wait()).await {
+                        Ok(r) => *rc = Some(r?),
+                        Err(_) => {
+                            let _ = c.kill().await;
+                            *rc = Some(c.wait().await?);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let _ = session.close().await;
+    let report_path = req.report_dir.join("report.json");
+    let report: Value = serde_json::from_str(
+        &std::fs::read_to_string(&report_path)
+            .with_context(|| format!("no report at {}", report_path.display()))?,
+    )
+    .with_context(|| format!("{} is not JSON", report_path.display()))?;
+    let exit = vec![
+        (SERVICES[0], nav_rc.expect("waited")),
+        (SERVICES[1], imu_rc.expect("waited")),
+        (SERVICES[2], table_rc.expect("waited")),
+    ];
+    let ok = report["status"]["ok"].as_bool() == Some(true) && exit.iter().all(|(_, s)| s.success());
+    Ok(RunResult {
+        report,
+        ok,
+        exit,
+        wall_s: started.elapsed().as_secs_f64(),
+    })
+}

@@ -1,0 +1,82 @@
+//! Issue #6 experiments at reduced size, through the real services (three processes
+//! per run over Zenoh on localhost, several runs at once on their own key prefixes).
+//! Each experiment computes its headline numbers and checks them against PHYSICS.md;
+//! every check names its formula and justifies its tolerance (`Check::why`, printed
+//! here and written to docs/experiments.md). A test fails when any check fails, when a
+//! run fails (lost samples, bad status) or when a figure cannot be drawn.
+
+use sinsbench_experiments::exps::{Ctx, run};
+use sinsbench_experiments::sweep::SweepOptions;
+use sinsbench_tests::{bin_dir, temp_dir};
+
+fn experiment(id: &str) -> sinsbench_experiments::report::Outcome {
+    let dir = temp_dir(&format!("experiments-{id}"));
+    let mut sweep = SweepOptions::new(bin_dir(), dir.join("runs"));
+    sweep.progress = false;
+    sweep.prefix = format!("sinsbench-test-{id}");
+    let ctx = Ctx {
+        sweep,
+        fig_dir: dir.join("figures"),
+        reduced: true,
+    };
+    let rt = tokio::runtime::Runtime::new().expect("runtime");
+    let o = rt.block_on(run(&ctx, id)).unwrap_or_else(|e| panic!("{id}: {e:#}"));
+    for c in &o.checks {
+        println!(
+            "{id}: {} {}: measured {:+.6e}, reference {:+.6e}, tolerance {:.2e} ({})",
+            if c.pass() { "pass" } else { "FAIL" },
+            c.what,
+            c.measured,
+            c.reference,
+            c.tolerance,
+            c.why
+        );
+    }
+    for (stem, _) in &o.figures {
+        for ext in ["svg", "png"] {
+            let f = ctx.fig_dir.join(format!("{stem}.{ext}"));
+            let len = std::fs::metadata(&f).map(|m| m.len()).unwrap_or(0);
+            assert!(len > 1000, "{}: {len} bytes", f.display());
+        }
+    }
+    let failed: Vec<_> = o.failed_checks().iter().map(|c| c.what.clone()).collect();
+    assert!(failed.is_empty(), "{id}: failed checks {failed:?}");
+    assert!(!o.checks.is_empty() && !o.figures.is_empty());
+    o
+}
+
+#[test]
+fn roll_staircase_steps_by_2_pi_g_tau_per_turn() {
+    let o = experiment("roll_staircase");
+    // One step per turn (eq. 17) for the Fig. 2 run and each of three rolls, and the
+    // compensated step.
+    assert_eq!(o.checks.len(), 5);
+}
+
+#[test]
+fn unequal_delays_follow_the_sin_2_gamma_law_at_every_stop() {
+    let o = experiment("unequal_delays");
+    assert_eq!(o.rows.len(), 8, "one row per 45 deg stop");
+}
+
+#[test]
+fn gyro_delay_has_the_opposite_sign_and_equal_delays_cancel() {
+    experiment("gyro_vs_accel");
+}
+
+#[test]
+fn the_three_roll_plan_recovers_the_delays_within_one_percent_without_noise() {
+    let o = experiment("three_roll");
+    // Sets A, B (leading delays) and D (noise): 3 axes each, plus 2 compensation checks.
+    assert_eq!(o.checks.len(), 11);
+}
+
+#[test]
+fn rocking_drift_follows_the_j1_law_and_fig4_amplitudes_are_found_by_runs() {
+    experiment("rocking");
+}
+
+#[test]
+fn the_precession_drift_is_constant_only_at_the_1_to_2_ratio() {
+    experiment("precession");
+}
