@@ -9,8 +9,7 @@ use crate::scenario::{Axis, Scenario, site_gravity_mps2};
 use crate::sweep::{RunOutput, RunSpec, SweepOptions, run_sweep, write_table};
 use anyhow::{Context, Result};
 use nav_client::predictions::{
-    heading_drift_from_nu_up, rocking_mean_nu_up, rocking_mean_nu_up_small,
-    unequal_delay_east_step,
+    heading_drift_from_nu_up, rocking_mean_nu_up, rocking_mean_nu_up_small, unequal_delay_east_step,
 };
 use std::f64::consts::{PI, TAU};
 use std::path::PathBuf;
@@ -122,7 +121,12 @@ async fn roll_staircase(ctx: &Ctx) -> Result<Outcome> {
         three = three.roll(1, 1, &format!("roll {k}")).hold(hn);
     }
     three.accel_delay_ns = [tau; 3];
-    let runs = sweep(ctx, "roll_staircase", vec![spec("fig2", &fig2), spec("three_rolls", &three)]).await?;
+    let runs = sweep(
+        ctx,
+        "roll_staircase",
+        vec![spec("fig2", &fig2), spec("three_rolls", &three)],
+    )
+    .await?;
     let (r, r3) = (&runs[0].report, &runs[1].report);
     let want = TAU * g * tau as f64 * 1e-9;
     let roll = indices_of(r, "roll")[0];
@@ -140,7 +144,13 @@ async fn roll_staircase(ctx: &Ctx) -> Result<Outcome> {
         linear_dv(r, roll).map(|v| v[0]),
         dv,
     ));
-    o.checks.push(Check::relative("Fig. 2 step vs 2π g tau_a", dv, want, ROLL_TOL, ROLL_WHY));
+    o.checks.push(Check::relative(
+        "Fig. 2 step vs 2π g tau_a",
+        dv,
+        want,
+        ROLL_TOL,
+        ROLL_WHY,
+    ));
     let rolls3 = indices_of(r3, "roll");
     for (k, &i) in rolls3.iter().enumerate() {
         o.rows.push(Row::new(
@@ -154,13 +164,24 @@ async fn roll_staircase(ctx: &Ctx) -> Result<Outcome> {
         // linear model shows it: 1e-3 by the third roll); the step bridged between the
         // holds around each roll is what eq. 17 describes.
         let d = step(r3, i)[0];
-        o.checks.push(Check::relative(format!("three rolls: step {} (bridged)", k + 1), d, want, ROLL_TOL, ROLL_WHY));
+        o.checks.push(Check::relative(
+            format!("three rolls: step {} (bridged)", k + 1),
+            d,
+            want,
+            ROLL_TOL,
+            ROLL_WHY,
+        ));
     }
     // Compensation: the delay estimated from the step, fed back.
     let tau_hat_ns = (dv / (TAU * g) * 1e9).round() as i64;
     let mut comp = fig2.clone();
     comp.compensate_accel_delay_ns = Some([tau_hat_ns; 3]);
-    let rc = sweep(ctx, "roll_staircase_compensated", vec![spec("fig2_compensated", &comp)]).await?;
+    let rc = sweep(
+        ctx,
+        "roll_staircase_compensated",
+        vec![spec("fig2_compensated", &comp)],
+    )
+    .await?;
     o.runs += 1;
     let dv_c = plain_step(&rc[0].report, roll)[0];
     o.compensation.push(Compensation {
@@ -185,20 +206,57 @@ async fn roll_staircase(ctx: &Ctx) -> Result<Outcome> {
          of the velocity error over the roll; with several rolls, each is also taken between line fits over the holds around it."
     );
     let ang = series_xy(&runs[0], "angle1_rad", 180.0 / PI)?;
-    fig(ctx, &mut o, "fig2_roll_angle", "Roll angle of the Fig. 2 run", &Chart::new("Fig. 2 run: table roll angle", "time (s)", "roll angle (deg)")
-        .curve(Curve::new("roll angle", ang.clone(), Style::Line)))?;
-    let closed: Vec<(f64, f64)> = ang.iter().map(|&(t, a)| (t, g * tau as f64 * 1e-9 * a.to_radians())).collect();
+    fig(
+        ctx,
+        &mut o,
+        "fig2_roll_angle",
+        "Roll angle of the Fig. 2 run",
+        &Chart::new(
+            "Fig. 2 run: table roll angle",
+            "time (s)",
+            "roll angle (deg)",
+        )
+        .curve(Curve::new("roll angle", ang.clone(), Style::Line)),
+    )?;
+    let closed: Vec<(f64, f64)> = ang
+        .iter()
+        .map(|&(t, a)| (t, g * tau as f64 * 1e-9 * a.to_radians()))
+        .collect();
     let ve = series_xy(&runs[0], "vel_err_e_mps", 1.0)?;
     let vc = series_xy(&rc[0], "vel_err_e_mps", 1.0)?;
-    fig(ctx, &mut o, "fig2_east_velocity", "East velocity error of the Fig. 2 run: SINS, closed form g·τ_a·γ(t), and with the estimated delay compensated", &Chart::new("Fig. 2: East velocity error, tau_a = 1 ms", "time (s)", "East velocity error (m/s)")
+    fig(
+        ctx,
+        &mut o,
+        "fig2_east_velocity",
+        "East velocity error of the Fig. 2 run: SINS, closed form g·τ_a·γ(t), and with the estimated delay compensated",
+        &Chart::new(
+            "Fig. 2: East velocity error, tau_a = 1 ms",
+            "time (s)",
+            "East velocity error (m/s)",
+        )
         .curve(Curve::new("full SINS", ve, Style::Line))
-        .curve(Curve::new("closed form g·tau_a·gamma(t)", closed, Style::Dashed))
-        .curve(Curve::new("compensated (estimated tau_a)", vc, Style::Line)))?;
+        .curve(Curve::new(
+            "closed form g·tau_a·gamma(t)",
+            closed,
+            Style::Dashed,
+        ))
+        .curve(Curve::new("compensated (estimated tau_a)", vc, Style::Line)),
+    )?;
     let ve3 = series_xy(&runs[1], "vel_err_e_mps", 1.0)?;
     let lin3 = series_xy(&runs[1], "lin_vel_err_e_mps", 1.0)?;
-    fig(ctx, &mut o, "three_rolls_east_velocity", "Three rolls, three steps", &Chart::new("Three 2π rolls: East velocity error", "time (s)", "East velocity error (m/s)")
+    fig(
+        ctx,
+        &mut o,
+        "three_rolls_east_velocity",
+        "Three rolls, three steps",
+        &Chart::new(
+            "Three 2π rolls: East velocity error",
+            "time (s)",
+            "East velocity error (m/s)",
+        )
         .curve(Curve::new("full SINS", ve3, Style::Line))
-        .curve(Curve::new("linear error model", lin3, Style::Dashed)))?;
+        .curve(Curve::new("linear error model", lin3, Style::Dashed)),
+    )?;
     Ok(o)
 }
 
@@ -209,7 +267,10 @@ async fn unequal_delays(ctx: &Ctx) -> Result<Outcome> {
     // Roll about North = instrument axis 2; axis i = 3 (Up), axis j = 1 (East).
     let (tau_j, tau_i) = (0.5e-3, 2.0e-3);
     let hold = if ctx.reduced { 1.0 } else { 4.0 };
-    let mut s = Scenario::north_roll_table("stops every 45 deg during one turn, unequal accelerometer delays").hold(hold);
+    let mut s = Scenario::north_roll_table(
+        "stops every 45 deg during one turn, unequal accelerometer delays",
+    )
+    .hold(hold);
     for k in 1..=8 {
         s = s.move_to(1, 45.0 * f64::from(k)).hold(hold);
     }
@@ -231,8 +292,20 @@ async fn unequal_delays(ctx: &Ctx) -> Result<Outcome> {
         cum_lin += linear_dv(r, i).map_or(f64::NAN, |v| v[0]);
         let cf = unequal_delay_east_step(g, tau_i, tau_j, gamma);
         pts.push((gamma.to_degrees(), cum));
-        o.rows.push(Row::new(format!("dV_E at γ = {:.0}°", gamma.to_degrees()), "m/s", Some(cf), Some(cum_lin), cum));
-        o.checks.push(Check::relative(format!("dV_E at {:.0}°", gamma.to_degrees()), cum, cf, ROLL_TOL, ROLL_WHY));
+        o.rows.push(Row::new(
+            format!("dV_E at γ = {:.0}°", gamma.to_degrees()),
+            "m/s",
+            Some(cf),
+            Some(cum_lin),
+            cum,
+        ));
+        o.checks.push(Check::relative(
+            format!("dV_E at {:.0}°", gamma.to_degrees()),
+            cum,
+            cf,
+            ROLL_TOL,
+            ROLL_WHY,
+        ));
     }
     // What the 45° stop shows: the difference from the mean law is g (tau_j - tau_i)/4.
     let mean_45 = g * (tau_i + tau_j) / 2.0 * PI / 4.0;
@@ -244,10 +317,19 @@ async fn unequal_delays(ctx: &Ctx) -> Result<Outcome> {
     let mean_hat = pts[7].1 / (TAU * g);
     let diff_hat = 4.0 * shown / g; // tau_j - tau_i
     let (tj_hat, ti_hat) = (mean_hat + diff_hat / 2.0, mean_hat - diff_hat / 2.0);
-    let comp_ns = [(tj_hat * 1e9).round() as i64, 0, (ti_hat * 1e9).round() as i64];
+    let comp_ns = [
+        (tj_hat * 1e9).round() as i64,
+        0,
+        (ti_hat * 1e9).round() as i64,
+    ];
     let mut sc = s.clone();
     sc.compensate_accel_delay_ns = Some(comp_ns);
-    let rc = sweep(ctx, "unequal_delays_compensated", vec![spec("stops_45deg_compensated", &sc)]).await?;
+    let rc = sweep(
+        ctx,
+        "unequal_delays_compensated",
+        vec![spec("stops_45deg_compensated", &sc)],
+    )
+    .await?;
     o.runs += 1;
     let rcr = &rc[0].report;
     let worst = |rep: &serde_json::Value| {
@@ -263,31 +345,81 @@ async fn unequal_delays(ctx: &Ctx) -> Result<Outcome> {
     o.compensation.push(Compensation {
         quantity: "largest |dV_E| over the stops".into(),
         unit: "m/s",
-        fed_back: format!("tau_a = {comp_ns:?} ns (axis 2 lies along the roll axis and is not observed)"),
+        fed_back: format!(
+            "tau_a = {comp_ns:?} ns (axis 2 lies along the roll axis and is not observed)"
+        ),
         uncompensated: w0,
         compensated: w1,
     });
-    o.checks.push(Check::absolute("compensated stops", w1, 0.0, w0 * 1e-2,
-        "PHYSICS.md 'Compensation'; 1% is the issue's factor-of-100 target"));
+    o.checks.push(Check::absolute(
+        "compensated stops",
+        w1,
+        0.0,
+        w0 * 1e-2,
+        "PHYSICS.md 'Compensation'; 1% is the issue's factor-of-100 target",
+    ));
     o.text = format!(
         "Same table, accelerometer delays τ = (0.5, 1.0, 2.0) ms on instrument axes (1, 2, 3); the roll is about \
          instrument axis 2 (North), so axis i = 3 starts Up and axis j = 1 East. The table stops every 45°. PHYSICS.md: \
          `dV_E(γ) = g[(τ_i+τ_j)/2·γ + (τ_j−τ_i)/4·sin 2γ]`. At multiples of 90° the sin 2γ term is zero — those stops \
          show only the mean (τ_i+τ_j)/2 and hide τ_i − τ_j; the 45° stops show it. From the 360° and 45° stops: \
          τ_j ≈ {:.1} µs, τ_i ≈ {:.1} µs (true 500, 2000).",
-        tj_hat * 1e6, ti_hat * 1e6
+        tj_hat * 1e6,
+        ti_hat * 1e6
     );
-    let curve: Vec<(f64, f64)> = (0..=360).map(|d| (f64::from(d), unequal_delay_east_step(g, tau_i, tau_j, f64::from(d).to_radians()))).collect();
-    let mean: Vec<(f64, f64)> = (0..=360).map(|d| (f64::from(d), g * (tau_i + tau_j) / 2.0 * f64::from(d).to_radians())).collect();
-    fig(ctx, &mut o, "unequal_delays_stops", "East velocity error at each stop against the roll angle", &Chart::new("Unequal delays: dV_E at the stops", "roll angle gamma (deg)", "East velocity error (m/s)")
+    let curve: Vec<(f64, f64)> = (0..=360)
+        .map(|d| {
+            (
+                f64::from(d),
+                unequal_delay_east_step(g, tau_i, tau_j, f64::from(d).to_radians()),
+            )
+        })
+        .collect();
+    let mean: Vec<(f64, f64)> = (0..=360)
+        .map(|d| {
+            (
+                f64::from(d),
+                g * (tau_i + tau_j) / 2.0 * f64::from(d).to_radians(),
+            )
+        })
+        .collect();
+    fig(
+        ctx,
+        &mut o,
+        "unequal_delays_stops",
+        "East velocity error at each stop against the roll angle",
+        &Chart::new(
+            "Unequal delays: dV_E at the stops",
+            "roll angle gamma (deg)",
+            "East velocity error (m/s)",
+        )
         .curve(Curve::new("full SINS at the stops", pts, Style::Points))
-        .curve(Curve::new("closed form (sin 2gamma law)", curve, Style::Line))
-        .curve(Curve::new("mean delay only", mean, Style::Dashed)))?;
+        .curve(Curve::new(
+            "closed form (sin 2gamma law)",
+            curve,
+            Style::Line,
+        ))
+        .curve(Curve::new("mean delay only", mean, Style::Dashed)),
+    )?;
     let ve = series_xy(&runs[0], "vel_err_e_mps", 1.0)?;
     let vc = series_xy(&rc[0], "vel_err_e_mps", 1.0)?;
-    fig(ctx, &mut o, "unequal_delays_time", "East velocity error through the stops, and compensated", &Chart::new("Unequal delays: East velocity error", "time (s)", "East velocity error (m/s)")
+    fig(
+        ctx,
+        &mut o,
+        "unequal_delays_time",
+        "East velocity error through the stops, and compensated",
+        &Chart::new(
+            "Unequal delays: East velocity error",
+            "time (s)",
+            "East velocity error (m/s)",
+        )
         .curve(Curve::new("full SINS", ve, Style::Line))
-        .curve(Curve::new("compensated (estimated delays)", vc, Style::Line)))?;
+        .curve(Curve::new(
+            "compensated (estimated delays)",
+            vc,
+            Style::Line,
+        )),
+    )?;
     Ok(o)
 }
 
@@ -296,7 +428,10 @@ async fn unequal_delays(ctx: &Ctx) -> Result<Outcome> {
 async fn gyro_vs_accel(ctx: &Ctx) -> Result<Outcome> {
     let g = site_gravity_mps2();
     let hold = if ctx.reduced { 2.0 } else { 5.0 };
-    let base = Scenario::north_roll_table("2π roll about North").hold(hold).roll(1, 1, "2π roll").hold(hold);
+    let base = Scenario::north_roll_table("2π roll about North")
+        .hold(hold)
+        .roll(1, 1, "2π roll")
+        .hold(hold);
     let mut a = base.clone();
     a.accel_delay_ns = [MS; 3];
     let mut gy = base.clone();
@@ -304,22 +439,55 @@ async fn gyro_vs_accel(ctx: &Ctx) -> Result<Outcome> {
     let mut both = base.clone();
     both.accel_delay_ns = [MS; 3];
     both.gyro_delay_ns = [MS; 3];
-    let runs = sweep(ctx, "gyro_vs_accel", vec![spec("accel_1ms", &a), spec("gyro_1ms", &gy), spec("all_six_1ms", &both)]).await?;
+    let runs = sweep(
+        ctx,
+        "gyro_vs_accel",
+        vec![
+            spec("accel_1ms", &a),
+            spec("gyro_1ms", &gy),
+            spec("all_six_1ms", &both),
+        ],
+    )
+    .await?;
     let want = TAU * g * 1e-3;
     let roll = indices_of(&runs[0].report, "roll")[0];
-    let steps: Vec<f64> = runs.iter().map(|r| plain_step(&r.report, roll)[0]).collect();
+    let steps: Vec<f64> = runs
+        .iter()
+        .map(|r| plain_step(&r.report, roll)[0])
+        .collect();
     let mut o = Outcome {
         id: "gyro_vs_accel",
         title: "3. Gyro delay against accelerometer delay".into(),
         runs: 3,
         ..Default::default()
     };
-    for (r, (name, d)) in runs.iter().zip([("τ_a = 1 ms", steps[0]), ("τ_g = 1 ms", steps[1]), ("all six 1 ms", steps[2])]) {
-        o.rows.push(Row::new(format!("East step, {name}"), "m/s", num(&closed_form(&r.report, roll)["dv_enu_mps"][0]), linear_dv(&r.report, roll).map(|v| v[0]), d));
+    for (r, (name, d)) in runs.iter().zip([
+        ("τ_a = 1 ms", steps[0]),
+        ("τ_g = 1 ms", steps[1]),
+        ("all six 1 ms", steps[2]),
+    ]) {
+        o.rows.push(Row::new(
+            format!("East step, {name}"),
+            "m/s",
+            num(&closed_form(&r.report, roll)["dv_enu_mps"][0]),
+            linear_dv(&r.report, roll).map(|v| v[0]),
+            d,
+        ));
     }
-    o.checks.push(Check::relative("accelerometer delay step", steps[0], want, ROLL_TOL, ROLL_WHY));
-    o.checks.push(Check::relative("gyro delay step (opposite sign)", steps[1], -want, ROLL_TOL,
-        "PHYSICS.md eqs. 18–25: tau_a -> -tau_g; tolerance as for the accelerometer step"));
+    o.checks.push(Check::relative(
+        "accelerometer delay step",
+        steps[0],
+        want,
+        ROLL_TOL,
+        ROLL_WHY,
+    ));
+    o.checks.push(Check::relative(
+        "gyro delay step (opposite sign)",
+        steps[1],
+        -want,
+        ROLL_TOL,
+        "PHYSICS.md eqs. 18–25: tau_a -> -tau_g; tolerance as for the accelerometer step",
+    ));
     o.checks.push(Check::absolute("equal delays on all six channels", steps[2], 0.0, 1e-6,
         "PHYSICS.md: only tau_a - tau_g matters. 1e-6 m/s = 1.6e-5 of a step: #3 measured 6.7e-10 m/s; the bound leaves room for the 7e-9 m/s floor per turn and the hold fits"));
     // Compensation: the relative delay estimated from each step, fed back.
@@ -328,21 +496,72 @@ async fn gyro_vs_accel(ctx: &Ctx) -> Result<Outcome> {
     ac.compensate_accel_delay_ns = Some([est(steps[0]); 3]);
     let mut gc = gy.clone();
     gc.compensate_gyro_delay_ns = Some([-est(steps[1]); 3]);
-    let rc = sweep(ctx, "gyro_vs_accel_compensated", vec![spec("accel_1ms_compensated", &ac), spec("gyro_1ms_compensated", &gc)]).await?;
+    let rc = sweep(
+        ctx,
+        "gyro_vs_accel_compensated",
+        vec![
+            spec("accel_1ms_compensated", &ac),
+            spec("gyro_1ms_compensated", &gc),
+        ],
+    )
+    .await?;
     o.runs += 2;
-    for ((name, fb, d0), r) in [("τ_a = 1 ms", format!("tau_a = {} ns", est(steps[0])), steps[0]), ("τ_g = 1 ms", format!("tau_g = {} ns", -est(steps[1])), steps[1])].into_iter().zip(&rc) {
+    for ((name, fb, d0), r) in [
+        (
+            "τ_a = 1 ms",
+            format!("tau_a = {} ns", est(steps[0])),
+            steps[0],
+        ),
+        (
+            "τ_g = 1 ms",
+            format!("tau_g = {} ns", -est(steps[1])),
+            steps[1],
+        ),
+    ]
+    .into_iter()
+    .zip(&rc)
+    {
         let d1 = plain_step(&r.report, roll)[0];
-        o.compensation.push(Compensation { quantity: format!("East step, {name}"), unit: "m/s", fed_back: fb, uncompensated: d0, compensated: d1 });
-        o.checks.push(Check::absolute(format!("compensated step, {name}"), d1.abs(), 0.0, want * 1e-2, "PHYSICS.md 'Compensation'; 1% is the issue's factor-of-100 target"));
+        o.compensation.push(Compensation {
+            quantity: format!("East step, {name}"),
+            unit: "m/s",
+            fed_back: fb,
+            uncompensated: d0,
+            compensated: d1,
+        });
+        o.checks.push(Check::absolute(
+            format!("compensated step, {name}"),
+            d1.abs(),
+            0.0,
+            want * 1e-2,
+            "PHYSICS.md 'Compensation'; 1% is the issue's factor-of-100 target",
+        ));
     }
     o.text = "The Fig. 2 roll with a 1 ms delay on the accelerometers, on the gyros, and on all six channels. \
               PHYSICS.md eqs. 18–25: the gyro delay gives the same step with the opposite sign, and equal delays \
               cancel — only the relative delay τ_a − τ_g is seen.".into();
-    let mut chart = Chart::new("Gyro vs accelerometer delay: East velocity error", "time (s)", "East velocity error (m/s)");
-    for (r, name) in runs.iter().zip(["tau_a = 1 ms", "tau_g = 1 ms", "all six channels 1 ms"]) {
-        chart = chart.curve(Curve::new(name, series_xy(r, "vel_err_e_mps", 1.0)?, Style::Line));
+    let mut chart = Chart::new(
+        "Gyro vs accelerometer delay: East velocity error",
+        "time (s)",
+        "East velocity error (m/s)",
+    );
+    for (r, name) in runs
+        .iter()
+        .zip(["tau_a = 1 ms", "tau_g = 1 ms", "all six channels 1 ms"])
+    {
+        chart = chart.curve(Curve::new(
+            name,
+            series_xy(r, "vel_err_e_mps", 1.0)?,
+            Style::Line,
+        ));
     }
-    fig(ctx, &mut o, "gyro_vs_accel", "Opposite steps, and none when all six delays are equal", &chart)?;
+    fig(
+        ctx,
+        &mut o,
+        "gyro_vs_accel",
+        "Opposite steps, and none when all six delays are equal",
+        &chart,
+    )?;
     Ok(o)
 }
 
@@ -386,7 +605,12 @@ async fn three_roll(ctx: &Ctx) -> Result<Outcome> {
     let mut sets: Vec<(&str, [i64; 3], [i64; 3], bool)> = vec![
         ("A", [500_000, 1_000_000, 2_000_000], [0; 3], false),
         ("B_leading", [-300_000, 200_000, 700_000], [0; 3], false),
-        ("C_gyro_delayed", [1_000_000, 1_250_000, 1_500_000], [250_000; 3], false),
+        (
+            "C_gyro_delayed",
+            [1_000_000, 1_250_000, 1_500_000],
+            [250_000; 3],
+            false,
+        ),
         ("D_noise", [500_000, 1_000_000, 2_000_000], [0; 3], true),
     ];
     if ctx.reduced {
@@ -409,7 +633,9 @@ async fn three_roll(ctx: &Ctx) -> Result<Outcome> {
         runs: runs.len(),
         ..Default::default()
     };
-    let mut table = String::from("| set | axis | true τ_a − τ_g (µs) | estimated (µs) | error (µs) | relative |\n|---|---|---|---|---|---|\n");
+    let mut table = String::from(
+        "| set | axis | true τ_a − τ_g (µs) | estimated (µs) | error (µs) | relative |\n|---|---|---|---|---|---|\n",
+    );
     let mut pts = Vec::new();
     let mut comp_specs = Vec::new();
     for ((name, a, gy, noisy), r) in sets.iter().zip(&runs) {
@@ -419,7 +645,14 @@ async fn three_roll(ctx: &Ctx) -> Result<Outcome> {
             let truth = (a[k] - gy[k]) as f64;
             let e = est[k];
             pts.push((truth * 1e-3, e * 1e-3));
-            table.push_str(&format!("| {name} | {} | {:.3} | {:.3} | {:+.3} | {:+.2e} |\n", k + 1, truth * 1e-3, e * 1e-3, (e - truth) * 1e-3, (e - truth) / truth));
+            table.push_str(&format!(
+                "| {name} | {} | {:.3} | {:.3} | {:+.3} | {:+.2e} |\n",
+                k + 1,
+                truth * 1e-3,
+                e * 1e-3,
+                (e - truth) * 1e-3,
+                (e - truth) / truth
+            ));
             if *noisy {
                 o.checks.push(Check::absolute(format!("set {name}, axis {}: estimate with noise and biases", k + 1), e * 1e-9, truth * 1e-9, 40e-6,
                     "PHYSICS.md three-roll law. 40 µs = 3σ: VRW q = 0.003 m/s/√h = 5e-5 m/s/√s; a line fit over a 2 s hold of a random walk has σ_slope = q√(6/5T) = 3.9e-5 m/s², extrapolated 8 s to mid-roll: 3.1e-4 m/s per side, 4.4e-4 m/s per step, 7.1 µs in s_k = dV/(2πg); τ_k sums three s_k: σ = 12 µs. The 10 µg biases add < 2 µs through the ramps"));
@@ -429,7 +662,9 @@ async fn three_roll(ctx: &Ctx) -> Result<Outcome> {
             }
         }
         // Feed the estimates back as accelerometer delays (the gyros' common delay gives no step).
-        let mut s = three_roll_plan(&format!("three-roll plan, set {name}, estimated delays compensated"));
+        let mut s = three_roll_plan(&format!(
+            "three-roll plan, set {name}, estimated delays compensated"
+        ));
         s.accel_delay_ns = *a;
         s.gyro_delay_ns = *gy;
         if *noisy {
@@ -443,15 +678,30 @@ async fn three_roll(ctx: &Ctx) -> Result<Outcome> {
     o.runs += rc.len();
     for (((name, _, _, noisy), r0), r1) in sets.iter().zip(&runs).zip(&rc) {
         let size = |rep: &serde_json::Value| {
-            indices_of(rep, "roll").iter().map(|&i| {
-                let v = step(rep, i);
-                (v[0] * v[0] + v[1] * v[1]).sqrt()
-            }).fold(0.0_f64, f64::max)
+            indices_of(rep, "roll")
+                .iter()
+                .map(|&i| {
+                    let v = step(rep, i);
+                    (v[0] * v[0] + v[1] * v[1]).sqrt()
+                })
+                .fold(0.0_f64, f64::max)
         };
         let (s0, s1) = (size(&r0.report), size(&r1.report));
-        o.compensation.push(Compensation { quantity: format!("set {name}: largest horizontal roll step"), unit: "m/s", fed_back: "the three estimates as accelerometer delays".into(), uncompensated: s0, compensated: s1 });
+        o.compensation.push(Compensation {
+            quantity: format!("set {name}: largest horizontal roll step"),
+            unit: "m/s",
+            fed_back: "the three estimates as accelerometer delays".into(),
+            uncompensated: s0,
+            compensated: s1,
+        });
         if !noisy {
-            o.checks.push(Check::absolute(format!("set {name}: compensated roll steps"), s1, 0.0, s0 * 1e-2, "PHYSICS.md 'Compensation'; 1% is the factor-of-100 target"));
+            o.checks.push(Check::absolute(
+                format!("set {name}: compensated roll steps"),
+                s1,
+                0.0,
+                s0 * 1e-2,
+                "PHYSICS.md 'Compensation'; 1% is the factor-of-100 target",
+            ));
         }
     }
     o.text = "The plan of PHYSICS.md on a 3-axis table: each instrument axis in turn horizontal along North, a 2π roll \
@@ -461,15 +711,37 @@ async fn three_roll(ctx: &Ctx) -> Result<Outcome> {
               accelerometer leads). Set D adds navigation-grade biases and noise.".into();
     let lo = pts.iter().map(|p| p.0).fold(f64::INFINITY, f64::min);
     let hi = pts.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
-    fig(ctx, &mut o, "three_roll_estimates", "Estimated against true relative delays, all sets", &Chart::new("Three-roll plan: estimated vs true tau_a - tau_g", "true delay (µs)", "estimated delay (µs)")
+    fig(
+        ctx,
+        &mut o,
+        "three_roll_estimates",
+        "Estimated against true relative delays, all sets",
+        &Chart::new(
+            "Three-roll plan: estimated vs true tau_a - tau_g",
+            "true delay (µs)",
+            "estimated delay (µs)",
+        )
         .curve(Curve::new("estimates", pts, Style::Points))
-        .curve(Curve::new("estimate = truth", vec![(lo, lo), (hi, hi)], Style::Dashed)))?;
+        .curve(Curve::new(
+            "estimate = truth",
+            vec![(lo, lo), (hi, hi)],
+            Style::Dashed,
+        )),
+    )?;
     Ok(o)
 }
 
 // --------------------------------------------------------------------- 5. rocking
 
-fn rocking_scenario(title: &str, psi0_deg: f64, amp_deg: f64, f_hz: f64, dtau_ns: i64, duration_s: f64, rate_hz: u32) -> Scenario {
+fn rocking_scenario(
+    title: &str,
+    psi0_deg: f64,
+    amp_deg: f64,
+    f_hz: f64,
+    dtau_ns: i64,
+    duration_s: f64,
+    rate_hz: u32,
+) -> Scenario {
     let ramp = 2.0 / f_hz;
     let axes = vec![Axis {
         name: "rocking",
@@ -520,7 +792,10 @@ fn j1_amplitude(drift: f64, f_hz: f64, dtau_s: f64) -> f64 {
 /// exactly, where a line fit over a few periods would leave ~3/(π N ω T) of it.
 fn drift_of(r: &RunOutput) -> Result<f64> {
     let seg = segment(&r.report, 1);
-    let (a, b) = (num(&seg["start_s"]).unwrap_or(0.0), num(&seg["end_s"]).unwrap_or(0.0));
+    let (a, b) = (
+        num(&seg["start_s"]).unwrap_or(0.0),
+        num(&seg["end_s"]).unwrap_or(0.0),
+    );
     let toml = std::fs::read_to_string(r.dir.join("scenario.toml"))?;
     let f_hz: f64 = toml
         .lines()
@@ -537,7 +812,11 @@ fn drift_of(r: &RunOutput) -> Result<f64> {
     // The series is decimated to about 1/8 period at sample times: interpolate.
     let at = |x: f64| -> Result<f64> {
         let k = t.partition_point(|&ti| ti <= x);
-        anyhow::ensure!(k > 0 && k < t.len(), "run {}: {x} s outside the series", r.name);
+        anyhow::ensure!(
+            k > 0 && k < t.len(),
+            "run {}: {x} s outside the series",
+            r.name
+        );
         Ok(y[k - 1] + (y[k] - y[k - 1]) * (x - t[k - 1]) / (t[k] - t[k - 1]))
     };
     Ok(((at(t1)? - at(t0)?) / (t1 - t0)).to_degrees() * 3600.0)
@@ -551,16 +830,37 @@ async fn rocking(ctx: &Ctx) -> Result<Outcome> {
         ..Default::default()
     };
     // (a) drift against psi0: 8° at 2 Hz, dtau = 10 µs.
-    let psis: Vec<f64> = if red { vec![0.0, 45.0, 90.0, 135.0] } else { (0..=12).map(|k| 15.0 * f64::from(k)).collect() };
+    let psis: Vec<f64> = if red {
+        vec![0.0, 45.0, 90.0, 135.0]
+    } else {
+        (0..=12).map(|k| 15.0 * f64::from(k)).collect()
+    };
     let dur_a = if red { 8.0 } else { 24.0 };
-    let specs: Vec<RunSpec> = psis.iter().map(|&p| spec(&format!("psi0_{p:.0}"), &rocking_scenario(&format!("rocking 8 deg at 2 Hz, psi0 = {p} deg"), p, 8.0, 2.0, 10_000, dur_a, 2000))).collect();
+    let specs: Vec<RunSpec> = psis
+        .iter()
+        .map(|&p| {
+            spec(
+                &format!("psi0_{p:.0}"),
+                &rocking_scenario(
+                    &format!("rocking 8 deg at 2 Hz, psi0 = {p} deg"),
+                    p,
+                    8.0,
+                    2.0,
+                    10_000,
+                    dur_a,
+                    2000,
+                ),
+            )
+        })
+        .collect();
     let ra = sweep(ctx, "rocking_psi0", specs).await?;
     o.runs += ra.len();
     let (mut sins_pts, mut law_pts) = (Vec::new(), Vec::new());
     let mut peak: f64 = 0.0;
     for (&p, r) in psis.iter().zip(&ra) {
         let d = drift_of(r)?;
-        let law = num(&closed_form(&r.report, 1)["heading_drift_deg_h"]).with_context(|| format!("psi0 {p}: no J1 prediction"))?;
+        let law = num(&closed_form(&r.report, 1)["heading_drift_deg_h"])
+            .with_context(|| format!("psi0 {p}: no J1 prediction"))?;
         peak = peak.max(law.abs());
         sins_pts.push((p, d));
         law_pts.push((p, law));
@@ -569,18 +869,54 @@ async fn rocking(ctx: &Ctx) -> Result<Outcome> {
         o.checks.push(Check::absolute(format!("drift at psi0 = {p}°"), *d, *law, 2e-3 * peak,
             "PHYSICS.md eqs. 26–31 (J1 law, sin 2ψ0 shape). 0.2% of the peak: #3 measured 2.4e-5 at this amplitude over 60 s; the shorter fit window leaves the heading error's 2f ripple (amplitude ~κ0²ω dτ/8) in the slope at ~1e-4"));
         if (*p - 45.0).abs() < 1e-9 {
-            o.rows.push(Row::new("heading drift, 8° at 2 Hz, ψ0 = 45°, dτ = 10 µs", "deg/h", Some(*law), None, *d));
+            o.rows.push(Row::new(
+                "heading drift, 8° at 2 Hz, ψ0 = 45°, dτ = 10 µs",
+                "deg/h",
+                Some(*law),
+                None,
+                *d,
+            ));
         }
     }
-    fig(ctx, &mut o, "rocking_psi0", "Heading drift against the heading ψ0 of the instrument axes: the sin 2ψ0 shape", &Chart::new("Rocking 8 deg at 2 Hz, dtau = 10 µs: drift vs psi0", "psi0 (deg)", "heading drift (deg/h)")
+    fig(
+        ctx,
+        &mut o,
+        "rocking_psi0",
+        "Heading drift against the heading ψ0 of the instrument axes: the sin 2ψ0 shape",
+        &Chart::new(
+            "Rocking 8 deg at 2 Hz, dtau = 10 µs: drift vs psi0",
+            "psi0 (deg)",
+            "heading drift (deg/h)",
+        )
         .curve(Curve::new("full SINS", sins_pts, Style::Points))
-        .curve(Curve::new("J1 law", law_pts, Style::Line)))?;
+        .curve(Curve::new("J1 law", law_pts, Style::Line)),
+    )?;
 
     // (b) drift against amplitude at 0.5 Hz: the J1 law and where the small form fails.
-    let amps: Vec<f64> = if red { vec![5.0, 30.0, 60.0] } else { vec![2.0, 5.0, 10.0, 20.0, 30.0, 45.0, 60.0, 75.0, 90.0] };
+    let amps: Vec<f64> = if red {
+        vec![5.0, 30.0, 60.0]
+    } else {
+        vec![2.0, 5.0, 10.0, 20.0, 30.0, 45.0, 60.0, 75.0, 90.0]
+    };
     let dur_b = if red { 16.0 } else { 30.0 };
     let dtau_b = 10e-6;
-    let specs: Vec<RunSpec> = amps.iter().map(|&a| spec(&format!("amp_{a:.0}deg"), &rocking_scenario(&format!("rocking {a} deg at 0.5 Hz, psi0 = 45 deg"), 45.0, a, 0.5, 10_000, dur_b, 2000))).collect();
+    let specs: Vec<RunSpec> = amps
+        .iter()
+        .map(|&a| {
+            spec(
+                &format!("amp_{a:.0}deg"),
+                &rocking_scenario(
+                    &format!("rocking {a} deg at 0.5 Hz, psi0 = 45 deg"),
+                    45.0,
+                    a,
+                    0.5,
+                    10_000,
+                    dur_b,
+                    2000,
+                ),
+            )
+        })
+        .collect();
     let rb = sweep(ctx, "rocking_amplitude", specs).await?;
     o.runs += rb.len();
     let mut pts = Vec::new();
@@ -588,40 +924,106 @@ async fn rocking(ctx: &Ctx) -> Result<Outcome> {
     let mut sign = 1.0;
     for (&a, r) in amps.iter().zip(&rb) {
         let d = drift_of(r)?;
-        let law = num(&closed_form(&r.report, 1)["heading_drift_deg_h"]).with_context(|| format!("{a} deg: no J1 prediction"))?;
-        let small = num(&closed_form(&r.report, 1)["heading_drift_small_amplitude_deg_h"]).with_context(|| format!("{a} deg: no small-amplitude prediction"))?;
+        let law = num(&closed_form(&r.report, 1)["heading_drift_deg_h"])
+            .with_context(|| format!("{a} deg: no J1 prediction"))?;
+        let small = num(&closed_form(&r.report, 1)["heading_drift_small_amplitude_deg_h"])
+            .with_context(|| format!("{a} deg: no small-amplitude prediction"))?;
         sign = (law / j1_drift_deg_h(a.to_radians(), 0.5, dtau_b).0).signum();
         pts.push((a, d));
         o.checks.push(Check::relative(format!("drift at {a}° (J1 law)"), d, law, 2e-3,
             "PHYSICS.md eq. 31, exact in κ0. 0.2%: #3 measured 4.4e-4 at 30° over 60 s (finite window: the 2f ripple); 5x that"));
-        if a >= 59.0 && a <= 61.0 {
-            o.rows.push(Row::new("heading drift, 60° at 0.5 Hz, dτ = 10 µs (J1 law)", "deg/h", Some(law), None, d));
-            o.rows.push(Row::new("  same, small-amplitude form", "deg/h", Some(small), None, d));
+        if (59.0..=61.0).contains(&a) {
+            o.rows.push(Row::new(
+                "heading drift, 60° at 0.5 Hz, dτ = 10 µs (J1 law)",
+                "deg/h",
+                Some(law),
+                None,
+                d,
+            ));
+            o.rows.push(Row::new(
+                "  same, small-amplitude form",
+                "deg/h",
+                Some(small),
+                None,
+                d,
+            ));
             o.checks.push(Check::absolute("the small-amplitude form fails at 60°: |SINS/small − 1|", (d / small - 1.0).abs(), 0.5, 0.45,
                 "PHYSICS.md: κ0²/4 replaces κ0 J1(κ0)/2, off by ~κ0²/8 = 14% at 60°; the check asserts it is off by more than 5%"));
         }
     }
     let dense: Vec<f64> = (1..=100).map(|k| 0.9 * f64::from(k)).collect();
-    fig(ctx, &mut o, "rocking_amplitude", "Heading drift against the rocking amplitude at 0.5 Hz: the exact J1 law and the small-amplitude form", &Chart::new("Rocking at 0.5 Hz, psi0 = 45 deg, dtau = 10 µs: drift vs amplitude", "amplitude kappa0 (deg)", "heading drift (deg/h)")
+    fig(
+        ctx,
+        &mut o,
+        "rocking_amplitude",
+        "Heading drift against the rocking amplitude at 0.5 Hz: the exact J1 law and the small-amplitude form",
+        &Chart::new(
+            "Rocking at 0.5 Hz, psi0 = 45 deg, dtau = 10 µs: drift vs amplitude",
+            "amplitude kappa0 (deg)",
+            "heading drift (deg/h)",
+        )
         .curve(Curve::new("full SINS", pts, Style::Points))
-        .curve(Curve::new("J1 law (exact)", dense.iter().map(|&a| (a, sign * j1_drift_deg_h(a.to_radians(), 0.5, dtau_b).0)).collect(), Style::Line))
-        .curve(Curve::new("small-amplitude form", dense.iter().map(|&a| (a, sign * j1_drift_deg_h(a.to_radians(), 0.5, dtau_b).1)).collect(), Style::Dashed)))?;
+        .curve(Curve::new(
+            "J1 law (exact)",
+            dense
+                .iter()
+                .map(|&a| (a, sign * j1_drift_deg_h(a.to_radians(), 0.5, dtau_b).0))
+                .collect(),
+            Style::Line,
+        ))
+        .curve(Curve::new(
+            "small-amplitude form",
+            dense
+                .iter()
+                .map(|&a| (a, sign * j1_drift_deg_h(a.to_radians(), 0.5, dtau_b).1))
+                .collect(),
+            Style::Dashed,
+        )),
+    )?;
 
     // (c) Paper Fig. 4: the amplitude giving 0.01 deg/h with dtau = 1 µs, found from runs.
     let target: f64 = 0.01;
     let dtau = 1e-6;
-    let freqs: Vec<f64> = if red { vec![0.5, 10.0, 100.0] } else { vec![0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0] };
+    let freqs: Vec<f64> = if red {
+        vec![0.5, 10.0, 100.0]
+    } else {
+        vec![0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0]
+    };
     let iterations = if red { 2 } else { 3 };
     let rate = |f: f64| (200.0 * f).max(2000.0) as u32;
-    let dur = |f: f64| if red { (12.0 / f).max(3.0) } else { (30.0 / f).max(8.0) };
+    let dur = |f: f64| {
+        if red {
+            (12.0 / f).max(3.0)
+        } else {
+            (30.0 / f).max(8.0)
+        }
+    };
     // Start from the paper's small-amplitude formula; each run rescales the amplitude
     // by sqrt(target / drift) (drift ∝ κ0² near the answer).
-    let mut amp: Vec<f64> = freqs.iter().map(|&f| (target.to_radians() / 3600.0 / dtau).sqrt() / (PI * f)).collect();
+    let mut amp: Vec<f64> = freqs
+        .iter()
+        .map(|&f| (target.to_radians() / 3600.0 / dtau).sqrt() / (PI * f))
+        .collect();
     let mut last = vec![f64::NAN; freqs.len()];
     for it in 0..iterations {
-        let specs: Vec<RunSpec> = freqs.iter().zip(&amp).map(|(&f, &a)| {
-            spec(&format!("f{f}_it{it}"), &rocking_scenario(&format!("Fig. 4 search, {f} Hz, iteration {it}"), 45.0, a.to_degrees(), f, 1000, dur(f), rate(f)))
-        }).collect();
+        let specs: Vec<RunSpec> = freqs
+            .iter()
+            .zip(&amp)
+            .map(|(&f, &a)| {
+                spec(
+                    &format!("f{f}_it{it}"),
+                    &rocking_scenario(
+                        &format!("Fig. 4 search, {f} Hz, iteration {it}"),
+                        45.0,
+                        a.to_degrees(),
+                        f,
+                        1000,
+                        dur(f),
+                        rate(f),
+                    ),
+                )
+            })
+            .collect();
         let rc = sweep(ctx, &format!("rocking_fig4_it{it}"), specs).await?;
         o.runs += rc.len();
         for (k, r) in rc.iter().enumerate() {
@@ -630,37 +1032,109 @@ async fn rocking(ctx: &Ctx) -> Result<Outcome> {
         }
     }
     let mut sim_pts = Vec::new();
-    let mut table = String::from("| f (Hz) | κ0 from runs (arcmin) | J1 law (arcmin) | small-amplitude form (arcmin) | last run's drift (deg/h) |\n|---|---|---|---|---|\n");
+    let mut table = String::from(
+        "| f (Hz) | κ0 from runs (arcmin) | J1 law (arcmin) | small-amplitude form (arcmin) | last run's drift (deg/h) |\n|---|---|---|---|---|\n",
+    );
     for (k, &f) in freqs.iter().enumerate() {
         let law = j1_amplitude(target, f, dtau);
         let small = (target.to_radians() / 3600.0 / dtau).sqrt() / (PI * f);
         let am = |x: f64| x.to_degrees() * 60.0;
         sim_pts.push((f, am(amp[k])));
-        table.push_str(&format!("| {f} | {:.4} | {:.4} | {:.4} | {:.5} |\n", am(amp[k]), am(law), am(small), last[k]));
+        table.push_str(&format!(
+            "| {f} | {:.4} | {:.4} | {:.4} | {:.5} |\n",
+            am(amp[k]),
+            am(law),
+            am(small),
+            last[k]
+        ));
         o.checks.push(Check::relative(format!("Fig. 4 amplitude at {f} Hz"), amp[k], law, 1e-2,
             "PHYSICS.md eq. 31 solved for κ0 at 0.01 deg/h. 1%: drift ∝ κ0², so 1% in κ0 is 2% in drift, well above the ~1e-3 fit error of the runs; the search converges quadratically"));
     }
     o.tables.push(table);
-    let dense_f: Vec<f64> = (0..=60).map(|k| 0.5 * 10f64.powf(f64::from(k) / 60.0 * (200f64).log10())).collect();
-    fig(ctx, &mut o, "rocking_fig4", "Paper Fig. 4: the rocking amplitude that gives 0.01 deg/h with dτ = 1 µs, against frequency", &Chart::new("Fig. 4: amplitude for 0.01 deg/h, dtau = 1 µs", "rocking frequency (Hz)", "amplitude kappa0 (arcmin)")
+    let dense_f: Vec<f64> = (0..=60)
+        .map(|k| 0.5 * 10f64.powf(f64::from(k) / 60.0 * (200f64).log10()))
+        .collect();
+    fig(
+        ctx,
+        &mut o,
+        "rocking_fig4",
+        "Paper Fig. 4: the rocking amplitude that gives 0.01 deg/h with dτ = 1 µs, against frequency",
+        &Chart::new(
+            "Fig. 4: amplitude for 0.01 deg/h, dtau = 1 µs",
+            "rocking frequency (Hz)",
+            "amplitude kappa0 (arcmin)",
+        )
         .log_log()
         .curve(Curve::new("from runs (full SINS)", sim_pts, Style::Points))
-        .curve(Curve::new("J1 law", dense_f.iter().map(|&f| (f, j1_amplitude(target, f, dtau).to_degrees() * 60.0)).collect(), Style::Line))
-        .curve(Curve::new("sqrt(nu/dtau)/(pi f)", dense_f.iter().map(|&f| (f, ((target.to_radians() / 3600.0 / dtau).sqrt() / (PI * f)).to_degrees() * 60.0)).collect(), Style::Dashed)))?;
+        .curve(Curve::new(
+            "J1 law",
+            dense_f
+                .iter()
+                .map(|&f| (f, j1_amplitude(target, f, dtau).to_degrees() * 60.0))
+                .collect(),
+            Style::Line,
+        ))
+        .curve(Curve::new(
+            "sqrt(nu/dtau)/(pi f)",
+            dense_f
+                .iter()
+                .map(|&f| {
+                    (
+                        f,
+                        ((target.to_radians() / 3600.0 / dtau).sqrt() / (PI * f)).to_degrees()
+                            * 60.0,
+                    )
+                })
+                .collect(),
+            Style::Dashed,
+        )),
+    )?;
 
     // Compensation: dtau estimated from the psi0 = 45° run by the J1 law, fed back.
-    let i45 = psis.iter().position(|&p| (p - 45.0).abs() < 1e-9).expect("45 in the sweep");
+    let i45 = psis
+        .iter()
+        .position(|&p| (p - 45.0).abs() < 1e-9)
+        .expect("45 in the sweep");
     let d45 = drift_of(&ra[i45])?;
     // deg/h per second of dtau, by the J1 law in the report of that run (dtau = 10 µs).
-    let per_s = num(&closed_form(&ra[i45].report, 1)["heading_drift_deg_h"]).context("no J1 prediction at 45 deg")? / 10e-6;
+    let per_s = num(&closed_form(&ra[i45].report, 1)["heading_drift_deg_h"])
+        .context("no J1 prediction at 45 deg")?
+        / 10e-6;
     let dtau_hat_ns = (d45 / per_s * 1e9).round() as i64;
-    let mut s = rocking_scenario("rocking 8 deg at 2 Hz, psi0 = 45 deg, estimated dtau compensated", 45.0, 8.0, 2.0, 10_000, dur_a, 2000);
+    let mut s = rocking_scenario(
+        "rocking 8 deg at 2 Hz, psi0 = 45 deg, estimated dtau compensated",
+        45.0,
+        8.0,
+        2.0,
+        10_000,
+        dur_a,
+        2000,
+    );
     s.compensate_gyro_delay_ns = Some([dtau_hat_ns, 0, 0]);
-    let rc = sweep(ctx, "rocking_compensated", vec![spec("psi0_45_compensated", &s)]).await?;
+    let rc = sweep(
+        ctx,
+        "rocking_compensated",
+        vec![spec("psi0_45_compensated", &s)],
+    )
+    .await?;
     o.runs += 1;
     let dc = drift_of(&rc[0])?;
-    o.compensation.push(Compensation { quantity: "heading drift, 8° at 2 Hz, ψ0 = 45°".into(), unit: "deg/h", fed_back: format!("tau_g1 = {dtau_hat_ns} ns (dτ from the drift by the J1 law; true 10000)"), uncompensated: d45, compensated: dc });
-    o.checks.push(Check::absolute("compensated rocking drift", dc.abs(), 0.0, d45.abs() * 1e-2, "PHYSICS.md 'Compensation' (gyro: correct by T_g ω); 1% is the factor-of-100 target"));
+    o.compensation.push(Compensation {
+        quantity: "heading drift, 8° at 2 Hz, ψ0 = 45°".into(),
+        unit: "deg/h",
+        fed_back: format!(
+            "tau_g1 = {dtau_hat_ns} ns (dτ from the drift by the J1 law; true 10000)"
+        ),
+        uncompensated: d45,
+        compensated: dc,
+    });
+    o.checks.push(Check::absolute(
+        "compensated rocking drift",
+        dc.abs(),
+        0.0,
+        d45.abs() * 1e-2,
+        "PHYSICS.md 'Compensation' (gyro: correct by T_g ω); 1% is the factor-of-100 target",
+    ));
     o.text = "A single horizontal axis along North rocks the IMU as `κ0 sin ωt`; instrument axes 1, 2 lie horizontal at \
               heading ψ0 (the mounting's yaw) and the gyro of axis 1 lags that of axis 2 by dτ. PHYSICS.md eqs. 26–31: \
               the mean vertical rate error is `κ0 ω² J1(κ0) sin 2ψ0 dτ/2`, seen as a steady heading drift. Three sweeps: \
@@ -700,7 +1174,11 @@ fn tilt_drift(r: &RunOutput, t0: f64, t1: f64) -> Result<[f64; 2]> {
     let t = s.column("t_s")?;
     let at = |y: &[f64], x: f64| -> Result<f64> {
         let k = t.partition_point(|&ti| ti <= x);
-        anyhow::ensure!(k > 0 && k < t.len(), "run {}: {x} s is outside the series", r.name);
+        anyhow::ensure!(
+            k > 0 && k < t.len(),
+            "run {}: {x} s is outside the series",
+            r.name
+        );
         let (ta, tb) = (t[k - 1], t[k]);
         Ok(y[k - 1] + (y[k] - y[k - 1]) * (x - ta) / (tb - ta))
     };
@@ -713,9 +1191,23 @@ fn tilt_drift(r: &RunOutput, t0: f64, t1: f64) -> Result<[f64; 2]> {
 }
 
 async fn precession(ctx: &Ctx) -> Result<Outcome> {
-    let dets: Vec<f64> = if ctx.reduced { vec![-0.3, 0.0, 0.3] } else { vec![-0.6, -0.4, -0.3, -0.2, -0.1, -0.05, 0.0, 0.05, 0.1, 0.2, 0.3, 0.4, 0.6] };
+    let dets: Vec<f64> = if ctx.reduced {
+        vec![-0.3, 0.0, 0.3]
+    } else {
+        vec![
+            -0.6, -0.4, -0.3, -0.2, -0.1, -0.05, 0.0, 0.05, 0.1, 0.2, 0.3, 0.4, 0.6,
+        ]
+    };
     let dur = if ctx.reduced { 30.0 } else { 60.0 };
-    let specs: Vec<RunSpec> = dets.iter().map(|&d| spec(&format!("detuning_{d:+.2}"), &precession_scenario(d, dur, None))).collect();
+    let specs: Vec<RunSpec> = dets
+        .iter()
+        .map(|&d| {
+            spec(
+                &format!("detuning_{d:+.2}"),
+                &precession_scenario(d, dur, None),
+            )
+        })
+        .collect();
     let runs = sweep(ctx, "precession", specs).await?;
     let mut o = Outcome {
         id: "precession",
@@ -728,11 +1220,15 @@ async fn precession(ctx: &Ctx) -> Result<Outcome> {
     for (&d, r) in dets.iter().zip(&runs) {
         let i = indices_of(&r.report, "precession")[0];
         let seg = segment(&r.report, i);
-        let (a, b) = (num(&seg["start_s"]).unwrap_or(0.0), num(&seg["end_s"]).unwrap_or(0.0));
+        let (a, b) = (
+            num(&seg["start_s"]).unwrap_or(0.0),
+            num(&seg["end_s"]).unwrap_or(0.0),
+        );
         // The cruise at full rate, as the reference's average: raised-cosine ramps of
         // 2 x rate / peak acceleration = 2 s excluded.
         let drift = tilt_drift(r, a + 2.0, b - 2.0)?;
-        let forcing = vec3(&closed_form(&r.report, i)["mean_gyro_forcing_enu_deg_h"]).with_context(|| format!("detuning {d}: no mean forcing"))?;
+        let forcing = vec3(&closed_form(&r.report, i)["mean_gyro_forcing_enu_deg_h"])
+            .with_context(|| format!("detuning {d}: no mean forcing"))?;
         // The attitude error drifts at minus the mean forcing.
         let mag = |v: [f64; 2]| (v[0] * v[0] + v[1] * v[1]).sqrt();
         let (m, f) = (mag(drift), mag([forcing[0], forcing[1]]));
@@ -740,7 +1236,13 @@ async fn precession(ctx: &Ctx) -> Result<Outcome> {
         ref_pts.push((d, f));
         if d == 0.0 {
             at_zero = Some((drift, forcing, m));
-            o.rows.push(Row::new("horizontal tilt drift at the 1:2 ratio", "deg/h", Some(f), None, m));
+            o.rows.push(Row::new(
+                "horizontal tilt drift at the 1:2 ratio",
+                "deg/h",
+                Some(f),
+                None,
+                m,
+            ));
         }
     }
     let (drift0, forcing0, m0) = at_zero.context("no run at detuning 0")?;
@@ -762,25 +1264,73 @@ async fn precession(ctx: &Ctx) -> Result<Outcome> {
         }
     }
     // Compensation at the resonance: dtau estimated from the drift (linear in dtau).
-    let k0 = runs.iter().zip(&dets).position(|(_, &d)| d == 0.0).expect("found above");
+    let k0 = runs
+        .iter()
+        .zip(&dets)
+        .position(|(_, &d)| d == 0.0)
+        .expect("found above");
     let scale = m0 / ref_pts[k0].1; // measured / predicted for the true 1 µs split
     let est = (1000.0 * scale).round() as i64;
-    let rc = sweep(ctx, "precession_compensated", vec![spec("detuning_0_compensated", &precession_scenario(0.0, dur, Some([est, -est, 0])))]).await?;
+    let rc = sweep(
+        ctx,
+        "precession_compensated",
+        vec![spec(
+            "detuning_0_compensated",
+            &precession_scenario(0.0, dur, Some([est, -est, 0])),
+        )],
+    )
+    .await?;
     o.runs += 1;
     let i = indices_of(&rc[0].report, "precession")[0];
     let seg = segment(&rc[0].report, i);
-    let (a, b) = (num(&seg["start_s"]).unwrap_or(0.0), num(&seg["end_s"]).unwrap_or(0.0));
+    let (a, b) = (
+        num(&seg["start_s"]).unwrap_or(0.0),
+        num(&seg["end_s"]).unwrap_or(0.0),
+    );
     let dc = tilt_drift(&rc[0], a + 2.0, b - 2.0)?;
     let mc = (dc[0] * dc[0] + dc[1] * dc[1]).sqrt();
-    o.compensation.push(Compensation { quantity: "horizontal tilt drift at 1:2".into(), unit: "deg/h", fed_back: format!("tau_g = [{est}, {}, 0] ns (from the drift: it is linear in dτ; true ±1000)", -est), uncompensated: m0, compensated: mc });
-    o.checks.push(Check::absolute("compensated precession drift", mc, 0.0, m0 * 1e-2, "PHYSICS.md 'Compensation'; 1% is the factor-of-100 target"));
+    o.compensation.push(Compensation {
+        quantity: "horizontal tilt drift at 1:2".into(),
+        unit: "deg/h",
+        fed_back: format!(
+            "tau_g = [{est}, {}, 0] ns (from the drift: it is linear in dτ; true ±1000)",
+            -est
+        ),
+        uncompensated: m0,
+        compensated: mc,
+    });
+    o.checks.push(Check::absolute(
+        "compensated precession drift",
+        mc,
+        0.0,
+        m0 * 1e-2,
+        "PHYSICS.md 'Compensation'; 1% is the factor-of-100 target",
+    ));
     o.text = "A 3-axis table: outer axis vertical at Ω = 36 deg/s, the middle gimbal at a cone angle θ = 30°, the inner \
               axis spinning at σ = −(Ω/2)(1 + ε) relative to the middle gimbal; the gyros of axes 1 and 2 differ by \
               dτ = 2 µs. At ε = 0 (our derivation in ARCHITECTURE.md: the 1:2 ratio counted relative to the middle gimbal) \
               the forcing has a constant horizontal part; detuning turns it into a slow beat whose mean over the run \
               shrinks. The drift is fitted over the cruise and set against the time average of the forcing.".into();
-    fig(ctx, &mut o, "precession_detuning", "Horizontal tilt drift against the detuning of the 1:2 ratio", &Chart::new("1:2 precession: tilt drift vs detuning", "detuning epsilon", "horizontal tilt drift (deg/h)")
-        .curve(Curve::new("full SINS (fit over the cruise)", sins_pts, Style::Points))
-        .curve(Curve::new("|time average of the forcing|", ref_pts, Style::Line)))?;
+    fig(
+        ctx,
+        &mut o,
+        "precession_detuning",
+        "Horizontal tilt drift against the detuning of the 1:2 ratio",
+        &Chart::new(
+            "1:2 precession: tilt drift vs detuning",
+            "detuning epsilon",
+            "horizontal tilt drift (deg/h)",
+        )
+        .curve(Curve::new(
+            "full SINS (mean over the cruise)",
+            sins_pts,
+            Style::Points,
+        ))
+        .curve(Curve::new(
+            "|time average of the forcing|",
+            ref_pts,
+            Style::Line,
+        )),
+    )?;
     Ok(o)
 }

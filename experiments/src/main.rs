@@ -8,7 +8,10 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(version, about = "The paper's bench experiments through the real services, and sweeps")]
+#[command(
+    version,
+    about = "The paper's bench experiments through the real services, and sweeps"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -55,8 +58,10 @@ fn shard(spec: &str) -> Result<(usize, usize)> {
         .split_once('/')
         .with_context(|| format!("--shard {spec}: expected K/N, e.g. 0/3"))?;
     let (k, n): (usize, usize) = (
-        k.parse().with_context(|| format!("--shard {spec}: K is not a number"))?,
-        n.parse().with_context(|| format!("--shard {spec}: N is not a number"))?,
+        k.parse()
+            .with_context(|| format!("--shard {spec}: K is not a number"))?,
+        n.parse()
+            .with_context(|| format!("--shard {spec}: N is not a number"))?,
     );
     anyhow::ensure!(n > 0 && k < n, "--shard {spec}: needs 0 <= K < N");
     Ok((k, n))
@@ -73,7 +78,12 @@ async fn run(cli: Cli) -> Result<bool> {
     opts.connect = cli.connect;
     opts.prefix = cli.prefix;
     match cli.cmd {
-        Cmd::All { docs, runs, reduced, only } => {
+        Cmd::All {
+            docs,
+            runs,
+            reduced,
+            only,
+        } => {
             opts.out = runs;
             let ctx = exps::Ctx {
                 sweep: opts,
@@ -90,9 +100,17 @@ async fn run(cli: Cli) -> Result<bool> {
                 eprintln!("sinsbench-experiments: {id} ...");
                 let o = exps::run(&ctx, id).await?;
                 for c in o.failed_checks() {
-                    eprintln!("  FAILED {}: {:+.6e} vs {:+.6e} (tolerance {:.2e})", c.what, c.measured, c.reference, c.tolerance);
+                    eprintln!(
+                        "  FAILED {}: {:+.6e} vs {:+.6e} (tolerance {:.2e})",
+                        c.what, c.measured, c.reference, c.tolerance
+                    );
                 }
-                eprintln!("  {} runs, {} checks, {:.0} s", o.runs, o.checks.len(), o.wall_s);
+                eprintln!(
+                    "  {} runs, {} checks, {:.0} s",
+                    o.runs,
+                    o.checks.len(),
+                    o.wall_s
+                );
                 outcomes.push(o);
             }
             let command = format!(
@@ -102,24 +120,40 @@ async fn run(cli: Cli) -> Result<bool> {
             let md = page::markdown(&outcomes, "figures", &command, reduced);
             std::fs::create_dir_all(&docs)?;
             let path = docs.join("experiments.md");
-            std::fs::write(&path, md).with_context(|| format!("cannot write {}", path.display()))?;
+            std::fs::write(&path, md)
+                .with_context(|| format!("cannot write {}", path.display()))?;
             println!("wrote {} and {}", path.display(), ctx.fig_dir.display());
             Ok(outcomes.iter().all(|o| o.failed_checks().is_empty()))
         }
-        Cmd::Sweep { scenarios, out, shard: sh } => {
-            anyhow::ensure!(!scenarios.is_empty(), "sweep: give at least one scenario file");
+        Cmd::Sweep {
+            scenarios,
+            out,
+            shard: sh,
+        } => {
+            anyhow::ensure!(
+                !scenarios.is_empty(),
+                "sweep: give at least one scenario file"
+            );
             let (k, n) = sh.as_deref().map(shard).transpose()?.unwrap_or((0, 1));
             let mut specs = Vec::new();
             for (i, p) in scenarios.iter().enumerate().filter(|(i, _)| i % n == k) {
-                let toml = std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
+                let toml = std::fs::read_to_string(p)
+                    .with_context(|| format!("cannot read {}", p.display()))?;
                 let stem = p.file_stem().and_then(|s| s.to_str()).unwrap_or("run");
-                specs.push(sweep::RunSpec { name: format!("{i:03}_{stem}"), toml });
+                specs.push(sweep::RunSpec {
+                    name: format!("{i:03}_{stem}"),
+                    toml,
+                });
             }
             opts.out = out.clone();
             let runs = sweep::run_sweep(&opts, &specs).await?;
             sweep::write_table(&out, &runs)?;
             for r in &runs {
-                println!("{:<40} {}", r.name, r.report["status"]["reason"].as_str().unwrap_or("?"));
+                println!(
+                    "{:<40} {}",
+                    r.name,
+                    r.report["status"]["reason"].as_str().unwrap_or("?")
+                );
             }
             println!("wrote {}/sweep.csv and sweep.json", out.display());
             Ok(runs.iter().all(|r| r.ok))

@@ -30,7 +30,10 @@ pub fn markdown(outcomes: &[Outcome], fig_prefix: &str, command: &str, reduced: 
     let failed: usize = outcomes.iter().map(|o| o.failed_checks().len()).sum();
     let checks: usize = outcomes.iter().map(|o| o.checks.len()).sum();
     let _ = writeln!(s, "{total} runs; {checks} checks, {failed} failed.\n");
-    let _ = writeln!(s, "## Summary\n\n| quantity | unit | closed form | linear model | full SINS | SINS / closed form − 1 | SINS / linear − 1 |\n|---|---|---|---|---|---|---|");
+    let _ = writeln!(
+        s,
+        "## Summary\n\n| quantity | unit | closed form | linear model | full SINS | SINS / closed form − 1 | SINS / linear − 1 |\n|---|---|---|---|---|---|---|"
+    );
     for o in outcomes {
         for r in &o.rows {
             let _ = writeln!(
@@ -46,7 +49,10 @@ pub fn markdown(outcomes: &[Outcome], fig_prefix: &str, command: &str, reduced: 
             );
         }
     }
-    let _ = writeln!(s, "\n## Compensation (estimated delays fed back to nav-client)\n\n| quantity | unit | fed back | uncompensated | compensated | ratio |\n|---|---|---|---|---|---|");
+    let _ = writeln!(
+        s,
+        "\n## Compensation (estimated delays fed back to nav-client)\n\n| quantity | unit | fed back | uncompensated | compensated | ratio |\n|---|---|---|---|---|---|"
+    );
     for o in outcomes {
         for c in &o.compensation {
             let _ = writeln!(
@@ -72,7 +78,10 @@ pub fn markdown(outcomes: &[Outcome], fig_prefix: &str, command: &str, reduced: 
         for t in &o.tables {
             let _ = writeln!(s, "{t}");
         }
-        let _ = writeln!(s, "| check | measured | reference | tolerance | result | why |\n|---|---|---|---|---|---|");
+        let _ = writeln!(
+            s,
+            "| check | measured | reference | tolerance | result | why |\n|---|---|---|---|---|---|"
+        );
         for c in &o.checks {
             let _ = writeln!(
                 s,

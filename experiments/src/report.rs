@@ -48,7 +48,13 @@ impl Check {
     }
 
     /// A check with a tolerance relative to the reference.
-    pub fn relative(what: impl Into<String>, measured: f64, reference: f64, rel: f64, why: impl Into<String>) -> Self {
+    pub fn relative(
+        what: impl Into<String>,
+        measured: f64,
+        reference: f64,
+        rel: f64,
+        why: impl Into<String>,
+    ) -> Self {
         Self {
             what: what.into(),
             measured,
@@ -58,7 +64,13 @@ impl Check {
         }
     }
 
-    pub fn absolute(what: impl Into<String>, measured: f64, reference: f64, tol: f64, why: impl Into<String>) -> Self {
+    pub fn absolute(
+        what: impl Into<String>,
+        measured: f64,
+        reference: f64,
+        tol: f64,
+        why: impl Into<String>,
+    ) -> Self {
         Self {
             what: what.into(),
             measured,

@@ -243,10 +243,7 @@ pub fn write_table(out: &Path, runs: &[RunOutput]) -> Result<()> {
         .iter()
         .map(|r| json!({"name": r.name, "ok": r.ok, "wall_s": r.wall_s, "report": r.report}))
         .collect();
-    std::fs::write(
-        out.join("sweep.json"),
-        serde_json::to_string_pretty(&all)?,
-    )?;
+    std::fs::write(out.join("sweep.json"), serde_json::to_string_pretty(&all)?)?;
     Ok(())
 }
 

@@ -63,7 +63,15 @@ pub fn ensure_binaries(dir: &Path) -> Result<()> {
         .with_context(|| format!("{missing:?} not found in {} (build the workspace first: cargo build --release --workspace)", dir.display()))?;
     eprintln!("sinsbench: building {missing:?} ...");
     let mut cmd = std::process::Command::new(cargo);
-    cmd.args(["build", "-p", "table-sim", "-p", "imu-emu", "-p", "nav-client"]);
+    cmd.args([
+        "build",
+        "-p",
+        "table-sim",
+        "-p",
+        "imu-emu",
+        "-p",
+        "nav-client",
+    ]);
     if dir.ends_with("release") {
         cmd.arg("--release");
     }
@@ -196,7 +204,8 @@ pub async fn run_scenario(
         (SERVICES[1], imu_rc.expect("waited")),
         (SERVICES[2], table_rc.expect("waited")),
     ];
-    let ok = report["status"]["ok"].as_bool() == Some(true) && exit.iter().all(|(_, s)| s.success());
+    let ok =
+        report["status"]["ok"].as_bool() == Some(true) && exit.iter().all(|(_, s)| s.success());
     Ok(RunResult {
         report,
         ok,

@@ -20,7 +20,9 @@ fn experiment(id: &str) -> sinsbench_experiments::report::Outcome {
         reduced: true,
     };
     let rt = tokio::runtime::Runtime::new().expect("runtime");
-    let o = rt.block_on(run(&ctx, id)).unwrap_or_else(|e| panic!("{id}: {e:#}"));
+    let o = rt
+        .block_on(run(&ctx, id))
+        .unwrap_or_else(|e| panic!("{id}: {e:#}"));
     for c in &o.checks {
         println!(
             "{id}: {} {}: measured {:+.6e}, reference {:+.6e}, tolerance {:.2e} ({})",
