@@ -161,11 +161,11 @@ async fn roll_staircase(ctx: &Ctx) -> Result<Outcome> {
             plain_step(r3, i)[0],
         ));
         // Later rolls also carry the Coriolis/Schuler drift of the earlier steps (the
-        // linear model shows it: 1e-3 by the third roll); the step bridged between the
-        // holds around each roll is what eq. 17 describes.
+        // linear model shows it: 1.5e-3 by the third roll); the step less that drift is
+        // what eq. 17 describes.
         let d = step(r3, i)[0];
         o.checks.push(Check::relative(
-            format!("three rolls: step {} (bridged)", k + 1),
+            format!("three rolls: step {} (drift-corrected)", k + 1),
             d,
             want,
             ROLL_TOL,
@@ -203,7 +203,7 @@ async fn roll_staircase(ctx: &Ctx) -> Result<Outcome> {
          (30 deg/s, raised-cosine ramps) with an accelerometer delay of 1 ms on every axis. \
          PHYSICS.md eq. 17: the East velocity error steps by `2πgτ_a` = {want:.7} m/s (g = {g:.6} m/s² at the site) \
          and stays — a staircase, one step per turn, not an oscillation. The step is the change \
-         of the velocity error over the roll; with several rolls, each is also taken between line fits over the holds around it."
+         of the velocity error over the roll; with several rolls, each is also taken less the drift that the earlier errors cause during it (report field `drift_corrected_dv_enu_mps`)."
     );
     let ang = series_xy(&runs[0], "angle1_rad", 180.0 / PI)?;
     fig(
@@ -654,11 +654,11 @@ async fn three_roll(ctx: &Ctx) -> Result<Outcome> {
                 (e - truth) / truth
             ));
             if *noisy {
-                o.checks.push(Check::absolute(format!("set {name}, axis {}: estimate with noise and biases", k + 1), e * 1e-9, truth * 1e-9, 40e-6,
-                    "PHYSICS.md three-roll law. 40 µs = 3σ: VRW q = 0.003 m/s/√h = 5e-5 m/s/√s; a line fit over a 2 s hold of a random walk has σ_slope = q√(6/5T) = 3.9e-5 m/s², extrapolated 8 s to mid-roll: 3.1e-4 m/s per side, 4.4e-4 m/s per step, 7.1 µs in s_k = dV/(2πg); τ_k sums three s_k: σ = 12 µs. The 10 µg biases add < 2 µs through the ramps"));
+                o.checks.push(Check::absolute(format!("set {name}, axis {}: estimate with noise and biases", k + 1), e * 1e-9, truth * 1e-9, 25e-6,
+                    "PHYSICS.md three-roll law. 25 µs: VRW q = 0.003 m/s/√h = 5e-5 m/s/√s random-walks the velocity by q√T = 1.9e-4 m/s over a 14 s roll, 3 µs in s_k = dV/(2πg); τ_k sums three s_k: σ = 5.2 µs, 3σ = 16 µs. A 1e-4 m/s² bias in the rotation plane is not averaged out over the 2 s ramps at both ends: ≤ 2e-4 m/s, 3 µs per s_k, ≤ 9 µs in τ_k"));
             } else {
                 o.checks.push(Check::relative(format!("set {name}, axis {}: estimate", k + 1), e * 1e-9, truth * 1e-9, 1e-2,
-                    "PHYSICS.md three-roll law; 1% is the issue's target without noise (bridged steps: the Coriolis and Schuler drift of earlier errors is removed)"));
+                    "PHYSICS.md three-roll law; 1% is the issue's target without noise (drift-corrected steps: the Coriolis and tilt drift of earlier errors is removed)"));
             }
         }
         // Feed the estimates back as accelerometer delays (the gyros' common delay gives no step).
@@ -705,8 +705,11 @@ async fn three_roll(ctx: &Ctx) -> Result<Outcome> {
         }
     }
     o.text = "The plan of PHYSICS.md on a 3-axis table: each instrument axis in turn horizontal along North, a 2π roll \
-              about it, with 2 s holds before and after. Each step is taken between line fits over those holds, so \
-              the drift that earlier steps cause (Coriolis, Schuler) does not leak into later ones. `τ_1 = s_2 + s_3 − s_1` \
+              about it, with 2 s holds before and after. Each step is taken less the drift that the errors carried into \
+              the roll cause during it (the Coriolis term of the velocity error and the tilt of the attitude error \
+              at its start), so earlier steps do not leak into later ones; the report also gives the step bridged \
+              between line fits over the holds, which is exact without noise but lets a body-fixed bias seen in \
+              the holds leak in (25 µs here with set D's biases). `τ_1 = s_2 + s_3 − s_1` \
               etc., with `s_k = dV_k/(2πg)`, gives each accelerometer delay relative to the gyros (negative: the \
               accelerometer leads). Set D adds navigation-grade biases and noise.".into();
     let lo = pts.iter().map(|p| p.0).fold(f64::INFINITY, f64::min);

@@ -154,13 +154,11 @@ pub fn indices_of(report: &Value, kind: &str) -> Vec<usize> {
         .collect()
 }
 
-/// The measured step of segment `index`: bridged between the holds around it where
-/// the report has that, end minus start otherwise.
+/// The measured step of segment `index` less the drift that the errors carried into
+/// it cause during it (`drift_corrected_dv_enu_mps`: Coriolis of the velocity error,
+/// tilt of the attitude error at its start), the step the closed forms describe.
 pub fn step(report: &Value, index: usize) -> [f64; 3] {
-    let s = segment(report, index);
-    vec3(&s["bridged_dv_enu_mps"])
-        .or_else(|| vec3(&s["dv_enu_mps"]))
-        .unwrap_or([f64::NAN; 3])
+    vec3(&segment(report, index)["drift_corrected_dv_enu_mps"]).unwrap_or([f64::NAN; 3])
 }
 
 /// The end-minus-start velocity change of segment `index` (what the linear model's

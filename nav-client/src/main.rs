@@ -87,7 +87,11 @@ fn main() -> ExitCode {
             let imu = ImuConfig::params_from_scenario(&scenario)?;
             let nav =
                 nav_client::run_in_process(plan.clone(), imu, opts, run.tail_s.max(nav_cfg.tail_s));
-            let est = nav_client::predictions::estimate_delays_from_segments(&plan, &nav.segments);
+            let est = nav_client::predictions::estimate_delays_from_segments(
+                &plan,
+                &nav.segments,
+                nav_client::predictions::StepMethod::DriftCorrected,
+            );
             let status = Status {
                 ok: nav.imu.lost == 0,
                 reason: "ok".into(),

@@ -235,49 +235,68 @@ pub fn estimate_delays_from_rolls(plan: &Plan, dv_enu_mps: &[[f64; 3]]) -> Optio
     Some(three_roll_estimate([s[0]?, s[1]?, s[2]?]))
 }
 
+/// How the roll steps of a three-roll estimate were taken.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StepMethod {
+    /// Velocity error at the end minus at the start of each roll.
+    EndMinusStart,
+    /// Less the drift the errors carried into each roll cause during it
+    /// ([`crate::session::SegmentReport::drift_corrected_dv_enu_mps`]).
+    DriftCorrected,
+    /// Between line fits over the holds around each roll
+    /// ([`crate::session::SegmentReport::bridged_dv_enu_mps`]).
+    Bridged,
+}
+
 /// A three-roll estimate and how its steps were taken.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RollEstimate {
     /// Accelerometer delay minus the roll axis' gyro delay, per instrument axis (s).
     pub accel_minus_gyro_delay_s: [f64; 3],
-    /// Every roll's step was bridged between line fits over the holds around it
-    /// (otherwise the plain end-minus-start steps were used).
-    pub bridged: bool,
+    pub steps: StepMethod,
 }
 
 impl RollEstimate {
     pub fn method(&self) -> &'static str {
-        if self.bridged {
-            "three-roll, steps bridged between hold line fits"
-        } else {
-            "three-roll, end-minus-start steps"
+        match self.steps {
+            StepMethod::EndMinusStart => "three-roll, end-minus-start steps",
+            StepMethod::DriftCorrected => {
+                "three-roll, steps less the drift of the errors carried in"
+            }
+            StepMethod::Bridged => "three-roll, steps bridged between hold line fits",
         }
     }
 }
 
-/// [`estimate_delays_from_rolls`] from a run's segment reports: each step bridged
-/// between the holds around its roll when every roll has such holds, the plain
-/// end-minus-start steps otherwise.
+/// [`estimate_delays_from_rolls`] from a run's segment reports, with the steps taken by
+/// `steps` (`Bridged` falls back to `EndMinusStart` unless every roll has holds around
+/// it).
 pub fn estimate_delays_from_segments(
     plan: &Plan,
     segments: &[crate::session::SegmentReport],
+    steps: StepMethod,
 ) -> Option<RollEstimate> {
-    let rolls_bridged = plan
+    let all_bridged = plan
         .segments
         .iter()
         .zip(segments)
         .filter(|(p, _)| p.kind == SegmentKind::Roll)
         .all(|(_, s)| s.bridged_dv_enu_mps.is_some());
+    let steps = match steps {
+        StepMethod::Bridged if !all_bridged => StepMethod::EndMinusStart,
+        m => m,
+    };
     let dvs: Vec<[f64; 3]> = segments
         .iter()
-        .map(|s| match (rolls_bridged, s.bridged_dv_enu_mps) {
-            (true, Some(b)) => b,
-            _ => s.dv_enu_mps,
+        .map(|s| match steps {
+            StepMethod::EndMinusStart => s.dv_enu_mps,
+            StepMethod::DriftCorrected => s.drift_corrected_dv_enu_mps,
+            StepMethod::Bridged => s.bridged_dv_enu_mps.unwrap_or(s.dv_enu_mps),
         })
         .collect();
     estimate_delays_from_rolls(plan, &dvs).map(|e| RollEstimate {
         accel_minus_gyro_delay_s: e,
-        bridged: rolls_bridged,
+        steps,
     })
 }
 

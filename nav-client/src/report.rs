@@ -58,6 +58,8 @@ pub struct SegmentOut {
     pub dv_enu_mps: [f64; 3],
     /// The step bridged between line fits over the holds around the segment.
     pub bridged_dv_enu_mps: Option<[f64; 3]>,
+    /// The step less the drift the errors carried into the segment cause during it.
+    pub drift_corrected_dv_enu_mps: [f64; 3],
     pub heading_drift_deg_h: Option<f64>,
 }
 
@@ -172,6 +174,7 @@ impl Report {
                     end_s: s.end_s,
                     dv_enu_mps: s.dv_enu_mps,
                     bridged_dv_enu_mps: s.bridged_dv_enu_mps,
+                    drift_corrected_dv_enu_mps: s.drift_corrected_dv_enu_mps,
                     heading_drift_deg_h: s.heading_drift_deg_h,
                 })
                 .collect(),

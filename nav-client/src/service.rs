@@ -440,7 +440,11 @@ pub async fn run(
         ok: reason == "ok",
         reason,
     };
-    let estimated = crate::predictions::estimate_delays_from_segments(&plan, &nav_report.segments);
+    let estimated = crate::predictions::estimate_delays_from_segments(
+        &plan,
+        &nav_report.segments,
+        crate::predictions::StepMethod::DriftCorrected,
+    );
     let report = Report::new(
         &nav_report,
         estimated,

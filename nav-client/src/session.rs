@@ -111,6 +111,15 @@ pub struct SegmentReport {
     /// cause during this one (Coriolis, Schuler) to first order. Only for a segment
     /// with a hold of at least 0.5 s right before and right after it.
     pub bridged_dv_enu_mps: Option<[f64; 3]>,
+    /// Measured step less the drift that the errors carried into the segment cause
+    /// during it: the Coriolis term of the velocity error, `integral of (-2 omega_ie x
+    /// dv_err) dt`, and the tilt of the attitude error at the segment's start,
+    /// `(-phi_start x f_n) T` with `f_n = (0, 0, g)` (horizontal parts; psi-angle error
+    /// equations, ARCHITECTURE.md). The attitude error built up during the segment is
+    /// not removed: a gyro delay acts through it. Unlike the bridged step it needs no
+    /// holds and extrapolates no slopes, so a body-fixed accelerometer bias or white
+    /// noise seen during the holds does not leak into it.
+    pub drift_corrected_dv_enu_mps: [f64; 3],
     /// Linear error model, same difference.
     pub linear_dv_enu_mps: Option<[f64; 3]>,
     /// Closed form (rotation segments only).
@@ -153,6 +162,7 @@ pub struct NavReport {
 #[derive(Clone, Copy, Debug)]
 struct Mark {
     vel: Vector3<f64>,
+    att: Vector3<f64>,
     lin: Option<Vector3<f64>>,
 }
 
@@ -176,6 +186,10 @@ pub struct NavSession {
     segment_fits: Vec<LineFit>,
     /// Per segment, line fits of the three velocity error components (holds only).
     hold_vel_fits: Vec<[LineFit; 3]>,
+    /// Per segment, the integral of the Coriolis term `-2 omega_ie x dv_err` (ENU).
+    coriolis_dv: Vec<Vector3<f64>>,
+    /// Time and Coriolis term at the previous sample (trapezoidal rule).
+    last_coriolis: Option<(f64, Vector3<f64>)>,
     last: NavErrors,
     last_lin: Option<NavErrors>,
     series: Vec<SeriesPoint>,
@@ -249,6 +263,8 @@ impl NavSession {
             lin_fit: LineFit::default(),
             segment_fits: vec![LineFit::default(); plan_segments],
             hold_vel_fits: vec![Default::default(); plan_segments],
+            coriolis_dv: vec![Vector3::zeros(); plan_segments],
+            last_coriolis: None,
             series: Vec::new(),
             opts,
         }
@@ -345,6 +361,21 @@ impl NavSession {
             .iter()
             .position(|s| t >= s.start_s && t <= s.end_s())
         {
+            // Trapezoidal integral of the Coriolis term over the segment; only the
+            // horizontal part (the vertical channel is held or damped).
+            let mut c = -2.0
+                * self
+                    .plan
+                    .table
+                    .earth_rate_enu_rad_s
+                    .cross(&self.last.vel_err_enu_mps);
+            c.z = 0.0;
+            if let Some((t0, c0)) = self.last_coriolis
+                && t > t0
+            {
+                self.coriolis_dv[i] += 0.5 * (c0 + c) * (t - t0);
+            }
+            self.last_coriolis = Some((t, c));
             self.segment_fits[i].push(t, self.last.heading_err_rad);
             if self.plan.segments[i].kind == SegmentKind::Hold {
                 for (f, v) in self.hold_vel_fits[i]
@@ -359,6 +390,7 @@ impl NavSession {
             if m.is_none() && t >= *b {
                 *m = Some(Mark {
                     vel: self.last.vel_err_enu_mps,
+                    att: self.last.att_err_enu_rad,
                     lin: self.last_lin.map(|l| l.vel_err_enu_mps),
                 });
             }
@@ -425,6 +457,8 @@ impl NavSession {
             .resize(plan.segments.len(), LineFit::default());
         self.hold_vel_fits
             .resize(plan.segments.len(), Default::default());
+        self.coriolis_dv
+            .resize(plan.segments.len(), Vector3::zeros());
         self.plan = plan;
         Ok(())
     }
@@ -455,6 +489,7 @@ impl NavSession {
     pub fn report(&self) -> NavReport {
         let end_mark = Mark {
             vel: self.last.vel_err_enu_mps,
+            att: self.last.att_err_enu_rad,
             lin: self.last_lin.map(|l| l.vel_err_enu_mps),
         };
         let mark = |i: usize| self.marks.get(i).copied().flatten().unwrap_or(end_mark);
@@ -474,6 +509,12 @@ impl NavSession {
                     end_s: s.end_s(),
                     dv_enu_mps: (b.vel - a.vel).into(),
                     bridged_dv_enu_mps: self.bridged_step(i),
+                    drift_corrected_dv_enu_mps: {
+                        let f_n = Vector3::new(0.0, 0.0, self.plan.table.gravity_mps2);
+                        let mut tilt = -a.att.cross(&f_n) * s.duration_s;
+                        tilt.z = 0.0;
+                        (b.vel - a.vel - self.coriolis_dv[i] - tilt).into()
+                    },
                     linear_dv_enu_mps: a.lin.zip(b.lin).map(|(x, y)| (y - x).into()),
                     closed_form_dv_enu_mps: predictions::segment_velocity_change(
                         &self.plan,
