@@ -246,6 +246,27 @@ pub async fn run(
             });
         }
     }
+    // A token can be seen before this session knows the subscribers behind it (through
+    // a router, declarations travel separately, and a client drops a put that matches
+    // no subscriber it knows of): start only once the plan and the truth are heard.
+    let deadline = Instant::now() + timeout;
+    for (publisher, what) in [(&plan_pub, "plan"), (&truth_pub, "truth")] {
+        while !publisher.matching_status().await.map_err(z)?.matching() {
+            if *shutdown.borrow() {
+                return Ok(TableOutcome {
+                    truth_messages: 0,
+                    interrupted: true,
+                });
+            }
+            if Instant::now() > deadline {
+                return Err(TableServiceError::PeersMissing {
+                    timeout_s: cfg.run.ready_timeout_s,
+                    missing: vec![format!("a subscriber of the {what}")],
+                });
+            }
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+    }
     let realtime = cfg.run.pacing == Pacing::Realtime;
     // Plan time 0 at a wall-clock instant (realtime), announced with the plan.
     let lead = if realtime {
