@@ -78,3 +78,69 @@ pub async fn wait_until_gone(
         tokio::time::sleep(std::time::Duration::from_millis(50)).await;
     }
 }
+
+/// Whether a publisher has a matching subscriber, kept current by a matching listener.
+/// A client session sends a put to its router only while it knows a subscriber behind
+/// it (zenoh's write-side filtering), so a put made while the session knows none is
+/// dropped without a trace; a stream that must be lossless holds its next message
+/// until a subscriber is known again. The check is one atomic load.
+pub struct MatchGate {
+    matched: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    _listener: zenoh::matching::MatchingListener<()>,
+}
+
+/// Why a gated stream could not go on.
+#[derive(Debug, thiserror::Error)]
+pub enum GateError {
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+    #[error("no subscriber for {0} s")]
+    NoSubscriber(f64),
+    #[error("shut down while waiting for a subscriber")]
+    Shutdown,
+}
+
+impl MatchGate {
+    pub async fn new(publisher: &zenoh::pubsub::Publisher<'_>) -> Result<Self, GateError> {
+        let zerr = |e: zenoh::Error| GateError::Zenoh(e.to_string());
+        let matched = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let m = matched.clone();
+        let listener = publisher
+            .matching_listener()
+            .callback(move |s| m.store(s.matching(), std::sync::atomic::Ordering::Release))
+            .await
+            .map_err(zerr)?;
+        // The listener reports changes; the state at its start comes from the status.
+        if publisher.matching_status().await.map_err(zerr)?.matching() {
+            matched.store(true, std::sync::atomic::Ordering::Release);
+        }
+        Ok(Self {
+            matched,
+            _listener: listener,
+        })
+    }
+
+    pub fn matched(&self) -> bool {
+        self.matched.load(std::sync::atomic::Ordering::Acquire)
+    }
+
+    /// Returns at once when matched; otherwise waits (polling every millisecond) until
+    /// matched, `timeout` or shutdown, and returns how long it waited.
+    pub async fn wait(
+        &self,
+        timeout: std::time::Duration,
+        shutdown: &tokio::sync::watch::Receiver<bool>,
+    ) -> Result<std::time::Duration, GateError> {
+        let t0 = std::time::Instant::now();
+        while !self.matched() {
+            if *shutdown.borrow() {
+                return Err(GateError::Shutdown);
+            }
+            if t0.elapsed() > timeout {
+                return Err(GateError::NoSubscriber(timeout.as_secs_f64()));
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(1)).await;
+        }
+        Ok(t0.elapsed())
+    }
+}

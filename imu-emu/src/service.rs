@@ -7,6 +7,7 @@ use crate::generator::{Imu, PlanUpdateError};
 use crate::wire::{BatchHeader, batch_to_wire};
 use prost::Message;
 use sinsbench_bus::wire::{WireError, decode};
+use sinsbench_bus::{GateError, MatchGate};
 use sinsbench_bus::{Keys, keys};
 use sinsbench_proto::v1;
 use std::sync::Arc;
@@ -87,6 +88,9 @@ pub async fn run(
         }
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
+    let gate = MatchGate::new(&batch_pub)
+        .await
+        .map_err(|e| ImuServiceError::Zenoh(e.to_string()))?;
     let _alive = session
         .liveliness()
         .declare_token(k.alive(keys::IMU))
@@ -186,6 +190,21 @@ pub async fn run(
         }
         header.first_index = buf[0].index;
         header.plan_revision = rev.number;
+        if !gate.matched() {
+            match gate.wait(timeout, &shutdown).await {
+                Ok(w) => tracing::warn!(
+                    "imu-emu: batch {} held {:.3} s until a subscriber was known again",
+                    header.seq,
+                    w.as_secs_f64()
+                ),
+                Err(GateError::Shutdown) => {
+                    interrupted = true;
+                    break;
+                }
+                Err(GateError::NoSubscriber(s)) => return Err(ImuServiceError::NoSubscriber(s)),
+                Err(GateError::Zenoh(e)) => return Err(ImuServiceError::Zenoh(e)),
+            }
+        }
         batch_pub
             .put(batch_to_wire(&header, &buf).encode_to_vec())
             .await

@@ -7,7 +7,7 @@ use crate::plan::Plan;
 use crate::wire::{plan_to_wire, segment_from_wire, truth_to_wire};
 use prost::Message;
 use sinsbench_bus::wire::decode;
-use sinsbench_bus::{Control, Keys, Pacing, RunConfig, keys};
+use sinsbench_bus::{Control, GateError, Keys, MatchGate, Pacing, RunConfig, keys};
 use sinsbench_proto::v1;
 use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
@@ -334,6 +334,9 @@ pub async fn run(
         .await
         .map_err(z)?;
 
+    let truth_gate = MatchGate::new(&truth_pub)
+        .await
+        .map_err(|e| TableServiceError::Zenoh(e.to_string()))?;
     let dt = 1.0 / cfg.run.truth_rate_hz;
     let mut i = 0u64;
     let mut sent = 0;
@@ -357,6 +360,25 @@ pub async fn run(
             break;
         }
         let wake = start_instant + Duration::from_secs_f64(t.min(1e9));
+        if due && !truth_gate.matched() {
+            match truth_gate.wait(timeout, &shutdown).await {
+                Ok(w) => tracing::warn!(
+                    "table-sim: truth at {t:.3} s held {:.3} s until a subscriber was known again",
+                    w.as_secs_f64()
+                ),
+                Err(GateError::Shutdown) => {
+                    interrupted = true;
+                    break;
+                }
+                Err(GateError::NoSubscriber(_)) => {
+                    return Err(TableServiceError::PeersMissing {
+                        timeout_s: cfg.run.ready_timeout_s,
+                        missing: vec!["a subscriber of the truth".into()],
+                    });
+                }
+                Err(GateError::Zenoh(e)) => return Err(TableServiceError::Zenoh(e)),
+            }
+        }
         tokio::select! {
             biased;
             _ = shutdown.changed() => { interrupted = true; break; }
