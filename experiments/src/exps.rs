@@ -793,18 +793,12 @@ fn j1_amplitude(drift: f64, f_hz: f64, dtau_s: f64) -> f64 {
 /// steady (after the ramp of two periods), over the time between them. The heading
 /// error ripples at twice the rocking frequency; over whole periods the ripple cancels
 /// exactly, where a line fit over a few periods would leave ~3/(π N ω T) of it.
-fn drift_of(r: &RunOutput) -> Result<f64> {
+fn heading_drift_deg_h(r: &RunOutput, f_hz: f64) -> Result<f64> {
     let seg = segment(&r.report, 1);
     let (a, b) = (
         num(&seg["start_s"]).unwrap_or(0.0),
         num(&seg["end_s"]).unwrap_or(0.0),
     );
-    let toml = std::fs::read_to_string(r.dir.join("scenario.toml"))?;
-    let f_hz: f64 = toml
-        .lines()
-        .find_map(|l| l.strip_prefix("frequency_hz = "))
-        .and_then(|v| v.trim().parse().ok())
-        .with_context(|| format!("run {}: no frequency_hz", r.name))?;
     let period = 1.0 / f_hz;
     let periods = ((b - a) * f_hz).round();
     let (t0, t1) = (a + 3.0 * period, a + (periods - 3.0) * period);
@@ -861,7 +855,7 @@ async fn rocking(ctx: &Ctx) -> Result<Outcome> {
     let (mut sins_pts, mut law_pts) = (Vec::new(), Vec::new());
     let mut peak: f64 = 0.0;
     for (&p, r) in psis.iter().zip(&ra) {
-        let d = drift_of(r)?;
+        let d = heading_drift_deg_h(r, 2.0)?;
         let law = num(&closed_form(&r.report, 1)["heading_drift_deg_h"])
             .with_context(|| format!("psi0 {p}: no J1 prediction"))?;
         peak = peak.max(law.abs());
@@ -926,7 +920,7 @@ async fn rocking(ctx: &Ctx) -> Result<Outcome> {
     // The sign of psi0 in the mounting convention (the report's closed form knows it).
     let mut sign = 1.0;
     for (&a, r) in amps.iter().zip(&rb) {
-        let d = drift_of(r)?;
+        let d = heading_drift_deg_h(r, 0.5)?;
         let law = num(&closed_form(&r.report, 1)["heading_drift_deg_h"])
             .with_context(|| format!("{a} deg: no J1 prediction"))?;
         let small = num(&closed_form(&r.report, 1)["heading_drift_small_amplitude_deg_h"])
@@ -1030,7 +1024,7 @@ async fn rocking(ctx: &Ctx) -> Result<Outcome> {
         let rc = sweep(ctx, &format!("rocking_fig4_it{it}"), specs).await?;
         o.runs += rc.len();
         for (k, r) in rc.iter().enumerate() {
-            last[k] = drift_of(r)?.abs();
+            last[k] = heading_drift_deg_h(r, freqs[k])?.abs();
             amp[k] *= (target / last[k]).sqrt();
         }
     }
@@ -1098,7 +1092,7 @@ async fn rocking(ctx: &Ctx) -> Result<Outcome> {
         .iter()
         .position(|&p| (p - 45.0).abs() < 1e-9)
         .expect("45 in the sweep");
-    let d45 = drift_of(&ra[i45])?;
+    let d45 = heading_drift_deg_h(&ra[i45], 2.0)?;
     // deg/h per second of dtau, by the J1 law in the report of that run (dtau = 10 µs).
     let per_s = num(&closed_form(&ra[i45].report, 1)["heading_drift_deg_h"])
         .context("no J1 prediction at 45 deg")?
@@ -1121,7 +1115,7 @@ async fn rocking(ctx: &Ctx) -> Result<Outcome> {
     )
     .await?;
     o.runs += 1;
-    let dc = drift_of(&rc[0])?;
+    let dc = heading_drift_deg_h(&rc[0], 2.0)?;
     o.compensation.push(Compensation {
         quantity: "heading drift, 8° at 2 Hz, ψ0 = 45°".into(),
         unit: "deg/h",
@@ -1172,7 +1166,7 @@ fn precession_scenario(detuning: f64, duration_s: f64, comp: Option<[i64; 3]>) -
 /// Mean horizontal tilt rate (deg/h, E and N) over `[t0, t1]`: the change of the
 /// attitude error between the two times (series interpolated linearly) over `t1 - t0`,
 /// the same time average the reference takes of the forcing.
-fn tilt_drift(r: &RunOutput, t0: f64, t1: f64) -> Result<[f64; 2]> {
+fn tilt_rate_deg_h(r: &RunOutput, t0: f64, t1: f64) -> Result<[f64; 2]> {
     let s = r.series()?;
     let t = s.column("t_s")?;
     let at = |y: &[f64], x: f64| -> Result<f64> {
@@ -1229,7 +1223,7 @@ async fn precession(ctx: &Ctx) -> Result<Outcome> {
         );
         // The cruise at full rate, as the reference's average: raised-cosine ramps of
         // 2 x rate / peak acceleration = 2 s excluded.
-        let drift = tilt_drift(r, a + 2.0, b - 2.0)?;
+        let drift = tilt_rate_deg_h(r, a + 2.0, b - 2.0)?;
         let forcing = vec3(&closed_form(&r.report, i)["mean_gyro_forcing_enu_deg_h"])
             .with_context(|| format!("detuning {d}: no mean forcing"))?;
         // The attitude error drifts at minus the mean forcing.
@@ -1290,7 +1284,7 @@ async fn precession(ctx: &Ctx) -> Result<Outcome> {
         num(&seg["start_s"]).unwrap_or(0.0),
         num(&seg["end_s"]).unwrap_or(0.0),
     );
-    let dc = tilt_drift(&rc[0], a + 2.0, b - 2.0)?;
+    let dc = tilt_rate_deg_h(&rc[0], a + 2.0, b - 2.0)?;
     let mc = (dc[0] * dc[0] + dc[1] * dc[1]).sqrt();
     o.compensation.push(Compensation {
         quantity: "horizontal tilt drift at 1:2".into(),

@@ -55,13 +55,7 @@ impl Check {
         rel: f64,
         why: impl Into<String>,
     ) -> Self {
-        Self {
-            what: what.into(),
-            measured,
-            reference,
-            tolerance: rel * reference.abs(),
-            why: why.into(),
-        }
+        Self::absolute(what, measured, reference, rel * reference.abs(), why)
     }
 
     pub fn absolute(

@@ -73,12 +73,12 @@ pub async fn run(
     // Announce ourselves only once the navigation client hears our batches: the table
     // starts when every peer is up, and then nothing of the stream can be late or lost.
     let timeout = Duration::from_secs_f64(cfg.ready_timeout_s);
-    let deadline = Instant::now() + timeout;
-    while !batch_pub.matching_status().await.map_err(z)?.matching() {
-        if Instant::now() > deadline {
-            return Err(ImuServiceError::NoSubscriber(cfg.ready_timeout_s));
-        }
-        if *shutdown.borrow() {
+    let gate = MatchGate::new(&batch_pub)
+        .await
+        .map_err(|e| ImuServiceError::Zenoh(e.to_string()))?;
+    match gate.wait(timeout, &shutdown).await {
+        Ok(_) => {}
+        Err(GateError::Shutdown) => {
             return Ok(ImuOutcome {
                 samples: 0,
                 batches: 0,
@@ -86,11 +86,11 @@ pub async fn run(
                 rejected_plans: 0,
             });
         }
-        tokio::time::sleep(Duration::from_millis(10)).await;
+        Err(GateError::NoSubscriber(_)) => {
+            return Err(ImuServiceError::NoSubscriber(cfg.ready_timeout_s));
+        }
+        Err(GateError::Zenoh(e)) => return Err(ImuServiceError::Zenoh(e)),
     }
-    let gate = MatchGate::new(&batch_pub)
-        .await
-        .map_err(|e| ImuServiceError::Zenoh(e.to_string()))?;
     let _alive = session
         .liveliness()
         .declare_token(k.alive(keys::IMU))

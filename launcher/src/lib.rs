@@ -213,3 +213,16 @@ pub async fn run_scenario(
         wall_s: started.elapsed().as_secs_f64(),
     })
 }
+
+/// The exit code of a run command: 0 when the run is ok, 1 when it ran and failed, 2 when
+/// it could not run (the error is printed once, prefixed by `program`).
+pub fn exit_code(program: &str, result: Result<bool>) -> std::process::ExitCode {
+    match result {
+        Ok(true) => std::process::ExitCode::SUCCESS,
+        Ok(false) => std::process::ExitCode::FAILURE,
+        Err(e) => {
+            eprintln!("{program}: {e:#}");
+            std::process::ExitCode::from(2)
+        }
+    }
+}

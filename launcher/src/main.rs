@@ -196,12 +196,5 @@ async fn run(cli: Cli) -> Result<bool> {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let rt = tokio::runtime::Runtime::new().expect("tokio runtime");
-    match rt.block_on(run(cli)) {
-        Ok(true) => ExitCode::SUCCESS,
-        Ok(false) => ExitCode::FAILURE,
-        Err(e) => {
-            eprintln!("sinsbench: {e:#}");
-            ExitCode::from(2)
-        }
-    }
+    sinsbench::exit_code("sinsbench", rt.block_on(run(cli)))
 }

@@ -249,22 +249,25 @@ pub async fn run(
     // A token can be seen before this session knows the subscribers behind it (through
     // a router, declarations travel separately, and a client drops a put that matches
     // no subscriber it knows of): start only once the plan and the truth are heard.
-    let deadline = Instant::now() + timeout;
-    for (publisher, what) in [(&plan_pub, "plan"), (&truth_pub, "truth")] {
-        while !publisher.matching_status().await.map_err(z)?.matching() {
-            if *shutdown.borrow() {
+    let gate = |e: GateError| TableServiceError::Zenoh(e.to_string());
+    let plan_gate = MatchGate::new(&plan_pub).await.map_err(gate)?;
+    let truth_gate = MatchGate::new(&truth_pub).await.map_err(gate)?;
+    for (g, what) in [(&plan_gate, "plan"), (&truth_gate, "truth")] {
+        match g.wait(timeout, &shutdown).await {
+            Ok(_) => {}
+            Err(GateError::Shutdown) => {
                 return Ok(TableOutcome {
                     truth_messages: 0,
                     interrupted: true,
                 });
             }
-            if Instant::now() > deadline {
+            Err(GateError::NoSubscriber(_)) => {
                 return Err(TableServiceError::PeersMissing {
                     timeout_s: cfg.run.ready_timeout_s,
                     missing: vec![format!("a subscriber of the {what}")],
                 });
             }
-            tokio::time::sleep(Duration::from_millis(10)).await;
+            Err(GateError::Zenoh(e)) => return Err(TableServiceError::Zenoh(e)),
         }
     }
     let realtime = cfg.run.pacing == Pacing::Realtime;
@@ -334,9 +337,6 @@ pub async fn run(
         .await
         .map_err(z)?;
 
-    let truth_gate = MatchGate::new(&truth_pub)
-        .await
-        .map_err(|e| TableServiceError::Zenoh(e.to_string()))?;
     let dt = 1.0 / cfg.run.truth_rate_hz;
     let mut i = 0u64;
     let mut sent = 0;
