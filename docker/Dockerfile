@@ -1,7 +1,7 @@
 # The bench image for machines with a container registry: builds the binaries from this
 # checkout, then copies them into a small runtime image. `docker compose build` uses it
 # by default. Runtime layout (shared with docker/Dockerfile.local, the no-pull path):
-#   /usr/local/bin/{table-sim,imu-emu,nav-client,table-ctl,zenoh-router}
+#   /usr/local/bin/{table-sim,imu-emu,nav-client,nav-eval,table-ctl,zenoh-router}
 #   /scenarios (the shipped scenarios; compose mounts ./scenarios over it)
 #   /reports   (nav-client writes here; compose mounts a host folder)
 #   user sinsbench, uid/gid 10001, no shell needed
@@ -10,7 +10,7 @@ WORKDIR /src
 COPY . .
 RUN cargo build --release --bins -p table-sim -p imu-emu -p nav-client -p sinsbench-bus \
  && mkdir /out \
- && for b in table-sim imu-emu nav-client table-ctl zenoh-router zenoh-put; do \
+ && for b in table-sim imu-emu nav-client nav-eval table-ctl zenoh-router zenoh-put; do \
       objcopy --strip-debug target/release/$b /out/$b; done
 
 FROM debian:bookworm-slim

@@ -9,7 +9,7 @@ bin_dir=${1:-target/release}
 stage=target/docker-stage
 rm -rf "$stage"
 mkdir -p "$stage/usr/local/bin" "$stage/etc" "$stage/tmp" "$stage/reports" "$stage/scenarios"
-for b in table-sim imu-emu nav-client table-ctl zenoh-router zenoh-put; do
+for b in table-sim imu-emu nav-client nav-eval table-ctl zenoh-router zenoh-put; do
   test -x "$bin_dir/$b" || { echo "stage-rootfs: $bin_dir/$b missing (cargo build --release --workspace --bins)" >&2; exit 1; }
   objcopy --strip-debug "$bin_dir/$b" "$stage/usr/local/bin/$b"
   ldd "$bin_dir/$b" | awk '$2 == "=>" { print $3 } $1 ~ /^\// { print $1 }' | while read -r lib; do

@@ -11,7 +11,8 @@
 //! | `{p}/{r}/table/control` | queryable: `RunControl` in, `ControlReply` out | table-sim in command mode |
 //! | `{p}/{r}/imu/batch` | `ImuBatch` | imu-emu |
 //! | `{p}/{r}/nav/{algorithm}/solution` | `NavSolution` | a navigation client |
-//! | `{p}/{r}/nav/{algorithm}/report` | `ErrorReport` | the evaluator (nav-client) |
+//! | `{p}/{r}/nav/{algorithm}/eor` | `EndOfRun` | a navigation client, after its last solution |
+//! | `{p}/{r}/nav/{algorithm}/report` | `ErrorReport` | nav-client (its own), nav-eval (each algorithm it scores) |
 //! | `{p}/{r}/status/{process}` | `RunStatus` | every process |
 //! | `{p}/{r}/eor/{process}` | `EndOfRun` | table-sim, imu-emu, nav-client |
 //! | `{p}/{r}/alive/{process}` | liveliness token | every process while it runs |
@@ -52,6 +53,7 @@ pub struct Keys {
 pub const TABLE: &str = "table-sim";
 pub const IMU: &str = "imu-emu";
 pub const NAV: &str = "nav-client";
+pub const EVAL: &str = "nav-eval";
 
 impl Keys {
     pub fn new(prefix: &str, run_id: &str) -> Result<Self, KeyError> {
@@ -94,6 +96,32 @@ impl Keys {
     pub fn nav_solution(&self, algorithm: &str) -> String {
         self.key(format_args!("nav/{algorithm}/solution"))
     }
+    /// The end-of-run of an algorithm's solution stream.
+    pub fn nav_end_of_run(&self, algorithm: &str) -> String {
+        self.key(format_args!("nav/{algorithm}/eor"))
+    }
+    /// Every algorithm's solution key.
+    pub fn nav_solution_all(&self) -> String {
+        self.key(format_args!("nav/*/solution"))
+    }
+    /// Every algorithm's end-of-run key.
+    pub fn nav_end_of_run_all(&self) -> String {
+        self.key(format_args!("nav/*/eor"))
+    }
+    /// The `{algorithm}` of a key under `nav/` of this run, if it is one.
+    pub fn algorithm_of<'a>(&self, key: &'a str) -> Option<&'a str> {
+        let rest = key
+            .strip_prefix(self.prefix.as_str())?
+            .strip_prefix('/')?
+            .strip_prefix(self.run_id.as_str())?
+            .strip_prefix("/nav/")?;
+        let (alg, _) = rest.split_once('/')?;
+        (!alg.is_empty()).then_some(alg)
+    }
+    /// Checks an algorithm name for use in keys.
+    pub fn check_algorithm(name: &str) -> Result<(), KeyError> {
+        check_chunk("algorithm", name)
+    }
     pub fn nav_report(&self, algorithm: &str) -> String {
         self.key(format_args!("nav/{algorithm}/report"))
     }
@@ -110,6 +138,21 @@ impl Keys {
     pub fn alive(&self, process: &str) -> String {
         self.key(format_args!("alive/{process}"))
     }
+    /// Every key of the run.
+    pub fn all(&self) -> String {
+        self.key(format_args!("**"))
+    }
+    /// `key` relative to the run (`imu/batch`), if it is one of the run's keys.
+    pub fn relative<'a>(&self, key: &'a str) -> Option<&'a str> {
+        key.strip_prefix(self.prefix.as_str())?
+            .strip_prefix('/')?
+            .strip_prefix(self.run_id.as_str())?
+            .strip_prefix('/')
+    }
+    /// The run's key for a relative `topic` (the inverse of [`Keys::relative`]).
+    pub fn absolute(&self, topic: &str) -> String {
+        self.key(format_args!("{topic}"))
+    }
     /// All liveliness tokens of the run.
     pub fn alive_all(&self) -> String {
         self.key(format_args!("alive/*"))
@@ -125,6 +168,15 @@ mod tests {
         let k = Keys::new("lab/bench1", "run-7").unwrap();
         assert_eq!(k.imu_batch(), "lab/bench1/run-7/imu/batch");
         assert_eq!(k.nav_report("ours"), "lab/bench1/run-7/nav/ours/report");
+        assert_eq!(k.algorithm_of(&k.nav_solution("py-sins")), Some("py-sins"));
+        assert_eq!(k.algorithm_of(&k.nav_end_of_run("x")), Some("x"));
+        assert_eq!(k.algorithm_of(&k.imu_batch()), None);
+        assert_eq!(
+            Keys::new("lab/bench1", "run-8")
+                .unwrap()
+                .algorithm_of(&k.nav_solution("x")),
+            None
+        );
         assert_ne!(
             Keys::new("lab", "a").unwrap().plan(),
             Keys::new("lab", "b").unwrap().plan()

@@ -3,6 +3,7 @@
 //! wire schema and the domain types ([`wire`]).
 
 pub mod keys;
+pub mod ports;
 pub mod run_config;
 pub mod session;
 pub mod wire;
@@ -74,6 +75,42 @@ pub async fn wait_until_gone(
         }
         if *shutdown.borrow() || std::time::Instant::now() > deadline {
             return false;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
+}
+
+/// Waits until every process in `names` has its liveliness token up.
+pub async fn wait_for_peers(
+    session: &zenoh::Session,
+    keys: &crate::Keys,
+    names: &[&str],
+    timeout: std::time::Duration,
+    shutdown: &tokio::sync::watch::Receiver<bool>,
+) -> Result<bool, Vec<String>> {
+    let deadline = std::time::Instant::now() + timeout;
+    loop {
+        let mut present = Vec::new();
+        if let Ok(replies) = session.liveliness().get(keys.alive_all()).await {
+            while let Ok(reply) = replies.recv_async().await {
+                if let Ok(sample) = reply.result() {
+                    present.push(sample.key_expr().as_str().to_string());
+                }
+            }
+        }
+        let missing: Vec<String> = names
+            .iter()
+            .filter(|n| !present.iter().any(|p| *p == keys.alive(n)))
+            .map(|n| n.to_string())
+            .collect();
+        if missing.is_empty() {
+            return Ok(true);
+        }
+        if *shutdown.borrow() {
+            return Ok(false);
+        }
+        if std::time::Instant::now() > deadline {
+            return Err(missing);
         }
         tokio::time::sleep(std::time::Duration::from_millis(50)).await;
     }

@@ -50,6 +50,12 @@ pub struct RunConfig {
     pub silence_timeout_s: f64,
     /// Decimation of the CSV time series (s of plan time; 0 = every sample).
     pub series_every_s: f64,
+    /// The processes (liveliness names, `alive/{name}`) the table waits for before it
+    /// starts; the table and the IMU wait, at the end, until those other than
+    /// themselves are gone (so that a consumer's report is never cut short). Default
+    /// `["imu-emu", "nav-client"]`; a run scored by the evaluator lists `nav-eval` and
+    /// the foreign navigators, e.g. `["imu-emu", "nav-eval", "my-filter"]`.
+    pub wait_for: Vec<String>,
 }
 
 impl Default for RunConfig {
@@ -64,6 +70,7 @@ impl Default for RunConfig {
             ready_timeout_s: 30.0,
             silence_timeout_s: 3.0,
             series_every_s: 0.01,
+            wait_for: vec![crate::keys::IMU.into(), crate::keys::NAV.into()],
         }
     }
 }
@@ -112,6 +119,27 @@ impl RunConfig {
         check("ready_timeout_s", self.ready_timeout_s, 0.1, 3600.0)?;
         check("silence_timeout_s", self.silence_timeout_s, 0.05, 3600.0)?;
         check("series_every_s", self.series_every_s, 0.0, 3600.0)?;
+        for (i, name) in self.wait_for.iter().enumerate() {
+            crate::keys::Keys::new("p", name).map_err(|e| RunConfigError::Field {
+                field: "wait_for",
+                message: format!("entry {}: {e}", i + 1),
+            })?;
+        }
+        if self.wait_for.iter().any(|n| n == crate::keys::TABLE) {
+            return Err(RunConfigError::Field {
+                field: "wait_for",
+                message: "the table cannot wait for itself (table-sim)".into(),
+            });
+        }
         Ok(())
+    }
+
+    /// The processes that consume the streams (`wait_for` less imu-emu): the table and
+    /// the IMU stay up until these are gone.
+    pub fn consumers(&self) -> impl Iterator<Item = &str> {
+        self.wait_for
+            .iter()
+            .map(String::as_str)
+            .filter(|n| *n != crate::keys::IMU && *n != crate::keys::TABLE)
     }
 }

@@ -73,6 +73,7 @@ async fn serve(cli: &Cli, params: ImuParams, run: sinsbench_bus::RunConfig) -> R
         keys: cli.bus.keys()?,
         batch_samples: run.batch_samples,
         ready_timeout_s: run.ready_timeout_s,
+        consumers: run.consumers().map(String::from).collect(),
     };
     let outcome =
         imu_emu::service::run(cfg, session.clone(), sinsbench_bus::shutdown_on_signals()).await?;

@@ -23,6 +23,9 @@ pub struct ImuService {
     pub keys: Keys,
     pub batch_samples: u32,
     pub ready_timeout_s: f64,
+    /// Processes the IMU stays up for at the end until they are gone
+    /// ([`sinsbench_bus::RunConfig::consumers`]).
+    pub consumers: Vec<String>,
 }
 
 /// How the run ended.
@@ -226,7 +229,9 @@ pub async fn run(
         .into(),
     };
     eor_pub.put(eor.encode_to_vec()).await.map_err(z)?;
-    sinsbench_bus::wait_until_gone(&session, &k.alive(keys::NAV), timeout, &shutdown).await;
+    for c in &cfg.consumers {
+        sinsbench_bus::wait_until_gone(&session, &k.alive(c), timeout, &shutdown).await;
+    }
     Ok(ImuOutcome {
         samples,
         batches: header.seq,

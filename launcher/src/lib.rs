@@ -83,8 +83,7 @@ pub fn ensure_binaries(dir: &Path) -> Result<()> {
 }
 
 fn free_port() -> Result<u16> {
-    let l = std::net::TcpListener::bind("127.0.0.1:0").context("no free local port")?;
-    Ok(l.local_addr()?.port())
+    Ok(sinsbench_bus::ports::free_local_port()?)
 }
 
 fn spawn(
@@ -193,17 +192,23 @@ pub async fn run_scenario(
         }
     }
     let _ = session.close().await;
-    let report_path = req.report_dir.join("report.json");
-    let report: Value = serde_json::from_str(
-        &std::fs::read_to_string(&report_path)
-            .with_context(|| format!("no report at {}", report_path.display()))?,
-    )
-    .with_context(|| format!("{} is not JSON", report_path.display()))?;
     let exit = vec![
         (SERVICES[0], nav_rc.expect("waited")),
         (SERVICES[1], imu_rc.expect("waited")),
         (SERVICES[2], table_rc.expect("waited")),
     ];
+    let report_path = req.report_dir.join("report.json");
+    let text = std::fs::read_to_string(&report_path).map_err(|e| {
+        let statuses: Vec<String> = exit.iter().map(|(n, s)| format!("{n}: {s}")).collect();
+        let tail = log.map(log_tail).unwrap_or_default();
+        anyhow::anyhow!(
+            "no report at {} ({e}); exit statuses: {}{tail}",
+            report_path.display(),
+            statuses.join(", ")
+        )
+    })?;
+    let report: Value = serde_json::from_str(&text)
+        .with_context(|| format!("{} is not JSON", report_path.display()))?;
     let ok =
         report["status"]["ok"].as_bool() == Some(true) && exit.iter().all(|(_, s)| s.success());
     Ok(RunResult {
@@ -212,6 +217,19 @@ pub async fn run_scenario(
         exit,
         wall_s: started.elapsed().as_secs_f64(),
     })
+}
+
+/// The last lines of the services' log, to go with an error.
+fn log_tail(path: &Path) -> String {
+    const LINES: usize = 12;
+    match std::fs::read_to_string(path) {
+        Ok(text) => {
+            let lines: Vec<&str> = text.lines().collect();
+            let tail = &lines[lines.len().saturating_sub(LINES)..];
+            format!("; last lines of {}:\n{}", path.display(), tail.join("\n"))
+        }
+        Err(e) => format!("; no log at {} ({e})", path.display()),
+    }
 }
 
 /// The exit code of a run command: 0 when the run is ok, 1 when it ran and failed, 2 when

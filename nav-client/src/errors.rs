@@ -27,15 +27,12 @@ pub struct TruePoint {
 /// with the body (latitude and longitude to first order in the offset / radius).
 pub fn true_point(plan: &Plan, t_s: f64) -> TruePoint {
     let tr = plan.truth(t_s);
-    let site = &plan.table.site;
-    let off = tr.centre_enu_m;
-    let r_n = earth::meridian_radius_m(site.latitude_rad) + site.height_m;
-    let r_e = earth::prime_vertical_radius_m(site.latitude_rad) + site.height_m;
+    let p = tr.centre_position(&plan.table.site);
     TruePoint {
         t_s,
-        latitude_rad: site.latitude_rad + off.y / r_n,
-        longitude_rad: site.longitude_rad + off.x / (r_e * site.latitude_rad.cos()),
-        height_m: site.height_m + off.z,
+        latitude_rad: p.latitude_rad,
+        longitude_rad: p.longitude_rad,
+        height_m: p.height_m,
         vel_enu_mps: tr.centre_vel_enu_mps,
         nav_from_body: tr.kin.nav_from_body,
     }

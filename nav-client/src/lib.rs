@@ -10,11 +10,15 @@
 //! - [`linear_model`]: the 7-state error model with the delay forcing from the truth.
 //! - [`predictions`]: closed forms (roll steps, unequal delays, rocking `J1` drift,
 //!   precession mean forcing) and the three-roll estimator.
-//! - [`session`]: a run fed sample by sample, and the in-process run.
+//! - [`session`]: the scorer (errors of any solution against the truth, the linear
+//!   model, segment steps), a run fed sample by sample, and the in-process run.
+//! - [`service`], [`evaluator`]: the Zenoh services `nav-client` (our navigator) and
+//!   `nav-eval` (scores any algorithm's published solutions).
 
 pub mod compensation;
 pub mod config;
 pub mod errors;
+pub mod evaluator;
 pub mod linear_model;
 pub mod predictions;
 pub mod report;

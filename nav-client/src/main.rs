@@ -5,7 +5,7 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use imu_emu::ImuConfig;
 use nav_client::config::NavConfig;
-use nav_client::report::{Report, Status, StreamStats, series_csv};
+use nav_client::report::{Report, Status, StreamStats};
 use sinsbench_bus::BusArgs;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -26,10 +26,20 @@ struct Cli {
     #[arg(long)]
     in_process: bool,
     /// Name of this algorithm in keys and reports.
-    #[arg(long, default_value = "sinsbench")]
+    #[arg(long, default_value = "sinsbench", value_parser = algorithm_name)]
     algorithm: String,
+    /// Publish the solution at every IMU sample on nav/{algorithm}/solution (for
+    /// nav-eval or a monitor).
+    #[arg(long)]
+    publish_solution: bool,
     #[command(flatten)]
     bus: BusArgs,
+}
+
+fn algorithm_name(s: &str) -> Result<String, String> {
+    sinsbench_bus::Keys::check_algorithm(s)
+        .map(|_| s.to_string())
+        .map_err(|e| e.to_string())
 }
 
 fn write_report(
@@ -37,13 +47,8 @@ fn write_report(
     report: &Report,
     series: &[nav_client::session::SeriesPoint],
 ) -> Result<()> {
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let json = dir.join("report.json");
-    std::fs::write(&json, serde_json::to_string_pretty(report)?)
-        .with_context(|| format!("cannot write {}", json.display()))?;
-    let csv = dir.join("series.csv");
-    std::fs::write(&csv, series_csv(series))
-        .with_context(|| format!("cannot write {}", csv.display()))?;
+    let (json, csv) = nav_client::report::write_report_files(dir, report, series)
+        .context("cannot write the report")?;
     eprintln!("nav-client: wrote {} and {}", json.display(), csv.display());
     Ok(())
 }
@@ -118,6 +123,7 @@ fn main() -> ExitCode {
                 scenario: path.clone(),
                 ready_timeout_s: run.ready_timeout_s,
                 silence_timeout_s: run.silence_timeout_s,
+                publish_solution: cli.publish_solution,
             };
             let out = nav_client::service::run(
                 cfg,

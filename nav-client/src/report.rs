@@ -125,6 +125,49 @@ pub struct Report {
     pub segments: Vec<SegmentOut>,
     pub predicted: Predicted,
     pub stream: StreamStats,
+    /// The solution stream of an algorithm scored by the evaluator (`nav-eval`);
+    /// absent from nav-client's own report.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub solution: Option<SolutionStats>,
+}
+
+/// How an algorithm's solution stream arrived at the evaluator. Solutions are
+/// expected for every IMU sample 1 ..= the IMU's last sample, in order; a missing one
+/// is skipped (never interpolated over), a bad one is counted and not scored.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct SolutionStats {
+    /// Solutions received (all, good or bad).
+    pub received: u64,
+    /// Solutions scored.
+    pub scored: u64,
+    /// IMU samples in 1 ..= `expected_last_index` without a scored solution.
+    pub skipped: u64,
+    /// The last sample index a solution was expected for (the IMU's last sample).
+    pub expected_last_index: u64,
+    pub first_index: Option<u64>,
+    pub last_index: Option<u64>,
+    /// Solutions for a sample at or before one already scored.
+    pub out_of_order: u64,
+    /// Solutions refused for their values (non-finite, not a unit quaternion, latitude
+    /// out of range, time stamp not the sample's, wrong algorithm name, past the IMU's
+    /// last sample).
+    pub bad_values: u64,
+    /// The first refusal, with the field and the limit.
+    pub first_bad: Option<String>,
+    /// Lag in IMU samples: the newest IMU sample the evaluator had seen when the
+    /// solution arrived, less the solution's sample (largest, and mean).
+    pub lag_samples_max: u64,
+    pub lag_samples_mean: f64,
+    /// Realtime pacing: wall-clock time from the sample's nominal time to the
+    /// solution's arrival (s; largest, and mean).
+    pub lag_wall_s_max: Option<f64>,
+    pub lag_wall_s_mean: Option<f64>,
+    /// Solutions that arrived later than the evaluator's `--max-lag-s` (realtime).
+    pub late: u64,
+    /// The algorithm's end-of-run (`nav/{algorithm}/eor`) arrived.
+    pub end_of_run: bool,
+    /// The algorithm's liveliness token went away before its stream was complete.
+    pub gone: bool,
 }
 
 impl Report {
@@ -201,8 +244,61 @@ impl Report {
                 }),
             },
             stream,
+            solution: None,
         }
     }
+
+    /// The wire summary of the report (`ErrorReport`, on `nav/{algorithm}/report`).
+    pub fn to_wire(&self) -> sinsbench_proto::v1::ErrorReport {
+        use sinsbench_proto::v1;
+        let v = |a: [f64; 3]| v1::Vec3 {
+            x: a[0],
+            y: a[1],
+            z: a[2],
+        };
+        let f = &self.final_errors;
+        v1::ErrorReport {
+            algorithm: self.algorithm.clone(),
+            t_ns: sins_core::units::s_to_ns(f.t_s),
+            vel_err_enu_mps: Some(v(f.vel_err_enu_mps)),
+            pos_err_enu_m: Some(v(f.pos_err_enu_m)),
+            att_err_enu_rad: Some(v(f.att_err_enu_rad)),
+            heading_err_rad: f.heading_err_rad,
+            heading_drift_deg_h: self.heading_drift_deg_h.unwrap_or(f64::NAN),
+            samples: self.imu.samples,
+            lost: self.imu.lost,
+            out_of_order: self.imu.out_of_order,
+            segments: self
+                .segments
+                .iter()
+                .map(|s| v1::SegmentError {
+                    index: s.index as u32,
+                    kind: s.kind.into(),
+                    start_s: s.start_s,
+                    end_s: s.end_s,
+                    dv_enu_mps: Some(v(s.dv_enu_mps)),
+                })
+                .collect(),
+        }
+    }
+}
+
+/// Writes `report.json` and `series.csv` into `dir` (created); returns their paths.
+pub fn write_report_files(
+    dir: &std::path::Path,
+    report: &Report,
+    series: &[SeriesPoint],
+) -> std::io::Result<(std::path::PathBuf, std::path::PathBuf)> {
+    let with_path = |p: &std::path::Path, e: std::io::Error| {
+        std::io::Error::new(e.kind(), format!("{}: {e}", p.display()))
+    };
+    std::fs::create_dir_all(dir).map_err(|e| with_path(dir, e))?;
+    let json = dir.join("report.json");
+    let text = serde_json::to_string_pretty(report).map_err(std::io::Error::other)?;
+    std::fs::write(&json, text).map_err(|e| with_path(&json, e))?;
+    let csv = dir.join("series.csv");
+    std::fs::write(&csv, series_csv(series)).map_err(|e| with_path(&csv, e))?;
+    Ok((json, csv))
 }
 
 /// The time series as CSV: plan time, table angles, errors (and the linear model's).

@@ -30,6 +30,9 @@ pub struct NavService {
     pub scenario: String,
     pub ready_timeout_s: f64,
     pub silence_timeout_s: f64,
+    /// Publish the solution at every IMU sample on `nav/{algorithm}/solution` (and an
+    /// end-of-run on `nav/{algorithm}/eor`), for the evaluator or any monitor.
+    pub publish_solution: bool,
 }
 
 /// The run's result.
@@ -120,6 +123,16 @@ pub async fn run(
         .congestion_control(CongestionControl::Block)
         .await
         .map_err(z)?;
+    let solution_pub = match cfg.publish_solution {
+        true => Some(
+            session
+                .declare_publisher(k.nav_solution(&cfg.algorithm))
+                .congestion_control(CongestionControl::Block)
+                .await
+                .map_err(z)?,
+        ),
+        false => None,
+    };
     let _alive = session
         .liveliness()
         .declare_token(k.alive(keys::NAV))
@@ -164,6 +177,9 @@ pub async fn run(
         t_origin: Instant::now(),
         samples_received: 0,
         opts: cfg.opts.clone(),
+        solutions: cfg
+            .publish_solution
+            .then(|| (cfg.algorithm.clone(), Vec::new())),
     };
     let mut imu_end: Option<v1::EndOfRun> = None;
     let mut last_batch = Instant::now();
@@ -176,6 +192,11 @@ pub async fn run(
             .is_some_and(|e| run.expected_seq > e.last_seq || e.batches == 0)
     };
     loop {
+        if let (Some(p), Some((_, out))) = (&solution_pub, &mut run.solutions) {
+            for m in out.drain(..) {
+                p.put(m.encode_to_vec()).await.map_err(z)?;
+            }
+        }
         tokio::select! {
             s = batch_sub.recv_async() => {
                 let Ok(sample) = s else { break };
@@ -323,6 +344,11 @@ pub async fn run(
             }
         }
     }
+    if let (Some(p), Some((_, out))) = (&solution_pub, &mut run.solutions) {
+        for m in out.drain(..) {
+            p.put(m.encode_to_vec()).await.map_err(z)?;
+        }
+    }
     stream.held_batches = held_batches.len() as u64;
     // The IMU may finish before the table has sent all its truth (in fast pacing the
     // table publishes it as fast as it can, and nav-client can be quicker). The
@@ -372,6 +398,7 @@ pub async fn run(
     let Some(mut ns) = nav else {
         return Err(NavServiceError::NoImu(cfg.ready_timeout_s));
     };
+    let last_received = ns.last_index();
     // Every sample the plan (and its tail) has and that never came is lost, also when
     // the IMU says it ended early (an interrupted IMU's end-of-run is honest about what
     // it sent, not about what the run needed).
@@ -454,54 +481,28 @@ pub async fn run(
         status,
         stream,
     );
-    let f = &report.final_errors;
-    let wire = v1::ErrorReport {
-        algorithm: cfg.algorithm.clone(),
-        t_ns: sins_core::units::s_to_ns(f.t_s),
-        vel_err_enu_mps: Some(v1::Vec3 {
-            x: f.vel_err_enu_mps[0],
-            y: f.vel_err_enu_mps[1],
-            z: f.vel_err_enu_mps[2],
-        }),
-        pos_err_enu_m: Some(v1::Vec3 {
-            x: f.pos_err_enu_m[0],
-            y: f.pos_err_enu_m[1],
-            z: f.pos_err_enu_m[2],
-        }),
-        att_err_enu_rad: Some(v1::Vec3 {
-            x: f.att_err_enu_rad[0],
-            y: f.att_err_enu_rad[1],
-            z: f.att_err_enu_rad[2],
-        }),
-        heading_err_rad: f.heading_err_rad,
-        heading_drift_deg_h: report.heading_drift_deg_h.unwrap_or(f64::NAN),
-        samples: report.imu.samples,
-        lost: report.imu.lost,
-        out_of_order: report.imu.out_of_order,
-        segments: report
-            .segments
-            .iter()
-            .map(|s| v1::SegmentError {
-                index: s.index as u32,
-                kind: s.kind.into(),
-                start_s: s.start_s,
-                end_s: s.end_s,
-                dv_enu_mps: Some(v1::Vec3 {
-                    x: s.dv_enu_mps[0],
-                    y: s.dv_enu_mps[1],
-                    z: s.dv_enu_mps[2],
-                }),
-            })
-            .collect(),
-    };
+    let wire = report.to_wire();
     let _ = report_pub.put(wire.encode_to_vec()).await;
     let eor = v1::EndOfRun {
         process: keys::NAV.into(),
-        t_end_ns: sins_core::units::s_to_ns(f.t_s),
+        t_end_ns: sins_core::units::s_to_ns(report.final_errors.t_s),
         reason: report.status.reason.clone(),
         ..Default::default()
     };
     let _ = eor_pub.put(eor.encode_to_vec()).await;
+    if cfg.publish_solution {
+        let end = v1::EndOfRun {
+            process: cfg.algorithm.clone(),
+            t_end_ns: sins_core::units::s_to_ns(report.final_errors.t_s),
+            last_sample_index: last_received,
+            reason: report.status.reason.clone(),
+            ..Default::default()
+        };
+        let _ = session
+            .put(k.nav_end_of_run(&cfg.algorithm), end.encode_to_vec())
+            .congestion_control(CongestionControl::Block)
+            .await;
+    }
     Ok(NavOutcome {
         report,
         series: nav_report.series,
@@ -526,6 +527,8 @@ struct Navigating {
     t_origin: Instant,
     samples_received: u64,
     opts: NavOptions,
+    /// With `publish_solution`: the algorithm's name and the solutions to publish.
+    solutions: Option<(String, Vec<v1::NavSolution>)>,
 }
 
 impl Navigating {
@@ -566,18 +569,53 @@ impl Navigating {
             .nav
             .get_or_insert_with(|| NavSession::new(plan.clone(), params_of(&h0), opts.clone()));
         for s in &batch.samples {
-            ns.push(s);
+            let at = ns.push(s);
+            if let (Some(k), Some((alg, out))) = (at, &mut self.solutions) {
+                out.push(solution_to_wire(alg, k, h0.rate_hz, ns.state()));
+            }
         }
+    }
+}
+
+/// The wire form of our solution at IMU sample `k`.
+fn solution_to_wire(
+    algorithm: &str,
+    k: u64,
+    rate_hz: u32,
+    st: &crate::strapdown::NavState,
+) -> v1::NavSolution {
+    let t_ns = (i128::from(k) * 1_000_000_000 + i128::from(rate_hz) / 2) / i128::from(rate_hz);
+    let q = st.nav_from_body.quaternion();
+    v1::NavSolution {
+        algorithm: algorithm.into(),
+        sample_index: k,
+        t_ns: t_ns as i64,
+        position: Some(v1::Site {
+            latitude_rad: st.latitude_rad,
+            longitude_rad: st.longitude_rad,
+            height_m: st.height_m,
+        }),
+        vel_enu_mps: Some(v1::Vec3 {
+            x: st.vel_enu_mps.x,
+            y: st.vel_enu_mps.y,
+            z: st.vel_enu_mps.z,
+        }),
+        nav_from_body: Some(v1::Quaternion {
+            w: q.w,
+            x: q.i,
+            y: q.j,
+            z: q.k,
+        }),
     }
 }
 
 /// Cross-check of the table's truth stream against the truth evaluated here from the
 /// announced plan: both must describe the same motion.
 #[derive(Default)]
-struct TruthCheck {
-    messages: u64,
-    mismatches: u64,
-    max_angle_dev_rad: f64,
+pub(crate) struct TruthCheck {
+    pub(crate) messages: u64,
+    pub(crate) mismatches: u64,
+    pub(crate) max_angle_dev_rad: f64,
 }
 
 impl TruthCheck {
@@ -585,7 +623,7 @@ impl TruthCheck {
     /// The message carries its time rounded to the nanosecond, so the tolerance is
     /// 1e-12 rad plus the motion over 0.5 ns at the message's own rates (x1.02).
     /// Truth past an open plan's end is held back in `held` for the next revision.
-    fn check(
+    pub(crate) fn check(
         &mut self,
         plan: &Plan,
         open: bool,

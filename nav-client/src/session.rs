@@ -166,18 +166,23 @@ struct Mark {
     lin: Option<Vector3<f64>>,
 }
 
-/// A navigation run fed one IMU sample at a time.
-pub struct NavSession {
+/// Scores navigation solutions, one per IMU sample, against the truth of the plan:
+/// their errors, the linear error model beside them (stepped at every IMU sample, also
+/// where a solution is missing), the segment steps and drift fits, the series. Our own
+/// navigator feeds it (through [`NavSession`]) exactly as the evaluator feeds it the
+/// solutions of a foreign algorithm, so both give the same report for the same
+/// solutions.
+pub struct Scorer {
     plan: Arc<Plan>,
     imu: ImuParams,
     opts: NavOptions,
-    nav: Strapdown,
-    comp: Option<(TriadCompensator, TriadCompensator)>,
     lin: Option<(LinearErrorModel, Forcing)>,
+    /// Index of the last IMU sample the linear model has been stepped to.
+    lin_index: u64,
     accel_delay_s: [f64; 3],
     gyro_delay_s: [f64; 3],
-    expected_index: u64,
-    stats: ImuStats,
+    /// Index of the first sample a solution can be scored at (the start state).
+    start_index: u64,
     /// Segment boundary times (start of each segment, then the plan's end).
     boundaries_s: Vec<f64>,
     marks: Vec<Option<Mark>>,
@@ -192,37 +197,22 @@ pub struct NavSession {
     last_coriolis: Option<(f64, Vector3<f64>)>,
     last: NavErrors,
     last_lin: Option<NavErrors>,
+    /// Index of the last sample scored.
+    last_index: Option<u64>,
     series: Vec<SeriesPoint>,
     next_series_t: f64,
 }
 
-impl NavSession {
-    /// A run on `plan` for an IMU with `imu` parameters; the navigator starts from the
-    /// truth at the start of the first sample's interval (increments) or at the first
-    /// sample (rates).
+impl Scorer {
+    /// Scoring on `plan` for an IMU with `imu` parameters (its rate, form and delays:
+    /// the linear model and the closed forms need them). The start state is the truth
+    /// at the start of the first sample's interval (increments, sample index 0) or at
+    /// the first sample (rates, index 1).
     pub fn new(plan: Arc<Plan>, imu: ImuParams, opts: NavOptions) -> Self {
-        let h = imu.interval_s();
-        let t_start = match imu.form {
-            OutputForm::Rates => h,
-            _ => 0.0,
-        };
+        let start_index = Self::start_index_of(&imu);
+        let t_start = start_index as f64 * imu.interval_s();
         let truth0 = true_point(&plan, t_start);
-        let nav = Strapdown::new(
-            initial_state(&truth0),
-            StrapdownOptions {
-                vertical: opts.vertical,
-                reference_height_m: truth0.height_m,
-                coning: opts.coning,
-                sculling: opts.sculling,
-            },
-        );
         let to_s = |d: [i64; 3]| d.map(|x| x as f64 * 1e-9);
-        let comp = opts.compensate.map(|k| {
-            (
-                TriadCompensator::new(Vector3::from(to_s(k.gyro_delay_ns)), h),
-                TriadCompensator::new(Vector3::from(to_s(k.accel_delay_ns)), h),
-            )
-        });
         let accel_delay_s = to_s(imu.accel_delay_ns);
         let gyro_delay_s = to_s(imu.gyro_delay_ns);
         let lin = opts.linear_model.then(|| {
@@ -231,18 +221,7 @@ impl NavSession {
         });
         let mut boundaries_s: Vec<f64> = plan.segments.iter().map(|s| s.start_s).collect();
         boundaries_s.push(plan.duration_s());
-        let stats = ImuStats {
-            rate_hz: imu.rate_hz,
-            form: match imu.form {
-                OutputForm::Increments => "increments",
-                OutputForm::Rates => "rates",
-                OutputForm::Both => "increments",
-            },
-            samples: 0,
-            lost: 0,
-            out_of_order: 0,
-        };
-        let zero = nav_errors(nav.state(), &truth0);
+        let zero = nav_errors(&initial_state(&truth0), &truth0);
         let plan_segments = plan.segments.len();
         Self {
             marks: vec![None; boundaries_s.len()],
@@ -252,27 +231,48 @@ impl NavSession {
             next_series_t: t_start,
             plan,
             imu,
-            nav,
-            comp,
             lin,
+            lin_index: start_index,
             accel_delay_s,
             gyro_delay_s,
-            expected_index: 1,
-            stats,
+            start_index,
             fit: LineFit::default(),
             lin_fit: LineFit::default(),
             segment_fits: vec![LineFit::default(); plan_segments],
             hold_vel_fits: vec![Default::default(); plan_segments],
             coriolis_dv: vec![Vector3::zeros(); plan_segments],
             last_coriolis: None,
+            last_index: None,
             series: Vec::new(),
             opts,
         }
     }
 
-    /// The current navigation solution.
-    pub fn state(&self) -> &NavState {
-        self.nav.state()
+    /// The sample index of the start state: 0 for increments (the state before the
+    /// first interval), 1 for rates (the first sample).
+    pub fn start_index_of(imu: &ImuParams) -> u64 {
+        match imu.form {
+            OutputForm::Rates => 1,
+            _ => 0,
+        }
+    }
+
+    /// The navigator's start state: the truth at the start sample.
+    pub fn start_state(&self) -> NavState {
+        initial_state(&true_point(
+            &self.plan,
+            self.start_index as f64 * self.imu.interval_s(),
+        ))
+    }
+
+    /// The sample index of the start state.
+    pub fn start_index(&self) -> u64 {
+        self.start_index
+    }
+
+    /// Index of the last sample scored.
+    pub fn last_index(&self) -> Option<u64> {
+        self.last_index
     }
 
     /// The latest errors against the truth.
@@ -280,58 +280,36 @@ impl NavSession {
         &self.last
     }
 
-    /// Feeds one sample. A sample older than the next expected one is counted as out of
-    /// order and dropped; a gap is counted as lost samples (the navigator then goes on,
-    /// and the missing increments show in its errors).
-    pub fn push(&mut self, s: &ImuSample) {
-        if s.index < self.expected_index {
-            self.stats.out_of_order += 1;
-            return;
-        }
-        self.stats.lost += s.index - self.expected_index;
-        self.expected_index = s.index + 1;
-        self.stats.samples += 1;
+    /// The plan.
+    pub fn plan(&self) -> &Arc<Plan> {
+        &self.plan
+    }
+
+    /// Scores `state`, the solution at IMU sample `index` (time `index / rate_hz`; the
+    /// state's own `t_s` is not used). Indices must increase; the caller drops anything
+    /// else (and counts it).
+    pub fn score(&mut self, index: u64, state: &NavState) {
+        debug_assert!(self.last_index.is_none_or(|l| index > l));
         let h = self.imu.interval_s();
-        let t = s.index as f64 * h;
-        let stepped = match (self.imu.form, s.increments, s.rates) {
-            (OutputForm::Increments | OutputForm::Both, Some(x), _) => {
-                let (mut dth, mut dv) = (x.dtheta_body_rad, x.dv_body_mps);
-                if let Some((cg, ca)) = &mut self.comp {
-                    dth = cg.increment(dth);
-                    dv = ca.increment(dv);
-                }
-                self.nav.step_increments(t, dth, dv, h);
-                true
-            }
-            (OutputForm::Rates, _, Some(r)) => {
-                let (mut w, mut f) = (r.omega_body_rad_s, r.f_body_mps2);
-                if let Some((cg, ca)) = &mut self.comp {
-                    w = cg.rate(w);
-                    f = ca.rate(f);
-                }
-                self.nav.step_rates(t, w, f, h).is_some()
-            }
-            _ => {
-                // A sample without the configured form: count it as lost.
-                self.stats.lost += 1;
-                false
-            }
-        };
-        if !stepped {
-            return;
-        }
+        let t = index as f64 * h;
         let truth = true_point(&self.plan, t);
-        self.last = nav_errors(self.nav.state(), &truth);
+        self.last = nav_errors(state, &truth);
+        self.last.t_s = t;
+        self.last_index = Some(index);
         if let Some((lin, f0)) = &mut self.lin {
-            let fm = delay_forcing(
-                &self.plan,
-                t - 0.5 * h,
-                &self.accel_delay_s,
-                &self.gyro_delay_s,
-            );
-            let f1 = delay_forcing(&self.plan, t, &self.accel_delay_s, &self.gyro_delay_s);
-            lin.step(h, f0, &fm, &f1);
-            *f0 = f1;
+            while self.lin_index < index {
+                self.lin_index += 1;
+                let tk = self.lin_index as f64 * h;
+                let fm = delay_forcing(
+                    &self.plan,
+                    tk - 0.5 * h,
+                    &self.accel_delay_s,
+                    &self.gyro_delay_s,
+                );
+                let f1 = delay_forcing(&self.plan, tk, &self.accel_delay_s, &self.gyro_delay_s);
+                lin.step(h, f0, &fm, &f1);
+                *f0 = f1;
+            }
             let att = lin.att_err_enu_rad();
             self.last_lin = Some(NavErrors {
                 t_s: t,
@@ -410,28 +388,9 @@ impl NavSession {
         }
     }
 
-    /// Counts samples up to index `last` that never arrived (a stream that ended early)
-    /// as lost.
-    pub fn count_missing_through(&mut self, last: u64) {
-        if last >= self.expected_index {
-            self.stats.lost += last + 1 - self.expected_index;
-            self.expected_index = last + 1;
-        }
-    }
-
-    /// Index of the last sample received.
-    pub fn last_index(&self) -> u64 {
-        self.expected_index - 1
-    }
-
-    /// The plan.
-    pub fn plan(&self) -> &Arc<Plan> {
-        &self.plan
-    }
-
     /// Goes on with `plan`, a later revision of the current one (segments appended,
     /// command mode), which must not change the motion at or before the samples
-    /// already processed (their truth and delayed forcing have been evaluated).
+    /// already scored (their truth and delayed forcing have been evaluated).
     pub fn extend_plan(&mut self, plan: Arc<Plan>) -> Result<(), PlanUpdateError> {
         let change_s = plan
             .first_change_after(&self.plan)
@@ -443,8 +402,9 @@ impl NavSession {
             .iter()
             .chain(&self.gyro_delay_s)
             .fold(0.0_f64, |m, d| m.max(-d));
-        let horizon_s = self.last_index() as f64 * self.imu.interval_s() + lead_s;
-        if self.last_index() > 0 && change_s < horizon_s {
+        let done = self.last_index.unwrap_or(0).max(self.lin_index);
+        let horizon_s = done as f64 * self.imu.interval_s() + lead_s;
+        if done > 0 && change_s < horizon_s {
             return Err(PlanUpdateError::Late {
                 change_s,
                 horizon_s,
@@ -485,8 +445,9 @@ impl NavSession {
         Some(dv)
     }
 
-    /// The report so far (normally called once the stream has ended).
-    pub fn report(&self) -> NavReport {
+    /// The report so far, with the given IMU stream statistics (normally called once
+    /// the stream has ended).
+    pub fn report(&self, imu: ImuStats) -> NavReport {
         let end_mark = Mark {
             vel: self.last.vel_err_enu_mps,
             att: self.last.att_err_enu_rad,
@@ -548,7 +509,7 @@ impl NavSession {
             })
             .collect();
         NavReport {
-            imu: self.stats.clone(),
+            imu,
             vertical_channel: self.opts.vertical.name(),
             delays_compensated: self.opts.compensate.is_some(),
             final_errors: (&self.last).into(),
@@ -564,6 +525,154 @@ impl NavSession {
             },
             series: self.series.clone(),
         }
+    }
+}
+
+/// A navigation run fed one IMU sample at a time: our strapdown navigator, scored by
+/// a [`Scorer`].
+pub struct NavSession {
+    imu: ImuParams,
+    nav: Strapdown,
+    comp: Option<(TriadCompensator, TriadCompensator)>,
+    scorer: Scorer,
+    expected_index: u64,
+    stats: ImuStats,
+}
+
+impl NavSession {
+    /// A run on `plan` for an IMU with `imu` parameters; the navigator starts from the
+    /// truth at the start of the first sample's interval (increments) or at the first
+    /// sample (rates).
+    pub fn new(plan: Arc<Plan>, imu: ImuParams, opts: NavOptions) -> Self {
+        let h = imu.interval_s();
+        let to_s = |d: [i64; 3]| d.map(|x| x as f64 * 1e-9);
+        let comp = opts.compensate.map(|k| {
+            (
+                TriadCompensator::new(Vector3::from(to_s(k.gyro_delay_ns)), h),
+                TriadCompensator::new(Vector3::from(to_s(k.accel_delay_ns)), h),
+            )
+        });
+        let scorer = Scorer::new(plan, imu.clone(), opts.clone());
+        let start = scorer.start_state();
+        let nav = Strapdown::new(
+            start,
+            StrapdownOptions {
+                vertical: opts.vertical,
+                reference_height_m: start.height_m,
+                coning: opts.coning,
+                sculling: opts.sculling,
+            },
+        );
+        let stats = ImuStats {
+            rate_hz: imu.rate_hz,
+            form: match imu.form {
+                OutputForm::Increments => "increments",
+                OutputForm::Rates => "rates",
+                OutputForm::Both => "increments",
+            },
+            samples: 0,
+            lost: 0,
+            out_of_order: 0,
+        };
+        Self {
+            imu,
+            nav,
+            comp,
+            scorer,
+            expected_index: 1,
+            stats,
+        }
+    }
+
+    /// The current navigation solution.
+    pub fn state(&self) -> &NavState {
+        self.nav.state()
+    }
+
+    /// The latest errors against the truth.
+    pub fn errors(&self) -> &NavErrors {
+        self.scorer.errors()
+    }
+
+    /// Feeds one sample; returns the index of the sample the navigator's solution now
+    /// stands at when the sample moved it (or, for the first rate sample, set its start
+    /// state), `None` when the sample was dropped. A sample older than the next
+    /// expected one is counted as out of order and dropped; a gap is counted as lost
+    /// samples (the navigator then goes on, and the missing increments show in its
+    /// errors).
+    pub fn push(&mut self, s: &ImuSample) -> Option<u64> {
+        if s.index < self.expected_index {
+            self.stats.out_of_order += 1;
+            return None;
+        }
+        self.stats.lost += s.index - self.expected_index;
+        self.expected_index = s.index + 1;
+        self.stats.samples += 1;
+        let h = self.imu.interval_s();
+        let t = s.index as f64 * h;
+        let stepped = match (self.imu.form, s.increments, s.rates) {
+            (OutputForm::Increments | OutputForm::Both, Some(x), _) => {
+                let (mut dth, mut dv) = (x.dtheta_body_rad, x.dv_body_mps);
+                if let Some((cg, ca)) = &mut self.comp {
+                    dth = cg.increment(dth);
+                    dv = ca.increment(dv);
+                }
+                self.nav.step_increments(t, dth, dv, h);
+                true
+            }
+            (OutputForm::Rates, _, Some(r)) => {
+                let (mut w, mut f) = (r.omega_body_rad_s, r.f_body_mps2);
+                if let Some((cg, ca)) = &mut self.comp {
+                    w = cg.rate(w);
+                    f = ca.rate(f);
+                }
+                // The first rate sample only primes the integrator: the solution
+                // stays the start state, which stands at this sample (and is scored
+                // there, as the evaluator scores a foreign solution for it).
+                let moved = self.nav.step_rates(t, w, f, h).is_some();
+                moved || s.index == self.scorer.start_index()
+            }
+            _ => {
+                // A sample without the configured form: count it as lost.
+                self.stats.lost += 1;
+                false
+            }
+        };
+        if !stepped {
+            return None;
+        }
+        self.scorer.score(s.index, self.nav.state());
+        Some(s.index)
+    }
+
+    /// Counts samples up to index `last` that never arrived (a stream that ended early)
+    /// as lost.
+    pub fn count_missing_through(&mut self, last: u64) {
+        if last >= self.expected_index {
+            self.stats.lost += last + 1 - self.expected_index;
+            self.expected_index = last + 1;
+        }
+    }
+
+    /// Index of the last sample received.
+    pub fn last_index(&self) -> u64 {
+        self.expected_index - 1
+    }
+
+    /// The plan.
+    pub fn plan(&self) -> &Arc<Plan> {
+        self.scorer.plan()
+    }
+
+    /// Goes on with `plan`, a later revision of the current one (see
+    /// [`Scorer::extend_plan`]).
+    pub fn extend_plan(&mut self, plan: Arc<Plan>) -> Result<(), PlanUpdateError> {
+        self.scorer.extend_plan(plan)
+    }
+
+    /// The report so far (normally called once the stream has ended).
+    pub fn report(&self) -> NavReport {
+        self.scorer.report(self.stats.clone())
     }
 }
 

@@ -62,42 +62,6 @@ fn status(process: &str, state: v1::RunState, t_s: f64, message: &str) -> Vec<u8
     .encode_to_vec()
 }
 
-/// Waits until every process in `names` has its liveliness token up.
-pub async fn wait_for_peers(
-    session: &zenoh::Session,
-    keys: &Keys,
-    names: &[&str],
-    timeout: Duration,
-    shutdown: &watch::Receiver<bool>,
-) -> Result<bool, Vec<String>> {
-    let deadline = Instant::now() + timeout;
-    loop {
-        let mut present = Vec::new();
-        if let Ok(replies) = session.liveliness().get(keys.alive_all()).await {
-            while let Ok(reply) = replies.recv_async().await {
-                if let Ok(sample) = reply.result() {
-                    present.push(sample.key_expr().as_str().to_string());
-                }
-            }
-        }
-        let missing: Vec<String> = names
-            .iter()
-            .filter(|n| !present.iter().any(|p| *p == keys.alive(n)))
-            .map(|n| n.to_string())
-            .collect();
-        if missing.is_empty() {
-            return Ok(true);
-        }
-        if *shutdown.borrow() {
-            return Ok(false);
-        }
-        if Instant::now() > deadline {
-            return Err(missing);
-        }
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
-}
-
 /// The plan being run and its revision.
 struct Running {
     plan: Arc<Plan>,
@@ -226,12 +190,13 @@ pub async fn run(
             keys::TABLE,
             v1::RunState::Waiting,
             0.0,
-            "waiting for imu-emu and nav-client",
+            &format!("waiting for {}", cfg.run.wait_for.join(", ")),
         ))
         .await
         .map_err(z)?;
     let timeout = Duration::from_secs_f64(cfg.run.ready_timeout_s);
-    match wait_for_peers(&session, k, &[keys::IMU, keys::NAV], timeout, &shutdown).await {
+    let wait_for: Vec<&str> = cfg.run.wait_for.iter().map(String::as_str).collect();
+    match sinsbench_bus::wait_for_peers(&session, k, &wait_for, timeout, &shutdown).await {
         Ok(true) => {}
         Ok(false) => {
             return Ok(TableOutcome {
@@ -313,6 +278,7 @@ pub async fn run(
         let w = plan_to_wire(&run.plan);
         base.setup = w.setup;
         base.segments = w.segments;
+        base.start_truth = w.start_truth;
         base.revision = run.revision;
         base.open = run.open;
         base.encode_to_vec()
@@ -454,7 +420,9 @@ pub async fn run(
         ))
         .await
         .map_err(z)?;
-    sinsbench_bus::wait_until_gone(&session, &k.alive(keys::NAV), timeout, &shutdown).await;
+    for c in cfg.run.consumers() {
+        sinsbench_bus::wait_until_gone(&session, &k.alive(c), timeout, &shutdown).await;
+    }
     Ok(TableOutcome {
         truth_messages: sent,
         interrupted,

@@ -43,6 +43,22 @@ pub struct Truth {
     pub centre_vel_enu_mps: Vector3<f64>,
 }
 
+impl Truth {
+    /// Geodetic position of the measurement centre: the site moved by
+    /// `centre_enu_m` (latitude and longitude to first order in offset / radius, a
+    /// relative error below 1e-7 for a lever arm of a metre).
+    pub fn centre_position(&self, site: &crate::table::Site) -> crate::table::Site {
+        let off = self.centre_enu_m;
+        let r_n = sins_core::earth::meridian_radius_m(site.latitude_rad) + site.height_m;
+        let r_e = sins_core::earth::prime_vertical_radius_m(site.latitude_rad) + site.height_m;
+        crate::table::Site {
+            latitude_rad: site.latitude_rad + off.y / r_n,
+            longitude_rad: site.longitude_rad + off.x / (r_e * site.latitude_rad.cos()),
+            height_m: site.height_m + off.z,
+        }
+    }
+}
+
 impl Plan {
     /// Rotation kinematics at plan time `t_s` (any `t`, also before the start and after
     /// the end, where the table rests).

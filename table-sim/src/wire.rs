@@ -264,6 +264,7 @@ pub fn plan_to_wire(plan: &Plan) -> v1::TablePlan {
         revision: 0,
         open: false,
         truth_rate_hz: 0.0,
+        start_truth: Some(truth_to_wire(plan, &plan.truth(0.0))),
     }
 }
 
@@ -304,7 +305,7 @@ impl TryFrom<&v1::TablePlan> for Plan {
 pub fn truth_to_wire(plan: &Plan, t: &Truth) -> v1::TruthState {
     let n = plan.table.axes.len();
     let q = nalgebra::UnitQuaternion::from_matrix(&t.kin.nav_from_body);
-    let site = &plan.table.site;
+    let site = t.centre_position(&plan.table.site);
     v1::TruthState {
         t_ns: sins_core::units::s_to_ns(t.kin.t_s),
         segment_index: t.segment as u32,

@@ -80,13 +80,11 @@ pub fn temp_dir(name: &str) -> std::path::PathBuf {
     d
 }
 
-/// A free TCP port on 127.0.0.1.
+/// A free TCP port on 127.0.0.1, outside the ephemeral range (see
+/// [`sinsbench_bus::ports`]: a port freed by bind-and-close can be taken by any outgoing
+/// connection before the service listens on it).
 pub fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .expect("bind")
-        .local_addr()
-        .expect("addr")
-        .port()
+    sinsbench_bus::ports::free_local_port().expect("free port")
 }
 
 /// The report (`report.json`) a navigation client wrote into `dir`.
@@ -182,4 +180,53 @@ pub fn wait_bounded(c: &mut Child, limit: Duration) -> std::process::ExitStatus 
         );
         std::thread::sleep(Duration::from_millis(20));
     }
+}
+
+/// Starts `procs` (name, command without bus flags) on a full localhost mesh of fresh
+/// ports: each listens on its own port and connects to every other one (and to
+/// `extra`). Each one's stderr and stdout go to `<log_dir>/<name>.log`.
+pub fn start_mesh(procs: Vec<(String, Command)>, extra: &[u16], log_dir: &Path) -> Procs {
+    let ports: Vec<u16> = procs.iter().map(|_| free_port()).collect();
+    let mut children = vec![];
+    for (i, (name, mut cmd)) in procs.into_iter().enumerate() {
+        cmd.arg("--listen")
+            .arg(format!("tcp/127.0.0.1:{}", ports[i]));
+        for (j, p) in ports.iter().chain(extra).enumerate() {
+            if j != i {
+                cmd.arg("--connect").arg(format!("tcp/127.0.0.1:{p}"));
+            }
+        }
+        let log = std::fs::File::create(log_dir.join(format!("{name}.log"))).expect("log file");
+        cmd.stdin(Stdio::null())
+            .stdout(log.try_clone().expect("log file"))
+            .stderr(log);
+        children.push((name, cmd.spawn().expect("spawn")));
+    }
+    Procs { children }
+}
+
+/// The logs [`start_mesh`] wrote into `dir`, for a failure message.
+pub fn mesh_logs(dir: &Path) -> String {
+    let mut out = String::new();
+    if let Ok(entries) = std::fs::read_dir(dir) {
+        let mut paths: Vec<_> = entries.flatten().map(|e| e.path()).collect();
+        paths.sort();
+        for p in paths
+            .into_iter()
+            .filter(|p| p.extension().is_some_and(|x| x == "log"))
+        {
+            let text = std::fs::read_to_string(&p).unwrap_or_default();
+            let lines: Vec<&str> = text.lines().collect();
+            let tail = &lines[lines.len().saturating_sub(15)..];
+            out.push_str(&format!("== {}\n{}\n", p.display(), tail.join("\n")));
+        }
+    }
+    out
+}
+
+/// A command for one of the workspace's binaries with the scenario and run id set.
+pub fn service(name: &str, scenario: &Path, run_id: &str) -> Command {
+    let mut cmd = Command::new(bin_dir().join(name));
+    cmd.arg(scenario).args(["--run-id", run_id]);
+    cmd
 }

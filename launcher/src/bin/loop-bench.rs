@@ -44,9 +44,7 @@ fn batch_message(n: u32) -> Vec<u8> {
 }
 
 async fn raw_zenoh(batch: Vec<u8>, seconds: f64) -> Result<(u64, f64)> {
-    let port = std::net::TcpListener::bind("127.0.0.1:0")?
-        .local_addr()?
-        .port();
+    let port = sinsbench_bus::ports::free_local_port()?;
     let cfg = |listen: bool| -> Result<zenoh::Config> {
         let mut c = zenoh::Config::default();
         c.insert_json5("scouting/multicast/enabled", "false")

@@ -1,0 +1,131 @@
+//! `nav-eval`: scores the navigation solutions that one or more algorithms publish on
+//! `{prefix}/{run_id}/nav/{algorithm}/solution` against the table's truth, and writes
+//! `<report-dir>/<algorithm>/report.json` and `series.csv` for each (the same report as
+//! nav-client's, with a `solution` block). Exit code 0 when every algorithm's run is
+//! ok, 1 when one is not, 2 when the run could not be scored.
+use anyhow::{Context, Result};
+use clap::Parser;
+use nav_client::config::NavConfig;
+use sinsbench_bus::BusArgs;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(
+    version,
+    about = "Score the navigation solutions published by any algorithm against the table's truth"
+)]
+struct Cli {
+    /// Scenario file (TOML; [nav] gives the scoring options: linear model, drift
+    /// window; [run] the timeouts and the series decimation).
+    scenario: PathBuf,
+    /// An algorithm to score (repeatable): its name in the solution key.
+    #[arg(long = "algorithm", required = true, value_parser = algorithm_name)]
+    algorithms: Vec<String>,
+    /// Directory under which each algorithm's report goes (<dir>/<algorithm>/).
+    #[arg(long, default_value = "reports")]
+    report_dir: PathBuf,
+    /// Realtime: count a solution that arrives more than this many seconds after its
+    /// sample's nominal time as late (a late solution fails the algorithm's run).
+    #[arg(long, value_parser = positive_seconds)]
+    max_lag_s: Option<f64>,
+    #[command(flatten)]
+    bus: BusArgs,
+}
+
+fn algorithm_name(s: &str) -> Result<String, String> {
+    sinsbench_bus::Keys::check_algorithm(s)
+        .map(|_| s.to_string())
+        .map_err(|e| e.to_string())
+}
+
+fn positive_seconds(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(x) if x.is_finite() && x > 0.0 => Ok(x),
+        _ => Err(format!("{s:?}: must be a number of seconds > 0")),
+    }
+}
+
+fn main() -> ExitCode {
+    sinsbench_bus::init_tracing();
+    let cli = Cli::parse();
+    let mut seen = std::collections::HashSet::new();
+    if let Some(dup) = cli.algorithms.iter().find(|a| !seen.insert(*a)) {
+        eprintln!("nav-eval: --algorithm {dup} given twice");
+        return ExitCode::from(2);
+    }
+    let loaded = (|| -> Result<_, table_sim::ScenarioError> {
+        let sc = table_sim::Scenario::load(&cli.scenario)?;
+        let nav_cfg = NavConfig::from_toml(&sc.section_text("nav"))
+            .map_err(|e| sc.section_error("nav", e))?;
+        let mut opts = nav_cfg
+            .to_options()
+            .map_err(|e| sc.section_error("nav", e))?;
+        opts.series_every_s = Some(sc.run.series_every_s);
+        Ok((sc, opts))
+    })();
+    let (scenario, opts) = match loaded {
+        Ok(x) => x,
+        Err(e) => {
+            eprintln!("nav-eval: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let rt = tokio::runtime::Runtime::new().expect("tokio runtime");
+    let result: Result<bool> = rt.block_on(async {
+        let session = cli.bus.open().await?;
+        let cfg = nav_client::evaluator::EvalService {
+            opts,
+            keys: cli.bus.keys()?,
+            algorithms: cli.algorithms.clone(),
+            scenario: scenario.path.clone(),
+            ready_timeout_s: scenario.run.ready_timeout_s,
+            silence_timeout_s: scenario.run.silence_timeout_s,
+            max_lag_s: cli.max_lag_s,
+        };
+        let out = nav_client::evaluator::run(
+            cfg,
+            session.clone(),
+            sinsbench_bus::shutdown_on_signals(),
+        )
+        .await?;
+        session
+            .close()
+            .await
+            .map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
+        let mut ok = true;
+        for e in &out {
+            let r = &e.report;
+            let s = r.solution.as_ref().expect("the evaluator fills it");
+            let f = &r.final_errors;
+            eprintln!(
+                "nav-eval: {}: {} solutions scored of {}, skipped {}, refused {}, lag max {} samples; {}",
+                r.algorithm,
+                s.scored,
+                s.expected_last_index,
+                s.skipped,
+                s.bad_values,
+                s.lag_samples_max,
+                r.status.reason
+            );
+            eprintln!(
+                "nav-eval: {}: final t = {:.3} s, vel err ENU [{:+.6e}, {:+.6e}, {:+.6e}] m/s",
+                r.algorithm, f.t_s, f.vel_err_enu_mps[0], f.vel_err_enu_mps[1], f.vel_err_enu_mps[2]
+            );
+            let dir = cli.report_dir.join(&r.algorithm);
+            let (json, _) = nav_client::report::write_report_files(&dir, r, &e.series)
+                .context("cannot write the report")?;
+            eprintln!("nav-eval: wrote {}", json.display());
+            ok &= r.status.ok;
+        }
+        Ok(ok)
+    });
+    match result {
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::FAILURE,
+        Err(e) => {
+            eprintln!("nav-eval: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}

@@ -1,0 +1,93 @@
+//! `sinsbench-record`: records every stream of a run (plan, truth, IMU batches,
+//! solutions, reports, status, end-of-run messages) into an MCAP file with the protobuf
+//! schemas embedded; Foxglove and the `mcap` tools open it. List `recorder` in the
+//! scenario's `[run] wait_for` so that the table does not start before it.
+use anyhow::Result;
+use clap::Parser;
+use sinsbench_bus::BusArgs;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(version, about = "Record a run's Zenoh streams to MCAP")]
+struct Cli {
+    /// Scenario file (only `[run]` is read: its timeouts).
+    scenario: PathBuf,
+    /// The MCAP file to write.
+    #[arg(long, short)]
+    out: PathBuf,
+    /// Stop once each of these has sent its end-of-run (repeatable).
+    #[arg(long = "until", default_values_t = ["table-sim".to_string(), "imu-emu".to_string(), "nav-client".to_string()])]
+    until: Vec<String>,
+    /// Give up after this many seconds (the file is closed and valid).
+    #[arg(long, default_value_t = 3600.0)]
+    timeout_s: f64,
+    #[command(flatten)]
+    bus: BusArgs,
+}
+
+fn main() -> ExitCode {
+    sinsbench_bus::init_tracing();
+    let cli = Cli::parse();
+    if !(cli.timeout_s.is_finite() && cli.timeout_s > 0.0) {
+        eprintln!(
+            "sinsbench-record: --timeout-s {}: must be > 0",
+            cli.timeout_s
+        );
+        return ExitCode::from(2);
+    }
+    if let Err(e) = table_scenario_exists(&cli.scenario) {
+        eprintln!("sinsbench-record: {e}");
+        return ExitCode::from(2);
+    }
+    let rt = tokio::runtime::Runtime::new().expect("tokio runtime");
+    let r: Result<bool> = rt.block_on(async {
+        let session = cli.bus.open().await?;
+        let cfg = sinsbench_record::record::RecordService {
+            keys: cli.bus.keys()?,
+            out: cli.out.clone(),
+            until: cli.until.clone(),
+            timeout_s: cli.timeout_s,
+        };
+        let o = sinsbench_record::record::run(
+            cfg,
+            session.clone(),
+            sinsbench_bus::shutdown_on_signals(),
+        )
+        .await?;
+        session
+            .close()
+            .await
+            .map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
+        eprintln!(
+            "sinsbench-record: {} messages to {}{}{}",
+            o.messages,
+            cli.out.display(),
+            if o.unknown > 0 {
+                format!(", {} on unknown keys not recorded", o.unknown)
+            } else {
+                String::new()
+            },
+            if o.missing_end.is_empty() {
+                String::new()
+            } else {
+                format!("; no end-of-run from {:?}", o.missing_end)
+            }
+        );
+        Ok(o.missing_end.is_empty() && !o.interrupted)
+    });
+    match r {
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::FAILURE,
+        Err(e) => {
+            eprintln!("sinsbench-record: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn table_scenario_exists(p: &std::path::Path) -> Result<(), String> {
+    std::fs::metadata(p)
+        .map(|_| ())
+        .map_err(|e| format!("{}: {e}", p.display()))
+}

@@ -1,0 +1,107 @@
+//! The recorder service: every message on the run's keys into an MCAP file, in order of
+//! arrival, byte for byte. Its subscriber is reliable with the default FIFO, so a slow
+//! disk back-pressures the publishers instead of losing messages; it raises its
+//! liveliness token (`alive/recorder`) once subscribed, so a table that lists
+//! `recorder` in `[run] wait_for` does not start before it.
+
+use crate::{RECORDER, RecordError, Recorder};
+use sinsbench_bus::Keys;
+use std::collections::BTreeSet;
+use std::path::PathBuf;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use tokio::sync::watch;
+
+/// What the recorder runs.
+#[derive(Clone, Debug)]
+pub struct RecordService {
+    pub keys: Keys,
+    pub out: PathBuf,
+    /// The recording ends once each of these has sent its end-of-run (`eor/{name}` or,
+    /// for an algorithm, `nav/{name}/eor`), after a short drain.
+    pub until: Vec<String>,
+    /// Give up (and close the file, naming what never ended) after this long.
+    pub timeout_s: f64,
+}
+
+/// What was recorded.
+#[derive(Clone, Debug)]
+pub struct RecordOutcome {
+    pub messages: u64,
+    /// Messages on the run's keys outside the schema (not recorded).
+    pub unknown: u64,
+    /// Processes in `until` whose end-of-run never came (timeout or signal).
+    pub missing_end: Vec<String>,
+    pub interrupted: bool,
+}
+
+/// How long the recorder keeps listening after the last awaited end-of-run.
+const DRAIN: Duration = Duration::from_millis(300);
+
+fn now_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0)
+}
+
+/// Records until every process in `until` has ended, the timeout, or `shutdown`.
+pub async fn run(
+    cfg: RecordService,
+    session: zenoh::Session,
+    mut shutdown: watch::Receiver<bool>,
+) -> Result<RecordOutcome, RecordError> {
+    let z = |e: zenoh::Error| RecordError::Zenoh(e.to_string());
+    let k = &cfg.keys;
+    let file = std::fs::File::create(&cfg.out).map_err(|e| RecordError::File {
+        path: cfg.out.display().to_string(),
+        message: e.to_string(),
+    })?;
+    let mut rec = Recorder::new(std::io::BufWriter::new(file), k.prefix(), k.run_id())?;
+    let sub = session.declare_subscriber(k.all()).await.map_err(z)?;
+    let _alive = session
+        .liveliness()
+        .declare_token(k.alive(RECORDER))
+        .await
+        .map_err(z)?;
+    let mut waiting: BTreeSet<String> = cfg.until.iter().cloned().collect();
+    let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(cfg.timeout_s);
+    let mut drain_from: Option<Instant> = None;
+    let mut interrupted = false;
+    loop {
+        if let Some(t) = drain_from
+            && t.elapsed() > DRAIN
+        {
+            break;
+        }
+        tokio::select! {
+            s = sub.recv_async() => {
+                let Ok(s) = s else { break };
+                let key = s.key_expr().as_str();
+                rec.write(key, &s.payload().to_bytes(), now_ns())?;
+                if let Some(topic) = k.relative(key) {
+                    let ended = match topic.split('/').collect::<Vec<_>>().as_slice() {
+                        ["eor", name] | ["nav", name, "eor"] => Some(name.to_string()),
+                        _ => None,
+                    };
+                    if let Some(name) = ended && waiting.remove(&name) && waiting.is_empty() {
+                        drain_from = Some(Instant::now());
+                    }
+                }
+            }
+            _ = tokio::time::sleep(Duration::from_millis(50)), if drain_from.is_some() => {}
+            _ = tokio::time::sleep_until(deadline) => break,
+            _ = shutdown.changed() => {
+                interrupted = true;
+                break;
+            }
+        }
+    }
+    let (messages, unknown) = (rec.messages, rec.unknown);
+    rec.finish()?;
+    Ok(RecordOutcome {
+        messages,
+        unknown,
+        missing_end: waiting.into_iter().collect(),
+        interrupted,
+    })
+}

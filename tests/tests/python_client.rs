@@ -1,0 +1,171 @@
+//! Issue #7: a foreign navigator in the loop. The Python example
+//! (`examples/python/py_sins.py`: eclipse-zenoh from PyPI, bindings generated from our
+//! .proto files by protoc from grpcio-tools) navigates the IMU stream and publishes its
+//! solution; nav-eval scores it; the recorder writes the run to MCAP, which the Python
+//! `mcap` tools decode with the schemas embedded in the file.
+//!
+//! The Python environment: `$SINSBENCH_PYTHON` (a Python with
+//! `examples/python/requirements.txt` installed: `.ci/run` makes one), or else a virtual
+//! environment this test makes under `target/python-venv` from PyPI.
+
+use sinsbench_tests::{
+    bin_dir, mesh_logs, root, service, start_mesh, temp_dir, wait_bounded, write_scenario,
+};
+use std::path::PathBuf;
+use std::process::Command;
+use std::time::Duration;
+
+fn run(cmd: &mut Command) -> String {
+    let out = cmd.output().unwrap_or_else(|e| panic!("{cmd:?}: {e}"));
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success(), "{cmd:?}: {}\n{text}", out.status);
+    text
+}
+
+/// A Python with the example's requirements.
+fn python() -> PathBuf {
+    if let Some(p) = std::env::var_os("SINSBENCH_PYTHON") {
+        return PathBuf::from(p);
+    }
+    let venv = bin_dir().join("..").join("python-venv");
+    let py = venv.join("bin").join("python");
+    let req = root().join("examples/python/requirements.txt");
+    let stamp = venv.join("requirements.installed");
+    let wanted = std::fs::read_to_string(&req).expect("requirements.txt");
+    if std::fs::read_to_string(&stamp).ok().as_deref() != Some(wanted.as_str()) {
+        run(Command::new("python3").args(["-m", "venv"]).arg(&venv));
+        run(Command::new(&py)
+            .args(["-m", "pip", "install", "-q", "-r"])
+            .arg(&req));
+        std::fs::write(&stamp, &wanted).unwrap();
+    }
+    py
+}
+
+#[test]
+fn the_python_example_navigates_the_roll_and_is_scored_by_the_evaluator() {
+    let py = python();
+    let examples = root().join("examples/python");
+    run(Command::new(&py).arg(examples.join("generate.py")));
+
+    let dir = temp_dir("python-client");
+    // The Fig. 2 roll shortened (PHYSICS.md "Accelerometer delay, 2π roll about a
+    // horizontal axis", paper eq. 17): 1 s hold, one turn at 30 deg/s, 2 s hold.
+    let sc = write_scenario(
+        &dir,
+        "roll.toml",
+        r#"
+[site]
+latitude_deg = 55.75
+longitude_deg = 37.62
+height_m = 150.0
+
+[[table.axis]]
+name = "roll"
+direction_enu = [0.0, 1.0, 0.0]
+max_rate_deg_s = 100.0
+max_accel_deg_s2 = 100.0
+
+[[plan.segment]]
+kind = "hold"
+duration_s = 1.0
+
+[[plan.segment]]
+kind = "roll"
+axis = 1
+turns = 1
+rate_deg_s = 30.0
+accel_deg_s2 = 30.0
+
+[[plan.segment]]
+kind = "hold"
+duration_s = 2.0
+
+[imu]
+rate_hz = 1000
+form = "increments"
+accel_delay_ns = [1000000, 1000000, 1000000]
+
+[run]
+wait_for = ["imu-emu", "nav-eval", "py-sins", "recorder"]
+"#,
+    );
+    let run_id = "python-client";
+    let mut eval = service("nav-eval", &sc, run_id);
+    eval.args(["--algorithm", "py-sins", "--report-dir"])
+        .arg(dir.join("eval"));
+    let mut client = Command::new(&py);
+    client
+        .arg(examples.join("py_sins.py"))
+        .args(["--run-id", run_id, "--algorithm", "py-sins"]);
+    let mut rec = service("sinsbench-record", &sc, run_id);
+    rec.arg("--out").arg(dir.join("run.mcap")).args([
+        "--until",
+        "table-sim",
+        "--until",
+        "imu-emu",
+        "--until",
+        "nav-eval",
+    ]);
+    let mut p = start_mesh(
+        vec![
+            ("nav-eval".into(), eval),
+            ("py-sins".into(), client),
+            ("sinsbench-record".into(), rec),
+            ("imu-emu".into(), service("imu-emu", &sc, run_id)),
+            ("table-sim".into(), service("table-sim", &sc, run_id)),
+        ],
+        &[],
+        &dir,
+    );
+    for name in ["nav-eval", "py-sins", "sinsbench-record"] {
+        let rc = wait_bounded(p.get(name), Duration::from_secs(120));
+        assert!(rc.success(), "{name}: {rc}\n{}", mesh_logs(&dir));
+    }
+    let text = std::fs::read_to_string(dir.join("eval/py-sins/report.json")).unwrap();
+    let r: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(r["status"]["ok"], true, "{}", r["status"]);
+    let s = &r["solution"];
+    assert_eq!(s["skipped"], 0, "{s}");
+    assert_eq!(s["bad_values"], 0, "{s}");
+    assert_eq!(s["scored"], s["expected_last_index"]);
+    assert_eq!(r["imu"]["lost"], 0);
+    // The roll's East step against 2 pi g tau_a (paper eq. 17), the closed form in the
+    // report. 1e-3 as for our navigator: the Python algorithm's simplifications (first-
+    // order rotation compensation, no sculling, nav-frame rotation neglected within a
+    // step) are of order (w h)^2 g T: below 1e-5 of the step at 30 deg/s and 1 kHz
+    // (ARCHITECTURE.md: 2.6e-6 m/s per turn without the second-order term).
+    let closed = r["predicted"]["closed_form"]["segments"][1]["dv_enu_mps"][0]
+        .as_f64()
+        .unwrap();
+    let dv = r["segments"][1]["dv_enu_mps"][0].as_f64().unwrap();
+    println!("py-sins East step {dv:.9} m/s, closed form {closed:.9} m/s");
+    assert!(
+        (dv / closed - 1.0).abs() < 1e-3,
+        "step {dv} vs closed form {closed}"
+    );
+    // The recording, read by the standard Python MCAP tools with the embedded schemas.
+    let out = run(Command::new(&py)
+        .arg(examples.join("read_mcap.py"))
+        .arg(dir.join("run.mcap")));
+    let last = s["expected_last_index"].as_u64().unwrap();
+    assert!(
+        out.contains("imu/batch: ") && out.contains("x sinsbench.v1.ImuBatch"),
+        "{out}"
+    );
+    assert!(
+        out.contains(&format!(
+            "nav/py-sins/solution: {last} x sinsbench.v1.NavSolution"
+        )),
+        "{out}"
+    );
+    assert!(
+        out.contains("table/plan: 1 x sinsbench.v1.TablePlan"),
+        "{out}"
+    );
+    assert!(out.contains(&format!("last IMU sample: {last}")), "{out}");
+}
