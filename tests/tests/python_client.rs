@@ -1,8 +1,9 @@
 //! Issue #7: a foreign navigator in the loop. The Python example
 //! (`examples/python/py_sins.py`: eclipse-zenoh from PyPI, bindings generated from our
 //! .proto files by protoc from grpcio-tools) navigates the IMU stream and publishes its
-//! solution; nav-eval scores it; the recorder writes the run to MCAP, which the Python
-//! `mcap` tools decode with the schemas embedded in the file.
+//! solution; nav-eval scores it side by side with nav-client's published solution; the
+//! recorder writes the run to MCAP, which the Python `mcap` tools decode with the
+//! schemas embedded in the file.
 //!
 //! The Python environment: `$SINSBENCH_PYTHON` (a Python with
 //! `examples/python/requirements.txt` installed: `.ci/run` makes one), or else a virtual
@@ -91,13 +92,23 @@ form = "increments"
 accel_delay_ns = [1000000, 1000000, 1000000]
 
 [run]
-wait_for = ["imu-emu", "nav-eval", "py-sins", "recorder"]
+wait_for = ["imu-emu", "nav-eval", "nav-client", "py-sins", "recorder"]
 "#,
     );
     let run_id = "python-client";
     let mut eval = service("nav-eval", &sc, run_id);
-    eval.args(["--algorithm", "py-sins", "--report-dir"])
-        .arg(dir.join("eval"));
+    eval.args([
+        "--algorithm",
+        "py-sins",
+        "--algorithm",
+        "sinsbench",
+        "--report-dir",
+    ])
+    .arg(dir.join("eval"));
+    let mut nav = service("nav-client", &sc, run_id);
+    nav.arg("--publish-solution")
+        .arg("--report-dir")
+        .arg(dir.join("own"));
     let mut client = Command::new(&py);
     client
         .arg(examples.join("py_sins.py"))
@@ -114,6 +125,7 @@ wait_for = ["imu-emu", "nav-eval", "py-sins", "recorder"]
     let mut p = start_mesh(
         vec![
             ("nav-eval".into(), eval),
+            ("nav-client".into(), nav),
             ("py-sins".into(), client),
             ("sinsbench-record".into(), rec),
             ("imu-emu".into(), service("imu-emu", &sc, run_id)),
@@ -122,7 +134,7 @@ wait_for = ["imu-emu", "nav-eval", "py-sins", "recorder"]
         &[],
         &dir,
     );
-    for name in ["nav-eval", "py-sins", "sinsbench-record"] {
+    for name in ["nav-eval", "nav-client", "py-sins", "sinsbench-record"] {
         let rc = wait_bounded(p.get(name), Duration::from_secs(120));
         assert!(rc.success(), "{name}: {rc}\n{}", mesh_logs(&dir));
     }
@@ -147,6 +159,25 @@ wait_for = ["imu-emu", "nav-eval", "py-sins", "recorder"]
     assert!(
         (dv / closed - 1.0).abs() < 1e-3,
         "step {dv} vs closed form {closed}"
+    );
+    // Ours, scored in the same run: the same truth and closed form, and nav-client's own
+    // numbers. The two algorithms' steps agree to 1e-4 of the step (both within ~5e-5
+    // of the closed form here: the drift the closed form neglects, ARCHITECTURE.md).
+    let text = std::fs::read_to_string(dir.join("eval/sinsbench/report.json")).unwrap();
+    let ours: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let text = std::fs::read_to_string(dir.join("own/report.json")).unwrap();
+    let own: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(ours["status"]["ok"], true, "{}", ours["status"]);
+    assert_eq!(ours["segments"], own["segments"]);
+    assert_eq!(
+        ours["predicted"], r["predicted"],
+        "one truth for both algorithms"
+    );
+    let dv_ours = ours["segments"][1]["dv_enu_mps"][0].as_f64().unwrap();
+    println!("sinsbench East step {dv_ours:.9} m/s");
+    assert!(
+        ((dv - dv_ours) / closed).abs() < 1e-4,
+        "py-sins {dv} vs sinsbench {dv_ours}"
     );
     // The recording, read by the standard Python MCAP tools with the embedded schemas.
     let out = run(Command::new(&py)
