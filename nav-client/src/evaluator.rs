@@ -273,7 +273,7 @@ impl Scored {
 /// What the evaluator runs.
 #[derive(Clone, Debug)]
 pub struct EvalService {
-    /// Scoring options ([nav] of the scenario: the linear model, the drift window, the
+    /// Scoring options (`[nav]` of the scenario: the linear model, the drift window, the
     /// series decimation; the navigator's own settings do not apply).
     pub opts: NavOptions,
     pub keys: Keys,

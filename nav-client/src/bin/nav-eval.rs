@@ -16,8 +16,8 @@ use std::process::ExitCode;
     about = "Score the navigation solutions published by any algorithm against the table's truth"
 )]
 struct Cli {
-    /// Scenario file (TOML; [nav] gives the scoring options: linear model, drift
-    /// window; [run] the timeouts and the series decimation).
+    /// Scenario file (TOML; `[nav]` gives the scoring options: linear model, drift
+    /// window; `[run]` the timeouts and the series decimation).
     scenario: PathBuf,
     /// An algorithm to score (repeatable): its name in the solution key.
     #[arg(long = "algorithm", required = true, value_parser = algorithm_name)]
