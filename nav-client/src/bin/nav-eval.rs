@@ -22,7 +22,7 @@ struct Cli {
     /// An algorithm to score (repeatable): its name in the solution key.
     #[arg(long = "algorithm", required = true, value_parser = algorithm_name)]
     algorithms: Vec<String>,
-    /// Directory under which each algorithm's report goes (<dir>/<algorithm>/).
+    /// Directory under which each algorithm's report goes (`<dir>/<algorithm>/`).
     #[arg(long, default_value = "reports")]
     report_dir: PathBuf,
     /// Realtime: count a solution that arrives more than this many seconds after its
