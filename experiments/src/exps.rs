@@ -1,4 +1,4 @@
-//! The paper's bench experiments (PHYSICS.md), each run through the real services,
+//! The paper's bench experiments (docs/physics.md), each run through the real services,
 //! with the delays estimated from the navigation errors and fed back to the navigation
 //! client (compensation). Every experiment has a full size (for the figures in
 //! `docs/experiments.md`) and a reduced size (for the tests).
@@ -23,7 +23,7 @@ pub struct Ctx {
     pub reduced: bool,
 }
 
-/// The experiments, in the order of issue #6.
+/// The experiments, in the order of the page docs/experiments.md.
 pub const ALL: [&str; 6] = [
     "roll_staircase",
     "unequal_delays",
@@ -98,7 +98,7 @@ const MS: i64 = 1_000_000;
 
 /// The closed form's tolerance for a roll step, shared by the roll experiments.
 const ROLL_TOL: f64 = 1e-3;
-const ROLL_WHY: &str = "PHYSICS.md eq. 17 / the sin 2γ law. 0.1% (issue #4): the closed form leaves out the Schuler and Earth-rate coupling during the ~13 s roll, measured at 5e-5 relative in #3; the integration floor is 7e-9 m/s per turn";
+const ROLL_WHY: &str = "docs/physics.md#roll-step and #unequal-delays. 0.1%: the closed form leaves out the Schuler and Earth-rate coupling during the ~13 s roll, measured at 5e-5 relative in tests/tests/navigation.rs; the integration floor is 7e-9 m/s per turn";
 
 // ---------------------------------------------------------------- 1. Fig. 2 staircase
 
@@ -196,12 +196,12 @@ async fn roll_staircase(ctx: &Ctx) -> Result<Outcome> {
         dv_c.abs(),
         0.0,
         want.abs() * 1e-2,
-        "PHYSICS.md 'Compensation': advancing the accelerometer signal by the estimated delay removes the step; 1% of the step is the issue's factor-of-100 target (#3 measured 1.3e5)",
+        "docs/physics.md#compensation: advancing the accelerometer signal by the estimated delay removes the step; 1% of the step is the factor-of-100 target of docs/benchmarks.md#targets (1.3e5 measured in tests/tests/navigation.rs)",
     ));
     o.text = format!(
         "A single-axis table with its axis horizontal along North rolls the IMU by 2π \
          (30 deg/s, raised-cosine ramps) with an accelerometer delay of 1 ms on every axis. \
-         PHYSICS.md eq. 17: the East velocity error steps by `2πgτ_a` = {want:.7} m/s (g = {g:.6} m/s² at the site) \
+         docs/physics.md#roll-step eq. 17: the East velocity error steps by `2πgτ_a` = {want:.7} m/s (g = {g:.6} m/s² at the site) \
          and stays — a staircase, one step per turn, not an oscillation. The step is the change \
          of the velocity error over the roll; with several rolls, each is also taken less the drift that the earlier errors cause during it (report field `drift_corrected_dv_enu_mps`)."
     );
@@ -312,7 +312,7 @@ async fn unequal_delays(ctx: &Ctx) -> Result<Outcome> {
     let shown = pts[0].1 - mean_45;
     let want_diff = g * (tau_j - tau_i) / 4.0;
     o.checks.push(Check::relative("45° stop minus the mean law = g(τ_j−τ_i)/4", shown, want_diff, 1e-2,
-        "PHYSICS.md sin 2γ law at γ = 45°. 1%: the difference is 1/10 of the value there, whose 0.1% error (ROLL_TOL) becomes 1% of it"));
+        "docs/physics.md#unequal-delays sin 2γ law at γ = 45°. 1%: the difference is 1/10 of the value there, whose 0.1% error (ROLL_TOL) becomes 1% of it"));
     // Estimates from the stops: the full turn gives the mean, the 45° stop the difference.
     let mean_hat = pts[7].1 / (TAU * g);
     let diff_hat = 4.0 * shown / g; // tau_j - tau_i
@@ -356,11 +356,11 @@ async fn unequal_delays(ctx: &Ctx) -> Result<Outcome> {
         w1,
         0.0,
         w0 * 1e-2,
-        "PHYSICS.md 'Compensation'; 1% is the issue's factor-of-100 target",
+        "docs/physics.md#compensation; 1% is the factor-of-100 target (docs/benchmarks.md#targets) (docs/benchmarks.md#targets)",
     ));
     o.text = format!(
         "Same table, accelerometer delays τ = (0.5, 1.0, 2.0) ms on instrument axes (1, 2, 3); the roll is about \
-         instrument axis 2 (North), so axis i = 3 starts Up and axis j = 1 East. The table stops every 45°. PHYSICS.md: \
+         instrument axis 2 (North), so axis i = 3 starts Up and axis j = 1 East. The table stops every 45°. docs/physics.md#unequal-delays: \
          `dV_E(γ) = g[(τ_i+τ_j)/2·γ + (τ_j−τ_i)/4·sin 2γ]`. At multiples of 90° the sin 2γ term is zero — those stops \
          show only the mean (τ_i+τ_j)/2 and hide τ_i − τ_j; the 45° stops show it. From the 360° and 45° stops: \
          τ_j ≈ {:.1} µs, τ_i ≈ {:.1} µs (true 500, 2000).",
@@ -486,10 +486,10 @@ async fn gyro_vs_accel(ctx: &Ctx) -> Result<Outcome> {
         steps[1],
         -want,
         ROLL_TOL,
-        "PHYSICS.md eqs. 18–25: tau_a -> -tau_g; tolerance as for the accelerometer step",
+        "docs/physics.md#gyro-accel-symmetry eqs. 18–25: tau_a -> -tau_g; tolerance as for the accelerometer step",
     ));
     o.checks.push(Check::absolute("equal delays on all six channels", steps[2], 0.0, 1e-6,
-        "PHYSICS.md: only tau_a - tau_g matters. 1e-6 m/s = 1.6e-5 of a step: #3 measured 6.7e-10 m/s; the bound leaves room for the 7e-9 m/s floor per turn and the hold fits"));
+        "docs/physics.md#gyro-accel-symmetry: only tau_a - tau_g matters. 1e-6 m/s = 1.6e-5 of a step: 6.7e-10 m/s measured in tests/tests/navigation.rs; the bound leaves room for the 7e-9 m/s floor per turn and the hold fits"));
     // Compensation: the relative delay estimated from each step, fed back.
     let est = |d: f64| (d / (TAU * g) * 1e9).round() as i64;
     let mut ac = a.clone();
@@ -534,11 +534,11 @@ async fn gyro_vs_accel(ctx: &Ctx) -> Result<Outcome> {
             d1.abs(),
             0.0,
             want * 1e-2,
-            "PHYSICS.md 'Compensation'; 1% is the issue's factor-of-100 target",
+            "docs/physics.md#compensation; 1% is the factor-of-100 target (docs/benchmarks.md#targets) (docs/benchmarks.md#targets)",
         ));
     }
     o.text = "The Fig. 2 roll with a 1 ms delay on the accelerometers, on the gyros, and on all six channels. \
-              PHYSICS.md eqs. 18–25: the gyro delay gives the same step with the opposite sign, and equal delays \
+              docs/physics.md#gyro-accel-symmetry eqs. 18–25: the gyro delay gives the same step with the opposite sign, and equal delays \
               cancel — only the relative delay τ_a − τ_g is seen.".into();
     let mut chart = Chart::new(
         "Gyro vs accelerometer delay: East velocity error",
@@ -655,10 +655,10 @@ async fn three_roll(ctx: &Ctx) -> Result<Outcome> {
             ));
             if *noisy {
                 o.checks.push(Check::absolute(format!("set {name}, axis {}: estimate with noise and biases", k + 1), e * 1e-9, truth * 1e-9, 25e-6,
-                    "PHYSICS.md three-roll law. 25 µs: VRW q = 0.003 m/s/√h = 5e-5 m/s/√s random-walks the velocity by q√T = 1.9e-4 m/s over a 14 s roll, 3 µs in s_k = dV/(2πg); τ_k sums three s_k: σ = 5.2 µs, 3σ = 16 µs. A 1e-4 m/s² bias in the rotation plane is not averaged out over the 2 s ramps at both ends: ≤ 2e-4 m/s, 3 µs per s_k, ≤ 9 µs in τ_k"));
+                    "docs/physics.md#three-roll three-roll law. 25 µs: VRW q = 0.003 m/s/√h = 5e-5 m/s/√s random-walks the velocity by q√T = 1.9e-4 m/s over a 14 s roll, 3 µs in s_k = dV/(2πg); τ_k sums three s_k: σ = 5.2 µs, 3σ = 16 µs. A 1e-4 m/s² bias in the rotation plane is not averaged out over the 2 s ramps at both ends: ≤ 2e-4 m/s, 3 µs per s_k, ≤ 9 µs in τ_k"));
             } else {
                 o.checks.push(Check::relative(format!("set {name}, axis {}: estimate", k + 1), e * 1e-9, truth * 1e-9, 1e-2,
-                    "PHYSICS.md three-roll law; 1% is the issue's target without noise (drift-corrected steps: the Coriolis and tilt drift of earlier errors is removed)"));
+                    "docs/physics.md#three-roll three-roll law; 1% is the target without noise (docs/benchmarks.md#targets) (drift-corrected steps: the Coriolis and tilt drift of earlier errors is removed)"));
             }
         }
         // Feed the estimates back as accelerometer delays (the gyros' common delay gives no step).
@@ -700,11 +700,11 @@ async fn three_roll(ctx: &Ctx) -> Result<Outcome> {
                 s1,
                 0.0,
                 s0 * 1e-2,
-                "PHYSICS.md 'Compensation'; 1% is the factor-of-100 target",
+                "docs/physics.md#compensation; 1% is the factor-of-100 target (docs/benchmarks.md#targets)",
             ));
         }
     }
-    o.text = "The plan of PHYSICS.md on a 3-axis table: each instrument axis in turn horizontal along North, a 2π roll \
+    o.text = "The plan of docs/physics.md#three-roll on a 3-axis table: each instrument axis in turn horizontal along North, a 2π roll \
               about it, with 2 s holds before and after. Each step is taken less the drift that the errors carried into \
               the roll cause during it (the Coriolis term of the velocity error and the tilt of the attitude error \
               at its start), so earlier steps do not leak into later ones; the report also gives the step bridged \
@@ -864,7 +864,7 @@ async fn rocking(ctx: &Ctx) -> Result<Outcome> {
     }
     for ((p, d), (_, law)) in sins_pts.iter().zip(&law_pts) {
         o.checks.push(Check::absolute(format!("drift at psi0 = {p}°"), *d, *law, 2e-3 * peak,
-            "PHYSICS.md eqs. 26–31 (J1 law, sin 2ψ0 shape). 0.2% of the peak: #3 measured 2.4e-5 at this amplitude over 60 s; the shorter fit window leaves the heading error's 2f ripple (amplitude ~κ0²ω dτ/8) in the slope at ~1e-4"));
+            "docs/physics.md#rocking-j1 eqs. 26–31 (J1 law, sin 2ψ0 shape). 0.2% of the peak: 2.4e-5 measured at this amplitude over 60 s in tests/tests/navigation.rs; the shorter fit window leaves the heading error's 2f ripple (amplitude ~κ0²ω dτ/8) in the slope at ~1e-4"));
         if (*p - 45.0).abs() < 1e-9 {
             o.rows.push(Row::new(
                 "heading drift, 8° at 2 Hz, ψ0 = 45°, dτ = 10 µs",
@@ -928,7 +928,7 @@ async fn rocking(ctx: &Ctx) -> Result<Outcome> {
         sign = (law / j1_drift_deg_h(a.to_radians(), 0.5, dtau_b).0).signum();
         pts.push((a, d));
         o.checks.push(Check::relative(format!("drift at {a}° (J1 law)"), d, law, 2e-3,
-            "PHYSICS.md eq. 31, exact in κ0. 0.2%: #3 measured 4.4e-4 at 30° over 60 s (finite window: the 2f ripple); 5x that"));
+            "docs/physics.md#rocking-j1 eq. 31, exact in κ0. 0.2%: 4.4e-4 measured at 30° over 60 s in tests/tests/navigation.rs (finite window: the 2f ripple); 5x that"));
         if (59.0..=61.0).contains(&a) {
             o.rows.push(Row::new(
                 "heading drift, 60° at 0.5 Hz, dτ = 10 µs (J1 law)",
@@ -945,7 +945,7 @@ async fn rocking(ctx: &Ctx) -> Result<Outcome> {
                 d,
             ));
             o.checks.push(Check::absolute("the small-amplitude form fails at 60°: |SINS/small − 1|", (d / small - 1.0).abs(), 0.5, 0.45,
-                "PHYSICS.md: κ0²/4 replaces κ0 J1(κ0)/2, off by ~κ0²/8 = 14% at 60°; the check asserts it is off by more than 5%"));
+                "docs/physics.md#rocking-j1: κ0²/4 replaces κ0 J1(κ0)/2, off by ~κ0²/8 = 14% at 60°; the check asserts it is off by more than 5%"));
         }
     }
     let dense: Vec<f64> = (1..=100).map(|k| 0.9 * f64::from(k)).collect();
@@ -1045,7 +1045,7 @@ async fn rocking(ctx: &Ctx) -> Result<Outcome> {
             last[k]
         ));
         o.checks.push(Check::relative(format!("Fig. 4 amplitude at {f} Hz"), amp[k], law, 1e-2,
-            "PHYSICS.md eq. 31 solved for κ0 at 0.01 deg/h. 1%: drift ∝ κ0², so 1% in κ0 is 2% in drift, well above the ~1e-3 fit error of the runs; the search converges quadratically"));
+            "docs/physics.md#rocking-j1 eq. 31 solved for κ0 at 0.01 deg/h. 1%: drift ∝ κ0², so 1% in κ0 is 2% in drift, well above the ~1e-3 fit error of the runs; the search converges quadratically"));
     }
     o.tables.push(table);
     let dense_f: Vec<f64> = (0..=60)
@@ -1130,10 +1130,10 @@ async fn rocking(ctx: &Ctx) -> Result<Outcome> {
         dc.abs(),
         0.0,
         d45.abs() * 1e-2,
-        "PHYSICS.md 'Compensation' (gyro: correct by T_g ω); 1% is the factor-of-100 target",
+        "docs/physics.md#compensation (gyro: correct by T_g ω); 1% is the factor-of-100 target (docs/benchmarks.md#targets)",
     ));
     o.text = "A single horizontal axis along North rocks the IMU as `κ0 sin ωt`; instrument axes 1, 2 lie horizontal at \
-              heading ψ0 (the mounting's yaw) and the gyro of axis 1 lags that of axis 2 by dτ. PHYSICS.md eqs. 26–31: \
+              heading ψ0 (the mounting's yaw) and the gyro of axis 1 lags that of axis 2 by dτ. docs/physics.md#rocking-j1 eqs. 26–31: \
               the mean vertical rate error is `κ0 ω² J1(κ0) sin 2ψ0 dτ/2`, seen as a steady heading drift. Three sweeps: \
               ψ0, the amplitude (where κ0²/4 stops being a good stand-in for κ0 J1(κ0)/2), and the paper's Fig. 4, \
               where for each frequency the amplitude giving 0.01 deg/h with dτ = 1 µs is found by runs of the full loop \
@@ -1245,19 +1245,19 @@ async fn precession(ctx: &Ctx) -> Result<Outcome> {
     let (drift0, forcing0, m0) = at_zero.context("no run at detuning 0")?;
     for k in 0..2 {
         o.checks.push(Check::absolute(format!("tilt drift component {} at 1:2 = − mean forcing", ["E", "N"][k]), drift0[k], -forcing0[k], 1e-2 * m0,
-            "PHYSICS.md '1:2 precession': the reference is the time average of D_xp(−T_g ω̇_p) over the cruise; 1% of the drift: the attitude ripple of the other forcing terms (frequencies 2σ±Ω, weight (1−cosθ)/2) leaves ~(1−cosθ)/((1+cosθ)·2ΩT) = 2e-3 at T = 30 s in the endpoint difference"));
+            "docs/physics.md#precession: the reference is the time average of D_xp(−T_g ω̇_p) over the cruise; 1% of the drift: the attitude ripple of the other forcing terms (frequencies 2σ±Ω, weight (1−cosθ)/2) leaves ~(1−cosθ)/((1+cosθ)·2ΩT) = 2e-3 at T = 30 s in the endpoint difference"));
     }
     let omega = 36f64.to_radians();
     let theta = 30f64.to_radians();
     let closed = 2e-6 * omega * omega * theta.sin() * (1.0 + theta.cos()) / 8.0;
     o.checks.push(Check::relative("resonant drift = dτ Ω² sinθ (1+cosθ)/8", m0.to_radians() / 3600.0, closed, 1e-2,
-        "ARCHITECTURE.md 'The 1:2 precession' (our derivation, PHYSICS.md asks for it); 1% as above"));
+        "docs/physics.md#precession (our derivation of where the constant term lies); 1% as above"));
     for ((&d, &(_, m)), &(_, f)) in dets.iter().zip(&sins_pts).zip(&ref_pts) {
         o.checks.push(Check::absolute(format!("detuning {d:+}: SINS mean tilt rate vs the time average of the forcing"), m, f, 1e-2 * m0,
-            "PHYSICS.md '1:2 precession' reference at every ratio; 1% of the resonant drift, as above"));
+            "docs/physics.md#precession reference at every ratio; 1% of the resonant drift, as above"));
         if d.abs() >= 0.3 {
             o.checks.push(Check::absolute(format!("detuning {d:+}: the constant part is gone (drift / resonant drift)"), m / m0, 0.0, 0.5,
-                "PHYSICS.md: detuning turns the constant part into a beat at εΩ (2σ+Ω = −εΩ) of zero mean; over the cruise T its mean falls as |sinc(εΩT/2)| = 0.11 at ε = 0.3, T = 26 s; 0.5 leaves room for the other terms"));
+                "docs/physics.md#precession: detuning turns the constant part into a beat at εΩ (2σ+Ω = −εΩ) of zero mean; over the cruise T its mean falls as |sinc(εΩT/2)| = 0.11 at ε = 0.3, T = 26 s; 0.5 leaves room for the other terms"));
         }
     }
     // Compensation at the resonance: dtau estimated from the drift (linear in dtau).
@@ -1301,7 +1301,7 @@ async fn precession(ctx: &Ctx) -> Result<Outcome> {
         mc,
         0.0,
         m0 * 1e-2,
-        "PHYSICS.md 'Compensation'; 1% is the factor-of-100 target",
+        "docs/physics.md#compensation; 1% is the factor-of-100 target (docs/benchmarks.md#targets)",
     ));
     o.text = "A 3-axis table: outer axis vertical at Ω = 36 deg/s, the middle gimbal at a cone angle θ = 30°, the inner \
               axis spinning at σ = −(Ω/2)(1 + ε) relative to the middle gimbal; the gyros of axes 1 and 2 differ by \

@@ -1,5 +1,5 @@
 //! IMU generation throughput: increments, all six channels delayed differently, every
-//! instrument error on (issue #2 target: >= 1,000,000 samples/s on one core).
+//! instrument error on (target and figures: docs/benchmarks.md#imu-generation).
 use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
 use imu_emu::{ImuConfig, generator::Imu};
 use std::hint::black_box;

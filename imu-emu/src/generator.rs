@@ -1,7 +1,7 @@
 //! Exact delayed IMU samples from the analytic truth.
 //!
 //! Sample `k >= 1` has the nominal time `t_k = k / rate_hz`. With per-axis delays
-//! `tau_a_i`, `tau_g_i` (PHYSICS.md, "Sensor delay model", paper eqs. 1-2):
+//! `tau_a_i`, `tau_g_i` (docs/physics.md#delay-model, paper eqs. 1-2):
 //! - rates: `omega_i = omega_ib_i(t_k - tau_g_i)`, `f_i = f_i(t_k - tau_a_i)`;
 //! - increments: `dtheta_i` integrates `omega_ib_i` over `[t_{k-1} - tau_g_i, t_k - tau_g_i]`,
 //!   `dv_i` integrates `f_i` over the window shifted by `tau_a_i`; stamped `t_k`.

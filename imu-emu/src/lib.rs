@@ -5,7 +5,7 @@
 //! - [`generator`]: [`Imu`] produces samples `k = 1, 2, ...` at `t_k = k / rate_hz`:
 //!   instantaneous rates at `t_k - tau_i` and/or increments over
 //!   `[t_{k-1} - tau_i, t_k - tau_i]`, computed by Gauss–Legendre quadrature of the truth
-//!   on each analytic piece of the motion (PHYSICS.md, "Sensor delay model").
+//!   on each analytic piece of the motion (docs/physics.md#delay-model).
 //! - [`errors`]: biases, scale factor and misalignment, white noise, bias random walk,
 //!   quantization with carried residual; off by default, seeded.
 //!

@@ -1,5 +1,5 @@
-//! One strapdown step from increments with coning and sculling on (issue #3 target:
-//! >= 5,000,000 steps/s on one core).
+//! One strapdown step from increments with coning and sculling on (target and
+//! figures: docs/benchmarks.md#strapdown-step).
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use nalgebra::{UnitQuaternion, Vector3};
 use nav_client::{NavState, Strapdown, StrapdownOptions, VerticalChannel};

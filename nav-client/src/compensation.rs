@@ -1,4 +1,4 @@
-//! Compensation of known sensor delays (PHYSICS.md "Compensation"): each channel's
+//! Compensation of known sensor delays (docs/physics.md#compensation): each channel's
 //! signal is advanced by its delay with quadratic Lagrange extrapolation through its
 //! last three samples — `f(t) ≈ f~(t) + tau d/dt f~(t) + ...` to second order.
 //!

@@ -3,7 +3,7 @@
 //! Conventions (also in the report): velocity and position errors are computed minus
 //! true, in ENU; the attitude error `att_err_enu_rad` is the small rotation `phi` with
 //! `C_true C_computed^T = exp([phi x])`, i.e. the computed ENU frame is turned by `phi`
-//! relative to the true one (PHYSICS.md "Linear error model"); the heading error is its
+//! relative to the true one (docs/physics.md#linear-model); the heading error is its
 //! Up component, computed minus true heading (see [`heading_error_rad`]).
 
 use crate::strapdown::NavState;

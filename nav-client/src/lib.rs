@@ -1,6 +1,6 @@
 //! Strapdown navigation client library: a full nonlinear SINS on WGS-84, its errors
 //! against the table's truth, the paper's linear error model integrated alongside, and
-//! the closed-form predictions (PHYSICS.md).
+//! the closed-form predictions (docs/physics.md).
 //!
 //! - [`strapdown`]: mechanization (two-sample coning, second-order rotation and
 //!   two-sample sculling compensation, trapezoidal position; vertical channel held by

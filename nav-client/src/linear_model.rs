@@ -1,4 +1,4 @@
-//! The linear error model of a stationary-bench SINS (PHYSICS.md "Linear error model",
+//! The linear error model of a stationary-bench SINS (docs/physics.md#linear-model,
 //! paper eqs. 3–6), integrated alongside the nonlinear navigator as an independent
 //! prediction.
 //!
@@ -22,7 +22,7 @@
 //!
 //! The delay forcing is the sensor error the delays produce, from the truth:
 //! `Delta f_i(t) = f_i(t - tau_a_i) - f_i(t)`, `nu_i(t) = omega_i(t - tau_g_i) - omega_i(t)`,
-//! whose first-order term is PHYSICS.md's `-T_a d/dt f_p`, `-T_g d/dt omega_p`.
+//! whose first-order term is docs/physics.md#delay-model's `-T_a d/dt f_p`, `-T_g d/dt omega_p`.
 //! Integration: classical Runge–Kutta at the IMU interval.
 
 use nalgebra::{SVector, Vector3};

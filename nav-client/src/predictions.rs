@@ -1,4 +1,4 @@
-//! Closed-form predictions of PHYSICS.md for short manoeuvres on a bench at rest, and
+//! Closed-form predictions of docs/physics.md for short manoeuvres on a bench at rest, and
 //! the three-roll delay estimator.
 
 use nalgebra::{Matrix3, Vector3};
@@ -9,14 +9,14 @@ use table_sim::plan::{Plan, SegmentKind};
 /// `axis_enu` starting from attitude `nav_from_body0`, caused by accelerometer delays
 /// `tau_a_s` and gyro delays `tau_g_s` (per instrument axis), with the measurement
 /// centre at the axes' intersection and Schuler/Earth-rate terms neglected
-/// (PHYSICS.md "Accelerometer delay, 2π roll", paper eqs. 12–17, and "Gyro delay
+/// (docs/physics.md#roll-step, paper eqs. 12–17, and "Gyro delay
 /// relative to accelerometers", eqs. 18–25).
 ///
 /// Accelerometers: `Delta f_p = -T_a d/dt f_p = T_a (omega_p x f_p)` integrates to
 /// `dV = C0 [int_0^G R T_a R^T dgamma] (a_p x f_p0)`, where `R(gamma)` turns about the
 /// body axis `a_p = C0^T a` and `R T R^T` is a trigonometric polynomial of degree 2 in
 /// gamma (integrated exactly below); equal delays give `tau_a G (a x f)`, and the
-/// unequal-delay case gives the `sin(2 gamma)` term of PHYSICS.md.
+/// unequal-delay case gives the `sin(2 gamma)` term of docs/physics.md#unequal-delays.
 /// Gyros: the attitude lags by `T_g omega`, which with `-psi x f` gives
 /// `-(a_p^T T_g a_p) G (a x f)`; exact when the axis is an instrument axis (only
 /// `tau_g_k` enters), otherwise its along-axis part.
@@ -94,7 +94,7 @@ pub fn segment_velocity_change(
     ))
 }
 
-/// PHYSICS.md's unequal-delay law for a rotation about instrument axis k (horizontal
+/// docs/physics.md#unequal-delays unequal-delay law for a rotation about instrument axis k (horizontal
 /// North), axis i initially Up and j initially East:
 /// `dV_E = g [ (tau_i + tau_j)/2 gamma + (tau_j - tau_i)/4 sin(2 gamma) ]`.
 pub fn unequal_delay_east_step(g: f64, tau_i_s: f64, tau_j_s: f64, gamma_rad: f64) -> f64 {
@@ -104,7 +104,7 @@ pub fn unequal_delay_east_step(g: f64, tau_i_s: f64, tau_j_s: f64, gamma_rad: f6
 
 /// Mean vertical gyro-delay forcing under rocking `kappa0 sin(w t)` about a horizontal
 /// axis with instrument axes 1, 2 horizontal, axis 2 at heading `psi0` (clockwise) from
-/// the rocking axis, and `dtau = tau_g1 - tau_g2` (PHYSICS.md eqs. 26–31):
+/// the rocking axis, and `dtau = tau_g1 - tau_g2` (docs/physics.md#rocking-j1 eqs. 26–31):
 /// `mean nu_3 = kappa0 w^2 J1(kappa0) sin(2 psi0) dtau / 2` (exact in kappa0).
 pub fn rocking_mean_nu_up(kappa0_rad: f64, omega_rad_s: f64, psi0_rad: f64, dtau_s: f64) -> f64 {
     kappa0_rad * omega_rad_s * omega_rad_s * libm::j1(kappa0_rad) * (2.0 * psi0_rad).sin() * dtau_s
@@ -174,7 +174,7 @@ pub fn rocking_heading_drift(plan: &Plan, index: usize, tau_g_s: &[f64; 3]) -> O
 
 /// Mean of the gyro-delay forcing `D_xp nu_p` over `[t0, t1]` (ENU, rad/s), by the
 /// midpoint rule with `n` points (exact for trigonometric polynomials over whole periods):
-/// the reference value for the 1:2 precession (PHYSICS.md "1:2 precession").
+/// the reference value for the 1:2 precession (docs/physics.md#precession).
 pub fn mean_gyro_forcing(
     plan: &Plan,
     t0: f64,
@@ -190,7 +190,7 @@ pub fn mean_gyro_forcing(
     sum / n as f64
 }
 
-/// Three-roll estimator (PHYSICS.md): from the steps `s_k = dV_k / (2 pi g)` of rolls
+/// Three-roll estimator (docs/physics.md#three-roll): from the steps `s_k = dV_k / (2 pi g)` of rolls
 /// about instrument axes 1, 2, 3, the accelerometer delays relative to the gyros:
 /// `tau_1 = s_2 + s_3 - s_1`, `tau_2 = s_1 + s_3 - s_2`, `tau_3 = s_1 + s_2 - s_3`.
 pub fn three_roll_estimate(s: [f64; 3]) -> [f64; 3] {

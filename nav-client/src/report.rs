@@ -81,7 +81,7 @@ pub struct LinearModel {
 pub struct ClosedFormSegment {
     pub index: usize,
     pub kind: &'static str,
-    /// Rotation segments: PHYSICS.md roll law (general axis, unequal delays).
+    /// Rotation segments: docs/physics.md#roll-step roll law (general axis, unequal delays).
     pub dv_enu_mps: Option<[f64; 3]>,
     /// Rocking: exact J1 law and small-amplitude form.
     pub heading_drift_deg_h: Option<f64>,

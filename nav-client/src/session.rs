@@ -29,7 +29,7 @@ pub struct NavOptions {
     pub vertical: VerticalChannel,
     pub coning: bool,
     pub sculling: bool,
-    /// Compensate these delays (PHYSICS.md "Compensation").
+    /// Compensate these delays (docs/physics.md#compensation).
     pub compensate: Option<KnownDelays>,
     /// Integrate the linear error model alongside.
     pub linear_model: bool,
@@ -127,7 +127,7 @@ pub struct SegmentReport {
     /// Heading drift fitted over the segment (nonlinear SINS), deg/h.
     pub heading_drift_deg_h: Option<f64>,
     /// Rocking segments: the heading drift by the exact `J1` law and by the
-    /// small-amplitude form (PHYSICS.md eqs. 26-31), deg/h.
+    /// small-amplitude form (docs/physics.md#rocking-j1 eqs. 26-31), deg/h.
     pub closed_form_heading_drift_deg_h: Option<f64>,
     pub closed_form_small_amplitude_heading_drift_deg_h: Option<f64>,
     /// Precession segments: the time average of the gyro-delay forcing `D_xp nu_p`

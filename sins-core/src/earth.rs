@@ -95,7 +95,7 @@ mod tests {
 
     #[test]
     fn schuler_period_is_84_4_minutes() {
-        // PHYSICS.md: the Schuler period is 84.4 min. The figure depends on the radius
+        // docs/physics.md#linear-model: the Schuler period is 84.4 min. The figure depends on the radius
         // and gravity used (2 pi sqrt(a/g) at the equator gives 84.45 min, the mean
         // radius at 55 deg 84.47 min): 0.1 min covers that choice, while a wrong formula
         // (a factor of 2, a missing square root) is off by minutes.

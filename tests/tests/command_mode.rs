@@ -10,7 +10,7 @@ use std::process::Command;
 use std::time::Duration;
 
 /// Normal gravity at the scenarios' site (55.75 N, 150 m), from the same formula the
-/// bench uses (PHYSICS.md "Frames": Somigliana with height term).
+/// bench uses (docs/physics.md#earth-model: Somigliana with height term).
 fn g_site() -> f64 {
     sins_core::earth::normal_gravity_mps2(55.75f64.to_radians(), 150.0)
 }
@@ -46,7 +46,7 @@ fn commanded_segments_run_exactly_and_bad_commands_are_refused() {
     // Fast pacing: a hold, a 2π roll and a hold arrive one by one over Zenoh; a roll
     // past the table's rate limit is refused with the limit's name, and so are a
     // `start` after other segments and an unknown kind. The commanded roll gives the East step of the
-    // 2π-roll law, 2 pi g tau_a (PHYSICS.md "2π roll", paper eqs. 12-17), within
+    // 2π-roll law, 2 pi g tau_a (docs/physics.md#roll-step, paper eqs. 12-17), within
     // 0.1% as in plan mode (the closed form neglects Schuler/Coriolis, ~5e-5 here),
     // with nothing lost and the table's truth stream agreeing with the revised plan.
     let dir = temp_dir("cmd-fast");
@@ -151,7 +151,7 @@ fn two_runs_share_one_zenoh_network_without_crosstalk() {
     // Six processes in one Zenoh mesh (every process connects to every other), two
     // runs told apart only by their run id, at the same time in fast pacing: one with
     // tau_a = 1 ms, one with 2 ms. Each report must show its own step, 2 pi g tau_a
-    // (PHYSICS.md "2π roll") within 0.1%, and no foreign, lost or out-of-order
+    // (docs/physics.md#roll-step) within 0.1%, and no foreign, lost or out-of-order
     // batches: a leak of one run's batches into the other would show as out-of-order
     // or malformed batches and as a wrong step.
     let dir = temp_dir("crosstalk");

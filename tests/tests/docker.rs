@@ -105,7 +105,7 @@ fn short_realtime_roll() -> String {
 }
 
 /// Normal gravity at the scenarios' site (55.75 N, 150 m), from the same formula the
-/// bench uses (PHYSICS.md "Frames": Somigliana with height term).
+/// bench uses (docs/physics.md#earth-model: Somigliana with height term).
 fn g_site() -> f64 {
     sins_core::earth::normal_gravity_mps2(55.75f64.to_radians(), 150.0)
 }
@@ -115,7 +115,7 @@ fn g_site() -> f64 {
 fn default_scenario_through_compose_without_any_pull() {
     // `compose up --exit-code-from nav-client` on the default scenario (the paper's
     // Fig. 2): exit 0, and the report on the host shows the 2π-roll East step
-    // 2 pi g tau_a (PHYSICS.md "2π roll", paper eqs. 12-17) within 0.1% (the closed
+    // 2 pi g tau_a (docs/physics.md#roll-step, paper eqs. 12-17) within 0.1% (the closed
     // form neglects Schuler/Coriolis terms, ~5e-5 here), with nothing lost.
     image();
     let _down = Down("sinsbench-e2e");
@@ -432,6 +432,6 @@ fn tls_and_acl_keep_a_forged_imu_publisher_out() {
     }
     let dv_e = r["segments"][1]["dv_enu_mps"][0].as_f64().unwrap();
     let step = TAU * g_site() * 1e-3;
-    // PHYSICS.md "2π roll": 2 pi g tau_a within 0.1%, as in the other runs.
+    // docs/physics.md#roll-step: 2 pi g tau_a within 0.1%, as in the other runs.
     assert!((dv_e / step - 1.0).abs() < 1e-3, "{dv_e} vs {step}");
 }

@@ -31,14 +31,14 @@ fn launcher(scenario: &Path, dir: &Path, run_id: &str) -> Output {
 }
 
 /// Normal gravity at the default scenario's site (55.75 N, 150 m), from the same
-/// formula the bench uses (PHYSICS.md "Frames": Somigliana with height term).
+/// formula the bench uses (docs/physics.md#earth-model: Somigliana with height term).
 fn g_site() -> f64 {
     sins_core::earth::normal_gravity_mps2(55.75f64.to_radians(), 150.0)
 }
 
 #[test]
 fn default_scenario_end_to_end_in_fast_mode() {
-    // PHYSICS.md "2pi roll" (paper eqs. 12-17): East step 2 pi g tau_a for tau_a = 1 ms,
+    // docs/physics.md#roll-step (paper eqs. 12-17): East step 2 pi g tau_a for tau_a = 1 ms,
     // within 0.1% (the closed form neglects Schuler and Coriolis terms, ~5e-5 here), and
     // nothing lost over Zenoh.
     let dir = temp_dir("e2e-fast");
@@ -95,7 +95,7 @@ accel_delay_ns = [1000000, 1000000, 1000000]
 #[test]
 fn realtime_run_keeps_the_nominal_sample_rate() {
     // A 3.5 s wall-clock paced run at 1 kHz: the navigation client sees samples at the
-    // nominal rate within 1% (issue #4), with no losses.
+    // nominal rate within 1%, with no losses.
     let dir = temp_dir("e2e-realtime");
     let sc = write_scenario(
         &dir,
@@ -211,7 +211,7 @@ fn malformed_scenarios_are_refused_with_file_field_and_reason() {
 fn foreign_and_malformed_messages_on_our_keys_are_counted_and_dropped() {
     // While a realtime run goes on, a foreign session puts garbage on the IMU batch and
     // plan keys, and a well-formed batch from a bogus IMU (different rate). nav-client
-    // counts them, drops them, and the run's result is unchanged (PHYSICS.md roll law
+    // counts them, drops them, and the run's result is unchanged (docs/physics.md#roll-step roll law
     // for the 90 deg move: g tau (pi/2) East, 0.1%).
     let dir = temp_dir("e2e-foreign");
     let sc = write_scenario(

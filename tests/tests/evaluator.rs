@@ -1,4 +1,4 @@
-//! Issue #7: the evaluator (`nav-eval`) scores any algorithm's published solutions
+//! The evaluator (`nav-eval`) scores any algorithm's published solutions
 //! against the truth, over real processes on localhost.
 //!
 //! - nav-client publishing its own solution, scored by nav-eval, gives nav-client's own
@@ -12,7 +12,7 @@ use sinsbench_tests::{mesh_logs, service, start_mesh, temp_dir, wait_bounded, wr
 use std::sync::Arc;
 use std::time::Duration;
 
-/// The Fig. 2 roll (PHYSICS.md "Accelerometer delay, 2π roll about a horizontal axis",
+/// The Fig. 2 roll (docs/physics.md#roll-step,
 /// paper eq. 17), shortened: 1 s hold, one turn at 30 deg/s, 2 s hold.
 fn short_roll(wait_for: &[&str]) -> String {
     let list: Vec<String> = wait_for.iter().map(|n| format!("{n:?}")).collect();

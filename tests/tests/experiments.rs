@@ -1,6 +1,6 @@
-//! Issue #6 experiments at reduced size, through the real services (three processes
+//! The experiments of docs/experiments.md at reduced size, through the real services (three processes
 //! per run over Zenoh on localhost, several runs at once on their own key prefixes).
-//! Each experiment computes its headline numbers and checks them against PHYSICS.md;
+//! Each experiment computes its headline numbers and checks them against the closed forms of docs/physics.md;
 //! every check names its formula and justifies its tolerance (`Check::why`, printed
 //! here and written to docs/experiments.md). A test fails when any check fails, when a
 //! run fails (lost samples, bad status) or when a figure cannot be drawn.

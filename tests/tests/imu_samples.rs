@@ -39,10 +39,10 @@ fn increments_over_constant_rate_equal_their_closed_form() {
     // Rotation about North (body axis 2) at rate w with angle theta(t): in body axes
     // omega_ib = [-U sin(lat) sin(theta), w + U cos(lat), U sin(lat) cos(theta)] and
     // f = [-g sin(theta), 0, g cos(theta)] (f_p = D_px [0,0,g], u_p = D_px u_x;
-    // PHYSICS.md "Frames and conventions"). Over a window [a, b] of the cruise,
+    // docs/physics.md#frames). Over a window [a, b] of the cruise,
     // int sin(theta) = (cos th_a - cos th_b)/w, int cos(theta) = (sin th_b - sin th_a)/w.
     // Every axis has its own delay, so each window is shifted by its own tau
-    // (PHYSICS.md "Sensor delay model").
+    // (docs/physics.md#delay-model).
     let rate = deg_to_rad(20.0);
     let plan = north_axis_plan(
         r#"
@@ -209,7 +209,7 @@ fn mixed_plan() -> Plan {
 
 #[test]
 fn a_delayed_rate_sample_is_the_truth_at_t_minus_tau() {
-    // PHYSICS.md eq. (1): omega~_i(t) = omega_i(t - tau_g_i), f~_i(t) = f_i(t - tau_a_i).
+    // docs/physics.md#delay-model eq. (1): omega~_i(t) = omega_i(t - tau_g_i), f~_i(t) = f_i(t - tau_a_i).
     // Both sides are the same analytic evaluation: equal to rounding (1e-15 relative).
     let plan = mixed_plan();
     let gyro_ns = [1_000_000, -1_000_000, 7];
@@ -230,7 +230,7 @@ fn a_delayed_rate_sample_is_the_truth_at_t_minus_tau() {
 #[test]
 fn a_delayed_increment_is_the_undelayed_one_shifted_by_tau() {
     // With tau = m h the delayed window of sample k is the undelayed window of sample
-    // k - m (PHYSICS.md "Sensor delay model"); with a lead (tau = -m h), of k + m.
+    // k - m (docs/physics.md#delay-model); with a lead (tau = -m h), of k + m.
     // Windows cross the plan's phase changes. Tolerance: time-stamp rounding (tol()).
     let plan = mixed_plan();
     let rate_hz = 1000;

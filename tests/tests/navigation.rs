@@ -1,4 +1,4 @@
-//! The full nonlinear SINS against the paper's predictions (PHYSICS.md), the linear
+//! The full nonlinear SINS against the paper's predictions (docs/physics.md#linear-model), the linear
 //! error model and the numerical floor of the mechanization.
 
 use imu_emu::{ImuParams, OutputForm};
@@ -51,7 +51,7 @@ fn roll_step(r: &NavReport) -> [f64; 3] {
 #[test]
 fn numerical_floor_of_ten_rolls() {
     // Ten 2pi rolls at 1 kHz without delays or instrument errors: every error is the
-    // mechanization's own. Issue #3 targets: velocity < 1e-7 m/s, attitude < 1e-9 rad.
+    // mechanization's own. Targets (docs/benchmarks.md#targets): velocity < 1e-7 m/s, attitude < 1e-9 rad.
     // (Measured: 7e-9 m/s and 1e-13 rad; the residual velocity is the third-order
     // rotation term w^3 h^3 g t / 24 of nav_client::strapdown.)
     let plan = north_axis_plan(&ROLL.replace("turns = 1", "turns = 10"));
@@ -121,7 +121,7 @@ fn precession_plan(preset: &str) -> Plan {
 
 #[test]
 fn numerical_floor_of_rocking_and_precession() {
-    // 60 s runs at 1 kHz, no delays: heading drift below 1e-4 deg/h (issue #3: 100x
+    // 60 s runs at 1 kHz, no delays: heading drift below 1e-4 deg/h (target: 100x
     // below the 0.01 deg/h that matters to a navigation-grade system).
     let opts = NavOptions::default();
     for (name, plan) in [
@@ -141,10 +141,10 @@ fn numerical_floor_of_rocking_and_precession() {
 
 #[test]
 fn two_pi_roll_step_from_accelerometer_and_gyro_delays() {
-    // PHYSICS.md "Accelerometer delay, 2pi roll" (paper eqs. 12-17): East step
+    // docs/physics.md#roll-step (paper eqs. 12-17): East step
     // 2 pi g tau_a per turn, g the normal gravity at the site; eqs. 18-25: a gyro delay
     // gives the opposite sign; equal delays on all six channels give no step.
-    // Tolerance 0.1% (issue #3): the closed form neglects the Schuler loop and the
+    // Tolerance 0.1%: the closed form neglects the Schuler loop and the
     // Coriolis coupling over the ~14 s roll, which are (w_s t)^2/2 ~ 1e-4 and
     // 2 U sin(lat) t ~ 1.7e-3 (the latter turns the step towards North; it changes the
     // East component by its square, ~1e-6).
@@ -167,7 +167,7 @@ fn two_pi_roll_step_from_accelerometer_and_gyro_delays() {
         dv[0]
     );
     let lin = r.segments[1].linear_dv_enu_mps.unwrap();
-    // The linear model agrees with the nonlinear SINS within 1% (issue #3); both see the
+    // The linear model agrees with the nonlinear SINS within 1%; both see the
     // Schuler and Coriolis terms, so they agree far better (measured: 1e-7).
     assert!((lin[0] / dv[0] - 1.0).abs() < 1e-2);
 
@@ -208,7 +208,7 @@ fn two_pi_roll_step_from_accelerometer_and_gyro_delays() {
 
 #[test]
 fn the_step_is_independent_of_the_rate_profile_and_three_rolls_give_three_steps() {
-    // PHYSICS.md: the step is 2 pi g tau per turn whatever the rate profile; three roll
+    // docs/physics.md#roll-step: the step is 2 pi g tau per turn whatever the rate profile; three roll
     // segments give three equal steps. 0.1% as above.
     let plan = north_axis_plan(
         r#"
@@ -252,11 +252,11 @@ fn the_step_is_independent_of_the_rate_profile_and_three_rolls_give_three_steps(
 
 #[test]
 fn the_three_roll_plan_recovers_the_accelerometer_delays() {
-    // PHYSICS.md "Three-roll delay estimation plan": each instrument axis in turn along
+    // docs/physics.md#three-roll: each instrument axis in turn along
     // the horizontal North roll axis (the IMU remounted between rolls, as on a
     // single-axis bench), s_k = dV_k / (2 pi g), tau_1 = s_2 + s_3 - s_1 etc. With a
     // common gyro delay of 0.25 ms the estimates are the accelerometer delays relative
-    // to the gyros (only tau_g_k enters a roll about axis k). Issue #3: within 1%.
+    // to the gyros (only tau_g_k enters a roll about axis k). Within 1%.
     let tau_a = [500_000, 1_000_000, 2_000_000];
     let tau_g = 250_000;
     // Mounts that put instrument axis k along the roll axis (North).
@@ -324,12 +324,12 @@ fn rocking_drift(plan: Plan, frequency_hz: f64, dtau_ns: i64) -> (f64, f64, f64)
 
 #[test]
 fn rocking_gives_the_j1_heading_drift() {
-    // PHYSICS.md "harmonic rocking" (paper eqs. 26-31):
+    // docs/physics.md#rocking-j1 (paper eqs. 26-31):
     // mean nu_3 = kappa0 w^2 J1(kappa0) sin(2 psi0) dtau / 2, heading drift = -mean nu_3
     // (nav_client::predictions). dtau = 10 us keeps the drift (1.6 deg/h at 8 deg, 2 Hz)
     // 1e4 times above the numerical floor; the fit over 28 s of steady rocking sees the
     // oscillating part of the heading error (amplitude ~ dtau kappa0 w) at a relative
-    // level below 1e-3. Tolerance 1% (issue #3).
+    // level below 1e-3. Tolerance 1%.
     let dtau = 10_000;
     for (amp_deg, f_hz) in [(8.0, 2.0), (30.0, 0.5)] {
         let (kappa0, w) = (deg_to_rad(amp_deg), TAU * f_hz);
@@ -380,7 +380,7 @@ fn rocking_gives_the_j1_heading_drift() {
 
 #[test]
 fn precession_drift_matches_the_mean_forcing() {
-    // PHYSICS.md "1:2 precession": the reference value is the time average of
+    // docs/physics.md#precession: the reference value is the time average of
     // D_xp nu_p over the motion, computed from the truth; the SINS attitude error grows
     // as psi' = -nu (linear_model). Over the 60 s cruise the horizontal tilt rate of the
     // SINS, fitted by least squares, must match -mean(nu) within 1%: Schuler coupling
@@ -430,8 +430,8 @@ fn precession_drift_matches_the_mean_forcing() {
 
 #[test]
 fn compensation_of_known_delays_removes_the_roll_step() {
-    // PHYSICS.md "Compensation": with the true delays given, the velocity step of a 2pi
-    // roll must shrink by at least 100x (issue #3).
+    // docs/physics.md#compensation: with the true delays given, the velocity step of a 2pi
+    // roll must shrink by at least 100x (docs/benchmarks.md#targets).
     let plan = north_axis_plan(ROLL);
     let accel = [1_000_000, 700_000, 1_300_000];
     let gyro = [200_000, -100_000, 300_000];
@@ -458,7 +458,7 @@ fn compensation_of_known_delays_removes_the_roll_step() {
 
 #[test]
 fn dependence_on_sample_form_and_rate() {
-    // Issue #3 asks how much the results depend on increments vs rates and on 200 Hz vs
+    // A user asks how much the results depend on increments vs rates and on 200 Hz vs
     // 2 kHz: measured here, on the 2pi roll with tau_a = 1 ms (step 0.0617 m/s) and on
     // the floor without delays. Measured (increments / rates), printed by this test:
     //   step / (2 pi g tau) - 1:  200 Hz  -4.61e-5 / -4.47e-5;  2 kHz  -4.74e-5 / -4.74e-5

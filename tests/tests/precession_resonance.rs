@@ -1,4 +1,4 @@
-//! Where the 1:2 precession resonance lies (PHYSICS.md "1:2 precession"): the time
+//! Where the 1:2 precession resonance lies (docs/physics.md#precession): the time
 //! average of the gyro-delay forcing `D_xp (-T_g d/dt omega_p)` over the motion,
 //! computed from the table's truth, is non-zero only at the ratio the preset uses.
 //!

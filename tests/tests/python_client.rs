@@ -1,4 +1,4 @@
-//! Issue #7: a foreign navigator in the loop. The Python example
+//! A foreign navigator in the loop. The Python example
 //! (`examples/python/py_sins.py`: eclipse-zenoh from PyPI, bindings generated from our
 //! .proto files by protoc from grpcio-tools) navigates the IMU stream and publishes its
 //! solution; nav-eval scores it side by side with nav-client's published solution; the
@@ -54,7 +54,7 @@ fn the_python_example_navigates_the_roll_and_is_scored_by_the_evaluator() {
     run(Command::new(&py).arg(examples.join("generate.py")));
 
     let dir = temp_dir("python-client");
-    // The Fig. 2 roll shortened (PHYSICS.md "Accelerometer delay, 2π roll about a
+    // The Fig. 2 roll shortened (docs/physics.md#roll-step "Accelerometer delay, 2π roll about a
     // horizontal axis", paper eq. 17): 1 s hold, one turn at 30 deg/s, 2 s hold.
     let sc = write_scenario(
         &dir,

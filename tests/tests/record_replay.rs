@@ -1,4 +1,4 @@
-//! Issue #7: recording a run to MCAP and replaying it into the loop in place of the
+//! Recording a run to MCAP and replaying it into the loop in place of the
 //! live table and IMU. The replayed messages are the live ones byte for byte, so
 //! nav-client's report from the replay equals its live report to the last digit.
 
@@ -8,7 +8,7 @@ use sinsbench_tests::{
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-/// The Fig. 2 roll shortened (PHYSICS.md "Accelerometer delay, 2π roll about a
+/// The Fig. 2 roll shortened (docs/physics.md#roll-step "Accelerometer delay, 2π roll about a
 /// horizontal axis"): 0.5 s hold, one turn at 90 deg/s, 1 s hold, paced in real time
 /// (about 6 s) so that the realtime replay has gaps to reproduce.
 fn scenario(wait_for: &str) -> String {

@@ -115,7 +115,7 @@ proptest! {
 
 #[test]
 fn specific_force_at_rest_is_g_up_in_enu() {
-    // PHYSICS.md "Frames and conventions": at rest f_x = [0, 0, +g], f_p = D_px f_x,
+    // docs/physics.md#frames: at rest f_x = [0, 0, +g], f_p = D_px f_x,
     // with g the normal gravity at the site (Somigliana + height term). Rotations and
     // one matrix product: 1e-14 m/s^2.
     let plan = north_axis_plan(

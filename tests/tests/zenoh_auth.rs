@@ -1,4 +1,4 @@
-//! Our Zenoh build enforces user/password authentication (issue #4): with the
+//! Our Zenoh build enforces user/password authentication: with the
 //! `auth_usrpwd` feature compiled out, zenoh ignores a usrpwd config and accepts any
 //! password, so this test guards the feature list in the workspace Cargo.toml.
 

@@ -1,6 +1,6 @@
-//! `loop-bench`: the end-to-end throughput of the whole loop in fast mode (issue #4
-//! target: one hour of 2 kHz IMU data, 7.2 million samples, in under 15 s on this
-//! machine, nothing lost), beside the raw Zenoh publish/subscribe rate of one IMU batch
+//! `loop-bench`: the end-to-end throughput of the whole loop in fast mode (one hour of
+//! 2 kHz IMU data, 7.2 million samples; target and figures in
+//! docs/benchmarks.md#end-to-end), beside the raw Zenoh publish/subscribe rate of one IMU batch
 //! message between two sessions over localhost TCP, measured in the same run.
 use anyhow::{Context, Result, bail};
 use clap::Parser;
