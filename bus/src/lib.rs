@@ -1,15 +1,13 @@
 //! Zenoh plumbing of the bench, shared by the three services: every key in one place
-//! ([`keys`]), the session configuration ([`session`]), and the conversions between the
-//! wire schema and the domain types ([`wire`]).
+//! ([`keys`]), and the session configuration ([`session`]).
 
-pub mod keys;
+pub use sinsbench_proto::keys;
 pub mod ports;
-pub mod run_config;
+pub mod run;
 pub mod session;
-pub mod wire;
 
 pub use keys::Keys;
-pub use run_config::{Control, Pacing, RunConfig};
+pub use run::{exit_code, serve};
 pub use session::{BusArgs, BusError};
 
 /// Logs to stderr, filtered by `RUST_LOG` (the services' one logging set-up).
@@ -40,16 +38,6 @@ pub fn shutdown_on_signals() -> tokio::sync::watch::Receiver<bool> {
         let _ = tx.send(true);
     });
     rx
-}
-
-/// The `[run]` section of a scenario's other sections (defaults when absent).
-pub fn run_config(others: &toml::Table) -> Result<RunConfig, run_config::RunConfigError> {
-    match others.get("run") {
-        None => Ok(RunConfig::default()),
-        Some(v) => RunConfig::from_toml(
-            &toml::to_string(v).map_err(|e| run_config::RunConfigError::Parse(e.to_string()))?,
-        ),
-    }
 }
 
 /// Waits (at most `timeout`) until no liveliness token `key` is up: the table and the

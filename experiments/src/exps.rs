@@ -8,7 +8,7 @@ use crate::report::*;
 use crate::scenario::{Axis, Scenario, site_gravity_mps2};
 use crate::sweep::{RunOutput, RunSpec, SweepOptions, run_sweep, write_table};
 use anyhow::{Context, Result};
-use nav_client::predictions::{
+use sinsbench_nav::predictions::{
     heading_drift_from_nu_up, rocking_mean_nu_up, rocking_mean_nu_up_small, unequal_delay_east_step,
 };
 use std::f64::consts::{PI, TAU};
@@ -1250,8 +1250,13 @@ async fn precession(ctx: &Ctx) -> Result<Outcome> {
     let omega = 36f64.to_radians();
     let theta = 30f64.to_radians();
     let closed = 2e-6 * omega * omega * theta.sin() * (1.0 + theta.cos()) / 8.0;
-    o.checks.push(Check::relative("resonant drift = dτ Ω² sinθ (1+cosθ)/8", m0.to_radians() / 3600.0, closed, 1e-2,
-        "docs/physics.md#precession (our derivation of where the constant term lies); 1% as above"));
+    o.checks.push(Check::relative(
+        "resonant drift = dτ Ω² sinθ (1+cosθ)/8",
+        m0.to_radians() / 3600.0,
+        closed,
+        1e-2,
+        "docs/physics.md#precession (our derivation of where the constant term lies); 1% as above",
+    ));
     for ((&d, &(_, m)), &(_, f)) in dets.iter().zip(&sins_pts).zip(&ref_pts) {
         o.checks.push(Check::absolute(format!("detuning {d:+}: SINS mean tilt rate vs the time average of the forcing"), m, f, 1e-2 * m0,
             "docs/physics.md#precession reference at every ratio; 1% of the resonant drift, as above"));

@@ -162,8 +162,8 @@ mod tests {
             .roll(1, 1, "roll")
             .move_to(1, 90.0)
             .toml();
-        let (bench, _) = table_sim::BenchConfig::from_scenario_toml(&text).expect("parses");
-        let plan = bench.to_plan().expect("within the table's limits");
+        let sc = sinsbench_scenario::Scenario::parse("test.toml", &text).expect("parses");
+        let plan = sc.plan().expect("within the table's limits");
         assert_eq!(plan.segments.len(), 3);
         // Gravity at the site as the table computes it.
         assert!((plan.table.gravity_mps2 - site_gravity_mps2()).abs() < 1e-12);

@@ -1,21 +1,4 @@
-//! IMU emulator library: the IMU on the table, sampled exactly from the analytic truth.
-//!
-//! - [`config`]: the `[imu]` part of a scenario (rate, output form, per-axis delays,
-//!   instrument errors), validated into [`ImuParams`].
-//! - [`generator`]: [`Imu`] produces samples `k = 1, 2, ...` at `t_k = k / rate_hz`:
-//!   instantaneous rates at `t_k - tau_i` and/or increments over
-//!   `[t_{k-1} - tau_i, t_k - tau_i]`, computed by Gauss–Legendre quadrature of the truth
-//!   on each analytic piece of the motion (docs/physics.md#delay-model).
-//! - [`errors`]: biases, scale factor and misalignment, white noise, bias random walk,
-//!   quantization with carried residual; off by default, seeded.
-//!
-//! No IO: the `imu-emu` binary and service use this library.
+//! The `imu-emu` service: its Zenoh shell (`service::run(config, session, shutdown)`), on top
+//! of `sinsbench-bus` and the science crates.
 
-pub mod config;
-pub mod errors;
-pub mod generator;
 pub mod service;
-pub mod wire;
-
-pub use config::{ImuConfig, ImuError, ImuParams, OutputForm};
-pub use generator::{Imu, ImuSample, Increments, Rates};

@@ -3,8 +3,8 @@
 //! `--csv` generates a scenario's samples offline.
 use anyhow::{Context, Result};
 use clap::Parser;
-use imu_emu::{ImuConfig, ImuParams, generator::Imu};
 use sinsbench_bus::BusArgs;
+use sinsbench_imu::{ImuParams, generator::Imu};
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -27,7 +27,12 @@ struct Cli {
     bus: BusArgs,
 }
 
-fn write_csv(plan: Arc<table_sim::Plan>, params: ImuParams, tail_s: f64, dest: &str) -> Result<()> {
+fn write_csv(
+    plan: Arc<sinsbench_motion::Plan>,
+    params: ImuParams,
+    tail_s: f64,
+    dest: &str,
+) -> Result<()> {
     let mut imu = Imu::new(plan.clone(), params);
     let last = imu.last_index_at(plan.duration_s() + tail_s);
     let out: Box<dyn Write> = if dest == "-" {
@@ -66,8 +71,13 @@ fn write_csv(plan: Arc<table_sim::Plan>, params: ImuParams, tail_s: f64, dest: &
     Ok(())
 }
 
-async fn serve(cli: &Cli, params: ImuParams, run: sinsbench_bus::RunConfig) -> Result<()> {
-    let session = cli.bus.open().await?;
+async fn serve(
+    cli: &Cli,
+    params: ImuParams,
+    run: sinsbench_scenario::RunConfig,
+    session: zenoh::Session,
+    shutdown: tokio::sync::watch::Receiver<bool>,
+) -> Result<bool> {
     let cfg = imu_emu::service::ImuService {
         params,
         keys: cli.bus.keys()?,
@@ -75,8 +85,7 @@ async fn serve(cli: &Cli, params: ImuParams, run: sinsbench_bus::RunConfig) -> R
         ready_timeout_s: run.ready_timeout_s,
         consumers: run.consumers().map(String::from).collect(),
     };
-    let outcome =
-        imu_emu::service::run(cfg, session.clone(), sinsbench_bus::shutdown_on_signals()).await?;
+    let outcome = imu_emu::service::run(cfg, session, shutdown).await?;
     eprintln!(
         "imu-emu: {} samples in {} batches{}",
         outcome.samples,
@@ -87,41 +96,29 @@ async fn serve(cli: &Cli, params: ImuParams, run: sinsbench_bus::RunConfig) -> R
             ""
         }
     );
-    session
-        .close()
-        .await
-        .map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
-    anyhow::ensure!(!outcome.interrupted, "interrupted");
-    Ok(())
+    Ok(!outcome.interrupted)
 }
 
 fn main() -> ExitCode {
     sinsbench_bus::init_tracing();
     let cli = Cli::parse();
-    let loaded = table_sim::Scenario::load(&cli.scenario)
-        .and_then(|sc| Ok((ImuConfig::params_from_scenario(&sc)?, sc)));
+    let loaded =
+        sinsbench_scenario::Scenario::load(&cli.scenario).and_then(|sc| Ok((sc.imu_params()?, sc)));
     let (params, scenario) = match loaded {
         Ok(x) => x,
-        Err(e) => {
-            eprintln!("imu-emu: {e}");
-            return ExitCode::from(2);
-        }
+        Err(e) => return sinsbench_bus::exit_code("imu-emu", Err(e.into())),
     };
-    let result = match &cli.csv {
-        Some(dest) => scenario
-            .plan()
-            .map_err(anyhow::Error::from)
-            .and_then(|plan| write_csv(Arc::new(plan), params, scenario.run.tail_s, dest)),
-        None => {
-            let rt = tokio::runtime::Runtime::new().expect("tokio runtime");
-            rt.block_on(serve(&cli, params, scenario.run))
-        }
-    };
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("imu-emu: {e:#}");
-            ExitCode::FAILURE
-        }
+    match &cli.csv {
+        Some(dest) => sinsbench_bus::exit_code(
+            "imu-emu",
+            scenario
+                .plan()
+                .map_err(anyhow::Error::from)
+                .and_then(|plan| write_csv(Arc::new(plan), params, scenario.run.tail_s, dest))
+                .map(|()| true),
+        ),
+        None => sinsbench_bus::serve("imu-emu", &cli.bus, |session, shutdown| {
+            serve(&cli, params, scenario.run.clone(), session, shutdown)
+        }),
     }
 }

@@ -2,17 +2,17 @@
 //! motion), samples it at its own (delayed) times, and publishes numbered batches, then
 //! an end-of-run message with the last sequence number. The IO shell of this crate.
 
-use crate::ImuParams;
-use crate::generator::{Imu, PlanUpdateError};
-use crate::wire::{BatchHeader, batch_to_wire};
 use prost::Message;
-use sinsbench_bus::wire::{WireError, decode};
 use sinsbench_bus::{GateError, MatchGate};
 use sinsbench_bus::{Keys, keys};
+use sinsbench_imu::ImuParams;
+use sinsbench_imu::generator::{Imu, PlanUpdateError};
+use sinsbench_imu::wire::{BatchHeader, batch_to_wire};
+use sinsbench_motion::Plan;
 use sinsbench_proto::v1;
+use sinsbench_proto::wire::{WireError, decode};
 use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
-use table_sim::Plan;
 use tokio::sync::watch;
 use zenoh::qos::CongestionControl;
 
@@ -24,7 +24,7 @@ pub struct ImuService {
     pub batch_samples: u32,
     pub ready_timeout_s: f64,
     /// Processes the IMU stays up for at the end until they are gone
-    /// ([`sinsbench_bus::RunConfig::consumers`]).
+    /// ([`sinsbench_scenario::RunConfig::consumers`]).
     pub consumers: Vec<String>,
 }
 

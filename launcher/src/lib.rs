@@ -52,32 +52,31 @@ pub fn bin_dir() -> Result<PathBuf> {
         .to_path_buf())
 }
 
-/// Makes sure the three service binaries exist in `dir`, building them with cargo when
-/// this was started through `cargo run` (which sets $CARGO).
+/// Makes sure the service binaries in `dir` are current. Started through `cargo run`
+/// (which sets `$CARGO`), it builds every binary of the workspace with the same command
+/// and profile as the rest of the workspace's builds (`cargo build [--release]
+/// --workspace --bins`: with the workspace-hack crate every selection of packages has
+/// the same dependency features, so this compiles no dependency again and is a no-op
+/// when nothing changed). Started directly, the binaries must already be there.
 pub fn ensure_binaries(dir: &Path) -> Result<()> {
+    if let Some(cargo) = std::env::var_os("CARGO") {
+        let mut cmd = std::process::Command::new(cargo);
+        cmd.current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
+            .args(["build", "--workspace", "--bins"]);
+        if dir.ends_with("release") {
+            cmd.arg("--release");
+        }
+        let status = cmd.status().context("cannot run cargo")?;
+        if !status.success() {
+            bail!("building the services failed");
+        }
+    }
     let missing: Vec<_> = SERVICES.iter().filter(|n| !dir.join(n).exists()).collect();
-    if missing.is_empty() {
-        return Ok(());
-    }
-    let cargo = std::env::var_os("CARGO")
-        .with_context(|| format!("{missing:?} not found in {} (build the workspace first: cargo build --release --workspace)", dir.display()))?;
-    eprintln!("sinsbench: building {missing:?} ...");
-    let mut cmd = std::process::Command::new(cargo);
-    cmd.args([
-        "build",
-        "-p",
-        "table-sim",
-        "-p",
-        "imu-emu",
-        "-p",
-        "nav-client",
-    ]);
-    if dir.ends_with("release") {
-        cmd.arg("--release");
-    }
-    let status = cmd.status().context("cannot run cargo")?;
-    if !status.success() {
-        bail!("building the services failed");
+    if !missing.is_empty() {
+        bail!(
+            "{missing:?} not found in {} (build the workspace first: cargo build --release --workspace --bins)",
+            dir.display()
+        );
     }
     Ok(())
 }

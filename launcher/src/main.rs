@@ -4,7 +4,7 @@
 //! measured errors beside the predictions, writes the report files, and exits non-zero
 //! on any failure. Without an argument it runs the paper's Fig. 2 experiment.
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::Value;
@@ -125,16 +125,9 @@ async fn run(cli: Cli) -> Result<bool> {
         .scenario
         .clone()
         .unwrap_or_else(|| PathBuf::from(DEFAULT_SCENARIO));
-    let text = std::fs::read_to_string(&scenario)
-        .with_context(|| format!("cannot read {}", scenario.display()))?;
-    let (bench, others) = table_sim::BenchConfig::from_scenario_toml(&text)
-        .with_context(|| scenario.display().to_string())?;
-    let plan = bench
-        .to_plan()
-        .with_context(|| scenario.display().to_string())?;
-    let run_cfg =
-        sinsbench_bus::run_config(&others).with_context(|| scenario.display().to_string())?;
-    let total_s = plan.duration_s() + run_cfg.tail_s;
+    let sc = sinsbench_scenario::Scenario::load(&scenario)?;
+    let plan = sc.plan()?;
+    let total_s = plan.duration_s() + sc.run.tail_s;
     let stem = scenario
         .file_stem()
         .and_then(|s| s.to_str())

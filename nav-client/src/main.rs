@@ -3,10 +3,9 @@
 //! `--in-process` it runs the whole scenario in this process, without a network.
 use anyhow::{Context, Result};
 use clap::Parser;
-use imu_emu::ImuConfig;
-use nav_client::config::NavConfig;
-use nav_client::report::{Report, Status, StreamStats};
 use sinsbench_bus::BusArgs;
+use sinsbench_nav::report::Report;
+use sinsbench_nav::session::SeriesPoint;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -42,12 +41,8 @@ fn algorithm_name(s: &str) -> Result<String, String> {
         .map_err(|e| e.to_string())
 }
 
-fn write_report(
-    dir: &Path,
-    report: &Report,
-    series: &[nav_client::session::SeriesPoint],
-) -> Result<()> {
-    let (json, csv) = nav_client::report::write_report_files(dir, report, series)
+fn write_report(dir: &Path, report: &Report, series: &[SeriesPoint]) -> Result<()> {
+    let (json, csv) = sinsbench_nav::report::write_report_files(dir, report, series)
         .context("cannot write the report")?;
     eprintln!("nav-client: wrote {} and {}", json.display(), csv.display());
     Ok(())
@@ -68,86 +63,44 @@ fn summary(r: &Report) {
 fn main() -> ExitCode {
     sinsbench_bus::init_tracing();
     let cli = Cli::parse();
-    let loaded = (|| -> Result<_, table_sim::ScenarioError> {
-        let sc = table_sim::Scenario::load(&cli.scenario)?;
-        let nav_cfg = NavConfig::from_toml(&sc.section_text("nav"))
-            .map_err(|e| sc.section_error("nav", e))?;
-        let mut opts = nav_cfg
-            .to_options()
-            .map_err(|e| sc.section_error("nav", e))?;
-        opts.series_every_s = Some(sc.run.series_every_s);
-        Ok((sc, nav_cfg, opts))
-    })();
-    let (scenario, nav_cfg, opts) = match loaded {
+    let loaded = sinsbench_scenario::Scenario::load(&cli.scenario)
+        .and_then(|sc| Ok((sc.nav_options()?, sc)));
+    let (opts, scenario) = match loaded {
         Ok(x) => x,
-        Err(e) => {
-            eprintln!("nav-client: {e}");
-            return ExitCode::from(2);
-        }
+        Err(e) => return sinsbench_bus::exit_code("nav-client", Err(e.into())),
     };
-    let (path, run) = (scenario.path.clone(), scenario.run.clone());
-    let result: Result<(Report, Vec<_>)> = if cli.in_process {
-        (|| {
-            let plan = Arc::new(scenario.plan()?);
-            let imu = ImuConfig::params_from_scenario(&scenario)?;
-            let nav =
-                nav_client::run_in_process(plan.clone(), imu, opts, run.tail_s.max(nav_cfg.tail_s));
-            let est = nav_client::predictions::estimate_delays_from_segments(
-                &plan,
-                &nav.segments,
-                nav_client::predictions::StepMethod::DriftCorrected,
-            );
-            let status = Status {
-                ok: nav.imu.lost == 0,
-                reason: "ok".into(),
-            };
-            let report = Report::new(
-                &nav,
-                est,
-                &path,
-                "in-process",
-                &cli.algorithm,
-                status,
-                StreamStats::default(),
-            );
-            Ok((report, nav.series))
-        })()
-    } else {
-        let rt = tokio::runtime::Runtime::new().expect("tokio runtime");
-        rt.block_on(async {
-            let session = cli.bus.open().await?;
-            let cfg = nav_client::service::NavService {
-                opts,
-                keys: cli.bus.keys()?,
-                algorithm: cli.algorithm.clone(),
-                scenario: path.clone(),
-                ready_timeout_s: run.ready_timeout_s,
-                silence_timeout_s: run.silence_timeout_s,
-                publish_solution: cli.publish_solution,
-            };
-            let out = nav_client::service::run(
-                cfg,
-                session.clone(),
-                sinsbench_bus::shutdown_on_signals(),
-            )
-            .await?;
-            session
-                .close()
-                .await
-                .map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
-            Ok((out.report, out.series))
-        })
-    };
-    match result.and_then(|(report, series)| {
+    let finish = |report: Report, series: Vec<SeriesPoint>| -> Result<bool> {
         summary(&report);
         write_report(&cli.report_dir, &report, &series)?;
         Ok(report.status.ok)
-    }) {
-        Ok(true) => ExitCode::SUCCESS,
-        Ok(false) => ExitCode::FAILURE,
-        Err(e) => {
-            eprintln!("nav-client: {e:#}");
-            ExitCode::FAILURE
-        }
+    };
+    if cli.in_process {
+        let result = (|| {
+            let plan = Arc::new(scenario.plan()?);
+            let imu = scenario.imu_params()?;
+            let (report, series) = sinsbench_nav::session::in_process_report(
+                plan,
+                imu,
+                opts,
+                scenario.tail_s(),
+                &scenario.path,
+                &cli.algorithm,
+            );
+            finish(report, series)
+        })();
+        return sinsbench_bus::exit_code("nav-client", result);
     }
+    sinsbench_bus::serve("nav-client", &cli.bus, |session, shutdown| async {
+        let cfg = nav_client::service::NavService {
+            opts,
+            keys: cli.bus.keys()?,
+            algorithm: cli.algorithm.clone(),
+            scenario: scenario.path.clone(),
+            ready_timeout_s: scenario.run.ready_timeout_s,
+            silence_timeout_s: scenario.run.silence_timeout_s,
+            publish_solution: cli.publish_solution,
+        };
+        let out = nav_client::service::run(cfg, session, shutdown).await?;
+        finish(out.report, out.series)
+    })
 }

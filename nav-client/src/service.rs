@@ -5,18 +5,19 @@
 //! messages are counted and dropped, and an IMU that disappears (liveliness) or falls
 //! silent is reported as such.
 
-use crate::report::{Report, Status, StreamStats};
-use crate::session::{NavOptions, NavSession};
-use imu_emu::ImuParams;
-use imu_emu::wire::ImuBatch;
 use prost::Message;
-use sinsbench_bus::wire::{WireError, decode};
 use sinsbench_bus::{Keys, keys};
+use sinsbench_imu::ImuParams;
+use sinsbench_imu::wire::ImuBatch;
+use sinsbench_motion::Plan;
+use sinsbench_nav::report::{Report, Status, StreamStats};
+use sinsbench_nav::session::{NavOptions, NavSession};
+use sinsbench_nav::truth_check::TruthCheck;
 use sinsbench_proto::v1;
+use sinsbench_proto::wire::{WireError, decode};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-use table_sim::Plan;
 use tokio::sync::watch;
 use zenoh::qos::CongestionControl;
 use zenoh::sample::SampleKind;
@@ -39,7 +40,7 @@ pub struct NavService {
 #[derive(Clone, Debug)]
 pub struct NavOutcome {
     pub report: Report,
-    pub series: Vec<crate::session::SeriesPoint>,
+    pub series: Vec<sinsbench_nav::session::SeriesPoint>,
 }
 
 /// A run that could not start.
@@ -59,7 +60,7 @@ fn z<E: std::fmt::Display>(e: E) -> NavServiceError {
 
 /// The IMU parameters a batch header describes (instrument errors are not known to the
 /// navigator and not needed).
-fn params_of(h: &imu_emu::wire::BatchHeader) -> ImuParams {
+fn params_of(h: &sinsbench_imu::wire::BatchHeader) -> ImuParams {
     let mut p = ImuParams::ideal(h.rate_hz, h.form);
     p.accel_delay_ns = h.accel_delay_ns;
     p.gyro_delay_ns = h.gyro_delay_ns;
@@ -173,7 +174,7 @@ pub async fn run(
         nav: None,
         header0: None,
         expected_seq: 0,
-        arrivals: crate::errors::LineFit::default(),
+        arrivals: sinsbench_nav::errors::LineFit::default(),
         t_origin: Instant::now(),
         samples_received: 0,
         opts: cfg.opts.clone(),
@@ -467,10 +468,10 @@ pub async fn run(
         ok: reason == "ok",
         reason,
     };
-    let estimated = crate::predictions::estimate_delays_from_segments(
+    let estimated = sinsbench_nav::predictions::estimate_delays_from_segments(
         &plan,
         &nav_report.segments,
-        crate::predictions::StepMethod::DriftCorrected,
+        sinsbench_nav::predictions::StepMethod::DriftCorrected,
     );
     let report = Report::new(
         &nav_report,
@@ -521,9 +522,9 @@ fn decode_plan(sample: &zenoh::sample::Sample) -> Result<(v1::TablePlan, Plan), 
 /// The navigation side of a run: sequence bookkeeping and the session.
 struct Navigating {
     nav: Option<NavSession>,
-    header0: Option<imu_emu::wire::BatchHeader>,
+    header0: Option<sinsbench_imu::wire::BatchHeader>,
     expected_seq: u64,
-    arrivals: crate::errors::LineFit,
+    arrivals: sinsbench_nav::errors::LineFit,
     t_origin: Instant,
     samples_received: u64,
     opts: NavOptions,
@@ -582,7 +583,7 @@ fn solution_to_wire(
     algorithm: &str,
     k: u64,
     rate_hz: u32,
-    st: &crate::strapdown::NavState,
+    st: &sinsbench_nav::strapdown::NavState,
 ) -> v1::NavSolution {
     let t_ns = (i128::from(k) * 1_000_000_000 + i128::from(rate_hz) / 2) / i128::from(rate_hz);
     let q = st.nav_from_body.quaternion();
@@ -606,73 +607,5 @@ fn solution_to_wire(
             y: q.j,
             z: q.k,
         }),
-    }
-}
-
-/// Cross-check of the table's truth stream against the truth evaluated here from the
-/// announced plan: both must describe the same motion.
-#[derive(Default)]
-pub(crate) struct TruthCheck {
-    pub(crate) messages: u64,
-    pub(crate) mismatches: u64,
-    pub(crate) max_angle_dev_rad: f64,
-}
-
-impl TruthCheck {
-    /// Compares the gimbal angles and the attitude quaternion of `m` with the plan's.
-    /// The message carries its time rounded to the nanosecond, so the tolerance is
-    /// 1e-12 rad plus the motion over 0.5 ns at the message's own rates (x1.02).
-    /// Truth past an open plan's end is held back in `held` for the next revision.
-    pub(crate) fn check(
-        &mut self,
-        plan: &Plan,
-        open: bool,
-        m: v1::TruthState,
-        held: &mut Vec<v1::TruthState>,
-    ) {
-        let t = m.t_ns as f64 * 1e-9;
-        if open && t > plan.duration_s() {
-            held.push(m);
-            return;
-        }
-        self.messages += 1;
-        let truth = plan.truth(t);
-        let n = plan.table.axes.len();
-        let mut dev: f64 = 0.0;
-        let mut ok = m.axis_angle_rad.len() == n && m.axis_rate_rad_s.len() == n;
-        if ok {
-            for j in 0..n {
-                let d = (m.axis_angle_rad[j] - truth.kin.axis[j].angle_rad).abs();
-                let tol = 1e-12 * (1.0 + truth.kin.axis[j].angle_rad.abs())
-                    + 0.51e-9 * m.axis_rate_rad_s[j].abs();
-                ok &= d <= tol;
-                dev = dev.max(d);
-            }
-            let q = nalgebra::UnitQuaternion::from_matrix(&truth.kin.nav_from_body);
-            match &m.nav_from_body {
-                Some(w) => {
-                    let same = ((w.w - q.w).powi(2)
-                        + (w.x - q.i).powi(2)
-                        + (w.y - q.j).powi(2)
-                        + (w.z - q.k).powi(2))
-                    .sqrt();
-                    let flipped = ((w.w + q.w).powi(2)
-                        + (w.x + q.i).powi(2)
-                        + (w.y + q.j).powi(2)
-                        + (w.z + q.k).powi(2))
-                    .sqrt();
-                    // |dq| is half the rotation angle between the two attitudes.
-                    let d = 2.0 * same.min(flipped);
-                    let w_norm = truth.omega_ib_body_rad_s.norm();
-                    ok &= d <= 1e-12 + 0.51e-9 * w_norm * 1.02;
-                    dev = dev.max(d);
-                }
-                None => ok = false,
-            }
-        }
-        self.max_angle_dev_rad = self.max_angle_dev_rad.max(dev);
-        if !ok {
-            self.mismatches += 1;
-        }
     }
 }

@@ -10,6 +10,11 @@ pub mod v1 {
     include!(concat!(env!("OUT_DIR"), "/sinsbench.v1.rs"));
 }
 
+pub mod keys;
+pub mod wire;
+
+pub use keys::Keys;
+
 /// The encoded `FileDescriptorSet` of the schema (for MCAP schemas and dynamic decoding).
 pub const FILE_DESCRIPTOR_SET: &[u8] =
     include_bytes!(concat!(env!("OUT_DIR"), "/sinsbench_v1_descriptor.bin"));

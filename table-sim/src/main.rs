@@ -27,7 +27,7 @@ struct Cli {
     bus: BusArgs,
 }
 
-fn print_truth(plan: &table_sim::Plan, dt: f64) -> Result<()> {
+fn print_truth(plan: &sinsbench_motion::Plan, dt: f64) -> Result<()> {
     anyhow::ensure!(
         dt.is_finite() && dt > 0.0,
         "--truth-every-s must be > 0, got {dt}"
@@ -58,15 +58,19 @@ fn print_truth(plan: &table_sim::Plan, dt: f64) -> Result<()> {
     Ok(())
 }
 
-async fn serve(cli: &Cli, plan: table_sim::Plan, run: sinsbench_bus::RunConfig) -> Result<()> {
-    let session = cli.bus.open().await?;
+async fn serve(
+    cli: &Cli,
+    plan: sinsbench_motion::Plan,
+    run: sinsbench_scenario::RunConfig,
+    session: zenoh::Session,
+    shutdown: tokio::sync::watch::Receiver<bool>,
+) -> Result<bool> {
     let cfg = table_sim::service::TableService {
         plan: Arc::new(plan),
         run,
         keys: cli.bus.keys()?,
     };
-    let outcome =
-        table_sim::service::run(cfg, session.clone(), sinsbench_bus::shutdown_on_signals()).await?;
+    let outcome = table_sim::service::run(cfg, session, shutdown).await?;
     eprintln!(
         "table-sim: {} truth messages{}",
         outcome.truth_messages,
@@ -76,24 +80,17 @@ async fn serve(cli: &Cli, plan: table_sim::Plan, run: sinsbench_bus::RunConfig) 
             ""
         }
     );
-    session
-        .close()
-        .await
-        .map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
-    anyhow::ensure!(!outcome.interrupted, "interrupted");
-    Ok(())
+    Ok(!outcome.interrupted)
 }
 
 fn main() -> ExitCode {
     sinsbench_bus::init_tracing();
     let cli = Cli::parse();
-    let loaded = table_sim::Scenario::load(&cli.scenario).and_then(|sc| Ok((sc.plan()?, sc)));
+    let loaded =
+        sinsbench_scenario::Scenario::load(&cli.scenario).and_then(|sc| Ok((sc.plan()?, sc)));
     let (plan, scenario) = match loaded {
         Ok(x) => x,
-        Err(e) => {
-            eprintln!("table-sim: {e}");
-            return ExitCode::from(2);
-        }
+        Err(e) => return sinsbench_bus::exit_code("table-sim", Err(e.into())),
     };
     let path = &scenario.path;
     if cli.check {
@@ -113,20 +110,12 @@ fn main() -> ExitCode {
                 s.end_s()
             );
         }
-        if let Some(dt) = cli.truth_every_s
-            && let Err(e) = print_truth(&plan, dt)
-        {
-            eprintln!("table-sim: {e:#}");
-            return ExitCode::from(2);
-        }
-        return ExitCode::SUCCESS;
+        let printed = cli
+            .truth_every_s
+            .map_or(Ok(()), |dt| print_truth(&plan, dt));
+        return sinsbench_bus::exit_code("table-sim", printed.map(|()| true));
     }
-    let rt = tokio::runtime::Runtime::new().expect("tokio runtime");
-    match rt.block_on(serve(&cli, plan, scenario.run)) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("table-sim: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    sinsbench_bus::serve("table-sim", &cli.bus, |session, shutdown| {
+        serve(&cli, plan, scenario.run.clone(), session, shutdown)
+    })
 }

@@ -2,13 +2,14 @@
 //! parameters of every segment), waits for its peers, then streams its true state and
 //! ends the run. The science stays in the rest of this crate; this is the IO shell.
 
-use crate::config::SegmentConfig;
-use crate::plan::Plan;
-use crate::wire::{plan_to_wire, segment_from_wire, truth_to_wire};
 use prost::Message;
-use sinsbench_bus::wire::decode;
-use sinsbench_bus::{Control, GateError, Keys, MatchGate, Pacing, RunConfig, keys};
+use sinsbench_bus::{GateError, Keys, MatchGate, keys};
+use sinsbench_motion::config::SegmentConfig;
+use sinsbench_motion::plan::Plan;
+use sinsbench_motion::wire::{plan_to_wire, segment_from_wire, truth_to_wire};
 use sinsbench_proto::v1;
+use sinsbench_proto::wire::decode;
+use sinsbench_scenario::{Control, Pacing, RunConfig};
 use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use tokio::sync::watch;
@@ -490,7 +491,7 @@ pub async fn send_command(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::BenchConfig;
+    use sinsbench_motion::BenchConfig;
     use v1::run_control::Command;
 
     fn loaded() -> Plan {
@@ -558,7 +559,7 @@ mod tests {
         let e = apply_command(&cmd(Command::Start(true)), &mut run, &l, None, 0.5).unwrap_err();
         assert!(e.contains("only once"), "{e}");
         // An exact wire segment, as a foreign controller would send it.
-        let wire = crate::wire::segment_to_wire(&before, 0);
+        let wire = sinsbench_motion::wire::segment_to_wire(&before, 0);
         apply_command(&cmd(Command::RunSegment(wire)), &mut run, &l, None, 0.5).unwrap();
         assert_eq!(run.plan.segments.len(), 2);
         assert_eq!(run.plan.segments[1].start_s, before.duration_s());

@@ -1,9 +1,9 @@
 //! Helpers shared by the integration tests in `tests/`.
 
+use sinsbench_motion::{BenchConfig, Plan};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
-use table_sim::{BenchConfig, Plan};
 
 /// A bench at 55.75 N, 37.62 E, 150 m with one axis horizontal North (no limits: an ideal
 /// table), the IMU body aligned with ENU at zero angle, and the given plan segments
@@ -56,7 +56,7 @@ pub fn bin_dir() -> std::path::PathBuf {
             let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
             let mut cmd = std::process::Command::new(cargo);
             cmd.current_dir(root())
-                .args(["build", "--workspace", "--bins", "--tests"]);
+                .args(["build", "--workspace", "--bins"]);
             if dir.ends_with("release") {
                 cmd.arg("--release");
             }

@@ -150,7 +150,7 @@ fn skipped_repeated_and_bad_solutions_are_counted_and_named_not_interpolated() {
     );
     let run = "eval-flaky";
     let plan = Arc::new(
-        table_sim::Scenario::load(&sc)
+        sinsbench_scenario::Scenario::load(&sc)
             .unwrap()
             .plan()
             .expect("plan"),
@@ -201,7 +201,7 @@ fn skipped_repeated_and_bad_solutions_are_counted_and_named_not_interpolated() {
             .declare_token(keys.alive("flaky"))
             .await
             .unwrap();
-        let rest = nav_client::errors::true_point(&plan, 0.0);
+        let rest = sinsbench_nav::errors::true_point(&plan, 0.0);
         let q = nalgebra::UnitQuaternion::from_matrix(&rest.nav_from_body);
         let msg = |k: u64, vx: f64| v1::NavSolution {
             algorithm: "flaky".into(),

@@ -1,13 +1,13 @@
 //! IMU samples against closed forms: increments, rates, delays, quantization, noise.
 
-use imu_emu::{ImuConfig, ImuParams, OutputForm, generator::Imu};
 use nalgebra::Vector3;
 use sins_core::earth::EARTH_RATE_RAD_S;
 use sins_core::units::deg_to_rad;
+use sinsbench_imu::{ImuConfig, ImuParams, OutputForm, generator::Imu};
+use sinsbench_motion::Plan;
 use sinsbench_tests::{north_axis_plan, plan_from};
 use std::f64::consts::TAU;
 use std::sync::Arc;
-use table_sim::Plan;
 
 /// Time-stamp rounding bound: window edges are f64 times `k/rate - tau`, each rounded
 /// to half an ulp of t. An integrand of size `amp` over a window whose edges are off by
@@ -324,7 +324,7 @@ fn quantization_preserves_the_running_sum() {
 
 #[test]
 fn bias_scale_factor_and_misalignment_are_applied() {
-    // Increment model: out = (I + S + M) v + b h (imu_emu::errors). With a 2pi roll the
+    // Increment model: out = (I + S + M) v + b h (sinsbench_imu::errors). With a 2pi roll the
     // exact increments are known from the ideal IMU; the error model is linear, so the
     // difference is (S + M) v + b h to rounding (1e-15 relative of |v|).
     let plan = mixed_plan();

@@ -1,17 +1,17 @@
 //! The full nonlinear SINS against the paper's predictions (docs/physics.md#linear-model), the linear
 //! error model and the numerical floor of the mechanization.
 
-use imu_emu::{ImuParams, OutputForm};
-use nav_client::predictions::{
+use sins_core::units::{deg_to_rad, rad_s_to_deg_h};
+use sinsbench_imu::{ImuParams, OutputForm};
+use sinsbench_motion::Plan;
+use sinsbench_nav::predictions::{
     heading_drift_from_nu_up, mean_gyro_forcing, rocking_mean_nu_up, rocking_mean_nu_up_small,
     three_roll_estimate,
 };
-use nav_client::{KnownDelays, NavOptions, NavReport, run_in_process};
-use sins_core::units::{deg_to_rad, rad_s_to_deg_h};
+use sinsbench_nav::{KnownDelays, NavOptions, NavReport, run_in_process};
 use sinsbench_tests::{north_axis_plan, plan_from};
 use std::f64::consts::TAU;
 use std::sync::Arc;
-use table_sim::Plan;
 
 const ROLL: &str = r#"
 [[plan.segment]]
@@ -53,7 +53,7 @@ fn numerical_floor_of_ten_rolls() {
     // Ten 2pi rolls at 1 kHz without delays or instrument errors: every error is the
     // mechanization's own. Targets (docs/benchmarks.md#targets): velocity < 1e-7 m/s, attitude < 1e-9 rad.
     // (Measured: 7e-9 m/s and 1e-13 rad; the residual velocity is the third-order
-    // rotation term w^3 h^3 g t / 24 of nav_client::strapdown.)
+    // rotation term w^3 h^3 g t / 24 of sinsbench_nav::strapdown.)
     let plan = north_axis_plan(&ROLL.replace("turns = 1", "turns = 10"));
     let r = run(&plan, imu(1000, OutputForm::Increments, [0; 3], [0; 3]));
     let v = nalgebra::Vector3::from(r.final_errors.vel_err_enu_mps).norm();
@@ -326,7 +326,7 @@ fn rocking_drift(plan: Plan, frequency_hz: f64, dtau_ns: i64) -> (f64, f64, f64)
 fn rocking_gives_the_j1_heading_drift() {
     // docs/physics.md#rocking-j1 (paper eqs. 26-31):
     // mean nu_3 = kappa0 w^2 J1(kappa0) sin(2 psi0) dtau / 2, heading drift = -mean nu_3
-    // (nav_client::predictions). dtau = 10 us keeps the drift (1.6 deg/h at 8 deg, 2 Hz)
+    // (sinsbench_nav::predictions). dtau = 10 us keeps the drift (1.6 deg/h at 8 deg, 2 Hz)
     // 1e4 times above the numerical floor; the fit over 28 s of steady rocking sees the
     // oscillating part of the heading error (amplitude ~ dtau kappa0 w) at a relative
     // level below 1e-3. Tolerance 1%.
@@ -405,7 +405,7 @@ fn precession_drift_matches_the_mean_forcing() {
     // The report's mean uses 64 points per period instead of 200000 in all: both are
     // exact for the trigonometric polynomial over whole periods, to 1e-6 here.
     assert!((rad_s_to_deg_h(mean.x) - reported[0]).abs() < 1e-6 * rad_s_to_deg_h(mean.norm()));
-    let mut fits = [nav_client::errors::LineFit::default(); 2];
+    let mut fits = [sinsbench_nav::errors::LineFit::default(); 2];
     for p in r.series.iter().filter(|p| p.t_s >= t0 && p.t_s <= t1) {
         fits[0].push(p.t_s, p.att_err_enu_rad[0]);
         fits[1].push(p.t_s, p.att_err_enu_rad[1]);

@@ -15,7 +15,7 @@ use nalgebra::{Matrix3, Vector3};
 use sinsbench_tests::plan_from;
 use std::f64::consts::TAU;
 
-fn precession(inner: &str) -> table_sim::Plan {
+fn precession(inner: &str) -> sinsbench_motion::Plan {
     plan_from(&format!(
         r#"
         [site]
@@ -43,7 +43,7 @@ fn precession(inner: &str) -> table_sim::Plan {
 /// Mean of `D_xp (-T_g omega_ib_dot_p)` over `[t0, t0 + span]` (midpoint rule with
 /// `n` points: exact to rounding for trigonometric polynomials of degree < n over whole
 /// periods), per unit `dtau`, with `T_g = diag(1/2, -1/2, 0)`.
-fn mean_forcing(plan: &table_sim::Plan, t0: f64, span: f64, n: usize) -> Vector3<f64> {
+fn mean_forcing(plan: &sinsbench_motion::Plan, t0: f64, span: f64, n: usize) -> Vector3<f64> {
     let t_g = Matrix3::from_diagonal(&Vector3::new(0.5, -0.5, 0.0));
     let mut sum = Vector3::zeros();
     for i in 0..n {

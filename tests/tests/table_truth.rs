@@ -3,9 +3,9 @@
 use nalgebra::{Matrix3, Vector3};
 use proptest::prelude::*;
 use sins_core::rotation::orthonormality_error;
+use sinsbench_motion::Plan;
 use sinsbench_tests::{north_axis_plan, plan_error, plan_from};
 use std::f64::consts::TAU;
-use table_sim::Plan;
 
 /// A 3-axis table (outer vertical, middle horizontal East, inner along the middle
 /// gimbal's Up) running every kind of segment, with a tilted mounting and lever arms.

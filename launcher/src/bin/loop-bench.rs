@@ -121,10 +121,7 @@ fn main() -> Result<()> {
         .parent()
         .context("exe dir")?
         .to_path_buf();
-    let text = std::fs::read_to_string(&cli.scenario)
-        .with_context(|| format!("cannot read {}", cli.scenario.display()))?;
-    let (_, others) = table_sim::BenchConfig::from_scenario_toml(&text)?;
-    let run = sinsbench_bus::run_config(&others)?;
+    let run = sinsbench_scenario::Scenario::load(&cli.scenario)?.run;
     let report_dir = std::env::temp_dir().join(format!("loop-bench-{}", std::process::id()));
     let t0 = Instant::now();
     let status = std::process::Command::new(dir.join("sinsbench"))

@@ -10,7 +10,7 @@ use crate::strapdown::NavState;
 use nalgebra::{Matrix3, Vector3};
 use sins_core::earth;
 use sins_core::rotation::rotation_vector_between;
-use table_sim::Plan;
+use sinsbench_motion::Plan;
 
 /// True navigation quantities of the accelerometer measurement centre at one time.
 #[derive(Clone, Copy, Debug, PartialEq)]

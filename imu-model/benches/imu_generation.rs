@@ -1,10 +1,10 @@
 //! IMU generation throughput: increments, all six channels delayed differently, every
 //! instrument error on (target and figures: docs/benchmarks.md#imu-generation).
 use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
-use imu_emu::{ImuConfig, generator::Imu};
+use sinsbench_imu::{ImuConfig, generator::Imu};
+use sinsbench_motion::BenchConfig;
 use std::hint::black_box;
 use std::sync::Arc;
-use table_sim::BenchConfig;
 
 const IMU: &str = r#"
 rate_hz = 1000

@@ -1,7 +1,7 @@
 //! The run report: a public contract (`docs` in README.md "The report"). Field names
 //! are stable; new fields may be added.
 
-use crate::session::{FinalErrors, NavReport, SeriesPoint};
+use crate::session::{FinalErrors, ImuStats, NavReport, SeriesPoint};
 use serde::Serialize;
 
 /// Schema tag written into every report.
@@ -13,6 +13,88 @@ pub struct Status {
     pub ok: bool,
     /// Why not, or "ok".
     pub reason: String,
+}
+
+/// What the verdict of a run is made of: the counts of its streams and how it ended.
+#[derive(Clone, Debug)]
+pub struct RunCounts<'a> {
+    pub imu: &'a ImuStats,
+    pub stream: &'a StreamStats,
+    /// The IMU's end-of-run gave a reason other than a complete plan.
+    pub imu_cut_short: Option<&'a str>,
+    /// A signal ended the run.
+    pub interrupted: bool,
+    /// The silence timeout in force (s), named when the IMU fell silent.
+    pub silence_timeout_s: f64,
+    /// Every number of the results is finite.
+    pub finite: bool,
+    /// What is wrong with a foreign algorithm's solution stream (the evaluator's).
+    pub solution_problem: Option<String>,
+}
+
+/// The verdict of a run: "ok" only for complete, in-order streams (IMU and truth) whose
+/// results are finite; otherwise the first problem found, in the order below (the
+/// cause before its consequences: a vanished IMU before the samples it did not send).
+pub fn verdict(c: &RunCounts) -> Status {
+    let s = c.stream;
+    let reason = if s.imu_gone && !s.imu_end_of_run {
+        format!(
+            "imu-emu disappeared before the end of the run (stream lost){}",
+            if c.interrupted {
+                "; then interrupted by a signal"
+            } else {
+                ""
+            }
+        )
+    } else if let Some(why) = c.imu_cut_short {
+        format!(
+            "imu-emu ended the stream early ({why}): {} IMU samples lost",
+            c.imu.lost
+        )
+    } else if c.interrupted {
+        "interrupted by a signal".to_string()
+    } else if s.imu_silent {
+        format!(
+            "the IMU stream fell silent for more than {} s",
+            c.silence_timeout_s
+        )
+    } else if c.imu.lost > 0 || s.lost_batches > 0 {
+        format!("{} IMU samples lost", c.imu.lost)
+    } else if c.imu.out_of_order > 0 || s.out_of_order_batches > 0 {
+        "IMU batches out of order".to_string()
+    } else if s.held_batches > 0 {
+        format!(
+            "{} IMU batches measured a plan revision that never arrived",
+            s.held_batches
+        )
+    } else if s.truth_lost > 0 {
+        format!(
+            "{} truth messages lost{}",
+            s.truth_lost,
+            if s.table_end_of_run {
+                ""
+            } else {
+                " (no end-of-run from table-sim)"
+            }
+        )
+    } else if s.truth_mismatches > 0 {
+        format!(
+            "{} truth messages disagree with the announced plan (max angle deviation {:.3e} rad)",
+            s.truth_mismatches, s.truth_max_angle_dev_rad
+        )
+    } else if let Some(p) = &c.solution_problem {
+        p.clone()
+    } else if !c.finite {
+        "the results are not finite (NaN or infinite errors)".to_string()
+    } else if c.imu.samples == 0 {
+        "no IMU sample was navigated".to_string()
+    } else {
+        "ok".to_string()
+    };
+    Status {
+        ok: reason == "ok",
+        reason,
+    }
 }
 
 /// Transport-level counts of the run (nav-client's view).

@@ -27,7 +27,7 @@
 
 use nalgebra::{SVector, Vector3};
 use sins_core::earth::{self, EARTH_RATE_RAD_S};
-use table_sim::Plan;
+use sinsbench_motion::Plan;
 
 type State = SVector<f64, 7>;
 

@@ -15,10 +15,10 @@ use crate::config::{ImuParams, OutputForm};
 use crate::errors::ChannelState;
 use nalgebra::Vector3;
 use sins_core::quadrature::{self, MAX_NODES, chebyshev, integrate};
+use sinsbench_motion::Plan;
+use sinsbench_motion::plan::Piece;
 use std::ops::{Add, Mul};
 use std::sync::Arc;
-use table_sim::Plan;
-use table_sim::plan::Piece;
 
 /// Increments over `[t_{k-1}, t_k]` (per-axis delayed windows), body axes.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -181,16 +181,6 @@ impl ImuConfig {
         toml::from_str(text).map_err(|e| ImuError::Parse(e.to_string()))
     }
 
-    /// The validated `[imu]` section of a scenario.
-    pub fn params_from_scenario(
-        scenario: &table_sim::Scenario,
-    ) -> Result<ImuParams, table_sim::ScenarioError> {
-        let text = scenario.required_section_text("imu")?;
-        Self::from_toml(&text)
-            .and_then(|c| c.to_params())
-            .map_err(|e| scenario.section_error("imu", e))
-    }
-
     /// Validates into SI parameters.
     pub fn to_params(&self) -> Result<ImuParams, ImuError> {
         let (lo, hi) = RATE_RANGE_HZ;

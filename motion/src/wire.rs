@@ -7,8 +7,8 @@ use crate::plan::{Plan, SegmentKind, SegmentSpec};
 use crate::profile::Profile;
 use crate::table::{AxisLimits, GimbalAxis, Site, Table};
 use nalgebra::{Matrix3, Vector3};
-use sinsbench_bus::wire::{WireError, bad, finite, to_vec3, vec3};
 use sinsbench_proto::v1;
+use sinsbench_proto::wire::{WireError, bad, finite, to_vec3, vec3};
 
 fn profile_to_wire(p: &Profile) -> v1::AxisProfile {
     use v1::axis_profile::Profile as P;

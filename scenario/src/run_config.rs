@@ -70,7 +70,10 @@ impl Default for RunConfig {
             ready_timeout_s: 30.0,
             silence_timeout_s: 3.0,
             series_every_s: 0.01,
-            wait_for: vec![crate::keys::IMU.into(), crate::keys::NAV.into()],
+            wait_for: vec![
+                sinsbench_proto::keys::IMU.into(),
+                sinsbench_proto::keys::NAV.into(),
+            ],
         }
     }
 }
@@ -120,12 +123,16 @@ impl RunConfig {
         check("silence_timeout_s", self.silence_timeout_s, 0.05, 3600.0)?;
         check("series_every_s", self.series_every_s, 0.0, 3600.0)?;
         for (i, name) in self.wait_for.iter().enumerate() {
-            crate::keys::Keys::new("p", name).map_err(|e| RunConfigError::Field {
+            sinsbench_proto::keys::Keys::new("p", name).map_err(|e| RunConfigError::Field {
                 field: "wait_for",
                 message: format!("entry {}: {e}", i + 1),
             })?;
         }
-        if self.wait_for.iter().any(|n| n == crate::keys::TABLE) {
+        if self
+            .wait_for
+            .iter()
+            .any(|n| n == sinsbench_proto::keys::TABLE)
+        {
             return Err(RunConfigError::Field {
                 field: "wait_for",
                 message: "the table cannot wait for itself (table-sim)".into(),
@@ -140,6 +147,6 @@ impl RunConfig {
         self.wait_for
             .iter()
             .map(String::as_str)
-            .filter(|n| *n != crate::keys::IMU && *n != crate::keys::TABLE)
+            .filter(|n| *n != sinsbench_proto::keys::IMU && *n != sinsbench_proto::keys::TABLE)
     }
 }

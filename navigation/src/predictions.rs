@@ -3,7 +3,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 use sins_core::rotation::skew;
-use table_sim::plan::{Plan, SegmentKind};
+use sinsbench_motion::plan::{Plan, SegmentKind};
 
 /// Velocity change (ENU, m/s) over a rotation by `angle_rad` about the fixed ENU axis
 /// `axis_enu` starting from attitude `nav_from_body0`, caused by accelerometer delays
@@ -143,7 +143,7 @@ pub fn rocking_heading_drift(plan: &Plan, index: usize, tau_g_s: &[f64; 3]) -> O
         .iter()
         .enumerate()
         .find_map(|(j, p)| match *p {
-            table_sim::profile::Profile::Rocking {
+            sinsbench_motion::profile::Profile::Rocking {
                 amplitude_rad,
                 omega_rad_s,
                 ..

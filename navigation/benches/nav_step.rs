@@ -2,7 +2,7 @@
 //! figures: docs/benchmarks.md#strapdown-step).
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use nalgebra::{UnitQuaternion, Vector3};
-use nav_client::{NavState, Strapdown, StrapdownOptions, VerticalChannel};
+use sinsbench_nav::{NavState, Strapdown, StrapdownOptions, VerticalChannel};
 use std::hint::black_box;
 
 fn bench(c: &mut Criterion) {

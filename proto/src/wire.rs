@@ -1,9 +1,9 @@
 //! Helpers for the conversions between the wire schema (`sinsbench.v1`) and the domain
-//! types, which live at each service's boundary (`table_sim::wire`, `imu_emu::wire`):
+//! types, which live at each service's boundary (`sinsbench_motion::wire`, `sinsbench_imu::wire`):
 //! encoding is infallible, decoding validates every value and rejects a malformed or
 //! foreign message with an error naming the message and the field.
 
-use sinsbench_proto::v1;
+use crate::v1;
 
 /// A message that cannot be turned into a domain value.
 #[derive(Debug, thiserror::Error, PartialEq)]

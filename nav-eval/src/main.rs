@@ -5,7 +5,6 @@
 //! ok, 1 when one is not, 2 when the run could not be scored.
 use anyhow::{Context, Result};
 use clap::Parser;
-use nav_client::config::NavConfig;
 use sinsbench_bus::BusArgs;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -54,27 +53,14 @@ fn main() -> ExitCode {
         eprintln!("nav-eval: --algorithm {dup} given twice");
         return ExitCode::from(2);
     }
-    let loaded = (|| -> Result<_, table_sim::ScenarioError> {
-        let sc = table_sim::Scenario::load(&cli.scenario)?;
-        let nav_cfg = NavConfig::from_toml(&sc.section_text("nav"))
-            .map_err(|e| sc.section_error("nav", e))?;
-        let mut opts = nav_cfg
-            .to_options()
-            .map_err(|e| sc.section_error("nav", e))?;
-        opts.series_every_s = Some(sc.run.series_every_s);
-        Ok((sc, opts))
-    })();
-    let (scenario, opts) = match loaded {
+    let loaded = sinsbench_scenario::Scenario::load(&cli.scenario)
+        .and_then(|sc| Ok((sc.nav_options()?, sc)));
+    let (opts, scenario) = match loaded {
         Ok(x) => x,
-        Err(e) => {
-            eprintln!("nav-eval: {e}");
-            return ExitCode::from(2);
-        }
+        Err(e) => return sinsbench_bus::exit_code("nav-eval", Err(e.into())),
     };
-    let rt = tokio::runtime::Runtime::new().expect("tokio runtime");
-    let result: Result<bool> = rt.block_on(async {
-        let session = cli.bus.open().await?;
-        let cfg = nav_client::evaluator::EvalService {
+    sinsbench_bus::serve("nav-eval", &cli.bus, |session, shutdown| async {
+        let cfg = nav_eval::service::EvalService {
             opts,
             keys: cli.bus.keys()?,
             algorithms: cli.algorithms.clone(),
@@ -83,16 +69,7 @@ fn main() -> ExitCode {
             silence_timeout_s: scenario.run.silence_timeout_s,
             max_lag_s: cli.max_lag_s,
         };
-        let out = nav_client::evaluator::run(
-            cfg,
-            session.clone(),
-            sinsbench_bus::shutdown_on_signals(),
-        )
-        .await?;
-        session
-            .close()
-            .await
-            .map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
+        let out = nav_eval::service::run(cfg, session, shutdown).await?;
         let mut ok = true;
         for e in &out {
             let r = &e.report;
@@ -110,22 +87,18 @@ fn main() -> ExitCode {
             );
             eprintln!(
                 "nav-eval: {}: final t = {:.3} s, vel err ENU [{:+.6e}, {:+.6e}, {:+.6e}] m/s",
-                r.algorithm, f.t_s, f.vel_err_enu_mps[0], f.vel_err_enu_mps[1], f.vel_err_enu_mps[2]
+                r.algorithm,
+                f.t_s,
+                f.vel_err_enu_mps[0],
+                f.vel_err_enu_mps[1],
+                f.vel_err_enu_mps[2]
             );
             let dir = cli.report_dir.join(&r.algorithm);
-            let (json, _) = nav_client::report::write_report_files(&dir, r, &e.series)
+            let (json, _) = sinsbench_nav::report::write_report_files(&dir, r, &e.series)
                 .context("cannot write the report")?;
             eprintln!("nav-eval: wrote {}", json.display());
             ok &= r.status.ok;
         }
         Ok(ok)
-    });
-    match result {
-        Ok(true) => ExitCode::SUCCESS,
-        Ok(false) => ExitCode::FAILURE,
-        Err(e) => {
-            eprintln!("nav-eval: {e:#}");
-            ExitCode::from(2)
-        }
-    }
+    })
 }

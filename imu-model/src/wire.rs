@@ -4,8 +4,8 @@
 
 use crate::{ImuSample, Increments, OutputForm, Rates};
 use nalgebra::Vector3;
-use sinsbench_bus::wire::{WireError, bad};
 use sinsbench_proto::v1;
+use sinsbench_proto::wire::{WireError, bad};
 
 /// What every batch says about the IMU.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -620,30 +620,10 @@ impl SegmentConfig {
     }
 }
 
-/// Top-level sections of a scenario file besides the table's own.
-pub const OTHER_SECTIONS: &[&str] = &["imu", "nav", "run"];
-
 impl BenchConfig {
     /// Parses the table part of a scenario from TOML.
     pub fn from_toml(text: &str) -> Result<Self, TableError> {
         toml::from_str(text).map_err(|e| TableError::Parse(e.to_string()))
-    }
-
-    /// Parses a whole scenario file: the table part strictly, and returns the other
-    /// known sections ([`OTHER_SECTIONS`]) as raw TOML for their owners to parse; any
-    /// other top-level key is an error.
-    pub fn from_scenario_toml(text: &str) -> Result<(Self, toml::Table), TableError> {
-        let mut all: toml::Table =
-            toml::from_str(text).map_err(|e| TableError::Parse(e.to_string()))?;
-        let mut others = toml::Table::new();
-        for key in OTHER_SECTIONS {
-            if let Some(v) = all.remove(*key) {
-                others.insert((*key).to_string(), v);
-            }
-        }
-        let bench = BenchConfig::deserialize(toml::Value::Table(all))
-            .map_err(|e| TableError::Parse(e.to_string()))?;
-        Ok((bench, others))
     }
 
     /// Validates everything into a [`Plan`], which must have a segment.

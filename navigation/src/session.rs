@@ -7,14 +7,14 @@ use crate::errors::{LineFit, NavErrors, TruePoint, initial_state, nav_errors, tr
 use crate::linear_model::{Forcing, LinearErrorModel, delay_forcing};
 use crate::predictions;
 use crate::strapdown::{NavState, Strapdown, StrapdownOptions, VerticalChannel};
-use imu_emu::generator::{Imu, PlanUpdateError};
-use imu_emu::{ImuParams, ImuSample, OutputForm};
 use nalgebra::Vector3;
 use serde::Serialize;
 use sins_core::units::rad_s_to_deg_h;
+use sinsbench_imu::generator::{Imu, PlanUpdateError};
+use sinsbench_imu::{ImuParams, ImuSample, OutputForm};
+use sinsbench_motion::Plan;
+use sinsbench_motion::plan::SegmentKind;
 use std::sync::Arc;
-use table_sim::Plan;
-use table_sim::plan::SegmentKind;
 
 /// Known delays to compensate (ns, per instrument axis).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -156,6 +156,30 @@ pub struct NavReport {
     pub segments: Vec<SegmentReport>,
     pub predicted: Predicted,
     pub series: Vec<SeriesPoint>,
+}
+
+impl NavReport {
+    /// Whether every number the report gives is finite (a run that integrated a NaN or
+    /// an overflow is never "ok").
+    pub fn is_finite(&self) -> bool {
+        let f = |e: &FinalErrors| {
+            e.vel_err_enu_mps
+                .iter()
+                .chain(&e.pos_err_enu_m)
+                .chain(&e.att_err_enu_rad)
+                .chain([&e.heading_err_rad, &e.t_s])
+                .all(|x| x.is_finite())
+        };
+        f(&self.final_errors)
+            && self.predicted.linear_model.as_ref().is_none_or(f)
+            && self.heading_drift_deg_h.is_none_or(f64::is_finite)
+            && self.segments.iter().all(|s| {
+                s.dv_enu_mps
+                    .iter()
+                    .chain(&s.drift_corrected_dv_enu_mps)
+                    .all(|x| x.is_finite())
+            })
+    }
 }
 
 /// Errors at a segment boundary, measured and linear.
@@ -494,7 +518,7 @@ impl Scorer {
                         // Over the cruise at full rate (the ramps excluded), with 64
                         // points per period of the fastest motion content.
                         let ramp = match s.profiles[0] {
-                            table_sim::profile::Profile::Slew { ramp_s, .. } => ramp_s,
+                            sinsbench_motion::profile::Profile::Slew { ramp_s, .. } => ramp_s,
                             _ => 0.0,
                         };
                         let (t0, t1) = (s.start_s + ramp, s.end_s() - ramp);
@@ -687,4 +711,44 @@ pub fn run_in_process(plan: Arc<Plan>, imu: ImuParams, opts: NavOptions, tail_s:
         session.push(&s);
     }
     session.report()
+}
+
+/// The whole report of an in-process run of `plan` (see [`run_in_process`]): the
+/// three-roll estimate from the drift-corrected steps, and the verdict of a complete
+/// stream (every sample, in order) with finite results.
+pub fn in_process_report(
+    plan: Arc<Plan>,
+    imu: ImuParams,
+    opts: NavOptions,
+    tail_s: f64,
+    scenario: &str,
+    algorithm: &str,
+) -> (crate::report::Report, Vec<SeriesPoint>) {
+    use crate::report::{Report, StreamStats};
+    let nav = run_in_process(plan.clone(), imu, opts, tail_s);
+    let estimated = predictions::estimate_delays_from_segments(
+        &plan,
+        &nav.segments,
+        predictions::StepMethod::DriftCorrected,
+    );
+    let stream = StreamStats::default();
+    let status = crate::report::verdict(&crate::report::RunCounts {
+        imu: &nav.imu,
+        stream: &stream,
+        imu_cut_short: None,
+        interrupted: false,
+        silence_timeout_s: 0.0,
+        finite: nav.is_finite(),
+        solution_problem: None,
+    });
+    let report = Report::new(
+        &nav,
+        estimated,
+        scenario,
+        "in-process",
+        algorithm,
+        status,
+        stream,
+    );
+    (report, nav.series)
 }

@@ -1,0 +1,4 @@
+//! The `nav-eval` service: its Zenoh shell (`service::run(config, session, shutdown)`), on top
+//! of `sinsbench-bus` and the science crates.
+
+pub mod service;
