@@ -2,9 +2,9 @@
 //! whole table, IMU and navigator in this process, the same code path as
 //! `nav-client --in-process`), gives the report and the series kept under
 //! `tests/fixtures/in-process/<scenario>/`, produced by the code before the crates were
-//! restructured. Identical means identical: the JSON values compare equal (serde_json
-//! writes the shortest representation that reads back to the same f64, so equal text
-//! is equal bits) and the series CSV compares equal as text. Only the run id and the
+//! restructured. Identical means identical: both files compare equal as text (the JSON
+//! is written with the shortest representation that reads back to the same f64, so
+//! equal text is equal bits). Only the run id and the
 //! wall-clock fields may differ; an in-process run has neither (run id "in-process",
 //! no arrival rate), so nothing is masked.
 
@@ -12,7 +12,7 @@ use sinsbench_scenario::Scenario;
 use std::path::Path;
 use std::sync::Arc;
 
-fn run(name: &str) -> (serde_json::Value, String) {
+fn run(name: &str) -> (String, String) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let rel = format!("scenarios/{name}.toml");
     let mut sc = Scenario::load(&root.join(&rel)).unwrap_or_else(|e| panic!("{e}"));
@@ -28,18 +28,18 @@ fn run(name: &str) -> (serde_json::Value, String) {
         "sinsbench",
     );
     (
-        serde_json::to_value(&report).unwrap(),
+        serde_json::to_string_pretty(&report).unwrap(),
         sinsbench_nav::report::series_csv(&series),
     )
 }
 
-fn fixture(name: &str) -> (serde_json::Value, String) {
+fn fixture(name: &str) -> (String, String) {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("fixtures/in-process")
         .join(name);
     let json = std::fs::read_to_string(dir.join("report.json")).unwrap();
     let csv = std::fs::read_to_string(dir.join("series.csv")).unwrap();
-    (serde_json::from_str(&json).unwrap(), csv)
+    (json, csv)
 }
 
 #[test]
