@@ -2,6 +2,7 @@
 //! ([`keys`]), and the session configuration ([`session`]).
 
 pub use sinsbench_proto::keys;
+pub mod consumer;
 pub mod ports;
 pub mod run;
 pub mod session;

@@ -58,12 +58,7 @@ async fn sweep(ctx: &Ctx, id: &str, specs: Vec<RunSpec>) -> Result<Vec<RunOutput
     let runs = run_sweep(&opts, &specs).await?;
     write_table(&opts.out, &runs)?;
     for r in &runs {
-        anyhow::ensure!(
-            r.ok,
-            "run {} failed: {}",
-            r.name,
-            r.report["status"]["reason"].as_str().unwrap_or("?")
-        );
+        anyhow::ensure!(r.ok, "run {} failed: {}", r.name, r.report.status.reason);
     }
     Ok(runs)
 }
@@ -140,7 +135,7 @@ async fn roll_staircase(ctx: &Ctx) -> Result<Outcome> {
     o.rows.push(Row::new(
         "East velocity step of one 2π roll",
         "m/s",
-        num(&closed_form(r, roll)["dv_enu_mps"][0]),
+        closed_form_dv_e(r, roll),
         linear_dv(r, roll).map(|v| v[0]),
         dv,
     ));
@@ -156,7 +151,7 @@ async fn roll_staircase(ctx: &Ctx) -> Result<Outcome> {
         o.rows.push(Row::new(
             format!("three rolls: step {} (end − start)", k + 1),
             "m/s",
-            num(&closed_form(r3, i)["dv_enu_mps"][0]),
+            closed_form_dv_e(r3, i),
             linear_dv(r3, i).map(|v| v[0]),
             plain_step(r3, i)[0],
         ));
@@ -332,7 +327,7 @@ async fn unequal_delays(ctx: &Ctx) -> Result<Outcome> {
     .await?;
     o.runs += 1;
     let rcr = &rc[0].report;
-    let worst = |rep: &serde_json::Value| {
+    let worst = |rep: &sinsbench_nav::Report| {
         let mut c = 0.0_f64;
         let mut w = 0.0_f64;
         for &i in &indices_of(rep, "move_to") {
@@ -469,7 +464,7 @@ async fn gyro_vs_accel(ctx: &Ctx) -> Result<Outcome> {
         o.rows.push(Row::new(
             format!("East step, {name}"),
             "m/s",
-            num(&closed_form(&r.report, roll)["dv_enu_mps"][0]),
+            closed_form_dv_e(&r.report, roll),
             linear_dv(&r.report, roll).map(|v| v[0]),
             d,
         ));
@@ -639,7 +634,12 @@ async fn three_roll(ctx: &Ctx) -> Result<Outcome> {
     let mut pts = Vec::new();
     let mut comp_specs = Vec::new();
     for ((name, a, gy, noisy), r) in sets.iter().zip(&runs) {
-        let est = vec3(&r.report["predicted"]["estimated_delays"]["accel_minus_gyro_delay_ns"])
+        let est = r
+            .report
+            .predicted
+            .estimated_delays
+            .as_ref()
+            .map(|e| e.accel_minus_gyro_delay_ns)
             .with_context(|| format!("set {name}: no estimated delays in the report"))?;
         for k in 0..3 {
             let truth = (a[k] - gy[k]) as f64;
@@ -677,7 +677,7 @@ async fn three_roll(ctx: &Ctx) -> Result<Outcome> {
     let rc = sweep(ctx, "three_roll_compensated", comp_specs).await?;
     o.runs += rc.len();
     for (((name, _, _, noisy), r0), r1) in sets.iter().zip(&runs).zip(&rc) {
-        let size = |rep: &serde_json::Value| {
+        let size = |rep: &sinsbench_nav::Report| {
             indices_of(rep, "roll")
                 .iter()
                 .map(|&i| {
@@ -794,11 +794,7 @@ fn j1_amplitude(drift: f64, f_hz: f64, dtau_s: f64) -> f64 {
 /// error ripples at twice the rocking frequency; over whole periods the ripple cancels
 /// exactly, where a line fit over a few periods would leave ~3/(π N ω T) of it.
 fn heading_drift_deg_h(r: &RunOutput, f_hz: f64) -> Result<f64> {
-    let seg = segment(&r.report, 1);
-    let (a, b) = (
-        num(&seg["start_s"]).unwrap_or(0.0),
-        num(&seg["end_s"]).unwrap_or(0.0),
-    );
+    let (a, b) = segment_span(&r.report, 1);
     let period = 1.0 / f_hz;
     let periods = ((b - a) * f_hz).round();
     let (t0, t1) = (a + 3.0 * period, a + (periods - 3.0) * period);
@@ -856,7 +852,8 @@ async fn rocking(ctx: &Ctx) -> Result<Outcome> {
     let mut peak: f64 = 0.0;
     for (&p, r) in psis.iter().zip(&ra) {
         let d = heading_drift_deg_h(r, 2.0)?;
-        let law = num(&closed_form(&r.report, 1)["heading_drift_deg_h"])
+        let law = closed_form(&r.report, 1)
+            .and_then(|c| c.heading_drift_deg_h)
             .with_context(|| format!("psi0 {p}: no J1 prediction"))?;
         peak = peak.max(law.abs());
         sins_pts.push((p, d));
@@ -921,9 +918,11 @@ async fn rocking(ctx: &Ctx) -> Result<Outcome> {
     let mut sign = 1.0;
     for (&a, r) in amps.iter().zip(&rb) {
         let d = heading_drift_deg_h(r, 0.5)?;
-        let law = num(&closed_form(&r.report, 1)["heading_drift_deg_h"])
+        let law = closed_form(&r.report, 1)
+            .and_then(|c| c.heading_drift_deg_h)
             .with_context(|| format!("{a} deg: no J1 prediction"))?;
-        let small = num(&closed_form(&r.report, 1)["heading_drift_small_amplitude_deg_h"])
+        let small = closed_form(&r.report, 1)
+            .and_then(|c| c.heading_drift_small_amplitude_deg_h)
             .with_context(|| format!("{a} deg: no small-amplitude prediction"))?;
         sign = (law / j1_drift_deg_h(a.to_radians(), 0.5, dtau_b).0).signum();
         pts.push((a, d));
@@ -1094,7 +1093,8 @@ async fn rocking(ctx: &Ctx) -> Result<Outcome> {
         .expect("45 in the sweep");
     let d45 = heading_drift_deg_h(&ra[i45], 2.0)?;
     // deg/h per second of dtau, by the J1 law in the report of that run (dtau = 10 µs).
-    let per_s = num(&closed_form(&ra[i45].report, 1)["heading_drift_deg_h"])
+    let per_s = closed_form(&ra[i45].report, 1)
+        .and_then(|c| c.heading_drift_deg_h)
         .context("no J1 prediction at 45 deg")?
         / 10e-6;
     let dtau_hat_ns = (d45 / per_s * 1e9).round() as i64;
@@ -1216,15 +1216,12 @@ async fn precession(ctx: &Ctx) -> Result<Outcome> {
     let mut at_zero = None;
     for (&d, r) in dets.iter().zip(&runs) {
         let i = indices_of(&r.report, "precession")[0];
-        let seg = segment(&r.report, i);
-        let (a, b) = (
-            num(&seg["start_s"]).unwrap_or(0.0),
-            num(&seg["end_s"]).unwrap_or(0.0),
-        );
+        let (a, b) = segment_span(&r.report, i);
         // The cruise at full rate, as the reference's average: raised-cosine ramps of
         // 2 x rate / peak acceleration = 2 s excluded.
         let drift = tilt_rate_deg_h(r, a + 2.0, b - 2.0)?;
-        let forcing = vec3(&closed_form(&r.report, i)["mean_gyro_forcing_enu_deg_h"])
+        let forcing = closed_form(&r.report, i)
+            .and_then(|c| c.mean_gyro_forcing_enu_deg_h)
             .with_context(|| format!("detuning {d}: no mean forcing"))?;
         // The attitude error drifts at minus the mean forcing.
         let mag = |v: [f64; 2]| (v[0] * v[0] + v[1] * v[1]).sqrt();
@@ -1284,11 +1281,7 @@ async fn precession(ctx: &Ctx) -> Result<Outcome> {
     .await?;
     o.runs += 1;
     let i = indices_of(&rc[0].report, "precession")[0];
-    let seg = segment(&rc[0].report, i);
-    let (a, b) = (
-        num(&seg["start_s"]).unwrap_or(0.0),
-        num(&seg["end_s"]).unwrap_or(0.0),
-    );
+    let (a, b) = segment_span(&rc[0].report, i);
     let dc = tilt_rate_deg_h(&rc[0], a + 2.0, b - 2.0)?;
     let mc = (dc[0] * dc[0] + dc[1] * dc[1]).sqrt();
     o.compensation.push(Compensation {

@@ -149,11 +149,7 @@ async fn run(cli: Cli) -> Result<bool> {
             let runs = sweep::run_sweep(&opts, &specs).await?;
             sweep::write_table(&out, &runs)?;
             for r in &runs {
-                println!(
-                    "{:<40} {}",
-                    r.name,
-                    r.report["status"]["reason"].as_str().unwrap_or("?")
-                );
+                println!("{:<40} {}", r.name, r.report.status.reason);
             }
             println!("wrote {}/sweep.csv and sweep.json", out.display());
             Ok(runs.iter().all(|r| r.ok))

@@ -1,6 +1,6 @@
 //! What an experiment gives, and reading numbers out of a run's report.
 
-use serde_json::Value;
+use sinsbench_nav::report::{ClosedFormSegment, Report};
 
 /// A table row: one quantity by each method.
 #[derive(Clone, Debug)]
@@ -109,54 +109,46 @@ impl Outcome {
     }
 }
 
-/// `report[path...]` as a number.
-pub fn num(v: &Value) -> Option<f64> {
-    v.as_f64()
+/// The closed-form prediction of segment `index` (1-based), if the report has one.
+pub fn closed_form(report: &Report, index: usize) -> Option<&ClosedFormSegment> {
+    report.closed_form(index)
 }
 
-/// Segment `index` (1-based, as in the report) of `report["segments"]`.
-pub fn segment(report: &Value, index: usize) -> &Value {
-    &report["segments"][index - 1]
-}
-
-/// The closed-form prediction of segment `index` (1-based).
-pub fn closed_form(report: &Value, index: usize) -> &Value {
-    &report["predicted"]["closed_form"]["segments"][index - 1]
+/// The closed-form East velocity step of segment `index` (1-based).
+pub fn closed_form_dv_e(report: &Report, index: usize) -> Option<f64> {
+    closed_form(report, index)?.dv_enu_mps.map(|v| v[0])
 }
 
 /// The linear model's velocity change over segment `index` (1-based).
-pub fn linear_dv(report: &Value, index: usize) -> Option<[f64; 3]> {
-    let segs = report["predicted"]["linear_model"]["segments"].as_array()?;
-    let s = segs
-        .iter()
-        .find(|s| s["index"].as_u64() == Some(index as u64))?;
-    vec3(&s["dv_enu_mps"])
-}
-
-pub fn vec3(v: &Value) -> Option<[f64; 3]> {
-    Some([v[0].as_f64()?, v[1].as_f64()?, v[2].as_f64()?])
+pub fn linear_dv(report: &Report, index: usize) -> Option<[f64; 3]> {
+    report.linear_dv(index)
 }
 
 /// 1-based indices of the segments of `kind`.
-pub fn indices_of(report: &Value, kind: &str) -> Vec<usize> {
-    report["segments"]
-        .as_array()
-        .into_iter()
-        .flatten()
-        .filter(|s| s["kind"].as_str() == Some(kind))
-        .filter_map(|s| s["index"].as_u64().map(|i| i as usize))
-        .collect()
+pub fn indices_of(report: &Report, kind: &str) -> Vec<usize> {
+    report.indices_of(kind)
+}
+
+/// Start and end (s) of segment `index` (1-based); zeros when the report lacks it.
+pub fn segment_span(report: &Report, index: usize) -> (f64, f64) {
+    report
+        .segment(index)
+        .map_or((0.0, 0.0), |s| (s.start_s, s.end_s))
 }
 
 /// The measured step of segment `index` less the drift that the errors carried into
 /// it cause during it (`drift_corrected_dv_enu_mps`: Coriolis of the velocity error,
 /// tilt of the attitude error at its start), the step the closed forms describe.
-pub fn step(report: &Value, index: usize) -> [f64; 3] {
-    vec3(&segment(report, index)["drift_corrected_dv_enu_mps"]).unwrap_or([f64::NAN; 3])
+pub fn step(report: &Report, index: usize) -> [f64; 3] {
+    report
+        .segment(index)
+        .map_or([f64::NAN; 3], |s| s.drift_corrected_dv_enu_mps)
 }
 
 /// The end-minus-start velocity change of segment `index` (what the linear model's
 /// segment values also are).
-pub fn plain_step(report: &Value, index: usize) -> [f64; 3] {
-    vec3(&segment(report, index)["dv_enu_mps"]).unwrap_or([f64::NAN; 3])
+pub fn plain_step(report: &Report, index: usize) -> [f64; 3] {
+    report
+        .segment(index)
+        .map_or([f64::NAN; 3], |s| s.dv_enu_mps)
 }

@@ -23,7 +23,7 @@ pub struct RunSpec {
 pub struct RunOutput {
     pub name: String,
     pub dir: PathBuf,
-    pub report: Value,
+    pub report: sinsbench_nav::Report,
     pub ok: bool,
     pub wall_s: f64,
 }
@@ -219,21 +219,26 @@ pub fn write_table(out: &Path, runs: &[RunOutput]) -> Result<()> {
     csv.push('\n');
     for r in runs {
         let p = &r.report;
-        let est = &p["predicted"]["estimated_delays"]["accel_minus_gyro_delay_ns"];
+        let f = &p.final_errors;
+        let est = p
+            .predicted
+            .estimated_delays
+            .as_ref()
+            .map(|e| e.accel_minus_gyro_delay_ns);
         let row = [
-            Value::String(r.name.clone()),
-            Value::Bool(r.ok),
-            p["status"]["reason"].clone(),
-            p["imu"]["samples"].clone(),
-            p["imu"]["lost"].clone(),
-            p["final"]["t_s"].clone(),
-            p["final"]["vel_err_enu_mps"][0].clone(),
-            p["final"]["vel_err_enu_mps"][1].clone(),
-            p["final"]["att_err_enu_rad"][2].clone(),
-            p["heading_drift_deg_h"].clone(),
-            est[0].clone(),
-            est[1].clone(),
-            est[2].clone(),
+            json!(r.name),
+            json!(r.ok),
+            json!(p.status.reason),
+            json!(p.imu.samples),
+            json!(p.imu.lost),
+            json!(f.t_s),
+            json!(f.vel_err_enu_mps[0]),
+            json!(f.vel_err_enu_mps[1]),
+            json!(f.att_err_enu_rad[2]),
+            json!(p.heading_drift_deg_h),
+            json!(est.map(|e| e[0])),
+            json!(est.map(|e| e[1])),
+            json!(est.map(|e| e[2])),
         ];
         csv.push_str(&row.iter().map(cell).collect::<Vec<_>>().join(","));
         csv.push('\n');

@@ -5,8 +5,8 @@
 
 use anyhow::{Context, Result, bail};
 use prost::Message;
-use serde_json::Value;
 use sinsbench_bus::BusArgs;
+use sinsbench_nav::Report;
 use sinsbench_proto::v1;
 use std::path::{Path, PathBuf};
 use std::process::{ExitStatus, Stdio};
@@ -35,7 +35,7 @@ pub struct RunRequest {
 /// What a run gave.
 #[derive(Clone, Debug)]
 pub struct RunResult {
-    pub report: Value,
+    pub report: Report,
     /// The report says ok and every process exited 0.
     pub ok: bool,
     /// Process name and exit status, in [`SERVICES`] order.
@@ -197,19 +197,15 @@ pub async fn run_scenario(
         (SERVICES[2], table_rc.expect("waited")),
     ];
     let report_path = req.report_dir.join("report.json");
-    let text = std::fs::read_to_string(&report_path).map_err(|e| {
+    let report = Report::read(&report_path).map_err(|e| {
         let statuses: Vec<String> = exit.iter().map(|(n, s)| format!("{n}: {s}")).collect();
         let tail = log.map(log_tail).unwrap_or_default();
         anyhow::anyhow!(
-            "no report at {} ({e}); exit statuses: {}{tail}",
-            report_path.display(),
+            "no report ({e}); exit statuses: {}{tail}",
             statuses.join(", ")
         )
     })?;
-    let report: Value = serde_json::from_str(&text)
-        .with_context(|| format!("{} is not JSON", report_path.display()))?;
-    let ok =
-        report["status"]["ok"].as_bool() == Some(true) && exit.iter().all(|(_, s)| s.success());
+    let ok = report.status.ok && exit.iter().all(|(_, s)| s.success());
     Ok(RunResult {
         report,
         ok,
@@ -231,15 +227,4 @@ fn log_tail(path: &Path) -> String {
     }
 }
 
-/// The exit code of a run command: 0 when the run is ok, 1 when it ran and failed, 2 when
-/// it could not run (the error is printed once, prefixed by `program`).
-pub fn exit_code(program: &str, result: Result<bool>) -> std::process::ExitCode {
-    match result {
-        Ok(true) => std::process::ExitCode::SUCCESS,
-        Ok(false) => std::process::ExitCode::FAILURE,
-        Err(e) => {
-            eprintln!("{program}: {e:#}");
-            std::process::ExitCode::from(2)
-        }
-    }
-}
+pub use sinsbench_bus::exit_code;

@@ -7,7 +7,7 @@
 use anyhow::Result;
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
-use serde_json::Value;
+use sinsbench_nav::Report;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -35,10 +35,6 @@ struct Cli {
     quiet: bool,
 }
 
-fn f(v: &Value) -> Option<f64> {
-    v.as_f64()
-}
-
 fn rel(a: f64, b: f64) -> String {
     if b == 0.0 {
         "-".into()
@@ -48,16 +44,11 @@ fn rel(a: f64, b: f64) -> String {
 }
 
 /// The summary table: measured vs predicted, from the report.
-fn print_summary(r: &Value) {
-    let imu = &r["imu"];
+fn print_summary(r: &Report) {
+    let imu = &r.imu;
     println!(
         "\nIMU: {} samples at {} Hz ({}), lost {}, out of order {}   vertical channel: {}",
-        imu["samples"],
-        imu["rate_hz"],
-        imu["form"].as_str().unwrap_or("?"),
-        imu["lost"],
-        imu["out_of_order"],
-        r["vertical_channel"].as_str().unwrap_or("?")
+        imu.samples, imu.rate_hz, imu.form, imu.lost, imu.out_of_order, r.vertical_channel
     );
     println!(
         "\n{:>3} {:<14} {:>9} {:>9} | {:>13} {:>13} {:>9} | {:>13} {:>9}",
@@ -71,53 +62,50 @@ fn print_summary(r: &Value) {
         "linear model",
         "rel"
     );
-    let cf = r["predicted"]["closed_form"]["segments"]
-        .as_array()
-        .cloned()
-        .unwrap_or_default();
-    let lin = r["predicted"]["linear_model"]["segments"]
-        .as_array()
-        .cloned()
-        .unwrap_or_default();
-    for (i, s) in r["segments"].as_array().into_iter().flatten().enumerate() {
-        let m = f(&s["dv_enu_mps"][0]).unwrap_or(f64::NAN);
-        let c = cf.get(i).and_then(|c| f(&c["dv_enu_mps"][0]));
-        let l = lin.get(i).and_then(|l| f(&l["dv_enu_mps"][0]));
+    for s in &r.segments {
+        let m = s.dv_enu_mps[0];
+        let cf = r.closed_form(s.index);
+        let c = cf.and_then(|c| c.dv_enu_mps).map(|v| v[0]);
+        let l = r.linear_dv(s.index).map(|v| v[0]);
         let show = |x: Option<f64>| x.map_or("-".to_string(), |x| format!("{x:+.6e}"));
         println!(
             "{:>3} {:<14} {:>9.3} {:>9.3} | {:>+13.6e} {:>13} {:>9} | {:>13} {:>9}",
-            s["index"].as_u64().unwrap_or(0),
-            s["kind"].as_str().unwrap_or("?"),
-            f(&s["start_s"]).unwrap_or(0.0),
-            f(&s["end_s"]).unwrap_or(0.0),
+            s.index,
+            s.kind,
+            s.start_s,
+            s.end_s,
             m,
             show(c),
             c.map_or("-".into(), |c| rel(m, c)),
             show(l),
             l.map_or("-".into(), |l| rel(m, l))
         );
-        if let Some(d) = cf.get(i).and_then(|c| f(&c["heading_drift_deg_h"])) {
-            let got = f(&s["heading_drift_deg_h"]).unwrap_or(f64::NAN);
+        if let Some(d) = cf.and_then(|c| c.heading_drift_deg_h) {
+            let got = s.heading_drift_deg_h.unwrap_or(f64::NAN);
             println!(
                 "    heading drift {got:+.6e} deg/h, J1 law {d:+.6e} deg/h ({})",
                 rel(got, d)
             );
         }
     }
-    if let Some(d) = f(&r["heading_drift_deg_h"]) {
-        let l = f(&r["predicted"]["linear_model"]["heading_drift_deg_h"]);
+    if let Some(d) = r.heading_drift_deg_h {
+        let l = r
+            .predicted
+            .linear_model
+            .as_ref()
+            .and_then(|l| l.heading_drift_deg_h);
         println!(
             "\nheading drift over the run: {d:+.6e} deg/h (linear model {})",
             l.map_or("-".into(), |l| format!("{l:+.6e}"))
         );
     }
-    if let Some(e) = r["predicted"]["estimated_delays"].as_object() {
+    if let Some(e) = &r.predicted.estimated_delays {
         println!(
-            "estimated accelerometer-minus-gyro delays (ns): {}",
-            e["accel_minus_gyro_delay_ns"]
+            "estimated accelerometer-minus-gyro delays (ns): {:?} ({})",
+            e.accel_minus_gyro_delay_ns, e.method
         );
     }
-    println!("status: {}", r["status"]["reason"].as_str().unwrap_or("?"));
+    println!("status: {}", r.status.reason);
 }
 
 async fn run(cli: Cli) -> Result<bool> {

@@ -5,7 +5,7 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use sinsbench_bus::BusArgs;
 use sinsbench_nav::report::Report;
-use sinsbench_nav::session::SeriesPoint;
+use sinsbench_nav::report::{Identity, SeriesPoint};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -78,14 +78,13 @@ fn main() -> ExitCode {
         let result = (|| {
             let plan = Arc::new(scenario.plan()?);
             let imu = scenario.imu_params()?;
-            let (report, series) = sinsbench_nav::session::in_process_report(
-                plan,
-                imu,
-                opts,
-                scenario.tail_s(),
-                &scenario.path,
-                &cli.algorithm,
-            );
+            let id = Identity {
+                scenario: scenario.path.clone(),
+                run_id: "in-process".into(),
+                algorithm: cli.algorithm.clone(),
+            };
+            let (report, series) =
+                sinsbench_nav::run_in_process(plan, imu, opts, scenario.tail_s(), &id);
             finish(report, series)
         })();
         return sinsbench_bus::exit_code("nav-client", result);

@@ -1,24 +1,23 @@
-//! The `nav-client` service over Zenoh: receives the plan and the IMU batches,
-//! navigates, scores the solution against the truth (evaluated from the announced
-//! plan, exactly as the IMU evaluates it), and ends with a report. Lost, repeated or
-//! out-of-order batches are counted from their sequence numbers, malformed or foreign
-//! messages are counted and dropped, and an IMU that disappears (liveliness) or falls
-//! silent is reported as such.
+//! The `nav-client` service over Zenoh: receives the plan and the IMU batches through
+//! the shared consumer pipeline ([`sinsbench_bus::consumer`]), navigates, scores the
+//! solution against the truth (evaluated from the announced plan, exactly as the IMU
+//! evaluates it), and ends with a report whose verdict is
+//! [`sinsbench_nav::report::verdict`] of the pipeline's counts.
 
 use prost::Message;
+use sinsbench_bus::consumer::{Consumer, ConsumerError};
 use sinsbench_bus::{Keys, keys};
 use sinsbench_imu::ImuParams;
-use sinsbench_imu::wire::ImuBatch;
+use sinsbench_imu::wire::{BatchHeader, ImuBatch};
 use sinsbench_motion::Plan;
-use sinsbench_nav::report::{Report, Status, StreamStats};
+use sinsbench_nav::report::{Ending, Identity, Report, SeriesPoint};
 use sinsbench_nav::session::{NavOptions, NavSession};
-use sinsbench_nav::truth_check::TruthCheck;
+use sinsbench_nav::strapdown::NavState;
 use sinsbench_proto::v1;
-use sinsbench_proto::wire::{WireError, decode};
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::sync::watch;
+use zenoh::pubsub::Publisher;
 use zenoh::qos::CongestionControl;
 use zenoh::sample::SampleKind;
 
@@ -40,16 +39,16 @@ pub struct NavService {
 #[derive(Clone, Debug)]
 pub struct NavOutcome {
     pub report: Report,
-    pub series: Vec<sinsbench_nav::session::SeriesPoint>,
+    pub series: Vec<SeriesPoint>,
 }
 
 /// A run that could not start.
 #[derive(Debug, thiserror::Error)]
 pub enum NavServiceError {
+    #[error(transparent)]
+    Consumer(#[from] ConsumerError),
     #[error("zenoh: {0}")]
     Zenoh(String),
-    #[error("no valid plan from table-sim within {0} s")]
-    NoPlan(f64),
     #[error("no IMU batch within {0} s of the plan")]
     NoImu(f64),
 }
@@ -60,11 +59,76 @@ fn z<E: std::fmt::Display>(e: E) -> NavServiceError {
 
 /// The IMU parameters a batch header describes (instrument errors are not known to the
 /// navigator and not needed).
-fn params_of(h: &sinsbench_imu::wire::BatchHeader) -> ImuParams {
+fn params_of(h: &BatchHeader) -> ImuParams {
     let mut p = ImuParams::ideal(h.rate_hz, h.form);
     p.accel_delay_ns = h.accel_delay_ns;
     p.gyro_delay_ns = h.gyro_delay_ns;
     p
+}
+
+/// The navigation side of a run: the navigator once the IMU header is known, and the
+/// solutions to publish.
+struct Navigating {
+    opts: NavOptions,
+    nav: Option<NavSession>,
+    /// With `publish_solution`: the algorithm's name and the solutions to publish.
+    solutions: Option<(String, Vec<v1::NavSolution>)>,
+}
+
+impl Navigating {
+    /// Navigates one batch that the pipeline released in order.
+    fn on_batch(&mut self, batch: &ImuBatch, c: &Consumer) {
+        let h0 = c.header0.expect("a released batch set the header");
+        let (opts, plan) = (&self.opts, c.plan());
+        let ns = self
+            .nav
+            .get_or_insert_with(|| NavSession::new(plan.clone(), params_of(&h0), opts.clone()));
+        for s in &batch.samples {
+            let at = ns.push(s);
+            if let (Some(k), Some((alg, out))) = (at, &mut self.solutions) {
+                out.push(solution_to_wire(alg, k, h0.rate_hz, ns.state()));
+            }
+        }
+    }
+
+    /// A later plan revision: the navigator refuses one that changes motion it has
+    /// already read.
+    fn extend(&mut self, plan: &Arc<Plan>, before: &Plan) -> Result<(), String> {
+        match &mut self.nav {
+            Some(ns) => ns.extend_plan(plan.clone()).map_err(|e| e.to_string()),
+            None => plan
+                .first_change_after(before)
+                .map(|_| ())
+                .ok_or_else(|| "not an extension of the current plan".to_string()),
+        }
+    }
+
+    /// Publishes the solutions computed since the last call.
+    async fn flush(&mut self, publisher: &Option<Publisher<'_>>) -> Result<(), NavServiceError> {
+        if let (Some(p), Some((_, out))) = (publisher, &mut self.solutions) {
+            for m in out.drain(..) {
+                p.put(m.encode_to_vec()).await.map_err(z)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// In an open plan with nothing queued, the IMU is legitimately idle (fast pacing,
+    /// waiting for the next command).
+    fn idle(&self, c: &Consumer) -> bool {
+        c.open
+            && self.nav.as_ref().zip(c.header0).is_some_and(|(ns, h)| {
+                let lead_s = h
+                    .accel_delay_ns
+                    .iter()
+                    .chain(&h.gyro_delay_ns)
+                    .map(|d| d.unsigned_abs())
+                    .max()
+                    .unwrap_or(0) as f64
+                    * 1e-9;
+                ns.state().t_s >= c.plan().duration_s() - lead_s - 1.0 / f64::from(h.rate_hz)
+            })
+    }
 }
 
 /// Runs the navigation client until the IMU stream ends, fails or `shutdown` turns true.
@@ -74,36 +138,7 @@ pub async fn run(
     mut shutdown: watch::Receiver<bool>,
 ) -> Result<NavOutcome, NavServiceError> {
     let k = &cfg.keys;
-    let plan_sub = session.declare_subscriber(k.plan()).await.map_err(z)?;
-    let batch_sub = session.declare_subscriber(k.imu_batch()).await.map_err(z)?;
-    let imu_eor_sub = session
-        .declare_subscriber(k.end_of_run(keys::IMU))
-        .await
-        .map_err(z)?;
-    let table_eor_sub = session
-        .declare_subscriber(k.end_of_run(keys::TABLE))
-        .await
-        .map_err(z)?;
-    // The truth stream must never slow the loop down (a blocked subscriber would
-    // back-pressure the table's whole transport): a callback decodes each message
-    // into an inbox that the loop checks every tick.
-    let truth_inbox: Arc<Mutex<Vec<v1::TruthState>>> = Arc::default();
-    let truth_bad = Arc::new(AtomicU64::new(0));
-    let (inbox, bad) = (truth_inbox.clone(), truth_bad.clone());
-    let _truth_sub = session
-        .declare_subscriber(k.truth())
-        .callback(move |sample| {
-            match decode::<v1::TruthState>("TruthState", &sample.payload().to_bytes()) {
-                Ok(t) => inbox.lock().unwrap_or_else(|e| e.into_inner()).push(t),
-                Err(_) => {
-                    bad.fetch_add(1, Ordering::Relaxed);
-                }
-            }
-        })
-        .await
-        .map_err(z)?;
-    let take_truth =
-        move || std::mem::take(&mut *truth_inbox.lock().unwrap_or_else(|e| e.into_inner()));
+    let (mut c, rx) = Consumer::subscribe(&session, k, "nav-client").await?;
     let alive_sub = session
         .liveliness()
         .declare_subscriber(k.alive(keys::IMU))
@@ -139,188 +174,76 @@ pub async fn run(
         .declare_token(k.alive(keys::NAV))
         .await
         .map_err(z)?;
+    c.wait_plan(&rx, cfg.ready_timeout_s, &mut shutdown).await?;
 
-    let mut stream = StreamStats::default();
-    let ready = Duration::from_secs_f64(cfg.ready_timeout_s);
-    let deadline = tokio::time::Instant::now() + ready;
-    let plan = loop {
-        tokio::select! {
-            s = plan_sub.recv_async() => {
-                let Ok(sample) = s else { return Err(NavServiceError::NoPlan(cfg.ready_timeout_s)) };
-                match decode_plan(&sample) {
-                    Ok(p) => break p,
-                    Err(e) => {
-                        stream.malformed_messages += 1;
-                        tracing::warn!("nav-client: rejected a message on {}: {e}", k.plan());
-                    }
-                }
-            }
-            _ = tokio::time::sleep_until(deadline) => return Err(NavServiceError::NoPlan(cfg.ready_timeout_s)),
-            _ = shutdown.changed() => return Err(NavServiceError::NoPlan(0.0)),
-        }
-    };
-    let (m0, plan) = plan;
-    let mut plan = Arc::new(plan);
-    let (mut revision, mut open, mut tail_s) = (m0.revision, m0.open, m0.tail_s.max(0.0));
-    let truth_rate_hz = m0.truth_rate_hz;
-    // Batches that measure a plan revision not yet received, and truth messages past
-    // the plan known so far (command mode): held back until the revision arrives.
-    let mut held_batches: std::collections::VecDeque<ImuBatch> = Default::default();
-    let mut held_truth: Vec<v1::TruthState> = Vec::new();
-    let mut truth_check = TruthCheck::default();
-
-    let silence = Duration::from_secs_f64(cfg.silence_timeout_s);
     let mut run = Navigating {
-        nav: None,
-        header0: None,
-        expected_seq: 0,
-        arrivals: sinsbench_nav::errors::LineFit::default(),
-        t_origin: Instant::now(),
-        samples_received: 0,
         opts: cfg.opts.clone(),
+        nav: None,
         solutions: cfg
             .publish_solution
             .then(|| (cfg.algorithm.clone(), Vec::new())),
     };
-    let mut imu_end: Option<v1::EndOfRun> = None;
-    let mut last_batch = Instant::now();
+    let silence = Duration::from_secs_f64(cfg.silence_timeout_s);
     let mut last_status = Instant::now();
     let mut interrupted = false;
     let mut tick = tokio::time::interval(Duration::from_millis(50));
-    let first_wait = Instant::now() + ready;
-    let imu_done = |run: &Navigating, e: &Option<v1::EndOfRun>| {
-        e.as_ref()
-            .is_some_and(|e| run.expected_seq > e.last_seq || e.batches == 0)
-    };
+    let first_wait = Instant::now() + Duration::from_secs_f64(cfg.ready_timeout_s);
     loop {
-        if let (Some(p), Some((_, out))) = (&solution_pub, &mut run.solutions) {
-            for m in out.drain(..) {
-                p.put(m.encode_to_vec()).await.map_err(z)?;
-            }
-        }
+        run.flush(&solution_pub).await?;
         tokio::select! {
-            s = batch_sub.recv_async() => {
+            s = rx.batch.recv_async() => {
                 let Ok(sample) = s else { break };
-                last_batch = Instant::now();
-                let decoded = decode::<v1::ImuBatch>("ImuBatch", &sample.payload().to_bytes())
-                    .and_then(|m| ImuBatch::try_from(&m));
-                let batch = match decoded {
-                    Ok(b) => b,
-                    Err(e) => {
-                        stream.malformed_messages += 1;
-                        tracing::warn!("nav-client: dropped a message on {}: {e}", k.imu_batch());
-                        continue;
-                    }
-                };
-                if batch.header.plan_revision > revision || !held_batches.is_empty() {
-                    if held_batches.len() >= MAX_HELD_BATCHES {
-                        // Their plan revision never came: they cannot be navigated.
-                        stream.malformed_messages += 1;
-                        held_batches.pop_front();
-                    }
-                    held_batches.push_back(batch);
-                } else {
-                    run.accept(batch, &plan, &mut stream, last_batch);
+                if let Some(b) = c.on_batch(&sample) {
+                    run.on_batch(&b, &c);
                 }
                 if last_status.elapsed() > Duration::from_millis(200)
                     && let Some(ns) = &run.nav
                 {
                     last_status = Instant::now();
-                    let t = ns.state().t_s;
-                    let msg = v1::RunStatus {
-                        process: keys::NAV.into(),
-                        state: v1::RunState::Running as i32,
-                        t_ns: sins_core::units::s_to_ns(t),
-                        segment_index: plan.segment_index_at(t) as u32,
-                        message: if open {
-                            format!("{:.1} s (command mode, {:.1} s queued)", t, plan.duration_s())
-                        } else {
-                            format!("{:.1}/{:.1} s", t, plan.duration_s() + tail_s)
-                        },
-                    };
-                    let _ = status_pub.put(msg.encode_to_vec()).await;
+                    let _ = status_pub.put(status(&c, ns.state().t_s).encode_to_vec()).await;
                 }
-                if imu_done(&run, &imu_end) {
+                if c.imu_done() {
                     break;
                 }
             }
-            s = plan_sub.recv_async() => {
+            s = rx.plan.recv_async() => {
                 let Ok(sample) = s else { continue };
-                // A later revision (command mode) extends the plan; anything else on
-                // the plan key is foreign.
-                let next = decode_plan(&sample).map_err(|e| e.to_string()).and_then(|(m, p)| {
-                    if !open || m.revision <= revision {
-                        return Err(format!("revision {} after revision {revision} ({})", m.revision, if open { "open" } else { "closed" }));
-                    }
-                    let p = Arc::new(p);
-                    match &mut run.nav {
-                        Some(ns) => ns.extend_plan(p.clone()).map_err(|e| e.to_string())?,
-                        None => {
-                            p.first_change_after(&plan).ok_or("not an extension of the current plan")?;
-                        }
-                    }
-                    Ok((m, p))
-                });
-                match next {
-                    Ok((m, p)) => {
-                        plan = p;
-                        (revision, open, tail_s) = (m.revision, m.open, m.tail_s.max(0.0));
-                        while held_batches.front().is_some_and(|b| b.header.plan_revision <= revision) {
-                            let b = held_batches.pop_front().expect("checked");
-                            run.accept(b, &plan, &mut stream, last_batch);
-                        }
-                        for t in std::mem::take(&mut held_truth) {
-                            truth_check.check(&plan, open, t, &mut held_truth);
-                        }
-                        if imu_done(&run, &imu_end) {
-                            break;
-                        }
-                    }
-                    Err(e) => {
-                        stream.malformed_messages += 1;
-                        tracing::warn!("nav-client: rejected a message on {}: {e}", k.plan());
-                    }
+                let before = c.plan().clone();
+                let released = c.on_plan(&sample, |p| run.extend(p, &before));
+                for b in &released {
+                    run.on_batch(b, &c);
+                }
+                if c.imu_done() {
+                    break;
                 }
             }
-            s = imu_eor_sub.recv_async() => {
+            s = rx.imu_eor.recv_async() => {
                 let Ok(sample) = s else { continue };
-                match decode::<v1::EndOfRun>("EndOfRun", &sample.payload().to_bytes()) {
-                    Ok(e) => {
-                        stream.imu_end_of_run = true;
-                        imu_end = Some(e);
-                        if imu_done(&run, &imu_end) && held_batches.is_empty() { break; }
-                    }
-                    Err(_) => stream.malformed_messages += 1,
+                c.on_imu_end(&sample);
+                if c.imu_done() {
+                    break;
                 }
             }
             s = alive_sub.recv_async() => {
-                if let Ok(sample) = s && sample.kind() == SampleKind::Delete && imu_end.is_none() {
+                if let Ok(sample) = s && sample.kind() == SampleKind::Delete {
                     // Drain what is already queued, briefly, then stop.
-                    stream.imu_gone = true;
+                    c.on_imu_gone();
                 }
             }
             _ = tick.tick() => {
-                for t in take_truth() {
-                    truth_check.check(&plan, open, t, &mut held_truth);
-                }
-                let quiet = last_batch.elapsed();
-                if stream.imu_gone && quiet > Duration::from_millis(200) {
+                c.on_tick();
+                let quiet = c.quiet();
+                if c.stream.imu_gone && quiet > Duration::from_millis(200) {
                     break;
                 }
-                if imu_end.is_some() && quiet > Duration::from_millis(500) {
+                if c.imu_end.is_some() && quiet > Duration::from_millis(500) {
                     break; // end announced, the rest never came: counted lost below
                 }
-                // An open plan with nothing queued: the IMU is legitimately idle in
-                // fast pacing until the next command.
-                let idle = open && run.nav.as_ref().zip(run.header0).is_some_and(|(ns, h)| {
-                    let lead_s = h.accel_delay_ns.iter().chain(&h.gyro_delay_ns).map(|d| d.unsigned_abs()).max().unwrap_or(0) as f64 * 1e-9;
-                    ns.state().t_s >= plan.duration_s() - lead_s - 1.0 / f64::from(h.rate_hz)
-                });
-                if run.nav.is_some() && quiet > silence && !idle {
-                    stream.imu_silent = true;
+                if run.nav.is_some() && quiet > silence && !run.idle(&c) {
+                    c.stream.imu_silent = true;
                     break;
                 }
-                if run.nav.is_none() && Instant::now() > first_wait && !open {
+                if run.nav.is_none() && Instant::now() > first_wait && !c.open {
                     return Err(NavServiceError::NoImu(cfg.ready_timeout_s));
                 }
             }
@@ -338,155 +261,42 @@ pub async fn run(
                     false
                 })
                 .await;
-                if gone == Ok(true) && imu_end.is_none() {
-                    stream.imu_gone = true;
+                if gone == Ok(true) {
+                    c.on_imu_gone();
                 }
                 break;
             }
         }
     }
-    if let (Some(p), Some((_, out))) = (&solution_pub, &mut run.solutions) {
-        for m in out.drain(..) {
-            p.put(m.encode_to_vec()).await.map_err(z)?;
-        }
-    }
-    stream.held_batches = held_batches.len() as u64;
-    // The IMU may finish before the table has sent all its truth (in fast pacing the
-    // table publishes it as fast as it can, and nav-client can be quicker). The
-    // table's end-of-run follows its last truth message on the same session, so once
-    // it is here every truth message sent is in the inbox. Bounded: a table that never
-    // ends leaves its missing truth counted as lost, and says so.
-    if truth_rate_hz > 0.0 && !interrupted && !stream.imu_gone {
-        let bound = Duration::from_secs_f64(cfg.silence_timeout_s.max(1.0));
-        stream.table_end_of_run = tokio::time::timeout(bound, async {
-            loop {
-                tokio::select! {
-                    s = table_eor_sub.recv_async() => {
-                        let Ok(sample) = s else { return false };
-                        match decode::<v1::EndOfRun>("EndOfRun", &sample.payload().to_bytes()) {
-                            Ok(_) => return true,
-                            Err(_) => stream.malformed_messages += 1,
-                        }
-                    }
-                    _ = shutdown.changed() => return false,
-                }
-            }
-        })
-        .await
-        .unwrap_or(false);
-    }
-    // What is still in the inbox, then what never came: the table sends its truth at
-    // plan times 0, 1/truth_rate_hz, ... through the end of the plan and its tail.
-    for t in take_truth() {
-        truth_check.check(&plan, open, t, &mut held_truth);
-    }
-    stream.malformed_messages += truth_bad.load(Ordering::Relaxed);
-    if truth_rate_hz > 0.0 && !interrupted && !stream.imu_gone {
-        let expected = ((plan.duration_s() + tail_s) * truth_rate_hz + 1e-9).floor() as u64 + 1;
-        stream.truth_lost = expected.saturating_sub(truth_check.messages + held_truth.len() as u64);
-    }
-    stream.truth_messages = truth_check.messages;
-    stream.truth_mismatches = truth_check.mismatches;
-    stream.truth_max_angle_dev_rad = truth_check.max_angle_dev_rad;
-    // Truth held back for a revision that never came: it matches no announced plan.
-    stream.truth_mismatches += held_truth.len() as u64;
-    let Navigating {
-        nav,
-        header0,
-        expected_seq,
-        ..
-    } = run;
-    let Some(mut ns) = nav else {
+    run.flush(&solution_pub).await?;
+    let closing = c
+        .close(interrupted, cfg.silence_timeout_s, &mut shutdown)
+        .await;
+    let Some(mut ns) = run.nav else {
         return Err(NavServiceError::NoImu(cfg.ready_timeout_s));
     };
     let last_received = ns.last_index();
-    // Every sample the plan (and its tail) has and that never came is lost, also when
-    // the IMU says it ended early (an interrupted IMU's end-of-run is honest about what
-    // it sent, not about what the run needed).
-    let h = header0.expect("a session implies a batch");
-    let planned_last = ((plan.duration_s() + tail_s) * f64::from(h.rate_hz) + 1e-9).floor() as u64;
-    if let Some(e) = &imu_end {
-        stream.lost_batches += (e.last_seq + 1).saturating_sub(expected_seq);
-        ns.count_missing_through(e.last_sample_index.max(planned_last));
-    } else {
-        ns.count_missing_through(planned_last);
-    }
-    let imu_cut_short = imu_end
-        .as_ref()
-        .filter(|e| e.reason != "plan complete")
-        .map(|e| e.reason.clone());
-    let nav_report = ns.report();
-    let reason = if stream.imu_gone && !stream.imu_end_of_run {
-        format!(
-            "imu-emu disappeared before the end of the run (stream lost){}",
-            if interrupted {
-                "; then interrupted by a signal"
-            } else {
-                ""
-            }
-        )
-    } else if let Some(why) = &imu_cut_short {
-        format!(
-            "imu-emu ended the stream early ({why}): {} IMU samples lost",
-            nav_report.imu.lost
-        )
-    } else if interrupted {
-        "interrupted by a signal".to_string()
-    } else if stream.imu_silent {
-        format!(
-            "the IMU stream fell silent for more than {} s",
-            cfg.silence_timeout_s
-        )
-    } else if nav_report.imu.lost > 0 || stream.lost_batches > 0 {
-        format!("{} IMU samples lost", nav_report.imu.lost)
-    } else if nav_report.imu.out_of_order > 0 || stream.out_of_order_batches > 0 {
-        "IMU batches out of order".to_string()
-    } else if stream.held_batches > 0 {
-        format!(
-            "{} IMU batches measured a plan revision that never arrived",
-            stream.held_batches
-        )
-    } else if stream.truth_lost > 0 {
-        format!(
-            "{} truth messages lost{}",
-            stream.truth_lost,
-            if stream.table_end_of_run {
-                ""
-            } else {
-                " (no end-of-run from table-sim)"
-            }
-        )
-    } else if stream.truth_mismatches > 0 {
-        format!(
-            "{} truth messages disagree with the announced plan (max angle deviation {:.3e} rad)",
-            stream.truth_mismatches, stream.truth_max_angle_dev_rad
-        )
-    } else {
-        "ok".to_string()
+    ns.count_missing_through(closing.last_index);
+    let id = Identity {
+        scenario: cfg.scenario.clone(),
+        run_id: k.run_id().to_string(),
+        algorithm: cfg.algorithm.clone(),
     };
-    let status = Status {
-        ok: reason == "ok",
-        reason,
-    };
-    let estimated = sinsbench_nav::predictions::estimate_delays_from_segments(
-        &plan,
-        &nav_report.segments,
-        sinsbench_nav::predictions::StepMethod::DriftCorrected,
+    let mut report = ns.report(&id);
+    report.conclude(
+        c.stream.clone(),
+        &Ending {
+            imu_cut_short: closing.imu_cut_short,
+            interrupted,
+            silence_timeout_s: cfg.silence_timeout_s,
+            solution_problem: None,
+        },
     );
-    let report = Report::new(
-        &nav_report,
-        estimated,
-        &cfg.scenario,
-        cfg.keys.run_id(),
-        &cfg.algorithm,
-        status,
-        stream,
-    );
-    let wire = report.to_wire();
-    let _ = report_pub.put(wire.encode_to_vec()).await;
+    let _ = report_pub.put(report.to_wire().encode_to_vec()).await;
+    let t_end_ns = sins_core::units::s_to_ns(report.final_errors.t_s);
     let eor = v1::EndOfRun {
         process: keys::NAV.into(),
-        t_end_ns: sins_core::units::s_to_ns(report.final_errors.t_s),
+        t_end_ns,
         reason: report.status.reason.clone(),
         ..Default::default()
     };
@@ -494,7 +304,7 @@ pub async fn run(
     if cfg.publish_solution {
         let end = v1::EndOfRun {
             process: cfg.algorithm.clone(),
-            t_end_ns: sins_core::units::s_to_ns(report.final_errors.t_s),
+            t_end_ns,
             last_sample_index: last_received,
             reason: report.status.reason.clone(),
             ..Default::default()
@@ -505,86 +315,33 @@ pub async fn run(
             .await;
     }
     Ok(NavOutcome {
+        series: ns.series().to_vec(),
         report,
-        series: nav_report.series,
     })
 }
 
-/// Batches held back for a plan revision, at most (then the oldest are dropped and
-/// counted as malformed).
-const MAX_HELD_BATCHES: usize = 4096;
-
-fn decode_plan(sample: &zenoh::sample::Sample) -> Result<(v1::TablePlan, Plan), WireError> {
-    decode::<v1::TablePlan>("TablePlan", &sample.payload().to_bytes())
-        .and_then(|m| Plan::try_from(&m).map(|p| (m, p)))
-}
-
-/// The navigation side of a run: sequence bookkeeping and the session.
-struct Navigating {
-    nav: Option<NavSession>,
-    header0: Option<sinsbench_imu::wire::BatchHeader>,
-    expected_seq: u64,
-    arrivals: sinsbench_nav::errors::LineFit,
-    t_origin: Instant,
-    samples_received: u64,
-    opts: NavOptions,
-    /// With `publish_solution`: the algorithm's name and the solutions to publish.
-    solutions: Option<(String, Vec<v1::NavSolution>)>,
-}
-
-impl Navigating {
-    /// Navigates one batch (its plan revision is known), counting repeated,
-    /// out-of-order and lost batches by sequence number.
-    fn accept(
-        &mut self,
-        batch: ImuBatch,
-        plan: &Arc<Plan>,
-        stream: &mut StreamStats,
-        arrived: Instant,
-    ) {
-        let h = batch.header;
-        let h0 = *self.header0.get_or_insert(h);
-        if (h.rate_hz, h.form, h.accel_delay_ns, h.gyro_delay_ns)
-            != (h0.rate_hz, h0.form, h0.accel_delay_ns, h0.gyro_delay_ns)
-        {
-            stream.malformed_messages += 1;
-            tracing::warn!("nav-client: dropped a batch whose IMU header changed mid-run");
-            return;
-        }
-        if h.seq < self.expected_seq {
-            stream.out_of_order_batches += 1;
-            return;
-        }
-        stream.lost_batches += h.seq - self.expected_seq;
-        self.expected_seq = h.seq + 1;
-        stream.batches += 1;
-        // Least-squares slope of samples received against wall-clock arrival.
-        self.samples_received += batch.samples.len() as u64;
-        self.arrivals.push(
-            arrived.duration_since(self.t_origin).as_secs_f64(),
-            self.samples_received as f64,
-        );
-        stream.received_rate_hz = self.arrivals.slope();
-        let opts = &self.opts;
-        let ns = self
-            .nav
-            .get_or_insert_with(|| NavSession::new(plan.clone(), params_of(&h0), opts.clone()));
-        for s in &batch.samples {
-            let at = ns.push(s);
-            if let (Some(k), Some((alg, out))) = (at, &mut self.solutions) {
-                out.push(solution_to_wire(alg, k, h0.rate_hz, ns.state()));
-            }
-        }
+/// The progress message on `status/nav-client`.
+fn status(c: &Consumer, t: f64) -> v1::RunStatus {
+    let plan = c.plan();
+    v1::RunStatus {
+        process: keys::NAV.into(),
+        state: v1::RunState::Running as i32,
+        t_ns: sins_core::units::s_to_ns(t),
+        segment_index: plan.segment_index_at(t) as u32,
+        message: if c.open {
+            format!(
+                "{:.1} s (command mode, {:.1} s queued)",
+                t,
+                plan.duration_s()
+            )
+        } else {
+            format!("{:.1}/{:.1} s", t, plan.duration_s() + c.tail_s)
+        },
     }
 }
 
 /// The wire form of our solution at IMU sample `k`.
-fn solution_to_wire(
-    algorithm: &str,
-    k: u64,
-    rate_hz: u32,
-    st: &sinsbench_nav::strapdown::NavState,
-) -> v1::NavSolution {
+fn solution_to_wire(algorithm: &str, k: u64, rate_hz: u32, st: &NavState) -> v1::NavSolution {
     let t_ns = (i128::from(k) * 1_000_000_000 + i128::from(rate_hz) / 2) / i128::from(rate_hz);
     let q = st.nav_from_body.quaternion();
     v1::NavSolution {

@@ -29,5 +29,6 @@ pub mod solution;
 pub mod strapdown;
 pub mod truth_check;
 
-pub use session::{KnownDelays, NavOptions, NavReport, NavSession, run_in_process};
+pub use report::Report;
+pub use session::{KnownDelays, NavOptions, NavSession, run_in_process};
 pub use strapdown::{NavState, Strapdown, StrapdownOptions, VerticalChannel};

@@ -241,10 +241,10 @@ pub enum StepMethod {
     /// Velocity error at the end minus at the start of each roll.
     EndMinusStart,
     /// Less the drift the errors carried into each roll cause during it
-    /// ([`crate::session::SegmentReport::drift_corrected_dv_enu_mps`]).
+    /// ([`crate::report::SegmentOut::drift_corrected_dv_enu_mps`]).
     DriftCorrected,
     /// Between line fits over the holds around each roll
-    /// ([`crate::session::SegmentReport::bridged_dv_enu_mps`]).
+    /// ([`crate::report::SegmentOut::bridged_dv_enu_mps`]).
     Bridged,
 }
 
@@ -273,7 +273,7 @@ impl RollEstimate {
 /// it).
 pub fn estimate_delays_from_segments(
     plan: &Plan,
-    segments: &[crate::session::SegmentReport],
+    segments: &[crate::report::SegmentOut],
     steps: StepMethod,
 ) -> Option<RollEstimate> {
     let all_bridged = plan

@@ -1,13 +1,16 @@
-//! The run report: a public contract (`docs` in README.md "The report"). Field names
-//! are stable; new fields may be added.
+//! The run report: a public contract (README.md "The report"). Field names are stable;
+//! new fields may be added. One model, produced whole by the scorer
+//! ([`crate::session::Scorer::report`]), concluded with the stream counts and the
+//! verdict ([`Report::conclude`]), written as `report.json` and read back typed
+//! ([`Report::read`]) by the launcher and the experiments.
 
-use crate::session::{FinalErrors, ImuStats, NavReport, SeriesPoint};
-use serde::Serialize;
+use crate::errors::NavErrors;
+use serde::{Deserialize, Serialize};
 
 /// Schema tag written into every report.
 pub const REPORT_SCHEMA: &str = "sinsbench.report.v1";
 
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Status {
     /// True when the run completed with every IMU sample received in order.
     pub ok: bool,
@@ -98,7 +101,7 @@ pub fn verdict(c: &RunCounts) -> Status {
 }
 
 /// Transport-level counts of the run (nav-client's view).
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct StreamStats {
     pub batches: u64,
     pub lost_batches: u64,
@@ -130,10 +133,10 @@ pub struct StreamStats {
     pub received_rate_hz: Option<f64>,
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SegmentOut {
     pub index: usize,
-    pub kind: &'static str,
+    pub kind: String,
     pub label: String,
     pub start_s: f64,
     pub end_s: f64,
@@ -145,13 +148,13 @@ pub struct SegmentOut {
     pub heading_drift_deg_h: Option<f64>,
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct LinearSegment {
     pub index: usize,
     pub dv_enu_mps: [f64; 3],
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct LinearModel {
     #[serde(rename = "final")]
     pub final_errors: Option<FinalErrors>,
@@ -159,10 +162,10 @@ pub struct LinearModel {
     pub segments: Vec<LinearSegment>,
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ClosedFormSegment {
     pub index: usize,
-    pub kind: &'static str,
+    pub kind: String,
     /// Rotation segments: docs/physics.md#roll-step roll law (general axis, unequal delays).
     pub dv_enu_mps: Option<[f64; 3]>,
     /// Rocking: exact J1 law and small-amplitude form.
@@ -172,34 +175,34 @@ pub struct ClosedFormSegment {
     pub mean_gyro_forcing_enu_deg_h: Option<[f64; 3]>,
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ClosedForm {
     pub segments: Vec<ClosedFormSegment>,
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EstimatedDelays {
-    pub method: &'static str,
+    pub method: String,
     /// Accelerometer delay minus the gyro delay of the roll axis, per instrument axis.
     pub accel_minus_gyro_delay_ns: [f64; 3],
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Predicted {
     pub closed_form: ClosedForm,
     pub linear_model: Option<LinearModel>,
     pub estimated_delays: Option<EstimatedDelays>,
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Report {
-    pub schema: &'static str,
+    pub schema: String,
     pub scenario: String,
     pub run_id: String,
     pub algorithm: String,
     pub status: Status,
-    pub imu: crate::session::ImuStats,
-    pub vertical_channel: &'static str,
+    pub imu: ImuStats,
+    pub vertical_channel: String,
     pub delays_compensated: bool,
     #[serde(rename = "final")]
     pub final_errors: FinalErrors,
@@ -209,14 +212,14 @@ pub struct Report {
     pub stream: StreamStats,
     /// The solution stream of an algorithm scored by the evaluator (`nav-eval`);
     /// absent from nav-client's own report.
-    #[serde(skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub solution: Option<SolutionStats>,
 }
 
 /// How an algorithm's solution stream arrived at the evaluator. Solutions are
 /// expected for every IMU sample 1 ..= the IMU's last sample, in order; a missing one
 /// is skipped (never interpolated over), a bad one is counted and not scored.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct SolutionStats {
     /// Solutions received (all, good or bad).
     pub received: u64,
@@ -252,82 +255,155 @@ pub struct SolutionStats {
     pub gone: bool,
 }
 
-impl Report {
-    /// Assembles the report of a navigation run.
-    pub fn new(
-        nav: &NavReport,
-        estimated: Option<crate::predictions::RollEstimate>,
-        scenario: &str,
-        run_id: &str,
-        algorithm: &str,
-        status: Status,
-        stream: StreamStats,
-    ) -> Self {
-        let linear = nav.predicted.linear_model.map(|f| LinearModel {
-            final_errors: Some(f),
-            heading_drift_deg_h: nav.predicted.linear_heading_drift_deg_h,
-            segments: nav
-                .segments
-                .iter()
-                .filter_map(|s| {
-                    s.linear_dv_enu_mps.map(|dv| LinearSegment {
-                        index: s.index,
-                        dv_enu_mps: dv,
-                    })
-                })
-                .collect(),
-        });
+/// Who made a report, on what.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Identity {
+    /// The scenario file, as given.
+    pub scenario: String,
+    pub run_id: String,
+    pub algorithm: String,
+}
+
+/// How a run ended, besides its stream counts (see [`RunCounts`]).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Ending {
+    pub imu_cut_short: Option<String>,
+    pub interrupted: bool,
+    pub silence_timeout_s: f64,
+    pub solution_problem: Option<String>,
+}
+
+/// The IMU stream as received.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ImuStats {
+    pub rate_hz: u32,
+    /// `"increments"` or `"rates"`.
+    pub form: String,
+    pub samples: u64,
+    pub lost: u64,
+    pub out_of_order: u64,
+}
+
+/// Errors at the end of the run.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FinalErrors {
+    pub t_s: f64,
+    pub vel_err_enu_mps: [f64; 3],
+    pub pos_err_enu_m: [f64; 3],
+    pub att_err_enu_rad: [f64; 3],
+    pub heading_err_rad: f64,
+}
+
+impl From<&NavErrors> for FinalErrors {
+    fn from(e: &NavErrors) -> Self {
         Self {
-            schema: REPORT_SCHEMA,
-            scenario: scenario.into(),
-            run_id: run_id.into(),
-            algorithm: algorithm.into(),
-            status,
-            imu: nav.imu.clone(),
-            vertical_channel: nav.vertical_channel,
-            delays_compensated: nav.delays_compensated,
-            final_errors: nav.final_errors,
-            heading_drift_deg_h: nav.heading_drift_deg_h,
-            segments: nav
-                .segments
-                .iter()
-                .map(|s| SegmentOut {
-                    index: s.index,
-                    kind: s.kind,
-                    label: s.label.clone(),
-                    start_s: s.start_s,
-                    end_s: s.end_s,
-                    dv_enu_mps: s.dv_enu_mps,
-                    bridged_dv_enu_mps: s.bridged_dv_enu_mps,
-                    drift_corrected_dv_enu_mps: s.drift_corrected_dv_enu_mps,
-                    heading_drift_deg_h: s.heading_drift_deg_h,
-                })
-                .collect(),
-            predicted: Predicted {
-                closed_form: ClosedForm {
-                    segments: nav
-                        .segments
-                        .iter()
-                        .map(|s| ClosedFormSegment {
-                            index: s.index,
-                            kind: s.kind,
-                            dv_enu_mps: s.closed_form_dv_enu_mps,
-                            heading_drift_deg_h: s.closed_form_heading_drift_deg_h,
-                            heading_drift_small_amplitude_deg_h: s
-                                .closed_form_small_amplitude_heading_drift_deg_h,
-                            mean_gyro_forcing_enu_deg_h: s.mean_gyro_forcing_enu_deg_h,
-                        })
-                        .collect(),
-                },
-                linear_model: linear,
-                estimated_delays: estimated.map(|e| EstimatedDelays {
-                    method: e.method(),
-                    accel_minus_gyro_delay_ns: e.accel_minus_gyro_delay_s.map(|x| x * 1e9),
-                }),
-            },
-            stream,
-            solution: None,
+            t_s: e.t_s,
+            vel_err_enu_mps: e.vel_err_enu_mps.into(),
+            pos_err_enu_m: e.pos_err_enu_m.into(),
+            att_err_enu_rad: e.att_err_enu_rad.into(),
+            heading_err_rad: e.heading_err_rad,
         }
+    }
+}
+
+impl FinalErrors {
+    fn is_finite(&self) -> bool {
+        self.vel_err_enu_mps
+            .iter()
+            .chain(&self.pos_err_enu_m)
+            .chain(&self.att_err_enu_rad)
+            .chain([&self.heading_err_rad, &self.t_s])
+            .all(|x| x.is_finite())
+    }
+}
+
+/// One point of the error time series (`series.csv`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SeriesPoint {
+    pub t_s: f64,
+    pub axis_angle_rad: [f64; 3],
+    pub vel_err_enu_mps: [f64; 3],
+    pub att_err_enu_rad: [f64; 3],
+    pub linear_vel_err_enu_mps: Option<[f64; 3]>,
+}
+
+impl Report {
+    /// Sets the stream counts and the verdict of the run ([`verdict`]).
+    pub fn conclude(&mut self, stream: StreamStats, ending: &Ending) {
+        self.stream = stream;
+        self.status = verdict(&RunCounts {
+            imu: &self.imu,
+            stream: &self.stream,
+            imu_cut_short: ending.imu_cut_short.as_deref(),
+            interrupted: ending.interrupted,
+            silence_timeout_s: ending.silence_timeout_s,
+            finite: self.is_finite(),
+            solution_problem: ending.solution_problem.clone(),
+        });
+    }
+
+    /// Whether every number of the results is finite (a run that integrated a NaN or
+    /// an overflow is never "ok").
+    pub fn is_finite(&self) -> bool {
+        self.final_errors.is_finite()
+            && self
+                .predicted
+                .linear_model
+                .as_ref()
+                .is_none_or(|l| l.final_errors.as_ref().is_none_or(FinalErrors::is_finite))
+            && self.heading_drift_deg_h.is_none_or(f64::is_finite)
+            && self.segments.iter().all(|s| {
+                s.dv_enu_mps
+                    .iter()
+                    .chain(&s.drift_corrected_dv_enu_mps)
+                    .all(|x| x.is_finite())
+            })
+    }
+
+    /// Segment `index` (1-based, as in the report).
+    pub fn segment(&self, index: usize) -> Option<&SegmentOut> {
+        self.segments.iter().find(|s| s.index == index)
+    }
+
+    /// The closed-form prediction for segment `index` (1-based).
+    pub fn closed_form(&self, index: usize) -> Option<&ClosedFormSegment> {
+        self.predicted
+            .closed_form
+            .segments
+            .iter()
+            .find(|s| s.index == index)
+    }
+
+    /// The linear model's velocity change over segment `index` (1-based).
+    pub fn linear_dv(&self, index: usize) -> Option<[f64; 3]> {
+        self.predicted
+            .linear_model
+            .as_ref()?
+            .segments
+            .iter()
+            .find(|s| s.index == index)
+            .map(|s| s.dv_enu_mps)
+    }
+
+    /// The 1-based indices of the segments of `kind`.
+    pub fn indices_of(&self, kind: &str) -> Vec<usize> {
+        self.segments
+            .iter()
+            .filter(|s| s.kind == kind)
+            .map(|s| s.index)
+            .collect()
+    }
+
+    /// Reads a `report.json`.
+    pub fn read(path: &std::path::Path) -> std::io::Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", path.display())))?;
+        serde_json::from_str(&text).map_err(|e| {
+            std::io::Error::new(
+                std::io::ErrorKind::InvalidData,
+                format!("{}: not a {REPORT_SCHEMA} report: {e}", path.display()),
+            )
+        })
     }
 
     /// The wire summary of the report (`ErrorReport`, on `nav/{algorithm}/report`).
@@ -355,7 +431,7 @@ impl Report {
                 .iter()
                 .map(|s| v1::SegmentError {
                     index: s.index as u32,
-                    kind: s.kind.into(),
+                    kind: s.kind.clone(),
                     start_s: s.start_s,
                     end_s: s.end_s,
                     dv_enu_mps: Some(v(s.dv_enu_mps)),

@@ -6,9 +6,12 @@ use crate::compensation::TriadCompensator;
 use crate::errors::{LineFit, NavErrors, TruePoint, initial_state, nav_errors, true_point};
 use crate::linear_model::{Forcing, LinearErrorModel, delay_forcing};
 use crate::predictions;
+use crate::report::{
+    ClosedForm, ClosedFormSegment, EstimatedDelays, Identity, ImuStats, LinearModel, LinearSegment,
+    Predicted, REPORT_SCHEMA, Report, SegmentOut, SeriesPoint, Status, StreamStats,
+};
 use crate::strapdown::{NavState, Strapdown, StrapdownOptions, VerticalChannel};
 use nalgebra::Vector3;
-use serde::Serialize;
 use sins_core::units::rad_s_to_deg_h;
 use sinsbench_imu::generator::{Imu, PlanUpdateError};
 use sinsbench_imu::{ImuParams, ImuSample, OutputForm};
@@ -50,135 +53,6 @@ impl Default for NavOptions {
             drift_window_s: None,
             series_every_s: None,
         }
-    }
-}
-
-/// One point of the error time series.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-pub struct SeriesPoint {
-    pub t_s: f64,
-    pub axis_angle_rad: [f64; 3],
-    pub vel_err_enu_mps: [f64; 3],
-    pub att_err_enu_rad: [f64; 3],
-    pub linear_vel_err_enu_mps: Option<[f64; 3]>,
-}
-
-/// IMU stream statistics.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct ImuStats {
-    pub rate_hz: u32,
-    pub form: &'static str,
-    pub samples: u64,
-    pub lost: u64,
-    pub out_of_order: u64,
-}
-
-/// Errors at the end of the run.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-pub struct FinalErrors {
-    pub t_s: f64,
-    pub vel_err_enu_mps: [f64; 3],
-    pub pos_err_enu_m: [f64; 3],
-    pub att_err_enu_rad: [f64; 3],
-    pub heading_err_rad: f64,
-}
-
-impl From<&NavErrors> for FinalErrors {
-    fn from(e: &NavErrors) -> Self {
-        Self {
-            t_s: e.t_s,
-            vel_err_enu_mps: e.vel_err_enu_mps.into(),
-            pos_err_enu_m: e.pos_err_enu_m.into(),
-            att_err_enu_rad: e.att_err_enu_rad.into(),
-            heading_err_rad: e.heading_err_rad,
-        }
-    }
-}
-
-/// Velocity change over one motion segment, measured and predicted.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct SegmentReport {
-    pub index: usize,
-    pub kind: &'static str,
-    pub label: String,
-    pub start_s: f64,
-    pub end_s: f64,
-    /// Measured (nonlinear SINS): velocity error at the end minus at the start.
-    pub dv_enu_mps: [f64; 3],
-    /// Measured step bridged between the holds around the segment: the velocity error
-    /// line fitted over the next hold minus the one fitted over the previous hold, both
-    /// at the segment's mid time. It removes the drift that errors of earlier segments
-    /// cause during this one (Coriolis, Schuler) to first order. Only for a segment
-    /// with a hold of at least 0.5 s right before and right after it.
-    pub bridged_dv_enu_mps: Option<[f64; 3]>,
-    /// Measured step less the drift that the errors carried into the segment cause
-    /// during it: the Coriolis term of the velocity error, `integral of (-2 omega_ie x
-    /// dv_err) dt`, and the tilt of the attitude error at the segment's start,
-    /// `(-phi_start x f_n) T` with `f_n = (0, 0, g)` (horizontal parts; psi-angle error
-    /// equations, ARCHITECTURE.md). The attitude error built up during the segment is
-    /// not removed: a gyro delay acts through it. Unlike the bridged step it needs no
-    /// holds and extrapolates no slopes, so a body-fixed accelerometer bias or white
-    /// noise seen during the holds does not leak into it.
-    pub drift_corrected_dv_enu_mps: [f64; 3],
-    /// Linear error model, same difference.
-    pub linear_dv_enu_mps: Option<[f64; 3]>,
-    /// Closed form (rotation segments only).
-    pub closed_form_dv_enu_mps: Option<[f64; 3]>,
-    /// Heading drift fitted over the segment (nonlinear SINS), deg/h.
-    pub heading_drift_deg_h: Option<f64>,
-    /// Rocking segments: the heading drift by the exact `J1` law and by the
-    /// small-amplitude form (docs/physics.md#rocking-j1 eqs. 26-31), deg/h.
-    pub closed_form_heading_drift_deg_h: Option<f64>,
-    pub closed_form_small_amplitude_heading_drift_deg_h: Option<f64>,
-    /// Precession segments: the time average of the gyro-delay forcing `D_xp nu_p`
-    /// over the segment (ENU, deg/h); the attitude error drifts at minus this.
-    pub mean_gyro_forcing_enu_deg_h: Option<[f64; 3]>,
-}
-
-/// Predictions reported next to the measured errors.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct Predicted {
-    /// Linear error model at the end of the run.
-    pub linear_model: Option<FinalErrors>,
-    /// Heading drift of the linear model over the same window (deg/h).
-    pub linear_heading_drift_deg_h: Option<f64>,
-}
-
-/// The result of a navigation run.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct NavReport {
-    pub imu: ImuStats,
-    pub vertical_channel: &'static str,
-    pub delays_compensated: bool,
-    #[serde(rename = "final")]
-    pub final_errors: FinalErrors,
-    pub heading_drift_deg_h: Option<f64>,
-    pub segments: Vec<SegmentReport>,
-    pub predicted: Predicted,
-    pub series: Vec<SeriesPoint>,
-}
-
-impl NavReport {
-    /// Whether every number the report gives is finite (a run that integrated a NaN or
-    /// an overflow is never "ok").
-    pub fn is_finite(&self) -> bool {
-        let f = |e: &FinalErrors| {
-            e.vel_err_enu_mps
-                .iter()
-                .chain(&e.pos_err_enu_m)
-                .chain(&e.att_err_enu_rad)
-                .chain([&e.heading_err_rad, &e.t_s])
-                .all(|x| x.is_finite())
-        };
-        f(&self.final_errors)
-            && self.predicted.linear_model.as_ref().is_none_or(f)
-            && self.heading_drift_deg_h.is_none_or(f64::is_finite)
-            && self.segments.iter().all(|s| {
-                s.dv_enu_mps
-                    .iter()
-                    .chain(&s.drift_corrected_dv_enu_mps)
-                    .all(|x| x.is_finite())
-            })
     }
 }
 
@@ -469,86 +343,120 @@ impl Scorer {
         Some(dv)
     }
 
-    /// The report so far, with the given IMU stream statistics (normally called once
-    /// the stream has ended).
-    pub fn report(&self, imu: ImuStats) -> NavReport {
+    /// The error time series so far.
+    pub fn series(&self) -> &[SeriesPoint] {
+        &self.series
+    }
+
+    /// The report so far (normally called once the stream has ended), with the given
+    /// IMU stream statistics: every measured and predicted number, the three-roll
+    /// estimate from the drift-corrected steps. Its stream counts are empty and its
+    /// status is not yet a verdict: [`Report::conclude`] sets both.
+    pub fn report(&self, imu: ImuStats, id: &Identity) -> Report {
         let end_mark = Mark {
             vel: self.last.vel_err_enu_mps,
             att: self.last.att_err_enu_rad,
             lin: self.last_lin.map(|l| l.vel_err_enu_mps),
         };
         let mark = |i: usize| self.marks.get(i).copied().flatten().unwrap_or(end_mark);
-        let segments = self
-            .plan
-            .segments
-            .iter()
-            .enumerate()
-            .map(|(i, s)| {
-                let (a, b) = (mark(i), mark(i + 1));
-                let rocking = predictions::rocking_heading_drift(&self.plan, i, &self.gyro_delay_s);
-                SegmentReport {
+        let f_n = Vector3::new(0.0, 0.0, self.plan.table.gravity_mps2);
+        let mut segments = Vec::new();
+        let mut closed = Vec::new();
+        let mut linear = Vec::new();
+        for (i, s) in self.plan.segments.iter().enumerate() {
+            let (a, b) = (mark(i), mark(i + 1));
+            let mut tilt = -a.att.cross(&f_n) * s.duration_s;
+            tilt.z = 0.0;
+            segments.push(SegmentOut {
+                index: i + 1,
+                kind: s.kind.name().to_string(),
+                label: s.label.clone(),
+                start_s: s.start_s,
+                end_s: s.end_s(),
+                dv_enu_mps: (b.vel - a.vel).into(),
+                bridged_dv_enu_mps: self.bridged_step(i),
+                drift_corrected_dv_enu_mps: (b.vel - a.vel - self.coriolis_dv[i] - tilt).into(),
+                heading_drift_deg_h: self.segment_fits[i].slope().map(rad_s_to_deg_h),
+            });
+            if let Some((x, y)) = a.lin.zip(b.lin) {
+                linear.push(LinearSegment {
                     index: i + 1,
-                    kind: s.kind.name(),
-                    label: s.label.clone(),
-                    start_s: s.start_s,
-                    end_s: s.end_s(),
-                    dv_enu_mps: (b.vel - a.vel).into(),
-                    bridged_dv_enu_mps: self.bridged_step(i),
-                    drift_corrected_dv_enu_mps: {
-                        let f_n = Vector3::new(0.0, 0.0, self.plan.table.gravity_mps2);
-                        let mut tilt = -a.att.cross(&f_n) * s.duration_s;
-                        tilt.z = 0.0;
-                        (b.vel - a.vel - self.coriolis_dv[i] - tilt).into()
-                    },
-                    linear_dv_enu_mps: a.lin.zip(b.lin).map(|(x, y)| (y - x).into()),
-                    closed_form_dv_enu_mps: predictions::segment_velocity_change(
-                        &self.plan,
-                        i,
-                        &self.accel_delay_s,
-                        &self.gyro_delay_s,
-                    )
-                    .map(Into::into),
-                    heading_drift_deg_h: self.segment_fits[i].slope().map(rad_s_to_deg_h),
-                    closed_form_heading_drift_deg_h: rocking.map(|r| rad_s_to_deg_h(r.0)),
-                    closed_form_small_amplitude_heading_drift_deg_h: rocking
-                        .map(|r| rad_s_to_deg_h(r.1)),
-                    mean_gyro_forcing_enu_deg_h: (s.kind == SegmentKind::Precession
-                        && self.gyro_delay_s.iter().any(|&d| d != 0.0))
-                    .then(|| {
-                        // Over the cruise at full rate (the ramps excluded), with 64
-                        // points per period of the fastest motion content.
-                        let ramp = match s.profiles[0] {
-                            sinsbench_motion::profile::Profile::Slew { ramp_s, .. } => ramp_s,
-                            _ => 0.0,
-                        };
-                        let (t0, t1) = (s.start_s + ramp, s.end_s() - ramp);
-                        let w = self.plan.piece_at(0.5 * (t0 + t1)).content_rad_s;
-                        let n =
-                            ((t1 - t0) * w / std::f64::consts::TAU * 64.0).clamp(1e3, 2e6) as usize;
-                        predictions::mean_gyro_forcing(&self.plan, t0, t1, n, &self.gyro_delay_s)
-                            .map(rad_s_to_deg_h)
-                            .into()
-                    }),
-                }
-            })
-            .collect();
-        NavReport {
+                    dv_enu_mps: (y - x).into(),
+                });
+            }
+            let rocking = predictions::rocking_heading_drift(&self.plan, i, &self.gyro_delay_s);
+            closed.push(ClosedFormSegment {
+                index: i + 1,
+                kind: s.kind.name().to_string(),
+                dv_enu_mps: predictions::segment_velocity_change(
+                    &self.plan,
+                    i,
+                    &self.accel_delay_s,
+                    &self.gyro_delay_s,
+                )
+                .map(Into::into),
+                heading_drift_deg_h: rocking.map(|r| rad_s_to_deg_h(r.0)),
+                heading_drift_small_amplitude_deg_h: rocking.map(|r| rad_s_to_deg_h(r.1)),
+                mean_gyro_forcing_enu_deg_h: self.mean_gyro_forcing_deg_h(i),
+            });
+        }
+        let estimated = predictions::estimate_delays_from_segments(
+            &self.plan,
+            &segments,
+            predictions::StepMethod::DriftCorrected,
+        );
+        Report {
+            schema: REPORT_SCHEMA.to_string(),
+            scenario: id.scenario.clone(),
+            run_id: id.run_id.clone(),
+            algorithm: id.algorithm.clone(),
+            status: Status {
+                ok: false,
+                reason: "not concluded".into(),
+            },
             imu,
-            vertical_channel: self.opts.vertical.name(),
+            vertical_channel: self.opts.vertical.name().to_string(),
             delays_compensated: self.opts.compensate.is_some(),
             final_errors: (&self.last).into(),
             heading_drift_deg_h: self.fit.slope().map(rad_s_to_deg_h),
             segments,
             predicted: Predicted {
-                linear_model: self.last_lin.as_ref().map(Into::into),
-                linear_heading_drift_deg_h: self
-                    .opts
-                    .linear_model
-                    .then(|| self.lin_fit.slope().map(rad_s_to_deg_h))
-                    .flatten(),
+                closed_form: ClosedForm { segments: closed },
+                linear_model: self.last_lin.as_ref().map(|l| LinearModel {
+                    final_errors: Some(l.into()),
+                    heading_drift_deg_h: self.lin_fit.slope().map(rad_s_to_deg_h),
+                    segments: linear,
+                }),
+                estimated_delays: estimated.map(|e| EstimatedDelays {
+                    method: e.method().to_string(),
+                    accel_minus_gyro_delay_ns: e.accel_minus_gyro_delay_s.map(|x| x * 1e9),
+                }),
             },
-            series: self.series.clone(),
+            stream: StreamStats::default(),
+            solution: None,
         }
+    }
+
+    /// Precession segment `i`: the time average of the gyro-delay forcing over the
+    /// cruise at full rate (the ramps excluded), with 64 points per period of the
+    /// fastest motion content (docs/physics.md#precession), deg/h.
+    fn mean_gyro_forcing_deg_h(&self, i: usize) -> Option<[f64; 3]> {
+        let s = &self.plan.segments[i];
+        if s.kind != SegmentKind::Precession || self.gyro_delay_s.iter().all(|&d| d == 0.0) {
+            return None;
+        }
+        let ramp = match s.profiles[0] {
+            sinsbench_motion::profile::Profile::Slew { ramp_s, .. } => ramp_s,
+            _ => 0.0,
+        };
+        let (t0, t1) = (s.start_s + ramp, s.end_s() - ramp);
+        let w = self.plan.piece_at(0.5 * (t0 + t1)).content_rad_s;
+        let n = ((t1 - t0) * w / std::f64::consts::TAU * 64.0).clamp(1e3, 2e6) as usize;
+        Some(
+            predictions::mean_gyro_forcing(&self.plan, t0, t1, n, &self.gyro_delay_s)
+                .map(rad_s_to_deg_h)
+                .into(),
+        )
     }
 }
 
@@ -590,10 +498,10 @@ impl NavSession {
         let stats = ImuStats {
             rate_hz: imu.rate_hz,
             form: match imu.form {
-                OutputForm::Increments => "increments",
                 OutputForm::Rates => "rates",
-                OutputForm::Both => "increments",
-            },
+                OutputForm::Increments | OutputForm::Both => "increments",
+            }
+            .to_string(),
             samples: 0,
             lost: 0,
             out_of_order: 0,
@@ -694,15 +602,29 @@ impl NavSession {
         self.scorer.extend_plan(plan)
     }
 
-    /// The report so far (normally called once the stream has ended).
-    pub fn report(&self) -> NavReport {
-        self.scorer.report(self.stats.clone())
+    /// The report so far (normally called once the stream has ended; see
+    /// [`Scorer::report`]).
+    pub fn report(&self, id: &Identity) -> Report {
+        self.scorer.report(self.stats.clone(), id)
+    }
+
+    /// The error time series so far.
+    pub fn series(&self) -> &[SeriesPoint] {
+        self.scorer.series()
     }
 }
 
 /// Runs `plan` through the IMU emulator and the navigator in-process, until `tail_s`
-/// seconds after the plan's end.
-pub fn run_in_process(plan: Arc<Plan>, imu: ImuParams, opts: NavOptions, tail_s: f64) -> NavReport {
+/// seconds after the plan's end, and concludes the report: a complete stream (every
+/// sample, in order) whose results are finite is "ok". Returns the report and the
+/// error time series.
+pub fn run_in_process(
+    plan: Arc<Plan>,
+    imu: ImuParams,
+    opts: NavOptions,
+    tail_s: f64,
+    id: &Identity,
+) -> (Report, Vec<SeriesPoint>) {
     let mut imu_gen = Imu::new(plan.clone(), imu.clone());
     let mut session = NavSession::new(plan.clone(), imu, opts);
     let last = imu_gen.last_index_at(plan.duration_s() + tail_s);
@@ -710,45 +632,7 @@ pub fn run_in_process(plan: Arc<Plan>, imu: ImuParams, opts: NavOptions, tail_s:
         let s = imu_gen.next_sample();
         session.push(&s);
     }
-    session.report()
-}
-
-/// The whole report of an in-process run of `plan` (see [`run_in_process`]): the
-/// three-roll estimate from the drift-corrected steps, and the verdict of a complete
-/// stream (every sample, in order) with finite results.
-pub fn in_process_report(
-    plan: Arc<Plan>,
-    imu: ImuParams,
-    opts: NavOptions,
-    tail_s: f64,
-    scenario: &str,
-    algorithm: &str,
-) -> (crate::report::Report, Vec<SeriesPoint>) {
-    use crate::report::{Report, StreamStats};
-    let nav = run_in_process(plan.clone(), imu, opts, tail_s);
-    let estimated = predictions::estimate_delays_from_segments(
-        &plan,
-        &nav.segments,
-        predictions::StepMethod::DriftCorrected,
-    );
-    let stream = StreamStats::default();
-    let status = crate::report::verdict(&crate::report::RunCounts {
-        imu: &nav.imu,
-        stream: &stream,
-        imu_cut_short: None,
-        interrupted: false,
-        silence_timeout_s: 0.0,
-        finite: nav.is_finite(),
-        solution_problem: None,
-    });
-    let report = Report::new(
-        &nav,
-        estimated,
-        scenario,
-        "in-process",
-        algorithm,
-        status,
-        stream,
-    );
-    (report, nav.series)
+    let mut report = session.report(id);
+    report.conclude(StreamStats::default(), &Default::default());
+    (report, session.scorer.series)
 }

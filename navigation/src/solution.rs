@@ -3,7 +3,8 @@
 //! as our own navigator; the stream's statistics (skipped, refused, out of order, lag).
 
 use crate::report::SolutionStats;
-use crate::session::{ImuStats, NavOptions, Scorer};
+use crate::report::{Identity, ImuStats, Report};
+use crate::session::{NavOptions, Scorer};
 use crate::strapdown::NavState;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use sinsbench_imu::ImuParams;
@@ -236,13 +237,20 @@ impl Scored {
         None
     }
 
-    /// The scorer's report, with the IMU stream as the evaluator saw it.
-    pub fn nav_report(&self, imu: ImuStats) -> crate::session::NavReport {
-        let mut r = self.scorer.report(imu);
+    /// The scorer's report, with the IMU stream as the evaluator saw it and this
+    /// stream's `solution` block (not yet concluded: see [`Report::conclude`]).
+    pub fn report(&self, imu: ImuStats, id: &Identity) -> Report {
+        let mut r = self.scorer.report(imu, id);
         // Our navigator's settings do not describe a foreign algorithm.
-        r.vertical_channel = "external";
+        r.vertical_channel = "external".into();
         r.delays_compensated = false;
+        r.solution = Some(self.stats.clone());
         r
+    }
+
+    /// The error time series.
+    pub fn series(&self) -> &[crate::report::SeriesPoint] {
+        self.scorer.series()
     }
 }
 

@@ -160,6 +160,7 @@ mod tests {
         axis = 1
         turns = 1
         rate_deg_s = 30
+        accel_deg_s2 = 60
         [imu]
         rate_hz = 100
     "#;
@@ -169,7 +170,9 @@ mod tests {
         let sc = Scenario::parse("m.toml", MINIMAL).unwrap();
         assert_eq!(sc.imu.as_ref().map(|i| i.rate_hz), Some(100));
         assert_eq!(sc.run, RunConfig::default());
-        assert!(sc.plan().is_ok() && sc.imu_params().is_ok() && sc.nav_options().is_ok());
+        sc.plan().unwrap();
+        sc.imu_params().unwrap();
+        sc.nav_options().unwrap();
     }
 
     #[test]

@@ -19,13 +19,17 @@ fn run(name: &str) -> (String, String) {
     // Reports name the scenario as it was given on the command line.
     sc.path = rel;
     let plan = Arc::new(sc.plan().unwrap());
-    let (report, series) = sinsbench_nav::session::in_process_report(
+    let id = sinsbench_nav::report::Identity {
+        scenario: sc.path.clone(),
+        run_id: "in-process".into(),
+        algorithm: "sinsbench".into(),
+    };
+    let (report, series) = sinsbench_nav::run_in_process(
         plan,
         sc.imu_params().unwrap(),
         sc.nav_options().unwrap(),
         sc.tail_s(),
-        &sc.path,
-        "sinsbench",
+        &id,
     );
     (
         serde_json::to_string_pretty(&report).unwrap(),

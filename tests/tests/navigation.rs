@@ -8,7 +8,8 @@ use sinsbench_nav::predictions::{
     heading_drift_from_nu_up, mean_gyro_forcing, rocking_mean_nu_up, rocking_mean_nu_up_small,
     three_roll_estimate,
 };
-use sinsbench_nav::{KnownDelays, NavOptions, NavReport, run_in_process};
+use sinsbench_nav::report::{Identity, SeriesPoint};
+use sinsbench_nav::{KnownDelays, NavOptions, Report};
 use sinsbench_tests::{north_axis_plan, plan_from};
 use std::f64::consts::TAU;
 use std::sync::Arc;
@@ -35,12 +36,22 @@ fn imu(rate_hz: u32, form: OutputForm, accel_ns: [i64; 3], gyro_ns: [i64; 3]) ->
     p
 }
 
-fn run(plan: &Plan, p: ImuParams) -> NavReport {
-    run_in_process(Arc::new(plan.clone()), p, NavOptions::default(), 0.0)
+fn run(plan: &Plan, p: ImuParams) -> Report {
+    run_in_process(Arc::new(plan.clone()), p, NavOptions::default(), 0.0).0
+}
+
+/// An in-process run of `plan`: the report and the error series.
+fn run_in_process(
+    plan: Arc<Plan>,
+    p: ImuParams,
+    opts: NavOptions,
+    tail_s: f64,
+) -> (Report, Vec<SeriesPoint>) {
+    sinsbench_nav::run_in_process(plan, p, opts, tail_s, &Identity::default())
 }
 
 /// Velocity change of the (only) roll segment, ENU.
-fn roll_step(r: &NavReport) -> [f64; 3] {
+fn roll_step(r: &Report) -> [f64; 3] {
     r.segments
         .iter()
         .find(|s| s.kind == "roll")
@@ -128,7 +139,7 @@ fn numerical_floor_of_rocking_and_precession() {
         ("rocking", rocking_plan(8.0, 2.0, 45.0, 60.0)),
         ("precession", precession_plan("preset = \"one_to_two\"")),
     ] {
-        let r = run_in_process(
+        let (r, _) = run_in_process(
             Arc::new(plan),
             imu(1000, OutputForm::Increments, [0; 3], [0; 3]),
             opts.clone(),
@@ -166,7 +177,7 @@ fn two_pi_roll_step_from_accelerometer_and_gyro_delays() {
         "accel delay: {} vs {step}",
         dv[0]
     );
-    let lin = r.segments[1].linear_dv_enu_mps.unwrap();
+    let lin = r.linear_dv(2).unwrap();
     // The linear model agrees with the nonlinear SINS within 1%; both see the
     // Schuler and Coriolis terms, so they agree far better (measured: 1e-7).
     assert!((lin[0] / dv[0] - 1.0).abs() < 1e-2);
@@ -182,7 +193,7 @@ fn two_pi_roll_step_from_accelerometer_and_gyro_delays() {
         dv_g[0],
         -step
     );
-    let lin = r.segments[1].linear_dv_enu_mps.unwrap();
+    let lin = r.linear_dv(2).unwrap();
     assert!((lin[0] / dv_g[0] - 1.0).abs() < 1e-2);
 
     let r = run(
@@ -245,7 +256,7 @@ fn the_step_is_independent_of_the_rate_profile_and_three_rolls_give_three_steps(
             s.label,
             s.dv_enu_mps[0]
         );
-        let cf = s.closed_form_dv_enu_mps.unwrap();
+        let cf = r.closed_form(s.index).unwrap().dv_enu_mps.unwrap();
         assert!((cf[0] / step - 1.0).abs() < 1e-12);
     }
 }
@@ -283,7 +294,7 @@ fn the_three_roll_plan_recovers_the_accelerometer_delays() {
         g = plan.table.gravity_mps2;
         let r = run(&plan, imu(1000, OutputForm::Increments, tau_a, [tau_g; 3]));
         s[k] = roll_step(&r)[0] / (TAU * g);
-        s_lin[k] = r.segments[1].linear_dv_enu_mps.unwrap()[0] / (TAU * g);
+        s_lin[k] = r.linear_dv(2).unwrap()[0] / (TAU * g);
     }
     let est = three_roll_estimate(s);
     let est_lin = three_roll_estimate(s_lin);
@@ -309,7 +320,7 @@ fn rocking_drift(plan: Plan, frequency_hz: f64, dtau_ns: i64) -> (f64, f64, f64)
         drift_window_s: Some((ramp, plan.duration_s() - ramp)),
         ..NavOptions::default()
     };
-    let r = run_in_process(
+    let (r, _) = run_in_process(
         Arc::new(plan),
         imu(2000, OutputForm::Increments, [0; 3], [dtau_ns, 0, 0]),
         opts,
@@ -317,8 +328,13 @@ fn rocking_drift(plan: Plan, frequency_hz: f64, dtau_ns: i64) -> (f64, f64, f64)
     );
     (
         r.heading_drift_deg_h.unwrap(),
-        r.predicted.linear_heading_drift_deg_h.unwrap(),
-        r.segments[0].closed_form_heading_drift_deg_h.unwrap_or(0.0),
+        r.predicted
+            .linear_model
+            .as_ref()
+            .unwrap()
+            .heading_drift_deg_h
+            .unwrap(),
+        r.closed_form(1).unwrap().heading_drift_deg_h.unwrap_or(0.0),
     )
 }
 
@@ -395,18 +411,22 @@ fn precession_drift_matches_the_mean_forcing() {
         series_every_s: Some(0.05),
         ..NavOptions::default()
     };
-    let r = run_in_process(
+    let (r, series) = run_in_process(
         Arc::new(plan),
         imu(1000, OutputForm::Increments, [0; 3], dtau),
         opts,
         0.0,
     );
-    let reported = r.segments[0].mean_gyro_forcing_enu_deg_h.unwrap();
+    let reported = r
+        .closed_form(1)
+        .unwrap()
+        .mean_gyro_forcing_enu_deg_h
+        .unwrap();
     // The report's mean uses 64 points per period instead of 200000 in all: both are
     // exact for the trigonometric polynomial over whole periods, to 1e-6 here.
     assert!((rad_s_to_deg_h(mean.x) - reported[0]).abs() < 1e-6 * rad_s_to_deg_h(mean.norm()));
     let mut fits = [sinsbench_nav::errors::LineFit::default(); 2];
-    for p in r.series.iter().filter(|p| p.t_s >= t0 && p.t_s <= t1) {
+    for p in series.iter().filter(|p| p.t_s >= t0 && p.t_s <= t1) {
         fits[0].push(p.t_s, p.att_err_enu_rad[0]);
         fits[1].push(p.t_s, p.att_err_enu_rad[1]);
     }
@@ -444,7 +464,7 @@ fn compensation_of_known_delays_removes_the_roll_step() {
         }),
         ..NavOptions::default()
     };
-    let r = run_in_process(Arc::new(plan), p, opts, 0.0);
+    let (r, _) = run_in_process(Arc::new(plan), p, opts, 0.0);
     let comp = roll_step(&r)[0];
     println!(
         "compensation: raw {raw:e}, compensated {comp:e}, ratio {:.0}",
