@@ -419,9 +419,10 @@ impl Consumer {
         self.stream.truth_max_angle_dev_rad = self.truth_check.max_angle_dev_rad;
         // Truth held back for a revision that never came matches no announced plan.
         self.stream.truth_mismatches += self.held_truth.len() as u64;
-        let rate_hz = self.header0.map_or(0, |h| h.rate_hz);
-        let planned_last =
-            ((plan.duration_s() + self.tail_s) * f64::from(rate_hz) + 1e-9).floor() as u64;
+        let planned_last = self.header0.map_or(0, |h| {
+            sins_core::clock::SampleClock::new(h.rate_hz)
+                .last_index_at(plan.duration_s() + self.tail_s)
+        });
         // Every sample the plan (and its tail) has and that never came is lost, also
         // when the IMU says it ended early (an interrupted IMU's end-of-run is honest
         // about what it sent, not about what the run needed).

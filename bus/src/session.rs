@@ -48,6 +48,13 @@ fn set(config: &mut zenoh::Config, key: &str, json: &str) -> Result<(), BusError
     })
 }
 
+/// A clap value parser for `--algorithm`: a name valid as one key chunk.
+pub fn algorithm_name(s: &str) -> Result<String, String> {
+    crate::Keys::check_algorithm(s)
+        .map(|_| s.to_string())
+        .map_err(|e| e.to_string())
+}
+
 impl BusArgs {
     /// The Zenoh configuration these options describe.
     pub fn zenoh_config(&self) -> Result<zenoh::Config, BusError> {

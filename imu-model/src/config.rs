@@ -118,7 +118,12 @@ impl ImuParams {
 
     /// Sample interval h (s).
     pub fn interval_s(&self) -> f64 {
-        1.0 / f64::from(self.rate_hz)
+        self.clock().interval_s()
+    }
+
+    /// The clock of the sample stream.
+    pub fn clock(&self) -> sins_core::clock::SampleClock {
+        sins_core::clock::SampleClock::new(self.rate_hz)
     }
 }
 

@@ -172,13 +172,12 @@ impl Imu {
 
     /// Nominal time of sample `k` (s), `k / rate_hz`.
     pub fn nominal_time_s(&self, k: u64) -> f64 {
-        k as f64 / f64::from(self.params.rate_hz)
+        self.params.clock().t_s(k)
     }
 
     /// Nominal time of sample `k` rounded to the nanosecond.
     pub fn nominal_time_ns(&self, k: u64) -> i64 {
-        let r = u128::from(self.params.rate_hz);
-        ((u128::from(k) * 1_000_000_000 + r / 2) / r) as i64
+        self.params.clock().t_ns(k)
     }
 
     /// True sensor values at `t_s`: gyro (absolute rate, body) and accelerometer
@@ -363,8 +362,6 @@ impl Imu {
 
     /// Index of the last sample whose nominal time is at or before `t_s`.
     pub fn last_index_at(&self, t_s: f64) -> u64 {
-        (t_s * f64::from(self.params.rate_hz) + 1e-9)
-            .floor()
-            .max(0.0) as u64
+        self.params.clock().last_index_at(t_s)
     }
 }

@@ -20,6 +20,17 @@ pub struct BatchHeader {
     pub plan_revision: u32,
 }
 
+impl BatchHeader {
+    /// The IMU parameters the header describes: rate, form and per-axis delays
+    /// (instrument errors are not on the wire; a consumer needs none).
+    pub fn imu_params(&self) -> crate::ImuParams {
+        let mut p = crate::ImuParams::ideal(self.rate_hz, self.form);
+        p.accel_delay_ns = self.accel_delay_ns;
+        p.gyro_delay_ns = self.gyro_delay_ns;
+        p
+    }
+}
+
 /// A decoded batch.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ImuBatch {
@@ -115,7 +126,7 @@ impl TryFrom<&v1::ImuBatch> for ImuBatch {
         if let Some(i) = a.iter().chain(c.iter()).position(|x| !x.is_finite()) {
             return Err(bad(M, "values", format!("value {i} is not finite")));
         }
-        let rate = u128::from(b.sample_rate_hz);
+        let clock = sins_core::clock::SampleClock::new(b.sample_rate_hz);
         let samples = (0..n)
             .map(|i| {
                 let k = b.first_index + i as u64;
@@ -139,7 +150,7 @@ impl TryFrom<&v1::ImuBatch> for ImuBatch {
                 };
                 ImuSample {
                     index: k,
-                    t_ns: ((u128::from(k) * 1_000_000_000 + rate / 2) / rate) as i64,
+                    t_ns: clock.t_ns(k),
                     increments,
                     rates,
                 }

@@ -52,24 +52,56 @@ pub fn bin_dir() -> Result<PathBuf> {
         .to_path_buf())
 }
 
+/// The environment variables cargo sets for the process it runs (`cargo run`,
+/// `cargo test`): a nested cargo must not see them. Build scripts declare
+/// `rerun-if-env-changed` on some (ring's on `CARGO_MANIFEST_DIR` and `CARGO_PKG_*`),
+/// so a nested build that inherits the launcher's or a test's values reruns them and
+/// recompiles ring, rustls and zenoh: the double build this prevents.
+fn is_cargo_set_var(name: &str) -> bool {
+    const EXACT: [&str; 9] = [
+        "CARGO_MANIFEST_DIR",
+        "CARGO_MANIFEST_PATH",
+        "CARGO_MANIFEST_LINKS",
+        "CARGO_CRATE_NAME",
+        "CARGO_BIN_NAME",
+        "CARGO_PRIMARY_PACKAGE",
+        "CARGO_TARGET_TMPDIR",
+        "CARGO_RUSTC_CURRENT_DIR",
+        "OUT_DIR",
+    ];
+    EXACT.contains(&name) || name.starts_with("CARGO_PKG_") || name.starts_with("CARGO_BIN_EXE_")
+}
+
+/// `cargo build [--release] --workspace --bins` in the workspace of this source tree,
+/// with `cargo` as the command and none of the variables cargo set for the caller: the
+/// same build as every other command of the workspace (with the workspace-hack crate
+/// every selection of packages has the same dependency features), so it compiles no
+/// dependency again and is a no-op when nothing changed.
+pub fn build_workspace_binaries(cargo: &std::ffi::OsStr, release: bool) -> Result<()> {
+    let mut cmd = std::process::Command::new(cargo);
+    cmd.current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
+        .args(["build", "--workspace", "--bins"]);
+    if release {
+        cmd.arg("--release");
+    }
+    for (k, _) in std::env::vars_os() {
+        if k.to_str().is_some_and(is_cargo_set_var) {
+            cmd.env_remove(k);
+        }
+    }
+    let status = cmd.status().context("cannot run cargo")?;
+    if !status.success() {
+        bail!("building the workspace's binaries failed");
+    }
+    Ok(())
+}
+
 /// Makes sure the service binaries in `dir` are current. Started through `cargo run`
-/// (which sets `$CARGO`), it builds every binary of the workspace with the same command
-/// and profile as the rest of the workspace's builds (`cargo build [--release]
-/// --workspace --bins`: with the workspace-hack crate every selection of packages has
-/// the same dependency features, so this compiles no dependency again and is a no-op
-/// when nothing changed). Started directly, the binaries must already be there.
+/// (which sets `$CARGO`), it builds every binary of the workspace
+/// ([`build_workspace_binaries`]); started directly, the binaries must be there.
 pub fn ensure_binaries(dir: &Path) -> Result<()> {
     if let Some(cargo) = std::env::var_os("CARGO") {
-        let mut cmd = std::process::Command::new(cargo);
-        cmd.current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
-            .args(["build", "--workspace", "--bins"]);
-        if dir.ends_with("release") {
-            cmd.arg("--release");
-        }
-        let status = cmd.status().context("cannot run cargo")?;
-        if !status.success() {
-            bail!("building the services failed");
-        }
+        build_workspace_binaries(&cargo, dir.ends_with("release"))?;
     }
     let missing: Vec<_> = SERVICES.iter().filter(|n| !dir.join(n).exists()).collect();
     if !missing.is_empty() {

@@ -25,7 +25,7 @@ struct Cli {
     #[arg(long)]
     in_process: bool,
     /// Name of this algorithm in keys and reports.
-    #[arg(long, default_value = "sinsbench", value_parser = algorithm_name)]
+    #[arg(long, default_value = "sinsbench", value_parser = sinsbench_bus::session::algorithm_name)]
     algorithm: String,
     /// Publish the solution at every IMU sample on nav/{algorithm}/solution (for
     /// nav-eval or a monitor).
@@ -33,12 +33,6 @@ struct Cli {
     publish_solution: bool,
     #[command(flatten)]
     bus: BusArgs,
-}
-
-fn algorithm_name(s: &str) -> Result<String, String> {
-    sinsbench_bus::Keys::check_algorithm(s)
-        .map(|_| s.to_string())
-        .map_err(|e| e.to_string())
 }
 
 fn write_report(dir: &Path, report: &Report, series: &[SeriesPoint]) -> Result<()> {

@@ -7,8 +7,7 @@
 use prost::Message;
 use sinsbench_bus::consumer::{Consumer, ConsumerError};
 use sinsbench_bus::{Keys, keys};
-use sinsbench_imu::ImuParams;
-use sinsbench_imu::wire::{BatchHeader, ImuBatch};
+use sinsbench_imu::wire::ImuBatch;
 use sinsbench_motion::Plan;
 use sinsbench_nav::report::{Ending, Identity, Report, SeriesPoint};
 use sinsbench_nav::session::{NavOptions, NavSession};
@@ -57,15 +56,6 @@ fn z<E: std::fmt::Display>(e: E) -> NavServiceError {
     NavServiceError::Zenoh(e.to_string())
 }
 
-/// The IMU parameters a batch header describes (instrument errors are not known to the
-/// navigator and not needed).
-fn params_of(h: &BatchHeader) -> ImuParams {
-    let mut p = ImuParams::ideal(h.rate_hz, h.form);
-    p.accel_delay_ns = h.accel_delay_ns;
-    p.gyro_delay_ns = h.gyro_delay_ns;
-    p
-}
-
 /// The navigation side of a run: the navigator once the IMU header is known, and the
 /// solutions to publish.
 struct Navigating {
@@ -82,7 +72,7 @@ impl Navigating {
         let (opts, plan) = (&self.opts, c.plan());
         let ns = self
             .nav
-            .get_or_insert_with(|| NavSession::new(plan.clone(), params_of(&h0), opts.clone()));
+            .get_or_insert_with(|| NavSession::new(plan.clone(), h0.imu_params(), opts.clone()));
         for s in &batch.samples {
             let at = ns.push(s);
             if let (Some(k), Some((alg, out))) = (at, &mut self.solutions) {
@@ -342,12 +332,11 @@ fn status(c: &Consumer, t: f64) -> v1::RunStatus {
 
 /// The wire form of our solution at IMU sample `k`.
 fn solution_to_wire(algorithm: &str, k: u64, rate_hz: u32, st: &NavState) -> v1::NavSolution {
-    let t_ns = (i128::from(k) * 1_000_000_000 + i128::from(rate_hz) / 2) / i128::from(rate_hz);
     let q = st.nav_from_body.quaternion();
     v1::NavSolution {
         algorithm: algorithm.into(),
         sample_index: k,
-        t_ns: t_ns as i64,
+        t_ns: sins_core::clock::SampleClock::new(rate_hz).t_ns(k),
         position: Some(v1::Site {
             latitude_rad: st.latitude_rad,
             longitude_rad: st.longitude_rad,

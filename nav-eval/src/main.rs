@@ -19,7 +19,7 @@ struct Cli {
     /// window; `[run]` the timeouts and the series decimation).
     scenario: PathBuf,
     /// An algorithm to score (repeatable): its name in the solution key.
-    #[arg(long = "algorithm", required = true, value_parser = algorithm_name)]
+    #[arg(long = "algorithm", required = true, value_parser = sinsbench_bus::session::algorithm_name)]
     algorithms: Vec<String>,
     /// Directory under which each algorithm's report goes (`<dir>/<algorithm>/`).
     #[arg(long, default_value = "reports")]
@@ -30,12 +30,6 @@ struct Cli {
     max_lag_s: Option<f64>,
     #[command(flatten)]
     bus: BusArgs,
-}
-
-fn algorithm_name(s: &str) -> Result<String, String> {
-    sinsbench_bus::Keys::check_algorithm(s)
-        .map(|_| s.to_string())
-        .map_err(|e| e.to_string())
 }
 
 fn positive_seconds(s: &str) -> Result<f64, String> {

@@ -12,8 +12,7 @@
 use prost::Message;
 use sinsbench_bus::consumer::{Consumer, ConsumerError};
 use sinsbench_bus::{Keys, keys};
-use sinsbench_imu::wire::BatchHeader;
-use sinsbench_imu::{ImuParams, OutputForm};
+use sinsbench_imu::OutputForm;
 use sinsbench_nav::report::{Ending, Identity, ImuStats, Report, SeriesPoint};
 use sinsbench_nav::session::NavOptions;
 use sinsbench_nav::solution::Scored;
@@ -71,13 +70,6 @@ fn z<E: std::fmt::Display>(e: E) -> EvalError {
     EvalError::Zenoh(e.to_string())
 }
 
-fn params_of(h: &BatchHeader) -> ImuParams {
-    let mut p = ImuParams::ideal(h.rate_hz, h.form);
-    p.accel_delay_ns = h.accel_delay_ns;
-    p.gyro_delay_ns = h.gyro_delay_ns;
-    p
-}
-
 /// A solution that arrived before the IMU header (it is scored once the scorer exists).
 type Held = (String, v1::NavSolution, u64, Option<f64>);
 
@@ -105,7 +97,7 @@ impl Scoring {
             .duration_since(UNIX_EPOCH)
             .ok()?
             .as_nanos() as i64;
-        let t_k_ns = (i128::from(index) * 1_000_000_000 / i128::from(rate_hz)) as i64;
+        let t_k_ns = sins_core::clock::SampleClock::new(rate_hz).t_ns(index);
         Some((now - start - t_k_ns) as f64 * 1e-9)
     }
 
@@ -117,7 +109,7 @@ impl Scoring {
                 *s = Some(Scored::new(
                     a,
                     c.plan().clone(),
-                    params_of(&h0),
+                    h0.imu_params(),
                     self.opts.clone(),
                     self.max_lag_s,
                 ));
@@ -376,7 +368,7 @@ pub async fn run(
             Scored::new(
                 &alg,
                 c.plan().clone(),
-                params_of(&h0),
+                h0.imu_params(),
                 cfg.opts.clone(),
                 cfg.max_lag_s,
             )

@@ -32,8 +32,8 @@ fn check_solution(
         return Err("sample_index = 0: solutions start at sample 1".into());
     }
     // t_k = k / rate, rounded to the nanosecond (i128: no overflow for any u64 index).
-    let t_ns_exact =
-        (i128::from(k) * 1_000_000_000 + i128::from(rate_hz) / 2) / i128::from(rate_hz);
+    let clock = sins_core::clock::SampleClock::new(rate_hz);
+    let t_ns_exact = i128::from(clock.t_ns(k));
     if (i128::from(m.t_ns) - t_ns_exact).abs() > 1 {
         return Err(format!(
             "t_ns = {}: sample {k} at {rate_hz} Hz is at {t_ns_exact} ns (1 ns allowed)",
@@ -73,7 +73,7 @@ fn check_solution(
     Ok((
         k,
         NavState {
-            t_s: k as f64 / f64::from(rate_hz),
+            t_s: clock.t_s(k),
             latitude_rad: p.latitude_rad,
             longitude_rad: p.longitude_rad,
             height_m: p.height_m,

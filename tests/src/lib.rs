@@ -53,15 +53,9 @@ pub fn bin_dir() -> std::path::PathBuf {
                 .and_then(|d| d.parent())
                 .expect("target dir")
                 .to_path_buf();
-            let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-            let mut cmd = std::process::Command::new(cargo);
-            cmd.current_dir(root())
-                .args(["build", "--workspace", "--bins"]);
-            if dir.ends_with("release") {
-                cmd.arg("--release");
-            }
-            let ok = cmd.status().expect("cargo build").success();
-            assert!(ok, "building the service binaries failed");
+            let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+            sinsbench::build_workspace_binaries(&cargo, dir.ends_with("release"))
+                .expect("building the service binaries");
             dir
         })
         .clone()

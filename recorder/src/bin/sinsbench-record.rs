@@ -40,25 +40,14 @@ fn main() -> ExitCode {
         eprintln!("sinsbench-record: {e}");
         return ExitCode::from(2);
     }
-    let rt = tokio::runtime::Runtime::new().expect("tokio runtime");
-    let r: Result<bool> = rt.block_on(async {
-        let session = cli.bus.open().await?;
+    sinsbench_bus::serve("sinsbench-record", &cli.bus, |session, shutdown| async {
         let cfg = sinsbench_record::record::RecordService {
             keys: cli.bus.keys()?,
             out: cli.out.clone(),
             until: cli.until.clone(),
             timeout_s: cli.timeout_s,
         };
-        let o = sinsbench_record::record::run(
-            cfg,
-            session.clone(),
-            sinsbench_bus::shutdown_on_signals(),
-        )
-        .await?;
-        session
-            .close()
-            .await
-            .map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
+        let o = sinsbench_record::record::run(cfg, session, shutdown).await?;
         eprintln!(
             "sinsbench-record: {} messages to {}{}{}",
             o.messages,
@@ -75,15 +64,7 @@ fn main() -> ExitCode {
             }
         );
         Ok(o.missing_end.is_empty() && !o.interrupted)
-    });
-    match r {
-        Ok(true) => ExitCode::SUCCESS,
-        Ok(false) => ExitCode::FAILURE,
-        Err(e) => {
-            eprintln!("sinsbench-record: {e:#}");
-            ExitCode::from(2)
-        }
-    }
+    })
 }
 
 fn table_scenario_exists(p: &std::path::Path) -> Result<(), String> {

@@ -29,13 +29,18 @@ struct Cli {
 fn main() -> ExitCode {
     sinsbench_bus::init_tracing();
     let cli = Cli::parse();
-    let rt = tokio::runtime::Runtime::new().expect("tokio runtime");
-    let r: Result<bool> = rt.block_on(async {
+    let loaded = (|| -> Result<_> {
         let bytes = std::fs::read(&cli.recording)
             .with_context(|| format!("cannot read {}", cli.recording.display()))?;
         let recording = sinsbench_record::read_recording(&bytes)
             .with_context(|| format!("{}", cli.recording.display()))?;
-        let keys = cli.bus.keys()?;
+        Ok((recording, cli.bus.keys()?))
+    })();
+    let (recording, keys) = match loaded {
+        Ok(x) => x,
+        Err(e) => return sinsbench_bus::exit_code("sinsbench-replay", Err(e)),
+    };
+    sinsbench_bus::serve("sinsbench-replay", &cli.bus, |session, shutdown| async {
         if let (Some(p), Some(r)) = (&recording.prefix, &recording.run_id)
             && (p != keys.prefix() || r != keys.run_id())
         {
@@ -45,7 +50,6 @@ fn main() -> ExitCode {
                 keys.run_id()
             );
         }
-        let session = cli.bus.open().await?;
         let cfg = sinsbench_record::replay::ReplayService {
             keys,
             recording,
@@ -53,16 +57,7 @@ fn main() -> ExitCode {
             wait_for: cli.wait_for.clone(),
             ready_timeout_s: cli.ready_timeout_s,
         };
-        let o = sinsbench_record::replay::run(
-            cfg,
-            session.clone(),
-            sinsbench_bus::shutdown_on_signals(),
-        )
-        .await?;
-        session
-            .close()
-            .await
-            .map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
+        let o = sinsbench_record::replay::run(cfg, session, shutdown).await?;
         eprintln!(
             "sinsbench-replay: {} messages in {:.3} s ({} of other processes not replayed){}",
             o.published,
@@ -71,13 +66,5 @@ fn main() -> ExitCode {
             if o.interrupted { "; interrupted" } else { "" }
         );
         Ok(!o.interrupted)
-    });
-    match r {
-        Ok(true) => ExitCode::SUCCESS,
-        Ok(false) => ExitCode::FAILURE,
-        Err(e) => {
-            eprintln!("sinsbench-replay: {e:#}");
-            ExitCode::from(2)
-        }
-    }
+    })
 }
