@@ -61,8 +61,10 @@ pub fn verdict(c: &RunCounts) -> Status {
             "the IMU stream fell silent for more than {} s",
             c.silence_timeout_s
         )
-    } else if c.imu.lost > 0 || s.lost_batches > 0 {
+    } else if c.imu.lost > 0 {
         format!("{} IMU samples lost", c.imu.lost)
+    } else if s.lost_batches > 0 {
+        format!("{} IMU batches lost", s.lost_batches)
     } else if c.imu.out_of_order > 0 || s.out_of_order_batches > 0 {
         "IMU batches out of order".to_string()
     } else if s.held_batches > 0 {
@@ -485,4 +487,149 @@ pub fn series_csv(series: &[SeriesPoint]) -> String {
         ));
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn imu(samples: u64, lost: u64, out_of_order: u64) -> ImuStats {
+        ImuStats {
+            rate_hz: 1000,
+            form: "increments".into(),
+            samples,
+            lost,
+            out_of_order,
+        }
+    }
+
+    fn counts<'a>(imu: &'a ImuStats, stream: &'a StreamStats) -> RunCounts<'a> {
+        RunCounts {
+            imu,
+            stream,
+            imu_cut_short: None,
+            interrupted: false,
+            silence_timeout_s: 2.0,
+            finite: true,
+            solution_problem: None,
+        }
+    }
+
+    /// The reason for one case; "ok" must come with `ok: true` and only then.
+    fn reason(c: &RunCounts) -> String {
+        let s = verdict(c);
+        assert_eq!(s.ok, s.reason == "ok", "{s:?}");
+        s.reason
+    }
+
+    #[test]
+    fn a_complete_finite_stream_is_ok() {
+        let (i, s) = (imu(1000, 0, 0), StreamStats::default());
+        assert_eq!(reason(&counts(&i, &s)), "ok");
+    }
+
+    #[test]
+    fn each_problem_is_named() {
+        let ok = imu(1000, 0, 0);
+        let s0 = StreamStats::default();
+        let with = |f: fn(&mut StreamStats)| {
+            let mut s = StreamStats::default();
+            f(&mut s);
+            s
+        };
+        let gone = with(|s| s.imu_gone = true);
+        assert!(reason(&counts(&ok, &gone)).starts_with("imu-emu disappeared"));
+        let silent = with(|s| s.imu_silent = true);
+        assert!(reason(&counts(&ok, &silent)).contains("fell silent for more than 2 s"));
+        let lost = imu(990, 10, 0);
+        assert_eq!(reason(&counts(&lost, &s0)), "10 IMU samples lost");
+        let lost_batches = with(|s| s.lost_batches = 1);
+        assert_eq!(reason(&counts(&ok, &lost_batches)), "1 IMU batches lost");
+        let ooo = imu(1000, 0, 3);
+        assert_eq!(reason(&counts(&ooo, &s0)), "IMU batches out of order");
+        let held = with(|s| s.held_batches = 2);
+        assert!(reason(&counts(&ok, &held)).contains("2 IMU batches measured a plan revision"));
+        let truth_lost = with(|s| s.truth_lost = 4);
+        assert_eq!(
+            reason(&counts(&ok, &truth_lost)),
+            "4 truth messages lost (no end-of-run from table-sim)"
+        );
+        let mismatch = with(|s| {
+            s.truth_mismatches = 1;
+            s.truth_max_angle_dev_rad = 1e-3;
+        });
+        assert!(reason(&counts(&ok, &mismatch)).contains("disagree with the announced plan"));
+        let none = imu(0, 0, 0);
+        assert_eq!(reason(&counts(&none, &s0)), "no IMU sample was navigated");
+        let mut c = counts(&ok, &s0);
+        c.finite = false;
+        assert!(reason(&c).contains("not finite"));
+        let mut c = counts(&ok, &s0);
+        c.interrupted = true;
+        assert_eq!(reason(&c), "interrupted by a signal");
+        let mut c = counts(&ok, &s0);
+        c.imu_cut_short = Some("stopped");
+        assert!(reason(&c).starts_with("imu-emu ended the stream early (stopped)"));
+        let mut c = counts(&ok, &s0);
+        c.solution_problem = Some("a skipped 3 of 1000 samples".into());
+        assert_eq!(reason(&c), "a skipped 3 of 1000 samples");
+    }
+
+    #[test]
+    fn the_cause_comes_before_its_consequences() {
+        // A vanished IMU leaves samples lost and truth missing: the report names the IMU.
+        let lost = imu(500, 500, 0);
+        let mut s = StreamStats {
+            imu_gone: true,
+            truth_lost: 10,
+            ..Default::default()
+        };
+        assert!(reason(&counts(&lost, &s)).starts_with("imu-emu disappeared"));
+        // Its end-of-run came after all: the loss itself is named.
+        s.imu_end_of_run = true;
+        assert_eq!(reason(&counts(&lost, &s)), "500 IMU samples lost");
+        // A non-finite result of a lossy stream: the loss first.
+        let clean = StreamStats::default();
+        let mut c = counts(&lost, &clean);
+        c.finite = false;
+        assert_eq!(reason(&c), "500 IMU samples lost");
+    }
+
+    #[test]
+    fn a_report_round_trips_through_json() {
+        let r = Report {
+            schema: REPORT_SCHEMA.into(),
+            scenario: "s.toml".into(),
+            run_id: "r".into(),
+            algorithm: "a".into(),
+            status: Status {
+                ok: true,
+                reason: "ok".into(),
+            },
+            imu: imu(10, 0, 0),
+            vertical_channel: "held".into(),
+            delays_compensated: false,
+            final_errors: FinalErrors {
+                t_s: 0.01,
+                vel_err_enu_mps: [0.1, -1e-300, 3.0e-17],
+                pos_err_enu_m: [0.0; 3],
+                att_err_enu_rad: [1e-9, 2e-9, 0.1 + 0.2],
+                heading_err_rad: 0.1 + 0.2,
+            },
+            heading_drift_deg_h: None,
+            segments: vec![],
+            predicted: Predicted {
+                closed_form: ClosedForm { segments: vec![] },
+                linear_model: None,
+                estimated_delays: None,
+            },
+            stream: StreamStats::default(),
+            solution: None,
+        };
+        let text = serde_json::to_string_pretty(&r).unwrap();
+        let back: Report = serde_json::from_str(&text).unwrap();
+        // Bit for bit (float_roundtrip), not approximately.
+        assert_eq!(back, r);
+        assert!(!text.contains("\"solution\""));
+    }
 }
