@@ -245,9 +245,7 @@ impl Consumer {
     fn account(&mut self, batch: ImuBatch) -> Option<ImuBatch> {
         let h = batch.header;
         let h0 = *self.header0.get_or_insert(h);
-        if (h.rate_hz, h.form, h.accel_delay_ns, h.gyro_delay_ns)
-            != (h0.rate_hz, h0.form, h0.accel_delay_ns, h0.gyro_delay_ns)
-        {
+        if (h.rate_hz, h.form, h.delays) != (h0.rate_hz, h0.form, h0.delays) {
             self.malformed(&self.keys.imu_batch(), &"the IMU header changed mid-run");
             return None;
         }

@@ -141,8 +141,7 @@ pub async fn run(
         first_index: 1,
         rate_hz: cfg.params.rate_hz,
         form: cfg.params.form,
-        accel_delay_ns: cfg.params.accel_delay_ns,
-        gyro_delay_ns: cfg.params.gyro_delay_ns,
+        delays: cfg.params.delays,
         plan_revision: rev.number,
     };
     let mut buf = Vec::with_capacity(cfg.batch_samples as usize);

@@ -4,6 +4,7 @@
 use crate::errors::{ChannelErrors, ErrorModel};
 use nalgebra::{Matrix3, Vector3};
 use serde::Deserialize;
+use sins_core::delays::TriadDelays;
 use sins_core::units::{deg_h_to_rad_s, deg_to_rad};
 
 /// Sample rates accepted (Hz).
@@ -99,8 +100,7 @@ pub struct ImuConfig {
 pub struct ImuParams {
     pub rate_hz: u32,
     pub form: OutputForm,
-    pub accel_delay_ns: [i64; 3],
-    pub gyro_delay_ns: [i64; 3],
+    pub delays: TriadDelays,
     pub errors: ErrorModel,
 }
 
@@ -110,8 +110,7 @@ impl ImuParams {
         Self {
             rate_hz,
             form,
-            accel_delay_ns: [0; 3],
-            gyro_delay_ns: [0; 3],
+            delays: TriadDelays::default(),
             errors: ErrorModel::default(),
         }
     }
@@ -195,16 +194,18 @@ impl ImuConfig {
                 format!("must be in [{lo}, {hi}] Hz, got {}", self.rate_hz),
             ));
         }
-        for (name, d) in [
-            ("imu.accel_delay_ns", self.accel_delay_ns),
-            ("imu.gyro_delay_ns", self.gyro_delay_ns),
-        ] {
-            if let Some(i) = d.iter().position(|x| x.abs() > MAX_ABS_DELAY_NS) {
-                return Err(field_err(
-                    &format!("{name}[{}]", i + 1),
-                    format!("|delay| must be <= {MAX_ABS_DELAY_NS} ns, got {}", d[i]),
-                ));
-            }
+        let delays = TriadDelays {
+            accel_delay_ns: self.accel_delay_ns,
+            gyro_delay_ns: self.gyro_delay_ns,
+        };
+        if let Some(e) = delays.out_of_range(MAX_ABS_DELAY_NS.unsigned_abs()) {
+            return Err(field_err(
+                &format!("imu.{}_delay_ns[{}]", e.triad, e.axis),
+                format!(
+                    "|delay| must be <= {MAX_ABS_DELAY_NS} ns, got {}",
+                    e.value_ns
+                ),
+            ));
         }
         let a = &self.accel_errors;
         let g = &self.gyro_errors;
@@ -238,8 +239,7 @@ impl ImuConfig {
         Ok(ImuParams {
             rate_hz: self.rate_hz,
             form: self.form,
-            accel_delay_ns: self.accel_delay_ns,
-            gyro_delay_ns: self.gyro_delay_ns,
+            delays,
             errors: ErrorModel {
                 accel,
                 gyro,

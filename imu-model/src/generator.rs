@@ -137,7 +137,7 @@ impl Imu {
     pub fn new(plan: Arc<Plan>, params: ImuParams) -> Self {
         let e = &params.errors;
         let table = &plan.table;
-        let groups = delay_groups(params.gyro_delay_ns, params.accel_delay_ns);
+        let groups = delay_groups(params.delays.gyro_delay_ns, params.delays.accel_delay_ns);
         let delays = groups.iter().map(|g| g.delay_s);
         Self {
             min_delay_s: delays.clone().fold(f64::INFINITY, f64::min),

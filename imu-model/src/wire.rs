@@ -14,8 +14,7 @@ pub struct BatchHeader {
     pub first_index: u64,
     pub rate_hz: u32,
     pub form: OutputForm,
-    pub accel_delay_ns: [i64; 3],
-    pub gyro_delay_ns: [i64; 3],
+    pub delays: sins_core::delays::TriadDelays,
     /// Revision of the table plan the samples measure.
     pub plan_revision: u32,
 }
@@ -25,8 +24,7 @@ impl BatchHeader {
     /// (instrument errors are not on the wire; a consumer needs none).
     pub fn imu_params(&self) -> crate::ImuParams {
         let mut p = crate::ImuParams::ideal(self.rate_hz, self.form);
-        p.accel_delay_ns = self.accel_delay_ns;
-        p.gyro_delay_ns = self.gyro_delay_ns;
+        p.delays = self.delays;
         p
     }
 }
@@ -52,8 +50,8 @@ pub fn batch_to_wire(header: &BatchHeader, samples: &[ImuSample]) -> v1::ImuBatc
             OutputForm::Rates => v1::ImuForm::Rates,
             OutputForm::Both => v1::ImuForm::Increments,
         } as i32,
-        accel_delay_ns: header.accel_delay_ns.to_vec(),
-        gyro_delay_ns: header.gyro_delay_ns.to_vec(),
+        accel_delay_ns: header.delays.accel_delay_ns.to_vec(),
+        gyro_delay_ns: header.delays.gyro_delay_ns.to_vec(),
         plan_revision: header.plan_revision,
         ..Default::default()
     };
@@ -98,8 +96,10 @@ impl TryFrom<&v1::ImuBatch> for ImuBatch {
             first_index: b.first_index,
             rate_hz: b.sample_rate_hz,
             form,
-            accel_delay_ns: three("accel_delay_ns", &b.accel_delay_ns)?,
-            gyro_delay_ns: three("gyro_delay_ns", &b.gyro_delay_ns)?,
+            delays: sins_core::delays::TriadDelays {
+                accel_delay_ns: three("accel_delay_ns", &b.accel_delay_ns)?,
+                gyro_delay_ns: three("gyro_delay_ns", &b.gyro_delay_ns)?,
+            },
             plan_revision: b.plan_revision,
         };
         let n = b.count as usize;

@@ -108,14 +108,7 @@ impl Navigating {
     fn idle(&self, c: &Consumer) -> bool {
         c.open
             && self.nav.as_ref().zip(c.header0).is_some_and(|(ns, h)| {
-                let lead_s = h
-                    .accel_delay_ns
-                    .iter()
-                    .chain(&h.gyro_delay_ns)
-                    .map(|d| d.unsigned_abs())
-                    .max()
-                    .unwrap_or(0) as f64
-                    * 1e-9;
+                let lead_s = h.delays.max_abs_ns() as f64 * 1e-9;
                 ns.state().t_s >= c.plan().duration_s() - lead_s - 1.0 / f64::from(h.rate_hz)
             })
     }

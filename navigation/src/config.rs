@@ -90,18 +90,11 @@ impl NavConfig {
                 gyro_delay_ns: g.unwrap_or_default(),
             }),
         };
-        if let Some(k) = &compensate {
-            for (name, d) in [
-                ("nav.compensate_accel_delay_ns", k.accel_delay_ns),
-                ("nav.compensate_gyro_delay_ns", k.gyro_delay_ns),
-            ] {
-                if let Some(i) = d.iter().position(|x| x.abs() > 1_000_000_000) {
-                    return Err(field(
-                        &format!("{name}[{}]", i + 1),
-                        format!("|delay| must be <= 1000000000 ns, got {}", d[i]),
-                    ));
-                }
-            }
+        if let Some(e) = compensate.and_then(|k| k.out_of_range(1_000_000_000)) {
+            return Err(field(
+                &format!("nav.compensate_{}_delay_ns[{}]", e.triad, e.axis),
+                format!("|delay| must be <= 1000000000 ns, got {}", e.value_ns),
+            ));
         }
         let drift_window_s = match self.drift_window_s {
             None => None,

@@ -20,11 +20,7 @@ use sinsbench_motion::plan::SegmentKind;
 use std::sync::Arc;
 
 /// Known delays to compensate (ns, per instrument axis).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct KnownDelays {
-    pub accel_delay_ns: [i64; 3],
-    pub gyro_delay_ns: [i64; 3],
-}
+pub type KnownDelays = sins_core::delays::TriadDelays;
 
 /// Options of a navigation run.
 #[derive(Clone, Debug, PartialEq)]
@@ -110,9 +106,8 @@ impl Scorer {
         let start_index = Self::start_index_of(&imu);
         let t_start = start_index as f64 * imu.interval_s();
         let truth0 = true_point(&plan, t_start);
-        let to_s = |d: [i64; 3]| d.map(|x| x as f64 * 1e-9);
-        let accel_delay_s = to_s(imu.accel_delay_ns);
-        let gyro_delay_s = to_s(imu.gyro_delay_ns);
+        let accel_delay_s = imu.delays.accel_s();
+        let gyro_delay_s = imu.delays.gyro_s();
         let lin = opts.linear_model.then(|| {
             let f0 = delay_forcing(&plan, t_start, &accel_delay_s, &gyro_delay_s);
             (LinearErrorModel::new(&plan), f0)
@@ -295,11 +290,7 @@ impl Scorer {
             .ok_or(PlanUpdateError::NotAnExtension)?;
         // The truth was read at the sample times and, for the linear model's forcing,
         // at t - tau: later than t only for a leading (negative) delay.
-        let lead_s = self
-            .accel_delay_s
-            .iter()
-            .chain(&self.gyro_delay_s)
-            .fold(0.0_f64, |m, d| m.max(-d));
+        let lead_s = self.imu.delays.max_lead_s();
         let done = self.last_index.unwrap_or(0).max(self.lin_index);
         let horizon_s = done as f64 * self.imu.interval_s() + lead_s;
         if done > 0 && change_s < horizon_s {
@@ -477,11 +468,10 @@ impl NavSession {
     /// sample (rates).
     pub fn new(plan: Arc<Plan>, imu: ImuParams, opts: NavOptions) -> Self {
         let h = imu.interval_s();
-        let to_s = |d: [i64; 3]| d.map(|x| x as f64 * 1e-9);
         let comp = opts.compensate.map(|k| {
             (
-                TriadCompensator::new(Vector3::from(to_s(k.gyro_delay_ns)), h),
-                TriadCompensator::new(Vector3::from(to_s(k.accel_delay_ns)), h),
+                TriadCompensator::new(Vector3::from(k.gyro_s()), h),
+                TriadCompensator::new(Vector3::from(k.accel_s()), h),
             )
         });
         let scorer = Scorer::new(plan, imu.clone(), opts.clone());

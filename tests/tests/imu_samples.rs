@@ -20,8 +20,8 @@ fn tol(amp: f64, t: f64, h: f64) -> f64 {
 
 fn imu(plan: &Plan, rate_hz: u32, form: OutputForm, gyro_ns: [i64; 3], accel_ns: [i64; 3]) -> Imu {
     let mut p = ImuParams::ideal(rate_hz, form);
-    p.gyro_delay_ns = gyro_ns;
-    p.accel_delay_ns = accel_ns;
+    p.delays.gyro_delay_ns = gyro_ns;
+    p.delays.accel_delay_ns = accel_ns;
     Imu::new(Arc::new(plan.clone()), p)
 }
 

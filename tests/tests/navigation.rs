@@ -31,8 +31,8 @@ duration_s = 2.0
 
 fn imu(rate_hz: u32, form: OutputForm, accel_ns: [i64; 3], gyro_ns: [i64; 3]) -> ImuParams {
     let mut p = ImuParams::ideal(rate_hz, form);
-    p.accel_delay_ns = accel_ns;
-    p.gyro_delay_ns = gyro_ns;
+    p.delays.accel_delay_ns = accel_ns;
+    p.delays.gyro_delay_ns = gyro_ns;
     p
 }
 
