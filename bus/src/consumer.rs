@@ -59,8 +59,9 @@ pub struct Receivers {
 pub struct Consumer {
     program: &'static str,
     keys: Keys,
-    table_eor_sub: Fifo,
-    _truth_sub: Subscriber<()>,
+    /// The table's end-of-run key (`None` for a passive consumer, fed by its owner).
+    table_eor_sub: Option<Fifo>,
+    _truth_sub: Option<Subscriber<()>>,
     truth_inbox: Arc<Mutex<Vec<v1::TruthState>>>,
     truth_bad: Arc<AtomicU64>,
     /// The counts of the run so far.
@@ -145,35 +146,98 @@ impl Consumer {
             batch: batch_sub,
             imu_eor: imu_eor_sub,
         };
-        Ok((
-            Self {
-                program,
-                keys: keys.clone(),
-                table_eor_sub,
-                _truth_sub: truth_sub,
-                truth_inbox,
-                truth_bad,
-                stream: StreamStats::default(),
-                plan: None,
-                first: None,
-                revision: 0,
-                open: false,
-                tail_s: 0.0,
-                held_batches: VecDeque::new(),
-                held_truth: Vec::new(),
-                truth_check: TruthCheck::default(),
-                header0: None,
-                expected_seq: 0,
-                arrivals: LineFit::default(),
-                t_origin: Instant::now(),
-                samples_received: 0,
-                samples_out_of_order: 0,
-                newest_index: 0,
-                imu_end: None,
-                last_batch: Instant::now(),
-            },
-            receivers,
-        ))
+        let mut c = Self::passive(keys, program);
+        c.table_eor_sub = Some(table_eor_sub);
+        c._truth_sub = Some(truth_sub);
+        c.truth_inbox = truth_inbox;
+        c.truth_bad = truth_bad;
+        Ok((c, receivers))
+    }
+
+    /// A consumer without subscriptions of its own: its owner, which receives every key
+    /// of the run anyway (the recorder), hands it each message through
+    /// [`Consumer::on_message`].
+    pub fn passive(keys: &Keys, program: &'static str) -> Self {
+        Self {
+            program,
+            keys: keys.clone(),
+            table_eor_sub: None,
+            _truth_sub: None,
+            truth_inbox: Arc::default(),
+            truth_bad: Arc::default(),
+            stream: StreamStats::default(),
+            plan: None,
+            first: None,
+            revision: 0,
+            open: false,
+            tail_s: 0.0,
+            held_batches: VecDeque::new(),
+            held_truth: Vec::new(),
+            truth_check: TruthCheck::default(),
+            header0: None,
+            expected_seq: 0,
+            arrivals: LineFit::default(),
+            t_origin: Instant::now(),
+            samples_received: 0,
+            samples_out_of_order: 0,
+            newest_index: 0,
+            imu_end: None,
+            last_batch: Instant::now(),
+        }
+    }
+
+    /// Any message of the run, routed by its key (a passive consumer's input): the
+    /// plan and its revisions, the batches (accounted; the batch is not kept), the
+    /// IMU's and the table's end-of-run, the truth. Other keys are not this pipeline's.
+    pub fn on_message(&mut self, sample: &Sample) {
+        let key = sample.key_expr().as_str();
+        let k = &self.keys;
+        if key == k.plan() {
+            if self.plan.is_none() {
+                match decode_plan(sample) {
+                    Ok((m, p)) => self.set_first_plan(m, p),
+                    Err(e) => self.malformed(key, &e),
+                }
+            } else {
+                let before = self.plan().clone();
+                self.on_plan(sample, |p| {
+                    p.first_change_after(&before)
+                        .map(|_| ())
+                        .ok_or_else(|| "not an extension of the current plan".to_string())
+                });
+            }
+        } else if key == k.imu_batch() {
+            if self.plan.is_some() {
+                self.on_batch(sample);
+            } else {
+                // Before any plan: it measures a plan this consumer never saw.
+                self.malformed(key, &"an IMU batch before the plan");
+            }
+        } else if key == k.end_of_run(keys::IMU) {
+            self.on_imu_end(sample);
+        } else if key == k.end_of_run(keys::TABLE) {
+            match decode::<v1::EndOfRun>("EndOfRun", &sample.payload().to_bytes()) {
+                Ok(_) => self.stream.table_end_of_run = true,
+                Err(e) => self.malformed(key, &e),
+            }
+        } else if key == k.truth() {
+            match decode::<v1::TruthState>("TruthState", &sample.payload().to_bytes()) {
+                Ok(t) => self
+                    .truth_inbox
+                    .lock()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .push(t),
+                Err(_) => {
+                    self.truth_bad.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+        }
+    }
+
+    fn set_first_plan(&mut self, m: v1::TablePlan, p: Plan) {
+        (self.revision, self.open, self.tail_s) = (m.revision, m.open, m.tail_s.max(0.0));
+        self.plan = Some(Arc::new(p));
+        self.first = Some(m);
     }
 
     /// The plan (after [`Consumer::wait_plan`]).
@@ -196,9 +260,7 @@ impl Consumer {
                     let Ok(sample) = s else { return Err(ConsumerError::NoPlan(ready_timeout_s)) };
                     match decode_plan(&sample) {
                         Ok((m, p)) => {
-                            (self.revision, self.open, self.tail_s) = (m.revision, m.open, m.tail_s.max(0.0));
-                            self.plan = Some(Arc::new(p));
-                            self.first = Some(m);
+                            self.set_first_plan(m, p);
                             return Ok(());
                         }
                         Err(e) => self.malformed(&self.keys.plan(), &e),
@@ -283,13 +345,7 @@ impl Consumer {
         let next = decode_plan(sample)
             .map_err(|e| e.to_string())
             .and_then(|(m, p)| {
-                if !open || m.revision <= revision {
-                    return Err(format!(
-                        "revision {} after revision {revision} ({})",
-                        m.revision,
-                        if open { "open" } else { "closed" }
-                    ));
-                }
+                later_revision(revision, open, &m)?;
                 let p = Arc::new(p);
                 extend(&p)?;
                 Ok((m, p))
@@ -350,9 +406,11 @@ impl Consumer {
 
     /// Periodic work: the truth received so far is checked against the plan.
     pub fn on_tick(&mut self) {
+        let Some(plan) = self.plan.clone() else {
+            return;
+        };
         let inbox =
             std::mem::take(&mut *self.truth_inbox.lock().unwrap_or_else(|e| e.into_inner()));
-        let plan = self.plan().clone();
         for t in inbox {
             self.truth_check
                 .check(&plan, self.open, t, &mut self.held_truth);
@@ -381,8 +439,7 @@ impl Consumer {
         self.stream.held_batches = self.held_batches.len() as u64;
         let truth_rate_hz = self.first.as_ref().map_or(0.0, |m| m.truth_rate_hz);
         let counted = truth_rate_hz > 0.0 && !interrupted && !self.stream.imu_gone;
-        if counted {
-            let table_eor = &self.table_eor_sub;
+        if counted && let Some(table_eor) = &self.table_eor_sub {
             let mut bad = 0;
             self.stream.table_end_of_run =
                 tokio::time::timeout(Duration::from_secs_f64(bound_s.max(1.0)), async {
@@ -405,7 +462,13 @@ impl Consumer {
         }
         self.on_tick();
         self.stream.malformed_messages += self.truth_bad.load(Ordering::Relaxed);
-        let plan = self.plan().clone();
+        let Some(plan) = self.plan.clone() else {
+            // No plan ever came (a passive consumer of a run that never started).
+            return Closing {
+                last_index: 0,
+                imu_cut_short: None,
+            };
+        };
         if counted {
             let expected =
                 ((plan.duration_s() + self.tail_s) * truth_rate_hz + 1e-9).floor() as u64 + 1;
@@ -440,7 +503,23 @@ impl Consumer {
     }
 }
 
-fn decode_plan(sample: &Sample) -> Result<(v1::TablePlan, Plan), WireError> {
+/// Whether `m` may follow revision `revision` of a plan (`open` or closed): only a later
+/// revision of an open plan may; anything else on the plan key is foreign.
+pub fn later_revision(revision: u32, open: bool, m: &v1::TablePlan) -> Result<(), String> {
+    if open && m.revision > revision {
+        Ok(())
+    } else {
+        Err(format!(
+            "revision {} after revision {revision} ({})",
+            m.revision,
+            if open { "open" } else { "closed" }
+        ))
+    }
+}
+
+/// A message on the plan key decoded and validated into a [`Plan`] (the table's limits
+/// re-checked), with the message itself (revision, pacing, truth rate, tail).
+pub fn decode_plan(sample: &Sample) -> Result<(v1::TablePlan, Plan), WireError> {
     decode::<v1::TablePlan>("TablePlan", &sample.payload().to_bytes())
         .and_then(|m| Plan::try_from(&m).map(|p| (m, p)))
 }

@@ -3,14 +3,13 @@
 //! an end-of-run message with the last sequence number. The IO shell of this crate.
 
 use prost::Message;
+use sinsbench_bus::consumer::{decode_plan, later_revision};
 use sinsbench_bus::{GateError, MatchGate};
 use sinsbench_bus::{Keys, keys};
 use sinsbench_imu::ImuParams;
 use sinsbench_imu::generator::{Imu, PlanUpdateError};
 use sinsbench_imu::wire::{BatchHeader, batch_to_wire};
-use sinsbench_motion::Plan;
 use sinsbench_proto::v1;
-use sinsbench_proto::wire::{WireError, decode};
 use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use tokio::sync::watch;
@@ -246,11 +245,6 @@ struct Revision {
     tail_s: f64,
 }
 
-fn decode_plan(sample: &zenoh::sample::Sample) -> Result<(v1::TablePlan, Plan), WireError> {
-    decode::<v1::TablePlan>("TablePlan", &sample.payload().to_bytes())
-        .and_then(|m| Plan::try_from(&m).map(|p| (m, p)))
-}
-
 /// Takes a later revision of the plan; a message that is not one is counted and
 /// dropped, and a revision that would change motion already sampled ends the run.
 fn apply_revision(
@@ -268,14 +262,9 @@ fn apply_revision(
             return Ok(());
         }
     };
-    if m.revision <= rev.number || !rev.open {
+    if let Err(why) = later_revision(rev.number, rev.open, &m) {
         *rejected += 1;
-        tracing::warn!(
-            "imu-emu: ignored plan revision {} (have {}, {})",
-            m.revision,
-            rev.number,
-            if rev.open { "open" } else { "closed" }
-        );
+        tracing::warn!("imu-emu: ignored a plan message: {why}");
         return Ok(());
     }
     match imu.extend_plan(Arc::new(plan)) {

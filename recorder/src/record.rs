@@ -6,6 +6,7 @@
 
 use crate::{RECORDER, RecordError, Recorder};
 use sinsbench_bus::Keys;
+use sinsbench_bus::consumer::Consumer;
 use std::collections::BTreeSet;
 use std::path::PathBuf;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
@@ -32,6 +33,25 @@ pub struct RecordOutcome {
     /// Processes in `until` whose end-of-run never came (timeout or signal).
     pub missing_end: Vec<String>,
     pub interrupted: bool,
+    /// The run's streams as recorded, counted by the shared consumer pipeline
+    /// (`sinsbench_bus::consumer`): lost or out-of-order batches and truth messages
+    /// are in the recording too, so they are reported, not hidden.
+    pub stream: sinsbench_nav::report::StreamStats,
+    /// IMU samples the run needed that are not in the recording.
+    pub imu_samples_missing: u64,
+}
+
+impl RecordOutcome {
+    /// The recording is complete: every awaited end-of-run, no signal, nothing lost.
+    pub fn complete(&self) -> bool {
+        let s = &self.stream;
+        self.missing_end.is_empty()
+            && !self.interrupted
+            && s.lost_batches == 0
+            && s.out_of_order_batches == 0
+            && s.truth_lost == 0
+            && self.imu_samples_missing == 0
+    }
 }
 
 /// How long the recorder keeps listening after the last awaited end-of-run.
@@ -58,6 +78,7 @@ pub async fn run(
     })?;
     let mut rec = Recorder::new(std::io::BufWriter::new(file), k.prefix(), k.run_id())?;
     let sub = session.declare_subscriber(k.all()).await.map_err(z)?;
+    let mut accounting = Consumer::passive(k, RECORDER);
     let _alive = session
         .liveliness()
         .declare_token(k.alive(RECORDER))
@@ -78,6 +99,7 @@ pub async fn run(
                 let Ok(s) = s else { break };
                 let key = s.key_expr().as_str();
                 rec.write(key, &s.payload().to_bytes(), now_ns())?;
+                accounting.on_message(&s);
                 if let Some(topic) = k.relative(key) {
                     let ended = match topic.split('/').collect::<Vec<_>>().as_slice() {
                         ["eor", name] | ["nav", name, "eor"] => Some(name.to_string()),
@@ -98,10 +120,17 @@ pub async fn run(
     }
     let (messages, unknown) = (rec.messages, rec.unknown);
     rec.finish()?;
+    // Every message is in already (the drain is over): nothing to wait for.
+    let closing = accounting.close(interrupted, 0.0, &mut shutdown).await;
+    let imu_samples_missing = closing
+        .last_index
+        .saturating_sub(accounting.samples_received);
     Ok(RecordOutcome {
         messages,
         unknown,
         missing_end: waiting.into_iter().collect(),
         interrupted,
+        stream: accounting.stream,
+        imu_samples_missing,
     })
 }

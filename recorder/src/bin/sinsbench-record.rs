@@ -63,7 +63,17 @@ fn main() -> ExitCode {
                 format!("; no end-of-run from {:?}", o.missing_end)
             }
         );
-        Ok(o.missing_end.is_empty() && !o.interrupted)
+        let st = &o.stream;
+        eprintln!(
+            "sinsbench-record: {} batches ({} lost, {} out of order), {} IMU samples missing, {} truth messages ({} lost)",
+            st.batches,
+            st.lost_batches,
+            st.out_of_order_batches,
+            o.imu_samples_missing,
+            st.truth_messages,
+            st.truth_lost
+        );
+        Ok(o.complete())
     })
 }
 
