@@ -39,9 +39,12 @@ pub enum ConsumerError {
     NoPlan(f64),
     #[error("shut down before a plan arrived")]
     Shutdown,
+    #[error("no IMU batch within {0} s of the plan")]
+    NoImu(f64),
 }
 
-fn z(e: zenoh::Error) -> ConsumerError {
+/// A Zenoh error, as a [`ConsumerError`].
+pub fn z<E: std::fmt::Display>(e: E) -> ConsumerError {
     ConsumerError::Zenoh(e.to_string())
 }
 

@@ -5,7 +5,7 @@
 //! [`sinsbench_nav::report::verdict`] of the pipeline's counts.
 
 use prost::Message;
-use sinsbench_bus::consumer::{Consumer, ConsumerError};
+use sinsbench_bus::consumer::{Consumer, ConsumerError, z};
 use sinsbench_bus::{Keys, keys};
 use sinsbench_imu::wire::ImuBatch;
 use sinsbench_motion::Plan;
@@ -41,20 +41,8 @@ pub struct NavOutcome {
     pub series: Vec<SeriesPoint>,
 }
 
-/// A run that could not start.
-#[derive(Debug, thiserror::Error)]
-pub enum NavServiceError {
-    #[error(transparent)]
-    Consumer(#[from] ConsumerError),
-    #[error("zenoh: {0}")]
-    Zenoh(String),
-    #[error("no IMU batch within {0} s of the plan")]
-    NoImu(f64),
-}
-
-fn z<E: std::fmt::Display>(e: E) -> NavServiceError {
-    NavServiceError::Zenoh(e.to_string())
-}
+/// A run that could not start (no plan, no IMU, a Zenoh error).
+pub type NavServiceError = ConsumerError;
 
 /// The navigation side of a run: the navigator once the IMU header is known, and the
 /// solutions to publish.

@@ -55,10 +55,6 @@ pub struct Evaluation {
 pub enum EvalError {
     #[error(transparent)]
     Consumer(#[from] ConsumerError),
-    #[error("zenoh: {0}")]
-    Zenoh(String),
-    #[error("no IMU batch within {0} s of the plan")]
-    NoImu(f64),
     #[error(
         "the plan is open (command mode): the evaluator scores plan-mode runs only, \
          where every sample's truth is known when its solution arrives"
@@ -67,7 +63,7 @@ pub enum EvalError {
 }
 
 fn z<E: std::fmt::Display>(e: E) -> EvalError {
-    EvalError::Zenoh(e.to_string())
+    EvalError::Consumer(sinsbench_bus::consumer::z(e))
 }
 
 /// A solution that arrived before the IMU header (it is scored once the scorer exists).
@@ -157,7 +153,7 @@ impl Scoring {
             (Ok(m), None) => {
                 self.held.push((alg.to_string(), m, c.newest_index, lag));
                 if self.held.len() > 1_000_000 {
-                    return Err(EvalError::NoImu(0.0));
+                    return Err(EvalError::Consumer(ConsumerError::NoImu(0.0)));
                 }
             }
         }
@@ -306,7 +302,7 @@ pub async fn run(
             }
             s = sol_sub.recv_async() => {
                 let Ok(sample) = s else { continue };
-                sc.on_solution(&mut c, k, &sample).map_err(|_| EvalError::NoImu(cfg.ready_timeout_s))?;
+                sc.on_solution(&mut c, k, &sample).map_err(|_| EvalError::Consumer(ConsumerError::NoImu(cfg.ready_timeout_s)))?;
             }
             s = alg_eor_sub.recv_async() => {
                 let Ok(sample) = s else { continue };
@@ -334,7 +330,7 @@ pub async fn run(
                     break;
                 }
                 if c.header0.is_none() && Instant::now() > first_wait {
-                    return Err(EvalError::NoImu(cfg.ready_timeout_s));
+                    return Err(EvalError::Consumer(ConsumerError::NoImu(cfg.ready_timeout_s)));
                 }
             }
             _ = shutdown.changed() => {
@@ -347,7 +343,9 @@ pub async fn run(
         .close(interrupted, cfg.silence_timeout_s, &mut shutdown)
         .await;
     let Some(h0) = c.header0 else {
-        return Err(EvalError::NoImu(cfg.ready_timeout_s));
+        return Err(EvalError::Consumer(ConsumerError::NoImu(
+            cfg.ready_timeout_s,
+        )));
     };
     let last = closing.last_index;
     let imu_stats = ImuStats {
