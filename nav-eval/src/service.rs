@@ -66,6 +66,9 @@ fn z<E: std::fmt::Display>(e: E) -> EvalError {
     EvalError::Consumer(sinsbench_bus::consumer::z(e))
 }
 
+/// Solutions held before the first IMU batch, at most.
+const MAX_HELD_SOLUTIONS: usize = 1_000_000;
+
 /// A solution that arrived before the IMU header (it is scored once the scorer exists).
 type Held = (String, v1::NavSolution, u64, Option<f64>);
 
@@ -118,20 +121,16 @@ impl Scoring {
         }
     }
 
-    /// A message on `nav/{algorithm}/solution`.
-    fn on_solution(
-        &mut self,
-        c: &mut Consumer,
-        k: &Keys,
-        sample: &zenoh::sample::Sample,
-    ) -> Result<(), EvalError> {
+    /// A message on `nav/{algorithm}/solution`. Returns whether the solutions held for
+    /// want of an IMU header stay within [`MAX_HELD_SOLUTIONS`].
+    fn on_solution(&mut self, c: &mut Consumer, k: &Keys, sample: &zenoh::sample::Sample) -> bool {
         let key = sample.key_expr().as_str();
         let Some(alg) = k.algorithm_of(key) else {
-            return Ok(());
+            return true;
         };
         // Another algorithm's stream: not ours to score.
         if !self.scored.contains_key(alg) {
-            return Ok(());
+            return true;
         }
         self.last_solution.insert(alg.to_string(), Instant::now());
         let decoded = decode::<v1::NavSolution>("NavSolution", &sample.payload().to_bytes());
@@ -150,14 +149,9 @@ impl Scoring {
             }
             (Err(_), None) => c.stream.malformed_messages += 1,
             (Ok(m), Some(s)) => s.accept(&m, c.newest_index, lag),
-            (Ok(m), None) => {
-                self.held.push((alg.to_string(), m, c.newest_index, lag));
-                if self.held.len() > 1_000_000 {
-                    return Err(EvalError::Consumer(ConsumerError::NoImu(0.0)));
-                }
-            }
+            (Ok(m), None) => self.held.push((alg.to_string(), m, c.newest_index, lag)),
         }
-        Ok(())
+        self.held.len() <= MAX_HELD_SOLUTIONS
     }
 
     /// A message on `nav/{algorithm}/eor`.
@@ -302,7 +296,10 @@ pub async fn run(
             }
             s = sol_sub.recv_async() => {
                 let Ok(sample) = s else { continue };
-                sc.on_solution(&mut c, k, &sample).map_err(|_| EvalError::Consumer(ConsumerError::NoImu(cfg.ready_timeout_s)))?;
+                if !sc.on_solution(&mut c, k, &sample) {
+                    // Solutions keep coming and no IMU batch: nothing can be scored.
+                    return Err(ConsumerError::NoImu(cfg.ready_timeout_s).into());
+                }
             }
             s = alg_eor_sub.recv_async() => {
                 let Ok(sample) = s else { continue };
