@@ -41,7 +41,8 @@ pub fn shutdown_on_signals() -> tokio::sync::watch::Receiver<bool> {
     rx
 }
 
-/// Waits (at most `timeout`) until no liveliness token `key` is up: the table and the
+/// Waits (at most `timeout`) until no liveliness token matching `key` is up (give
+/// [`Keys::alive_any`] for a process): the table and the
 /// IMU stay until the navigation client has finished its report, so that a supervisor
 /// that stops everything once one process exits (docker compose
 /// `--exit-code-from`) never cuts the report short. Returns whether it is gone.
@@ -89,7 +90,11 @@ pub async fn wait_for_peers(
         }
         let missing: Vec<String> = names
             .iter()
-            .filter(|n| !present.iter().any(|p| *p == keys.alive(n)))
+            .filter(|n| {
+                !present
+                    .iter()
+                    .any(|p| keys.alive_of(p).is_some_and(|(proc, _)| proc == **n))
+            })
             .map(|n| n.to_string())
             .collect();
         if missing.is_empty() {

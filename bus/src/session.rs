@@ -5,6 +5,11 @@
 use clap::Args;
 use std::path::PathBuf;
 
+/// The largest message a session opened from [`BusArgs`] without a config file accepts
+/// (bytes): 64 MiB, above the largest valid plan (100 000 segments) and batch (100 000
+/// samples). A `--zenoh-config` file sets its own `transport/link/rx/max_message_size`.
+pub const MAX_MESSAGE_BYTES: usize = 64 << 20;
+
 /// Zenoh and key-space options of every bench process.
 #[derive(Args, Clone, Debug)]
 pub struct BusArgs {
@@ -79,6 +84,13 @@ impl BusArgs {
                 if self.listen.is_empty() {
                     set(&mut c, "listen/endpoints", "[\"tcp/127.0.0.1:0\"]")?;
                 }
+                // The largest message a peer may send us (zenoh's default is 1 GiB):
+                // room for the largest valid plan or batch, not for a memory attack.
+                set(
+                    &mut c,
+                    "transport/link/rx/max_message_size",
+                    &MAX_MESSAGE_BYTES.to_string(),
+                )?;
                 c
             }
         };

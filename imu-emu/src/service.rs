@@ -46,6 +46,10 @@ pub enum ImuServiceError {
     NoPlan(f64),
     #[error("no subscriber for the IMU batches within {0} s (is nav-client running?)")]
     NoSubscriber(f64),
+    #[error(
+        "every subscriber of the IMU batches left mid-run (at batch {seq}) and none came back within {timeout_s} s (did a consumer die?)"
+    )]
+    SubscriberLost { seq: u64, timeout_s: f64 },
     #[error("plan revision: {0}")]
     PlanUpdate(PlanUpdateError),
 }
@@ -93,21 +97,29 @@ pub async fn run(
         }
         Err(GateError::Zenoh(e)) => return Err(ImuServiceError::Zenoh(e)),
     }
+    // The token names this session, and every batch and the end-of-run carry its id
+    // as their attachment: consumers accept the stream only from the announced IMU.
+    let source = sinsbench_bus::consumer::source_attachment(&session);
     let _alive = session
         .liveliness()
-        .declare_token(k.alive(keys::IMU))
+        .declare_token(k.alive_source(keys::IMU, &session.zid().to_string()))
         .await
         .map_err(z)?;
 
     // The plan: the first valid one; malformed or foreign messages are counted.
     let mut rejected_plans = 0;
     let deadline = tokio::time::Instant::now() + timeout;
-    let (m, plan) = loop {
+    let (table, (m, plan)) = loop {
         tokio::select! {
             s = plan_sub.recv_async() => {
                 let Ok(sample) = s else { return Err(ImuServiceError::NoPlan(cfg.ready_timeout_s)) };
+                let Some(table) = announced(&session, k, &sample).await else {
+                    rejected_plans += 1;
+                    tracing::warn!("imu-emu: ignored a plan from a session that is not the announced table-sim");
+                    continue;
+                };
                 match decode_plan(&sample) {
-                    Ok(x) => break x,
+                    Ok(x) => break (table, x),
                     Err(e) => {
                         rejected_plans += 1;
                         tracing::warn!("imu-emu: rejected a message on {}: {e}", k.plan());
@@ -124,14 +136,19 @@ pub async fn run(
             .duration_since(UNIX_EPOCH)
             .map(|d| d.as_nanos() as i64)
             .unwrap_or(0);
-        Instant::now() + Duration::from_nanos((m.start_unix_ns - now_unix).max(0) as u64)
+        // At most an hour ahead, whatever the message says.
+        let lead_ns = m
+            .start_unix_ns
+            .saturating_sub(now_unix)
+            .clamp(0, 3_600_000_000_000);
+        Instant::now() + Duration::from_nanos(lead_ns as u64)
     } else {
         Instant::now()
     };
     let mut rev = Revision {
         number: m.revision,
         open: m.open,
-        tail_s: m.tail_s.max(0.0),
+        tail_s: m.tail_s,
     };
 
     let mut imu = Imu::new(Arc::new(plan), cfg.params.clone());
@@ -153,7 +170,7 @@ pub async fn run(
         }
         // Later revisions of the plan (command mode), or foreign messages.
         while let Ok(Some(sample)) = plan_sub.try_recv() {
-            apply_revision(&sample, &mut imu, &mut rev, &mut rejected_plans, k)?;
+            apply_revision(&sample, &table, &mut imu, &mut rev, &mut rejected_plans, k)?;
         }
         // The last sample that may be produced now: all of a closed plan (and its
         // tail); of an open one, what it covers (fast) or what the wall clock reached
@@ -171,7 +188,7 @@ pub async fn run(
             tokio::select! {
                 s = plan_sub.recv_async() => {
                     let Ok(sample) = s else { break };
-                    apply_revision(&sample, &mut imu, &mut rev, &mut rejected_plans, k)?;
+                    apply_revision(&sample, &table, &mut imu, &mut rev, &mut rejected_plans, k)?;
                 }
                 _ = shutdown.changed() => { interrupted = true; break; }
             }
@@ -202,12 +219,18 @@ pub async fn run(
                     interrupted = true;
                     break;
                 }
-                Err(GateError::NoSubscriber(s)) => return Err(ImuServiceError::NoSubscriber(s)),
+                Err(GateError::NoSubscriber(s)) => {
+                    return Err(ImuServiceError::SubscriberLost {
+                        seq: header.seq,
+                        timeout_s: s,
+                    });
+                }
                 Err(GateError::Zenoh(e)) => return Err(ImuServiceError::Zenoh(e)),
             }
         }
         batch_pub
             .put(batch_to_wire(&header, &buf).encode_to_vec())
+            .attachment(source.clone())
             .await
             .map_err(z)?;
         samples += buf.len() as u64;
@@ -226,9 +249,13 @@ pub async fn run(
         }
         .into(),
     };
-    eor_pub.put(eor.encode_to_vec()).await.map_err(z)?;
+    eor_pub
+        .put(eor.encode_to_vec())
+        .attachment(source.clone())
+        .await
+        .map_err(z)?;
     for c in &cfg.consumers {
-        sinsbench_bus::wait_until_gone(&session, &k.alive(c), timeout, &shutdown).await;
+        sinsbench_bus::wait_until_gone(&session, &k.alive_any(c), timeout, &shutdown).await;
     }
     Ok(ImuOutcome {
         samples,
@@ -236,6 +263,28 @@ pub async fn run(
         interrupted,
         rejected_plans,
     })
+}
+
+/// The source id a plan message carries when its session is the announced table-sim
+/// (its liveliness token `alive/table-sim/{zid}` is up), `None` otherwise.
+async fn announced(
+    session: &zenoh::Session,
+    k: &Keys,
+    sample: &zenoh::sample::Sample,
+) -> Option<Vec<u8>> {
+    let zid = sample.attachment()?.to_bytes().to_vec();
+    let zid_str = std::str::from_utf8(&zid).ok()?;
+    keys::Keys::check_algorithm(zid_str).ok()?;
+    let replies = session
+        .liveliness()
+        .get(k.alive_source(keys::TABLE, zid_str))
+        .await
+        .ok()?;
+    let mut up = false;
+    while let Ok(r) = replies.recv_async().await {
+        up |= r.result().is_ok();
+    }
+    up.then_some(zid)
 }
 
 /// What the IMU knows of the plan's current revision.
@@ -249,11 +298,17 @@ struct Revision {
 /// dropped, and a revision that would change motion already sampled ends the run.
 fn apply_revision(
     sample: &zenoh::sample::Sample,
+    table: &[u8],
     imu: &mut Imu,
     rev: &mut Revision,
     rejected: &mut u64,
     k: &Keys,
 ) -> Result<(), ImuServiceError> {
+    if sample.attachment().map(|a| a.to_bytes()).as_deref() != Some(table) {
+        *rejected += 1;
+        tracing::warn!("imu-emu: ignored a plan message from a session other than the table's");
+        return Ok(());
+    }
     let (m, plan) = match decode_plan(sample) {
         Ok(x) => x,
         Err(e) => {
@@ -272,7 +327,7 @@ fn apply_revision(
             *rev = Revision {
                 number: m.revision,
                 open: m.open,
-                tail_s: m.tail_s.max(0.0),
+                tail_s: m.tail_s,
             };
             Ok(())
         }

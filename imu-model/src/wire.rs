@@ -7,6 +7,17 @@ use nalgebra::Vector3;
 use sinsbench_proto::v1;
 use sinsbench_proto::wire::{WireError, bad};
 
+/// The most samples one batch may carry.
+pub const MAX_BATCH_SAMPLES: u32 = 100_000;
+
+/// The largest angular rate a batch may report (rad/s), in either form (an increment
+/// at most this times the sample interval): far above any rate table, finite enough
+/// that no error integrated from it overflows.
+pub const MAX_ABS_RATE_RAD_S: f64 = 1e4;
+
+/// The largest specific force a batch may report (m/s^2), in either form.
+pub const MAX_ABS_SPECIFIC_FORCE_MPS2: f64 = 1e7;
+
 /// What every batch says about the IMU.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BatchHeader {
@@ -102,9 +113,37 @@ impl TryFrom<&v1::ImuBatch> for ImuBatch {
             },
             plan_revision: b.plan_revision,
         };
+        if let Some(e) = header
+            .delays
+            .out_of_range(crate::config::MAX_ABS_DELAY_NS.unsigned_abs())
+        {
+            return Err(bad(
+                M,
+                format!("{}_delay_ns[{}]", e.triad, e.axis - 1),
+                format!(
+                    "|{}| ns exceeds {} ns",
+                    e.value_ns,
+                    crate::config::MAX_ABS_DELAY_NS
+                ),
+            ));
+        }
+        if b.count == 0 || b.count > MAX_BATCH_SAMPLES {
+            return Err(bad(
+                M,
+                "count",
+                format!("must be in [1, {MAX_BATCH_SAMPLES}], got {}", b.count),
+            ));
+        }
         let n = b.count as usize;
-        if n == 0 || b.first_index == 0 {
-            return Err(bad(M, "count", "an empty batch or a first index of 0"));
+        if b.first_index == 0 || b.first_index.checked_add(b.count as u64).is_none() {
+            return Err(bad(
+                M,
+                "first_index",
+                format!(
+                    "must be in [1, 2^64 - 1 - count], got {} with count {}",
+                    b.first_index, b.count
+                ),
+            ));
         }
         let (a, c) = match form {
             OutputForm::Rates => (&b.omega_body_rad_s, &b.f_body_mps2),
@@ -123,8 +162,29 @@ impl TryFrom<&v1::ImuBatch> for ImuBatch {
                 ),
             ));
         }
-        if let Some(i) = a.iter().chain(c.iter()).position(|x| !x.is_finite()) {
-            return Err(bad(M, "values", format!("value {i} is not finite")));
+        // Increments are bounded by the rate bounds over one sample interval.
+        let per = match form {
+            OutputForm::Rates => 1.0,
+            _ => 1.0 / f64::from(b.sample_rate_hz),
+        };
+        let (max_g, max_f) = (MAX_ABS_RATE_RAD_S * per, MAX_ABS_SPECIFIC_FORCE_MPS2 * per);
+        let field = |rates: &'static str, incs: &'static str| match form {
+            OutputForm::Rates => rates,
+            _ => incs,
+        };
+        if let Some(i) = a.iter().position(|x| !(..=max_g).contains(&x.abs())) {
+            return Err(bad(
+                M,
+                field("omega_body_rad_s", "dtheta_body_rad"),
+                format!("value {i} = {} is not finite or exceeds {max_g:e}", a[i]),
+            ));
+        }
+        if let Some(i) = c.iter().position(|x| !(..=max_f).contains(&x.abs())) {
+            return Err(bad(
+                M,
+                field("f_body_mps2", "dv_body_mps"),
+                format!("value {i} = {} is not finite or exceeds {max_f:e}", c[i]),
+            ));
         }
         let clock = sins_core::clock::SampleClock::new(b.sample_rate_hz);
         let samples = (0..n)

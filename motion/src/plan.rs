@@ -111,11 +111,31 @@ impl Piece {
 /// rounding of the degree conversions.
 const LIMIT_SLACK: f64 = 1e-9;
 
+/// The longest plan accepted (s): seven days. It bounds the work and the memory a plan
+/// drives in every process, whether it comes from a scenario file or from the wire.
+pub const MAX_PLAN_DURATION_S: f64 = 7.0 * 86_400.0;
+
+/// The fastest rocking accepted (rad/s; 10 kHz).
+pub const MAX_ROCKING_OMEGA_RAD_S: f64 = 10_000.0 * std::f64::consts::TAU;
+
+/// The most segments a plan may have.
+pub const MAX_SEGMENTS: usize = 100_000;
+
+/// The fastest axis rate a plan may reach (rad/s; 100 turns per second), whatever the
+/// table's own limits: beyond it the angles of a long plan lose their precision.
+pub const MAX_AXIS_RATE_RAD_S: f64 = 100.0 * std::f64::consts::TAU;
+
 impl Plan {
     /// Places `specs` one after the other from plan time 0 and checks every segment
     /// against the table's limits and the continuity of the axis rates.
     pub fn new(table: Table, specs: Vec<SegmentSpec>) -> Result<Self, TableError> {
         let n_axes = table.axes.len();
+        if specs.len() > MAX_SEGMENTS {
+            return Err(TableError::Plan(format!(
+                "{} segments: at most {MAX_SEGMENTS}",
+                specs.len()
+            )));
+        }
         let initial_angle_rad: Vec<f64> = table.axes.iter().map(|a| a.initial_angle_rad).collect();
         let mut angles = initial_angle_rad.clone();
         let mut prev_end_rate = vec![0.0; n_axes];
@@ -144,10 +164,32 @@ impl Plan {
             {
                 return Err(err("axis profiles differ in duration".into()));
             }
+            if !(..=MAX_PLAN_DURATION_S).contains(&(t + duration)) {
+                return Err(err(format!(
+                    "lasts {duration} s and would end the plan at {} s: a plan lasts at \
+                     most {MAX_PLAN_DURATION_S} s (7 days)",
+                    t + duration
+                )));
+            }
             for (j, (p, axis)) in spec.profiles.iter().zip(&table.axes).enumerate() {
                 let name = format!("axis {} ({})", j + 1, axis.name);
                 let ex = p.extremes();
                 let lim = &axis.limits;
+                if let Profile::Rocking { omega_rad_s, .. } = p
+                    && !(..=MAX_ROCKING_OMEGA_RAD_S).contains(&omega_rad_s.abs())
+                {
+                    return Err(err(format!(
+                        "rocking on {name} at {} Hz: at most 10000 Hz",
+                        omega_rad_s / std::f64::consts::TAU
+                    )));
+                }
+                if !(..=MAX_AXIS_RATE_RAD_S).contains(&ex.max_rate_rad_s) {
+                    return Err(err(format!(
+                        "peak rate {:.6} deg/s on {name}: at most {:.1} deg/s (100 turns/s)",
+                        rad_to_deg(ex.max_rate_rad_s),
+                        rad_to_deg(MAX_AXIS_RATE_RAD_S)
+                    )));
+                }
                 if let Some(max) = lim.max_rate_rad_s
                     && ex.max_rate_rad_s > max * (1.0 + LIMIT_SLACK)
                 {

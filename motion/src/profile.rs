@@ -227,7 +227,7 @@ impl Profile {
                 let n = (512.0 * (duration_s * w.abs() / TAU).ceil()).min(4e6) as usize;
                 let sample = |ex: &mut Extremes, s: f64| ex.include(self.eval(s));
                 if ramp_s > 0.0 && steady >= TAU / w.abs() {
-                    let m = (512.0 * (ramp_s * w.abs() / TAU + 1.0).ceil()) as usize;
+                    let m = (512.0 * (ramp_s * w.abs() / TAU + 1.0).ceil()).min(4e6) as usize;
                     for i in 0..=m {
                         let s = ramp_s * i as f64 / m as f64;
                         sample(&mut ex, s);

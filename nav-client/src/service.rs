@@ -18,7 +18,6 @@ use std::time::{Duration, Instant};
 use tokio::sync::watch;
 use zenoh::pubsub::Publisher;
 use zenoh::qos::CongestionControl;
-use zenoh::sample::SampleKind;
 
 /// What the service runs.
 #[derive(Clone, Debug)]
@@ -110,12 +109,6 @@ pub async fn run(
 ) -> Result<NavOutcome, NavServiceError> {
     let k = &cfg.keys;
     let (mut c, rx) = Consumer::subscribe(&session, k, "nav-client").await?;
-    let alive_sub = session
-        .liveliness()
-        .declare_subscriber(k.alive(keys::IMU))
-        .history(true)
-        .await
-        .map_err(z)?;
     let status_pub = session
         .declare_publisher(k.status(keys::NAV))
         .await
@@ -162,19 +155,46 @@ pub async fn run(
     loop {
         run.flush(&solution_pub).await?;
         tokio::select! {
-            s = rx.batch.recv_async() => {
-                let Ok(sample) = s else { break };
-                if let Some(b) = c.on_batch(&sample) {
-                    run.on_batch(&b, &c);
+            // In this order: liveliness first (a publisher's token is known before its
+            // messages), the periodic work and the plan before the batches, so that a
+            // flood of batches delays neither.
+            biased;
+            s = rx.alive.recv_async() => {
+                if let Ok(sample) = s {
+                    c.on_alive(&sample);
                 }
-                if last_status.elapsed() > Duration::from_millis(200)
-                    && let Some(ns) = &run.nav
-                {
-                    last_status = Instant::now();
-                    let _ = status_pub.put(status(&c, ns.state().t_s).encode_to_vec()).await;
-                }
-                if c.imu_done() {
+            }
+            _ = shutdown.changed() => {
+                interrupted = true;
+                // A signal often follows the loss that caused it (compose stops every
+                // container once one exits): give an IMU that is already gone 250 ms
+                // to show, so that the report names the loss, not just the signal.
+                let _ = tokio::time::timeout(Duration::from_millis(250), async {
+                    while let Ok(s) = rx.alive.recv_async().await {
+                        c.on_alive(&s);
+                        if c.stream.imu_gone {
+                            return;
+                        }
+                    }
+                })
+                .await;
+                break;
+            }
+            _ = tick.tick() => {
+                c.on_tick();
+                let quiet = c.quiet();
+                if c.stream.imu_gone && quiet > Duration::from_millis(200) {
                     break;
+                }
+                if c.imu_end.is_some() && quiet > Duration::from_millis(500) {
+                    break; // end announced, the rest never came: counted lost below
+                }
+                if run.nav.is_some() && quiet > silence && !run.idle(&c) {
+                    c.stream.imu_silent = true;
+                    break;
+                }
+                if run.nav.is_none() && Instant::now() > first_wait && !c.open {
+                    return Err(NavServiceError::NoImu(cfg.ready_timeout_s));
                 }
             }
             s = rx.plan.recv_async() => {
@@ -195,47 +215,20 @@ pub async fn run(
                     break;
                 }
             }
-            s = alive_sub.recv_async() => {
-                if let Ok(sample) = s && sample.kind() == SampleKind::Delete {
-                    // Drain what is already queued, briefly, then stop.
-                    c.on_imu_gone();
+            s = rx.batch.recv_async() => {
+                let Ok(sample) = s else { break };
+                if let Some(b) = c.on_batch(&sample) {
+                    run.on_batch(&b, &c);
                 }
-            }
-            _ = tick.tick() => {
-                c.on_tick();
-                let quiet = c.quiet();
-                if c.stream.imu_gone && quiet > Duration::from_millis(200) {
+                if last_status.elapsed() > Duration::from_millis(200)
+                    && let Some(ns) = &run.nav
+                {
+                    last_status = Instant::now();
+                    let _ = status_pub.put(status(&c, ns.state().t_s).encode_to_vec()).await;
+                }
+                if c.imu_done() {
                     break;
                 }
-                if c.imu_end.is_some() && quiet > Duration::from_millis(500) {
-                    break; // end announced, the rest never came: counted lost below
-                }
-                if run.nav.is_some() && quiet > silence && !run.idle(&c) {
-                    c.stream.imu_silent = true;
-                    break;
-                }
-                if run.nav.is_none() && Instant::now() > first_wait && !c.open {
-                    return Err(NavServiceError::NoImu(cfg.ready_timeout_s));
-                }
-            }
-            _ = shutdown.changed() => {
-                interrupted = true;
-                // A signal often follows the loss that caused it (compose stops every
-                // container once one exits): give an IMU that is already gone 250 ms
-                // to show, so that the report names the loss, not just the signal.
-                let gone = tokio::time::timeout(Duration::from_millis(250), async {
-                    while let Ok(s) = alive_sub.recv_async().await {
-                        if s.kind() == SampleKind::Delete {
-                            return true;
-                        }
-                    }
-                    false
-                })
-                .await;
-                if gone == Ok(true) {
-                    c.on_imu_gone();
-                }
-                break;
             }
         }
     }

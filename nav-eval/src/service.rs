@@ -116,7 +116,7 @@ impl Scoring {
         }
         for (a, m, newest, lag) in std::mem::take(&mut self.held) {
             if let Some(Some(s)) = self.scored.get_mut(&a) {
-                s.accept(&m, newest, lag);
+                s.accept(&m, newest, solution_bound(c, newest), lag);
             }
         }
     }
@@ -148,7 +148,9 @@ impl Scoring {
                 s.stats.first_bad.get_or_insert(e.to_string());
             }
             (Err(_), None) => c.stream.malformed_messages += 1,
-            (Ok(m), Some(s)) => s.accept(&m, c.newest_index, lag),
+            (Ok(m), Some(s)) => {
+                s.accept(&m, c.newest_index, solution_bound(c, c.newest_index), lag)
+            }
             (Ok(m), None) => self.held.push((alg.to_string(), m, c.newest_index, lag)),
         }
         self.held.len() <= MAX_HELD_SOLUTIONS
@@ -168,18 +170,15 @@ impl Scoring {
         }
     }
 
-    /// A liveliness change: the IMU's or an algorithm's token.
-    fn on_alive(&mut self, c: &mut Consumer, sample: &zenoh::sample::Sample) {
-        let key = sample.key_expr().as_str();
-        let Some(name) = key.rsplit('/').next() else {
+    /// A liveliness change: a stream publisher's (the pipeline's) or an algorithm's
+    /// token.
+    fn on_alive(&mut self, c: &mut Consumer, k: &Keys, sample: &zenoh::sample::Sample) {
+        c.on_alive(sample);
+        let Some((name, _)) = k.alive_of(sample.key_expr().as_str()) else {
             return;
         };
         let put = sample.kind() == zenoh::sample::SampleKind::Put;
-        if name == keys::IMU {
-            if !put {
-                c.on_imu_gone();
-            }
-        } else if self.algorithms.iter().any(|a| a == name) {
+        if self.algorithms.iter().any(|a| a == name) {
             if put {
                 self.had_token.insert(name.to_string(), true);
             } else if self.had_token.get(name).copied().unwrap_or(false) {
@@ -215,6 +214,17 @@ impl Scoring {
     }
 }
 
+/// The last sample index a solution may have now: the IMU's newest sample and at most
+/// one batch more, within the plan.
+fn solution_bound(c: &Consumer, newest: u64) -> u64 {
+    let rate = c
+        .header0
+        .map_or(sinsbench_imu::config::RATE_RANGE_HZ.1, |h| h.rate_hz);
+    newest
+        .saturating_add(u64::from(sinsbench_bus::consumer::MAX_BATCH_SAMPLES))
+        .min(c.max_index(rate))
+}
+
 /// Scores the listed algorithms until the IMU stream has ended and each algorithm's
 /// stream is complete, ended, gone or silent; or `shutdown` turns true.
 pub async fn run(
@@ -230,12 +240,6 @@ pub async fn run(
         .map_err(z)?;
     let alg_eor_sub = session
         .declare_subscriber(k.nav_end_of_run_all())
-        .await
-        .map_err(z)?;
-    let alive_sub = session
-        .liveliness()
-        .declare_subscriber(k.alive_all())
-        .history(true)
         .await
         .map_err(z)?;
     let mut report_pubs = Vec::new();
@@ -283,10 +287,29 @@ pub async fn run(
     let mut tick = tokio::time::interval(Duration::from_millis(50));
     while !sc.all_done(&c, silence) {
         tokio::select! {
-            s = rx.batch.recv_async() => {
-                let Ok(sample) = s else { break };
-                if c.on_batch(&sample).is_some() {
-                    sc.on_batch(&c);
+            // Liveliness first (a publisher's token is known before its messages), the
+            // periodic work and the plan before the streams, so a flood delays neither.
+            biased;
+            s = rx.alive.recv_async() => {
+                let Ok(sample) = s else { continue };
+                sc.on_alive(&mut c, k, &sample);
+            }
+            _ = shutdown.changed() => {
+                interrupted = true;
+                break;
+            }
+            _ = tick.tick() => {
+                c.on_tick();
+                let quiet = c.quiet();
+                if c.stream.imu_gone && quiet > Duration::from_millis(200) {
+                    break;
+                }
+                if c.header0.is_some() && c.imu_end.is_none() && quiet > silence {
+                    c.stream.imu_silent = true;
+                    break;
+                }
+                if c.header0.is_none() && Instant::now() > first_wait {
+                    return Err(EvalError::Consumer(ConsumerError::NoImu(cfg.ready_timeout_s)));
                 }
             }
             s = rx.plan.recv_async() => {
@@ -312,27 +335,11 @@ pub async fn run(
                     sc.imu_ended_at.get_or_insert_with(Instant::now);
                 }
             }
-            s = alive_sub.recv_async() => {
-                let Ok(sample) = s else { continue };
-                sc.on_alive(&mut c, &sample);
-            }
-            _ = tick.tick() => {
-                c.on_tick();
-                let quiet = c.quiet();
-                if c.stream.imu_gone && quiet > Duration::from_millis(200) {
-                    break;
+            s = rx.batch.recv_async() => {
+                let Ok(sample) = s else { break };
+                if c.on_batch(&sample).is_some() {
+                    sc.on_batch(&c);
                 }
-                if c.header0.is_some() && c.imu_end.is_none() && quiet > silence {
-                    c.stream.imu_silent = true;
-                    break;
-                }
-                if c.header0.is_none() && Instant::now() > first_wait {
-                    return Err(EvalError::Consumer(ConsumerError::NoImu(cfg.ready_timeout_s)));
-                }
-            }
-            _ = shutdown.changed() => {
-                interrupted = true;
-                break;
             }
         }
     }

@@ -27,6 +27,7 @@ pub mod report;
 pub mod session;
 pub mod solution;
 pub mod strapdown;
+pub mod stream;
 pub mod truth_check;
 
 pub use report::Report;

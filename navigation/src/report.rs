@@ -72,6 +72,16 @@ pub fn verdict(c: &RunCounts) -> Status {
             "{} IMU batches measured a plan revision that never arrived",
             s.held_batches
         )
+    } else if s.table_gone && !s.table_end_of_run {
+        format!(
+            "table-sim disappeared before the end of the run: {} truth messages lost",
+            s.truth_lost
+        )
+    } else if s.truth_dropped > 0 {
+        format!(
+            "{} truth messages dropped: the consumer fell behind the table",
+            s.truth_dropped
+        )
     } else if s.truth_lost > 0 {
         format!(
             "{} truth messages lost{}",
@@ -108,12 +118,31 @@ pub struct StreamStats {
     pub batches: u64,
     pub lost_batches: u64,
     pub out_of_order_batches: u64,
-    /// Messages on our keys that could not be decoded or did not fit the run.
+    /// Messages on our keys that could not be decoded.
     pub malformed_messages: u64,
+    /// Messages that decoded but did not fit the run (a batch that does not follow the
+    /// last one or reaches past the plan, a changed IMU header, a revision of a closed
+    /// plan, a second session announcing a role), refused without changing it.
+    #[serde(default)]
+    pub refused_messages: u64,
+    /// Why the first malformed or refused message was dropped.
+    #[serde(default)]
+    pub first_refusal: Option<String>,
+    /// Stream messages (plan, truth, batches, end-of-run) from a session other than
+    /// the one announced for the role: ignored.
+    #[serde(default)]
+    pub foreign_messages: u64,
+    /// Where the first foreign message came from.
+    #[serde(default)]
+    pub first_foreign: Option<String>,
     pub truth_messages: u64,
     /// Truth messages the table sent (per its announced `truth_rate_hz`) that never
     /// arrived.
     pub truth_lost: u64,
+    /// Truth messages dropped here because the inbox was full (the consumer fell
+    /// behind); they count in `truth_lost` too.
+    #[serde(default)]
+    pub truth_dropped: u64,
     /// Truth messages whose gimbal angles or attitude differ from the truth evaluated
     /// here from the announced plan by more than their time-stamp rounding allows.
     pub truth_mismatches: u64,
@@ -128,6 +157,19 @@ pub struct StreamStats {
     pub table_end_of_run: bool,
     /// The IMU's liveliness token disappeared before its end of run.
     pub imu_gone: bool,
+    /// The table's liveliness token disappeared before its end of run.
+    #[serde(default)]
+    pub table_gone: bool,
+    /// Times a vanished imu-emu came back (a new session announced the role) and the
+    /// stream went on from the next sample this consumer expected.
+    #[serde(default)]
+    pub imu_restarts: u64,
+    /// Times a vanished table-sim came back.
+    #[serde(default)]
+    pub table_restarts: u64,
+    /// What interrupted the streams and how they went on, in order.
+    #[serde(default)]
+    pub interruptions: Vec<String>,
     /// No IMU batch for longer than the silence timeout.
     pub imu_silent: bool,
     /// Samples per second of wall-clock time: least-squares slope of the samples
@@ -344,21 +386,51 @@ impl Report {
         });
     }
 
-    /// Whether every number of the results is finite (a run that integrated a NaN or
-    /// an overflow is never "ok").
+    /// Whether every number of the results is finite, measured and predicted (a run
+    /// that integrated a NaN or an overflow is never "ok").
     pub fn is_finite(&self) -> bool {
+        fn all<'a>(xs: impl IntoIterator<Item = &'a f64>) -> bool {
+            xs.into_iter().all(|x| x.is_finite())
+        }
+        let p = &self.predicted;
         self.final_errors.is_finite()
-            && self
-                .predicted
-                .linear_model
-                .as_ref()
-                .is_none_or(|l| l.final_errors.as_ref().is_none_or(FinalErrors::is_finite))
-            && self.heading_drift_deg_h.is_none_or(f64::is_finite)
+            && all(&self.heading_drift_deg_h)
             && self.segments.iter().all(|s| {
-                s.dv_enu_mps
+                all(s
+                    .dv_enu_mps
                     .iter()
                     .chain(&s.drift_corrected_dv_enu_mps)
-                    .all(|x| x.is_finite())
+                    .chain(s.bridged_dv_enu_mps.iter().flatten())
+                    .chain(&s.heading_drift_deg_h)
+                    .chain([&s.start_s, &s.end_s]))
+            })
+            && p.closed_form.segments.iter().all(|c| {
+                all(c
+                    .dv_enu_mps
+                    .iter()
+                    .flatten()
+                    .chain(&c.heading_drift_deg_h)
+                    .chain(&c.heading_drift_small_amplitude_deg_h)
+                    .chain(c.mean_gyro_forcing_enu_deg_h.iter().flatten()))
+            })
+            && p.linear_model.as_ref().is_none_or(|l| {
+                l.final_errors.as_ref().is_none_or(FinalErrors::is_finite)
+                    && all(&l.heading_drift_deg_h)
+                    && l.segments.iter().all(|s| all(&s.dv_enu_mps))
+            })
+            && p.estimated_delays
+                .as_ref()
+                .is_none_or(|e| all(&e.accel_minus_gyro_delay_ns))
+            && all(self
+                .stream
+                .received_rate_hz
+                .iter()
+                .chain([&self.stream.truth_max_angle_dev_rad]))
+            && self.solution.as_ref().is_none_or(|s| {
+                all([&s.lag_samples_mean]
+                    .into_iter()
+                    .chain(&s.lag_wall_s_max)
+                    .chain(&s.lag_wall_s_mean))
             })
     }
 

@@ -120,7 +120,17 @@ impl Scored {
 
     /// Takes one solution message. `imu_newest` is the newest IMU sample seen so far,
     /// `wall_lag_s` the solution's wall-clock lag (realtime pacing only).
-    pub fn accept(&mut self, m: &v1::NavSolution, imu_newest: u64, wall_lag_s: Option<f64>) {
+    ///
+    /// A solution for a sample past `max_index` (the newest IMU sample and at most one
+    /// batch more, within the plan: no navigator can be further ahead) is refused and
+    /// counted, so that no message drives the scorer beyond the stream.
+    pub fn accept(
+        &mut self,
+        m: &v1::NavSolution,
+        imu_newest: u64,
+        max_index: u64,
+        wall_lag_s: Option<f64>,
+    ) {
         self.stats.received += 1;
         let (k, state) = match check_solution(m, &self.algorithm, self.rate_hz) {
             Ok(x) => x,
@@ -129,6 +139,12 @@ impl Scored {
                 return;
             }
         };
+        if k > max_index {
+            self.refuse(format!(
+                "sample_index = {k}: ahead of the IMU stream (at most {max_index} now)"
+            ));
+            return;
+        }
         if self.scorer.last_index().is_some_and(|l| k <= l) {
             self.stats.out_of_order += 1;
             return;

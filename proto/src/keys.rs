@@ -15,7 +15,8 @@
 //! | `{p}/{r}/nav/{algorithm}/report` | `ErrorReport` | nav-client (its own), nav-eval (each algorithm it scores) |
 //! | `{p}/{r}/status/{process}` | `RunStatus` | every process |
 //! | `{p}/{r}/eor/{process}` | `EndOfRun` | table-sim, imu-emu, nav-client |
-//! | `{p}/{r}/alive/{process}` | liveliness token | every process while it runs |
+//! | `{p}/{r}/alive/{process}` | liveliness token | every other process while it runs |
+//! | `{p}/{r}/alive/{process}/{zid}` | liveliness token | table-sim, imu-emu (stream publishers) while they run |
 
 use std::fmt;
 
@@ -135,8 +136,33 @@ impl Keys {
     pub fn end_of_run(&self, process: &str) -> String {
         self.key(format_args!("eor/{process}"))
     }
+    /// The liveliness token of a process that publishes no stream of the run.
     pub fn alive(&self, process: &str) -> String {
         self.key(format_args!("alive/{process}"))
+    }
+    /// The liveliness token of a stream publisher (table-sim, imu-emu): it names the
+    /// publishing session's Zenoh id, which every message of its streams carries as
+    /// its attachment, so that a consumer can tell the announced publisher from any
+    /// other session publishing on the same keys.
+    pub fn alive_source(&self, process: &str, zid: &str) -> String {
+        self.key(format_args!("alive/{process}/{zid}"))
+    }
+    /// Either form of a process's liveliness token (`alive/{process}` and
+    /// `alive/{process}/{zid}`).
+    pub fn alive_any(&self, process: &str) -> String {
+        self.key(format_args!("alive/{process}/**"))
+    }
+    /// The process and, for a stream publisher, the session id a liveliness token of
+    /// the run names.
+    pub fn alive_of<'a>(&self, key: &'a str) -> Option<(&'a str, Option<&'a str>)> {
+        let rest = self.relative(key)?.strip_prefix("alive/")?;
+        match rest.split_once('/') {
+            Some((p, z)) if !p.is_empty() && !z.is_empty() && !z.contains('/') => {
+                Some((p, Some(z)))
+            }
+            Some(_) => None,
+            None => (!rest.is_empty()).then_some((rest, None)),
+        }
     }
     /// Every key of the run.
     pub fn all(&self) -> String {
@@ -155,7 +181,7 @@ impl Keys {
     }
     /// All liveliness tokens of the run.
     pub fn alive_all(&self) -> String {
-        self.key(format_args!("alive/*"))
+        self.key(format_args!("alive/**"))
     }
 }
 
@@ -177,6 +203,16 @@ mod tests {
                 .algorithm_of(&k.nav_solution("x")),
             None
         );
+        assert_eq!(
+            k.alive_of(&k.alive_source("imu-emu", "ab12")),
+            Some(("imu-emu", Some("ab12")))
+        );
+        assert_eq!(
+            k.alive_of(&k.alive("nav-client")),
+            Some(("nav-client", None))
+        );
+        assert_eq!(k.alive_of("lab/bench1/run-7/alive/a/b/c"), None);
+        assert_eq!(k.alive_of(&k.imu_batch()), None);
         assert_ne!(
             Keys::new("lab", "a").unwrap().plan(),
             Keys::new("lab", "b").unwrap().plan()

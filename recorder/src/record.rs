@@ -6,7 +6,7 @@
 
 use crate::{RECORDER, RecordError, Recorder};
 use sinsbench_bus::Keys;
-use sinsbench_bus::consumer::Consumer;
+use sinsbench_nav::stream::{Msg, Pipeline};
 use std::collections::BTreeSet;
 use std::path::PathBuf;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
@@ -34,7 +34,7 @@ pub struct RecordOutcome {
     pub missing_end: Vec<String>,
     pub interrupted: bool,
     /// The run's streams as recorded, counted by the shared consumer pipeline
-    /// (`sinsbench_bus::consumer`): lost or out-of-order batches and truth messages
+    /// (`sinsbench_nav::stream`): lost or out-of-order batches and truth messages
     /// are in the recording too, so they are reported, not hidden.
     pub stream: sinsbench_nav::report::StreamStats,
     /// IMU samples the run needed that are not in the recording.
@@ -78,7 +78,8 @@ pub async fn run(
     })?;
     let mut rec = Recorder::new(std::io::BufWriter::new(file), k.prefix(), k.run_id())?;
     let sub = session.declare_subscriber(k.all()).await.map_err(z)?;
-    let mut accounting = Consumer::passive(k, RECORDER);
+    // Passive: it records whatever is on the keys, so it checks no source ids.
+    let mut accounting = Pipeline::new(k, RECORDER, false);
     let _alive = session
         .liveliness()
         .declare_token(k.alive(RECORDER))
@@ -98,8 +99,9 @@ pub async fn run(
             s = sub.recv_async() => {
                 let Ok(s) = s else { break };
                 let key = s.key_expr().as_str();
-                rec.write(key, &s.payload().to_bytes(), now_ns())?;
-                accounting.on_message(&s);
+                let payload = s.payload().to_bytes();
+                rec.write(key, &payload, now_ns())?;
+                accounting.on_message(&Msg { key, payload: &payload, source: None });
                 if let Some(topic) = k.relative(key) {
                     let ended = match topic.split('/').collect::<Vec<_>>().as_slice() {
                         ["eor", name] | ["nav", name, "eor"] => Some(name.to_string()),
@@ -121,7 +123,7 @@ pub async fn run(
     let (messages, unknown) = (rec.messages, rec.unknown);
     rec.finish()?;
     // Every message is in already (the drain is over): nothing to wait for.
-    let closing = accounting.close(interrupted, 0.0, &mut shutdown).await;
+    let closing = accounting.close(!interrupted);
     let imu_samples_missing = closing
         .last_index
         .saturating_sub(accounting.samples_received);

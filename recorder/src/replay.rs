@@ -74,16 +74,19 @@ pub async fn run(
             .map_err(|e| RecordError::Zenoh(e.to_string()))?;
         pubs.push((topic, p, gate));
     }
-    // Stand-ins for the two processes whose streams these are.
+    // Stand-ins for the two processes whose streams these are: this session is the
+    // announced source of both, and every message it replays carries its id.
+    let zid = session.zid().to_string();
+    let source = sinsbench_bus::consumer::source_attachment(&session);
     let _tokens = (
         session
             .liveliness()
-            .declare_token(k.alive(keys::TABLE))
+            .declare_token(k.alive_source(keys::TABLE, &zid))
             .await
             .map_err(z)?,
         session
             .liveliness()
-            .declare_token(k.alive(keys::IMU))
+            .declare_token(k.alive_source(keys::IMU, &zid))
             .await
             .map_err(z)?,
     );
@@ -130,7 +133,10 @@ pub async fn run(
                 Err(e) => return Err(RecordError::Other(format!("{}: {e}", m.topic))),
             }
         }
-        p.put(m.payload.clone()).await.map_err(z)?;
+        p.put(m.payload.clone())
+            .attachment(source.clone())
+            .await
+            .map_err(z)?;
         published += 1;
         if *shutdown.borrow() {
             interrupted = true;
@@ -143,7 +149,7 @@ pub async fn run(
         .iter()
         .filter(|n| *n != keys::TABLE && *n != keys::IMU)
     {
-        sinsbench_bus::wait_until_gone(&session, &k.alive(c), timeout, &shutdown).await;
+        sinsbench_bus::wait_until_gone(&session, &k.alive_any(c), timeout, &shutdown).await;
     }
     Ok(ReplayOutcome {
         published,

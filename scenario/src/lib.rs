@@ -104,6 +104,17 @@ impl Scenario {
         .map_err(|e| self.error(e))
     }
 
+    /// Every section validated, as `--check` reports it: the plan, the `[imu]` section
+    /// when present, the `[nav]` options (`[run]` is validated on load).
+    pub fn check(&self) -> Result<(Plan, Option<ImuParams>, NavOptions), ScenarioError> {
+        let plan = self.plan()?;
+        let imu = match &self.imu {
+            Some(_) => Some(self.imu_params()?),
+            None => None,
+        };
+        Ok((plan, imu, self.nav_options()?))
+    }
+
     /// The validated `[imu]` section (which must be present).
     pub fn imu_params(&self) -> Result<ImuParams, ScenarioError> {
         let imu = self.imu.as_ref().ok_or_else(|| ScenarioError::Missing {

@@ -94,6 +94,18 @@ fn main() -> ExitCode {
     };
     let path = &scenario.path;
     if cli.check {
+        // The whole scenario, not only the table's part: the IMU and the navigator
+        // read the same file.
+        let imu = match scenario.check() {
+            Ok((_, imu, _)) => imu,
+            Err(e) => return sinsbench_bus::exit_code("table-sim", Err(e.into())),
+        };
+        if let Some(p) = &imu {
+            eprintln!(
+                "{path}: [imu] {} Hz, {:?}, delays accel {:?} ns, gyro {:?} ns",
+                p.rate_hz, p.form, p.delays.accel_delay_ns, p.delays.gyro_delay_ns
+            );
+        }
         eprintln!(
             "{path}: {} segments, {:.3} s, g = {:.7} m/s^2",
             plan.segments.len(),

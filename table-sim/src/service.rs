@@ -43,6 +43,14 @@ pub enum TableServiceError {
         missing: Vec<String>,
     },
     #[error(
+        "every subscriber of the {what} left mid-run (at plan time {t_s:.3} s) and none came back within {timeout_s} s (did a consumer die?)"
+    )]
+    SubscriberLost {
+        what: &'static str,
+        t_s: f64,
+        timeout_s: f64,
+    },
+    #[error(
         "no table answered on {key} within {timeout_s} s (is table-sim running with [run] control = \"command\", on this --prefix/--run-id and a reachable endpoint?)"
     )]
     NoController { key: String, timeout_s: f64 },
@@ -167,9 +175,12 @@ pub async fn run(
 ) -> Result<TableOutcome, TableServiceError> {
     let k = &cfg.keys;
     let command_mode = cfg.run.control == Control::Command;
+    // The token names this session: consumers accept the plan, the truth and the
+    // end-of-run only with this session's id as attachment.
+    let source = sinsbench_bus::consumer::source_attachment(&session);
     let _alive = session
         .liveliness()
-        .declare_token(k.alive(keys::TABLE))
+        .declare_token(k.alive_source(keys::TABLE, &session.zid().to_string()))
         .await
         .map_err(z)?;
     let block = |key: String| {
@@ -284,7 +295,11 @@ pub async fn run(
         base.open = run.open;
         base.encode_to_vec()
     };
-    plan_pub.put(announce(&run, &mut base)).await.map_err(z)?;
+    plan_pub
+        .put(announce(&run, &mut base))
+        .attachment(source.clone())
+        .await
+        .map_err(z)?;
     let control = if command_mode {
         Some(session.declare_queryable(k.control()).await.map_err(z)?)
     } else {
@@ -338,9 +353,10 @@ pub async fn run(
                     break;
                 }
                 Err(GateError::NoSubscriber(_)) => {
-                    return Err(TableServiceError::PeersMissing {
+                    return Err(TableServiceError::SubscriberLost {
+                        what: "truth",
+                        t_s: t,
                         timeout_s: cfg.run.ready_timeout_s,
-                        missing: vec!["a subscriber of the truth".into()],
                     });
                 }
                 Err(GateError::Zenoh(e)) => return Err(TableServiceError::Zenoh(e)),
@@ -362,7 +378,11 @@ pub async fn run(
                 let reply = match result {
                     Ok(a) => {
                         run.revision += 1;
-                        plan_pub.put(announce(&run, &mut base)).await.map_err(z)?;
+                        plan_pub
+        .put(announce(&run, &mut base))
+        .attachment(source.clone())
+        .await
+        .map_err(z)?;
                         let (index, start_s, end_s) = match a.first_new {
                             Some(j) => (j as u32, run.plan.segments[j].start_s, run.plan.duration_s()),
                             None => (run.plan.segments.len() as u32, run.plan.duration_s(), run.plan.duration_s()),
@@ -380,12 +400,12 @@ pub async fn run(
                 }
             }
             _ = tokio::time::sleep_until(wake.into()), if due && realtime => {
-                publish_truth(&truth_pub, &run.plan, t).await?;
+                publish_truth(&truth_pub, &run.plan, t, &source).await?;
                 sent += 1;
                 i += 1;
             }
             _ = std::future::ready(()), if due && !realtime => {
-                publish_truth(&truth_pub, &run.plan, t).await?;
+                publish_truth(&truth_pub, &run.plan, t, &source).await?;
                 sent += 1;
                 i += 1;
             }
@@ -403,7 +423,11 @@ pub async fn run(
         .into(),
         ..Default::default()
     };
-    eor_pub.put(eor.encode_to_vec()).await.map_err(z)?;
+    eor_pub
+        .put(eor.encode_to_vec())
+        .attachment(source.clone())
+        .await
+        .map_err(z)?;
     status_pub
         .put(status(
             keys::TABLE,
@@ -422,7 +446,7 @@ pub async fn run(
         .await
         .map_err(z)?;
     for c in cfg.run.consumers() {
-        sinsbench_bus::wait_until_gone(&session, &k.alive(c), timeout, &shutdown).await;
+        sinsbench_bus::wait_until_gone(&session, &k.alive_any(c), timeout, &shutdown).await;
     }
     Ok(TableOutcome {
         truth_messages: sent,
@@ -434,10 +458,12 @@ async fn publish_truth(
     publisher: &zenoh::pubsub::Publisher<'_>,
     plan: &Plan,
     t_s: f64,
+    source: &[u8],
 ) -> Result<(), TableServiceError> {
     let truth = plan.truth(t_s);
     publisher
         .put(truth_to_wire(plan, &truth).encode_to_vec())
+        .attachment(source.to_vec())
         .await
         .map_err(z)
 }

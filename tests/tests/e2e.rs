@@ -210,8 +210,9 @@ fn malformed_scenarios_are_refused_with_file_field_and_reason() {
 #[test]
 fn foreign_and_malformed_messages_on_our_keys_are_counted_and_dropped() {
     // While a realtime run goes on, a foreign session puts garbage on the IMU batch and
-    // plan keys, and a well-formed batch from a bogus IMU (different rate). nav-client
-    // counts them, drops them, and the run's result is unchanged (docs/physics.md#roll-step roll law
+    // plan keys, and a well-formed batch from a bogus IMU (different rate), none with
+    // the announced publishers' source id. nav-client counts them as foreign, drops
+    // them, and the run's result is unchanged (docs/physics.md#roll-step roll law
     // for the 90 deg move: g tau (pi/2) East, 0.1%).
     let dir = temp_dir("e2e-foreign");
     let sc = write_scenario(
@@ -264,7 +265,7 @@ fn foreign_and_malformed_messages_on_our_keys_are_counted_and_dropped() {
     let r = report(&dir);
     assert!(status.success(), "{}", r["status"]);
     assert_eq!(r["imu"]["lost"], 0);
-    let dropped = r["stream"]["malformed_messages"].as_u64().unwrap();
+    let dropped = r["stream"]["foreign_messages"].as_u64().unwrap();
     assert!(dropped >= sent, "dropped {dropped} of {sent}");
     let mv = r["segments"]
         .as_array()

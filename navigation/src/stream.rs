@@ -1,0 +1,762 @@
+//! What a consumer of a run accepts, without IO: the stream pipeline that every process
+//! reading a run shares (nav-client, nav-eval, the recorder), fed one message at a time
+//! as bytes with their key and source id (the service's Zenoh shell,
+//! `sinsbench_bus::consumer`, does the subscribing).
+//!
+//! It owns the plan and its revisions (command mode) and the batches held for them;
+//! batch and sample accounting by sequence number and sample index; which session is
+//! the announced publisher of each stream (liveliness) and which messages are foreign;
+//! the truth monitor; and the end-of-run accounting. Every number from the wire is
+//! bounded before it drives work or memory (docs/protocol.md, "What a consumer
+//! accepts"). What the counts mean for the run is [`crate::report::verdict`].
+
+use crate::errors::LineFit;
+use crate::report::StreamStats;
+use crate::truth_check::TruthCheck;
+use sinsbench_imu::wire::{BatchHeader, ImuBatch};
+use sinsbench_motion::Plan;
+use sinsbench_proto::keys::{self, Keys};
+use sinsbench_proto::v1;
+use sinsbench_proto::wire::{WireError, bad, decode};
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// Batches held back for a plan revision of an open plan, at most (later ones are
+/// refused and counted).
+pub const MAX_HELD_BATCHES: usize = 4096;
+
+/// Samples held back for a plan revision, at most (about 40 MiB).
+pub const MAX_HELD_SAMPLES: usize = 1 << 18;
+
+/// The most samples one batch may carry (a scenario's `[run] batch_samples` limit).
+pub const MAX_BATCH_SAMPLES: u32 = sinsbench_imu::wire::MAX_BATCH_SAMPLES;
+
+/// Truth messages waiting to be checked, at most (the main loop empties the inbox
+/// every 50 ms; more means it is blocked): later ones are dropped and counted.
+pub const MAX_TRUTH_INBOX: usize = 1 << 16;
+
+/// The longest tail after a plan's end a message may announce (s): one day, as a
+/// scenario's `[run] tail_s`.
+pub const MAX_TAIL_S: f64 = 86_400.0;
+
+/// The fastest truth rate a plan message may announce (Hz), as a scenario's
+/// `[run] truth_rate_hz`.
+pub const MAX_TRUTH_RATE_HZ: f64 = 10_000.0;
+
+/// One message as the pipeline sees it.
+#[derive(Clone, Copy, Debug)]
+pub struct Msg<'a> {
+    pub key: &'a str,
+    pub payload: &'a [u8],
+    /// The source id the message carries (a Zenoh session id; its attachment).
+    pub source: Option<&'a [u8]>,
+}
+
+/// The two stream publishers of a run. A consumer accepts their messages only from
+/// the session that announced itself for the role (its liveliness token
+/// `alive/{process}/{zid}`, and the same id as each message's attachment).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Role {
+    Table,
+    Imu,
+}
+
+impl Role {
+    /// The process name in keys.
+    pub fn process(self) -> &'static str {
+        match self {
+            Role::Table => keys::TABLE,
+            Role::Imu => keys::IMU,
+        }
+    }
+
+    fn of(process: &str) -> Option<Role> {
+        match process {
+            keys::TABLE => Some(Role::Table),
+            keys::IMU => Some(Role::Imu),
+            _ => None,
+        }
+    }
+}
+
+/// The session announced for a role.
+#[derive(Clone, Debug, PartialEq, Eq)]
+struct Source {
+    zid: String,
+    gone: bool,
+}
+
+/// A truth message and the source id it carried.
+type SourcedTruth = (Option<Vec<u8>>, v1::TruthState);
+
+/// Where a subscription callback puts the truth it receives (decoded, bounded), for
+/// [`Pipeline::on_tick`] to check.
+#[derive(Clone, Default)]
+pub struct TruthSink {
+    inbox: Arc<Mutex<Vec<SourcedTruth>>>,
+    bad: Arc<AtomicU64>,
+    overflow: Arc<AtomicU64>,
+}
+
+impl TruthSink {
+    /// A message on the truth key.
+    pub fn push(&self, payload: &[u8], source: Option<&[u8]>) {
+        match decode::<v1::TruthState>("TruthState", payload) {
+            Ok(t) => {
+                let mut inbox = self.inbox.lock().unwrap_or_else(|e| e.into_inner());
+                if inbox.len() < MAX_TRUTH_INBOX {
+                    inbox.push((source.map(<[u8]>::to_vec), t));
+                } else {
+                    self.overflow.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+            Err(_) => {
+                self.bad.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    }
+}
+
+/// What the end-of-run accounting found.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Closing {
+    /// The last sample index the run needed: the plan and its tail, or the IMU's own
+    /// last sample when it says more.
+    pub last_index: u64,
+    /// The IMU ended with a reason other than a complete plan.
+    pub imu_cut_short: Option<String>,
+}
+
+/// The run's streams as one consumer receives them.
+pub struct Pipeline {
+    program: &'static str,
+    keys: Keys,
+    truth: TruthSink,
+    /// Check every stream message's source against the announced publisher (off for a
+    /// passive consumer, which records whatever is on the keys).
+    check_sources: bool,
+    sources: [Option<Source>; 2],
+    /// The counts of the run so far.
+    pub stream: StreamStats,
+    /// The plan as announced (the first revision until the first plan is taken).
+    pub plan: Option<Arc<Plan>>,
+    /// The first revision's message (pacing, wall-clock start, truth rate).
+    pub first: Option<v1::TablePlan>,
+    /// The latest revision's message.
+    pub latest: Option<v1::TablePlan>,
+    pub revision: u32,
+    /// The plan is open (command mode): later revisions may extend it.
+    pub open: bool,
+    pub tail_s: f64,
+    held_batches: VecDeque<ImuBatch>,
+    held_samples: usize,
+    /// The next sample index expected (the sample after the last batch accepted).
+    next_index: u64,
+    held_truth: Vec<v1::TruthState>,
+    truth_check: TruthCheck,
+    /// The IMU header of the first batch accepted: every later batch must match it.
+    pub header0: Option<BatchHeader>,
+    expected_seq: u64,
+    arrivals: LineFit,
+    t_origin: Instant,
+    /// Samples in the batches accepted.
+    pub samples_received: u64,
+    /// Samples in the batches dropped as out of order.
+    pub samples_out_of_order: u64,
+    /// The newest sample index accepted.
+    pub newest_index: u64,
+    /// The IMU's end-of-run, once it came.
+    pub imu_end: Option<v1::EndOfRun>,
+    /// When the last message arrived on the batch key.
+    pub last_batch: Instant,
+}
+
+impl Pipeline {
+    /// The pipeline of a consumer of the run under `keys`; `check_sources`: accept
+    /// stream messages only from the announced publishers ([`Pipeline::on_alive`]).
+    pub fn new(keys: &Keys, program: &'static str, check_sources: bool) -> Self {
+        Self {
+            program,
+            keys: keys.clone(),
+            truth: TruthSink::default(),
+            check_sources,
+            sources: [None, None],
+            stream: StreamStats::default(),
+            plan: None,
+            first: None,
+            latest: None,
+            revision: 0,
+            open: false,
+            tail_s: 0.0,
+            held_batches: VecDeque::new(),
+            held_samples: 0,
+            next_index: 1,
+            held_truth: Vec::new(),
+            truth_check: TruthCheck::default(),
+            header0: None,
+            expected_seq: 0,
+            arrivals: LineFit::default(),
+            t_origin: Instant::now(),
+            samples_received: 0,
+            samples_out_of_order: 0,
+            newest_index: 0,
+            imu_end: None,
+            last_batch: Instant::now(),
+        }
+    }
+
+    /// The run's keys.
+    pub fn keys(&self) -> &Keys {
+        &self.keys
+    }
+
+    /// The sink a truth subscription feeds.
+    pub fn truth_sink(&self) -> TruthSink {
+        self.truth.clone()
+    }
+
+    /// Any message of the run, routed by its key (a passive consumer's input): the
+    /// plan and its revisions, the batches (accounted; the batch is not kept), the
+    /// IMU's and the table's end-of-run, the truth. Other keys are not this pipeline's.
+    pub fn on_message(&mut self, msg: &Msg) {
+        let k = &self.keys;
+        if msg.key == k.plan() {
+            if self.plan.is_none() {
+                self.on_first_plan(msg);
+            } else {
+                let before = self.plan().clone();
+                self.on_plan(msg, |p| {
+                    p.first_change_after(&before)
+                        .map(|_| ())
+                        .ok_or_else(|| "not an extension of the current plan".to_string())
+                });
+            }
+        } else if msg.key == k.imu_batch() {
+            if self.plan.is_some() {
+                self.on_batch(msg);
+            } else {
+                // Before any plan: it measures a plan this consumer never saw.
+                self.malformed(msg.key, &"an IMU batch before the plan");
+            }
+        } else if msg.key == k.end_of_run(keys::IMU) {
+            self.on_imu_end(msg);
+        } else if msg.key == k.end_of_run(keys::TABLE) {
+            self.on_table_end(msg);
+        } else if msg.key == k.truth() {
+            self.truth.push(msg.payload, msg.source);
+        }
+    }
+
+    /// A message on the plan key while no plan is known: takes it when it is a valid
+    /// plan from the announced table; returns whether it did.
+    pub fn on_first_plan(&mut self, msg: &Msg) -> bool {
+        if !self.announced_source(Role::Table, msg) {
+            return false;
+        }
+        match decode_plan_bytes(msg.payload) {
+            Ok((m, p)) => {
+                (self.revision, self.open, self.tail_s) = (m.revision, m.open, m.tail_s);
+                self.plan = Some(Arc::new(p));
+                self.latest = Some(m.clone());
+                self.first = Some(m);
+                true
+            }
+            Err(e) => {
+                self.malformed(msg.key, &e);
+                false
+            }
+        }
+    }
+
+    /// The plan (once the first one is taken).
+    pub fn plan(&self) -> &Arc<Plan> {
+        self.plan.as_ref().expect("the first plan comes first")
+    }
+
+    fn malformed(&mut self, key: &str, e: &dyn std::fmt::Display) {
+        self.stream.malformed_messages += 1;
+        tracing::warn!("{}: dropped a message on {key}: {e}", self.program);
+        self.stream
+            .first_refusal
+            .get_or_insert_with(|| format!("{key}: {e}"));
+    }
+
+    /// A message of the run that does not fit it: counted and dropped, the first
+    /// reason kept for the report.
+    fn refuse(&mut self, why: String) {
+        self.stream.refused_messages += 1;
+        tracing::warn!("{}: refused a message: {why}", self.program);
+        self.stream.first_refusal.get_or_insert(why);
+    }
+
+    /// A message on the batch key: the batches it releases in order (none, or this one;
+    /// one measuring a revision of an open plan not yet here is held back). Malformed
+    /// and foreign messages, batches whose IMU header changed, that do not follow the
+    /// last one or reach past the plan, repeated and out-of-order ones are counted and
+    /// dropped, never caught up to.
+    pub fn on_batch(&mut self, msg: &Msg) -> Option<ImuBatch> {
+        if !self.announced_source(Role::Imu, msg) {
+            return None;
+        }
+        self.last_batch = Instant::now();
+        let batch = match decode::<v1::ImuBatch>("ImuBatch", msg.payload)
+            .and_then(|m| ImuBatch::try_from(&m))
+        {
+            Ok(b) => b,
+            Err(e) => {
+                self.malformed(msg.key, &e);
+                return None;
+            }
+        };
+        let rev = batch.header.plan_revision;
+        if rev > self.revision && !self.open {
+            self.refuse(format!(
+                "batch {} measures plan revision {rev}, but the plan (revision {}) is closed",
+                batch.header.seq, self.revision
+            ));
+            return None;
+        }
+        if rev > self.revision || !self.held_batches.is_empty() {
+            let n = batch.samples.len();
+            if self.held_batches.len() >= MAX_HELD_BATCHES
+                || self.held_samples + n > MAX_HELD_SAMPLES
+            {
+                // Their plan revision never came: they cannot be navigated.
+                self.refuse(format!(
+                    "batch {} waits for plan revision {rev}, but {} batches ({} samples) \
+                     already wait (at most {MAX_HELD_BATCHES} and {MAX_HELD_SAMPLES})",
+                    batch.header.seq,
+                    self.held_batches.len(),
+                    self.held_samples
+                ));
+                return None;
+            }
+            self.held_samples += n;
+            self.held_batches.push_back(batch);
+            return None;
+        }
+        self.account(batch)
+    }
+
+    /// Counts a batch that measures a known plan revision; `None` when it is refused.
+    /// The rules (docs/protocol.md, "What a consumer accepts"): the IMU header is the
+    /// first batch's; a batch with the next sequence number starts at the next sample;
+    /// after `k` lost batches it starts later, by at least `k` and at most `k` batches
+    /// of the largest size; no sample lies past the last one the plan can have.
+    fn account(&mut self, batch: ImuBatch) -> Option<ImuBatch> {
+        let h = batch.header;
+        let n = batch.samples.len() as u64;
+        if let Some(h0) = self.header0
+            && (h.rate_hz, h.form, h.delays) != (h0.rate_hz, h0.form, h0.delays)
+        {
+            self.refuse(format!("batch {}: the IMU header changed mid-run", h.seq));
+            return None;
+        }
+        if h.seq < self.expected_seq {
+            self.stream.out_of_order_batches += 1;
+            self.samples_out_of_order += n;
+            return None;
+        }
+        let Some(next_seq) = h.seq.checked_add(1) else {
+            self.refuse(format!("batch seq {}: at its maximum", h.seq));
+            return None;
+        };
+        let skipped = h.seq - self.expected_seq;
+        let (lo, hi) = match skipped {
+            0 => (self.next_index, self.next_index),
+            k => (
+                self.next_index.saturating_add(k),
+                self.next_index
+                    .saturating_add(k.saturating_mul(u64::from(MAX_BATCH_SAMPLES))),
+            ),
+        };
+        let last = h.first_index.checked_add(n.saturating_sub(1));
+        let max = self.max_index(h.rate_hz);
+        if n == 0 || !(lo..=hi).contains(&h.first_index) || last.is_none_or(|l| l > max) {
+            self.refuse(format!(
+                "batch {} holds samples {}..={}: expected a start in {lo}..={hi} \
+                 ({skipped} batches skipped) and no sample past {max}",
+                h.seq,
+                h.first_index,
+                last.map_or("overflow".to_string(), |l| l.to_string()),
+            ));
+            return None;
+        }
+        let last = last.expect("checked");
+        self.header0.get_or_insert(h);
+        self.stream.lost_batches += skipped;
+        self.expected_seq = next_seq;
+        self.next_index = last + 1;
+        self.stream.batches += 1;
+        self.samples_received += n;
+        self.newest_index = self.newest_index.max(last);
+        // Least-squares slope of samples received against wall-clock arrival.
+        self.arrivals.push(
+            self.last_batch.duration_since(self.t_origin).as_secs_f64(),
+            self.samples_received as f64,
+        );
+        self.stream.received_rate_hz = self.arrivals.slope();
+        Some(batch)
+    }
+
+    /// The last sample index a batch may carry: the closed plan's end and tail, or for
+    /// an open plan the longest plan and tail there can be.
+    pub fn max_index(&self, rate_hz: u32) -> u64 {
+        let clock = sins_core::clock::SampleClock::new(rate_hz);
+        match (&self.plan, self.open) {
+            (Some(p), false) => clock.last_index_at(p.duration_s() + self.tail_s),
+            _ => clock.last_index_at(sinsbench_motion::plan::MAX_PLAN_DURATION_S + MAX_TAIL_S),
+        }
+    }
+
+    /// Where the stream stands: the next batch and sample expected (what a restarted
+    /// IMU resumes from).
+    pub fn next_expected(&self) -> (u64, u64) {
+        (self.expected_seq, self.next_index)
+    }
+
+    /// A message on the plan key after the first: a later revision of an open plan
+    /// extends it (`extend` lets the navigator refuse a change of motion it has already
+    /// read) and releases the batches held for it, in order; anything else is counted
+    /// as malformed (or foreign).
+    pub fn on_plan(
+        &mut self,
+        msg: &Msg,
+        extend: impl FnOnce(&Arc<Plan>) -> Result<(), String>,
+    ) -> Vec<ImuBatch> {
+        if !self.announced_source(Role::Table, msg) {
+            return Vec::new();
+        }
+        let (revision, open) = (self.revision, self.open);
+        let next = decode_plan_bytes(msg.payload)
+            .map_err(|e| e.to_string())
+            .and_then(|(m, p)| {
+                later_revision(revision, open, &m)?;
+                let p = Arc::new(p);
+                extend(&p)?;
+                Ok((m, p))
+            });
+        match next {
+            Ok((m, p)) => {
+                self.plan = Some(p);
+                (self.revision, self.open, self.tail_s) = (m.revision, m.open, m.tail_s);
+                self.latest = Some(m);
+                let mut released = Vec::new();
+                while self
+                    .held_batches
+                    .front()
+                    .is_some_and(|b| b.header.plan_revision <= self.revision)
+                {
+                    let b = self.held_batches.pop_front().expect("checked");
+                    self.held_samples -= b.samples.len();
+                    released.extend(self.account(b));
+                }
+                let plan = self.plan().clone();
+                for t in std::mem::take(&mut self.held_truth) {
+                    self.truth_check
+                        .check(&plan, self.open, t, &mut self.held_truth);
+                }
+                released
+            }
+            Err(e) => {
+                self.malformed(msg.key, &e);
+                Vec::new()
+            }
+        }
+    }
+
+    /// A message on the IMU's end-of-run key.
+    pub fn on_imu_end(&mut self, msg: &Msg) {
+        if !self.announced_source(Role::Imu, msg) {
+            return;
+        }
+        match decode::<v1::EndOfRun>("EndOfRun", msg.payload) {
+            Ok(e) => {
+                self.stream.imu_end_of_run = true;
+                self.imu_end = Some(e);
+            }
+            Err(e) => self.malformed(msg.key, &e),
+        }
+    }
+
+    /// A message on the table's end-of-run key; returns whether it is the table's.
+    pub fn on_table_end(&mut self, msg: &Msg) -> bool {
+        if !self.announced_source(Role::Table, msg) {
+            return false;
+        }
+        match decode::<v1::EndOfRun>("EndOfRun", msg.payload) {
+            Ok(_) => {
+                self.stream.table_end_of_run = true;
+                true
+            }
+            Err(e) => {
+                self.malformed(msg.key, &e);
+                false
+            }
+        }
+    }
+
+    /// The IMU's end-of-run is here and every batch it announced has been taken.
+    pub fn imu_done(&self) -> bool {
+        self.held_batches.is_empty()
+            && self
+                .imu_end
+                .as_ref()
+                .is_some_and(|e| self.expected_seq > e.last_seq || e.batches == 0)
+    }
+
+    /// The IMU went away (before its end-of-run it is a loss).
+    pub fn on_imu_gone(&mut self) {
+        if self.imu_end.is_none() {
+            self.stream.imu_gone = true;
+        }
+    }
+
+    /// Periodic work: the truth received so far (from the announced table) is checked
+    /// against the plan.
+    pub fn on_tick(&mut self) {
+        let Some(plan) = self.plan.clone() else {
+            return;
+        };
+        let inbox =
+            std::mem::take(&mut *self.truth.inbox.lock().unwrap_or_else(|e| e.into_inner()));
+        for (from, t) in inbox {
+            if self.check_sources && !self.is_source(Role::Table, from.as_deref()) {
+                self.stream.foreign_messages += 1;
+                continue;
+            }
+            if self.held_truth.len() >= MAX_TRUTH_INBOX {
+                self.truth.overflow.fetch_add(1, Ordering::Relaxed);
+                continue;
+            }
+            self.truth_check
+                .check(&plan, self.open, t, &mut self.held_truth);
+        }
+    }
+
+    /// A liveliness token of the run appeared (`put`) or went away. A stream
+    /// publisher's token (`alive/{process}/{zid}`) makes its session the role's source
+    /// when the role has none, or when the previous one is gone (a restarted process,
+    /// counted); a second session announcing a role already held is refused and
+    /// ignored. The source's token going away is the process's loss (before its
+    /// end-of-run); returns the role whose source changed (came, went or came back).
+    pub fn on_alive(&mut self, key: &str, put: bool) -> Option<Role> {
+        let (process, Some(zid)) = self.keys.alive_of(key)? else {
+            return None;
+        };
+        let role = Role::of(process)?;
+        let i = role as usize;
+        match (put, self.sources[i].as_mut()) {
+            (true, None) => {
+                self.sources[i] = Some(Source {
+                    zid: zid.to_string(),
+                    gone: false,
+                });
+            }
+            (true, Some(src)) if src.gone => {
+                let note = format!(
+                    "{process} came back as session {zid} (was {}); the stream went on from \
+                     batch {}, sample {}",
+                    src.zid, self.expected_seq, self.next_index
+                );
+                tracing::warn!("{}: {note}", self.program);
+                *src = Source {
+                    zid: zid.to_string(),
+                    gone: false,
+                };
+                match role {
+                    Role::Imu => {
+                        self.stream.imu_restarts += 1;
+                        self.stream.imu_gone = false;
+                    }
+                    Role::Table => {
+                        self.stream.table_restarts += 1;
+                        self.stream.table_gone = false;
+                    }
+                }
+                self.stream.interruptions.push(note);
+            }
+            (true, Some(src)) => {
+                if src.zid != zid {
+                    let why = format!(
+                        "session {zid} announced itself as {process}, which session {} is",
+                        src.zid
+                    );
+                    self.refuse(why);
+                }
+                return None;
+            }
+            (false, Some(src)) if src.zid == zid && !src.gone => {
+                src.gone = true;
+                let note = format!("{process} (session {zid}) went away");
+                match role {
+                    Role::Imu => {
+                        if self.imu_end.is_some() {
+                            return Some(role);
+                        }
+                        self.on_imu_gone();
+                    }
+                    Role::Table => {
+                        if self.stream.table_end_of_run {
+                            return Some(role);
+                        }
+                        self.stream.table_gone = true;
+                    }
+                }
+                self.stream.interruptions.push(note);
+            }
+            _ => return None,
+        }
+        Some(role)
+    }
+
+    /// Whether the role's announced session is up.
+    pub fn source_up(&self, role: Role) -> bool {
+        self.sources[role as usize]
+            .as_ref()
+            .is_some_and(|s| !s.gone)
+    }
+
+    fn is_source(&self, role: Role, source: Option<&[u8]>) -> bool {
+        match (&self.sources[role as usize], source) {
+            (Some(src), Some(a)) => a == src.zid.as_bytes(),
+            _ => false,
+        }
+    }
+
+    /// Whether `msg` comes from the role's announced session; a message that does not
+    /// is counted as foreign (and the first one named in the report).
+    fn announced_source(&mut self, role: Role, msg: &Msg) -> bool {
+        if !self.check_sources || self.is_source(role, msg.source) {
+            return true;
+        }
+        self.stream.foreign_messages += 1;
+        if self.stream.first_foreign.is_none() {
+            let from = msg
+                .source
+                .map(|a| String::from_utf8_lossy(a).into_owned())
+                .unwrap_or_else(|| "no source id".into());
+            let why = match &self.sources[role as usize] {
+                Some(src) => format!(
+                    "a message on {} from {from}, not from {} (session {})",
+                    msg.key,
+                    role.process(),
+                    src.zid
+                ),
+                None => format!(
+                    "a message on {} from {from} before {} announced itself",
+                    msg.key,
+                    role.process()
+                ),
+            };
+            tracing::warn!("{}: ignored {why}", self.program);
+            self.stream.first_foreign = Some(why);
+        }
+        false
+    }
+
+    /// How long the batch key has been quiet.
+    pub fn quiet(&self) -> Duration {
+        self.last_batch.elapsed()
+    }
+
+    /// The end-of-run accounting, once the loop is over (and, for a subscribed
+    /// consumer, after the bounded wait for the table's end-of-run): the truth the
+    /// table sent at plan times 0, 1/rate, ... through the plan's end and tail that
+    /// never came (`count_truth`: the run was not cut short), batches the IMU announced
+    /// that never came, and the last sample the run needed.
+    pub fn close(&mut self, count_truth: bool) -> Closing {
+        self.stream.held_batches = self.held_batches.len() as u64;
+        self.on_tick();
+        self.stream.malformed_messages += self.truth.bad.load(Ordering::Relaxed);
+        self.stream.truth_dropped = self.truth.overflow.load(Ordering::Relaxed);
+        let Some(plan) = self.plan.clone() else {
+            // No plan ever came (a passive consumer of a run that never started).
+            return Closing {
+                last_index: 0,
+                imu_cut_short: None,
+            };
+        };
+        let truth_rate_hz = self.first.as_ref().map_or(0.0, |m| m.truth_rate_hz);
+        if count_truth && truth_rate_hz > 0.0 {
+            let expected =
+                ((plan.duration_s() + self.tail_s) * truth_rate_hz + 1e-9).floor() as u64 + 1;
+            self.stream.truth_lost =
+                expected.saturating_sub(self.truth_check.messages + self.held_truth.len() as u64);
+        }
+        self.stream.truth_messages = self.truth_check.messages;
+        self.stream.truth_mismatches = self.truth_check.mismatches;
+        self.stream.truth_max_angle_dev_rad = self.truth_check.max_angle_dev_rad;
+        // Truth held back for a revision that never came matches no announced plan.
+        self.stream.truth_mismatches += self.held_truth.len() as u64;
+        let planned_last = self.header0.map_or(0, |h| {
+            sins_core::clock::SampleClock::new(h.rate_hz)
+                .last_index_at(plan.duration_s() + self.tail_s)
+        });
+        // Every sample the plan (and its tail) has and that never came is lost, also
+        // when the IMU says it ended early (an interrupted IMU's end-of-run is honest
+        // about what it sent, not about what the run needed).
+        let mut last_index = planned_last;
+        if let Some(e) = &self.imu_end {
+            self.stream.lost_batches += e
+                .last_seq
+                .saturating_add(1)
+                .saturating_sub(self.expected_seq);
+            // Never past what the plan allows (a bounded count, whatever it says).
+            let max = self
+                .header0
+                .map_or(planned_last, |h| self.max_index(h.rate_hz));
+            last_index = last_index.max(e.last_sample_index.min(max));
+        }
+        Closing {
+            last_index,
+            imu_cut_short: self
+                .imu_end
+                .as_ref()
+                .filter(|e| e.reason != "plan complete")
+                .map(|e| e.reason.clone()),
+        }
+    }
+}
+
+/// Whether `m` may follow revision `revision` of a plan (`open` or closed): only a later
+/// revision of an open plan may; anything else on the plan key is foreign.
+pub fn later_revision(revision: u32, open: bool, m: &v1::TablePlan) -> Result<(), String> {
+    if open && m.revision > revision {
+        Ok(())
+    } else {
+        Err(format!(
+            "revision {} after revision {revision} ({})",
+            m.revision,
+            if open { "open" } else { "closed" }
+        ))
+    }
+}
+
+/// A message on the plan key decoded and validated into a [`Plan`] (the table's limits
+/// and the plan bounds re-checked, the tail and the truth rate within theirs), with the
+/// message itself (revision, pacing, truth rate, tail).
+pub fn decode_plan_bytes(bytes: &[u8]) -> Result<(v1::TablePlan, Plan), WireError> {
+    let m = decode::<v1::TablePlan>("TablePlan", bytes)?;
+    if !(0.0..=MAX_TAIL_S).contains(&m.tail_s) {
+        return Err(bad(
+            "TablePlan",
+            "tail_s",
+            format!("must be in [0, {MAX_TAIL_S}] s, got {}", m.tail_s),
+        ));
+    }
+    if !(0.0..=MAX_TRUTH_RATE_HZ).contains(&m.truth_rate_hz) {
+        return Err(bad(
+            "TablePlan",
+            "truth_rate_hz",
+            format!(
+                "must be in [0, {MAX_TRUTH_RATE_HZ}] Hz, got {}",
+                m.truth_rate_hz
+            ),
+        ));
+    }
+    let p = Plan::try_from(&m)?;
+    Ok((m, p))
+}

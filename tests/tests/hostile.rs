@@ -1,0 +1,391 @@
+//! Hostile input against the three services as separate processes: forged messages on
+//! our keys during a realtime run (with and without the real IMU's source id), a killed
+//! table, a consumer that dies mid-run, and configs at and past the documented limits.
+//! Each trial must end within a bounded time, with a verdict that names the right cause
+//! (docs/protocol.md, "What a consumer accepts" and "Verdicts and exit codes").
+
+use prost::Message;
+use sinsbench_proto::v1;
+use sinsbench_tests::{bin_dir, report, start_services, temp_dir, wait_bounded, write_scenario};
+use std::path::Path;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+/// A 1-axis plan of 5.68 s (hold 1 s, a 90 deg move at 90 deg/s, hold 2 s) at 200 Hz in
+/// batches of 20 (10 batches a second), wall-clock paced so that an attacker can act
+/// mid-run.
+const PLAN: &str = r#"
+[site]
+latitude_deg = 55.75
+longitude_deg = 37.62
+height_m = 150.0
+[table]
+[[table.axis]]
+direction_enu = [0.0, 1.0, 0.0]
+max_rate_deg_s = 100.0
+max_accel_deg_s2 = 100.0
+[[plan.segment]]
+kind = "hold"
+duration_s = 1.0
+[[plan.segment]]
+kind = "rotate"
+axis = 1
+angle_deg = 90.0
+rate_deg_s = 90.0
+[[plan.segment]]
+kind = "hold"
+duration_s = 2.0
+[imu]
+rate_hz = 200
+accel_delay_ns = [1000000, 0, 0]
+[run]
+pacing = "realtime"
+batch_samples = 20
+silence_timeout_s = 3.0
+ready_timeout_s = 5.0
+"#;
+
+fn bus(ports: &[u16; 3], run_id: &str) -> sinsbench_bus::BusArgs {
+    sinsbench_bus::BusArgs {
+        connect: ports.iter().map(|p| format!("tcp/127.0.0.1:{p}")).collect(),
+        listen: vec!["tcp/127.0.0.1:0".into()],
+        zenoh_config: None,
+        mode: "peer".into(),
+        prefix: "sinsbench".into(),
+        run_id: run_id.into(),
+    }
+}
+
+/// A forged copy of a real batch: `edit` changes it; `as_imu` puts the real IMU's
+/// source id on it (a forger that copied it), otherwise it carries its own session's.
+struct Forgery {
+    name: &'static str,
+    as_imu: bool,
+    edit: fn(&mut v1::ImuBatch),
+}
+
+/// Runs the realtime plan while an attacker session watches the real batches and, at
+/// the fifth one, publishes each forgery (and a forged IMU end-of-run and plan);
+/// returns nav-client's report and exit status.
+fn run_attacked(run_id: &str, forgeries: &'static [Forgery]) -> (serde_json::Value, bool, f64) {
+    let dir = temp_dir(run_id);
+    let sc = write_scenario(&dir, "attacked.toml", PLAN);
+    let (mut procs, ports) = start_services(&sc, &dir, run_id);
+    let t0 = Instant::now();
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        let bus = bus(&ports, run_id);
+        let keys = bus.keys().unwrap();
+        let s = bus.open().await.unwrap();
+        let sub = s.declare_subscriber(keys.imu_batch()).await.unwrap();
+        let mut seen = 0;
+        let deadline = tokio::time::Instant::now() + Duration::from_secs(15);
+        while let Ok(Ok(sample)) = tokio::time::timeout_at(deadline, sub.recv_async()).await {
+            seen += 1;
+            if seen < 5 {
+                continue;
+            }
+            let real = v1::ImuBatch::decode(&*sample.payload().to_bytes()).unwrap();
+            let imu_id = sample.attachment().unwrap().to_bytes().to_vec();
+            let own_id = s.zid().to_string().into_bytes();
+            for f in forgeries {
+                let mut m = real.clone();
+                (f.edit)(&mut m);
+                let id = if f.as_imu { &imu_id } else { &own_id };
+                eprintln!("forging: {}", f.name);
+                s.put(keys.imu_batch(), m.encode_to_vec())
+                    .attachment(id.clone())
+                    .await
+                    .unwrap();
+            }
+            // A forged end-of-run and plan from the attacker's own session.
+            let eor = v1::EndOfRun {
+                process: "imu-emu".into(),
+                last_seq: 0,
+                batches: 1,
+                reason: "plan complete".into(),
+                ..Default::default()
+            };
+            s.put(keys.end_of_run("imu-emu"), eor.encode_to_vec())
+                .await
+                .unwrap();
+            break;
+        }
+        s.close().await.unwrap();
+    });
+    let status = wait_bounded(&mut procs.children[0].1, Duration::from_secs(30));
+    (report(&dir), status.success(), t0.elapsed().as_secs_f64())
+}
+
+/// The samples of the plan at 200 Hz (increments: indices 1..=200 * duration).
+fn samples() -> u64 {
+    let d = sinsbench_scenario::Scenario::parse("p.toml", PLAN)
+        .and_then(|s| s.plan())
+        .unwrap()
+        .duration_s();
+    (d * 200.0 + 1e-9).floor() as u64
+}
+
+fn assert_complete(r: &serde_json::Value) {
+    assert_eq!(r["status"]["ok"], true, "{}", r["status"]);
+    assert_eq!(r["imu"]["samples"], samples(), "{}", r["stream"]);
+    assert_eq!(r["imu"]["lost"], 0);
+    assert_eq!(r["stream"]["lost_batches"], 0);
+    assert_eq!(r["stream"]["out_of_order_batches"], 0);
+}
+
+#[test]
+fn forged_batches_with_the_imus_own_id_are_refused_and_the_run_completes() {
+    // A forger that copied the IMU's source id: an index jump (+1e12 and to 2^64 - 2),
+    // seq = u64::MAX, a plan revision of a closed plan, 1e300 values, delays of
+    // i64::MIN. Each is refused by the index, revision or value rules, none is caught
+    // up to sample by sample, and the real batch with the same seq is navigated.
+    static F: [Forgery; 6] = [
+        Forgery {
+            name: "index jump +1e12",
+            as_imu: true,
+            edit: |m| {
+                m.seq += 1;
+                m.first_index += 1_000_000_000_000;
+                m.count = 1;
+                m.dtheta_body_rad.truncate(3);
+                m.dv_body_mps.truncate(3);
+            },
+        },
+        Forgery {
+            name: "index 2^64 - 2",
+            as_imu: true,
+            edit: |m| {
+                m.seq += 1;
+                m.first_index = u64::MAX - 1;
+                m.count = 1;
+                m.dtheta_body_rad.truncate(3);
+                m.dv_body_mps.truncate(3);
+            },
+        },
+        Forgery {
+            name: "seq u64::MAX",
+            as_imu: true,
+            edit: |m| m.seq = u64::MAX,
+        },
+        Forgery {
+            name: "plan revision 1 of a closed plan",
+            as_imu: true,
+            edit: |m| {
+                m.seq += 1;
+                m.first_index += u64::from(m.count);
+                m.plan_revision = 1;
+            },
+        },
+        Forgery {
+            name: "1e300 values",
+            as_imu: true,
+            edit: |m| {
+                m.seq += 1;
+                m.first_index += u64::from(m.count);
+                m.dv_body_mps.iter_mut().for_each(|x| *x = 1e300);
+            },
+        },
+        Forgery {
+            name: "delays i64::MIN",
+            as_imu: true,
+            edit: |m| {
+                m.seq += 1;
+                m.first_index += u64::from(m.count);
+                m.accel_delay_ns[0] = i64::MIN;
+            },
+        },
+    ];
+    let (r, ok, wall_s) = run_attacked("hostile-as-imu", &F);
+    assert!(ok, "{}", r["status"]);
+    assert_complete(&r);
+    // The 4 decodable batches that break a rule are refused; the two with bad values
+    // are malformed; the forged end-of-run (attacker's own id) is foreign.
+    assert!(
+        r["stream"]["refused_messages"].as_u64().unwrap() >= 4,
+        "{}",
+        r["stream"]
+    );
+    assert!(
+        r["stream"]["malformed_messages"].as_u64().unwrap() >= 2,
+        "{}",
+        r["stream"]
+    );
+    assert!(
+        r["stream"]["foreign_messages"].as_u64().unwrap() >= 1,
+        "{}",
+        r["stream"]
+    );
+    assert!(
+        r["stream"]["first_refusal"]
+            .as_str()
+            .unwrap()
+            .contains("expected a start"),
+        "{}",
+        r["stream"]
+    );
+    // The plan lasts 5.7 s; start-up and the end handshake take ~2 s more.
+    assert!(wall_s < 15.0, "took {wall_s} s");
+}
+
+#[test]
+fn forged_batches_from_another_session_are_foreign_and_change_nothing() {
+    // Forgeries carrying the attacker's own session id: a seq jump of 1000 (which used
+    // to count 55 800 samples lost), a well-formed batch with other delays (a
+    // hijacked header), the next batch with all-zero values. All are foreign.
+    static F: [Forgery; 3] = [
+        Forgery {
+            name: "seq + 1000",
+            as_imu: false,
+            edit: |m| {
+                m.seq += 1000;
+                m.first_index += 1000 * u64::from(m.count);
+            },
+        },
+        Forgery {
+            name: "other delays",
+            as_imu: false,
+            edit: |m| {
+                m.seq += 1;
+                m.first_index += u64::from(m.count);
+                m.accel_delay_ns = vec![0, 0, 0];
+            },
+        },
+        Forgery {
+            name: "zeros",
+            as_imu: false,
+            edit: |m| {
+                m.seq += 1;
+                m.first_index += u64::from(m.count);
+                m.dv_body_mps.iter_mut().for_each(|x| *x = 0.0);
+            },
+        },
+    ];
+    let (r, ok, _) = run_attacked("hostile-foreign", &F);
+    assert!(ok, "{}", r["status"]);
+    assert_complete(&r);
+    // Three batches and the end-of-run.
+    assert!(
+        r["stream"]["foreign_messages"].as_u64().unwrap() >= 4,
+        "{}",
+        r["stream"]
+    );
+    assert_eq!(r["stream"]["refused_messages"], 0, "{}", r["stream"]);
+    // The step law is intact: docs/physics.md#unequal-delays, the 90 deg move about
+    // North turns instrument axes 1 (tau = 1 ms) and 3 (tau = 0), so at gamma = pi/2
+    // (sin 2 gamma = 0) |dV_East| = g (tau_1 + tau_3)/2 (pi/2). Within 0.5 %: the
+    // closed form leaves out Coriolis and Schuler terms (~1e-4 over the 1.7 s move).
+    let g = sins_core::earth::normal_gravity_mps2(55.75f64.to_radians(), 150.0);
+    let mv = &r["segments"][1];
+    let dv = mv["dv_enu_mps"][0].as_f64().unwrap().abs();
+    let want = g * 0.5e-3 * std::f64::consts::FRAC_PI_2;
+    assert!((dv / want - 1.0).abs() < 5e-3, "{dv} vs {want}");
+}
+
+fn kill(child: &std::process::Child, signal: &str) {
+    assert!(
+        Command::new("kill")
+            .args([signal, &child.id().to_string()])
+            .status()
+            .unwrap()
+            .success()
+    );
+}
+
+#[test]
+fn a_killed_table_is_named_in_the_verdict() {
+    // table-sim is killed (SIGKILL) 2 s into the run; the IMU has the plan and goes
+    // on, nav-client navigates it all, and its verdict names the table, not a count.
+    let dir = temp_dir("hostile-table");
+    let sc = write_scenario(&dir, "t.toml", PLAN);
+    let (mut procs, _) = start_services(&sc, &dir, "hostile-table");
+    std::thread::sleep(Duration::from_millis(2000));
+    kill(&procs.children[2].1, "-KILL");
+    let status = wait_bounded(&mut procs.children[0].1, Duration::from_secs(30));
+    let r = report(&dir);
+    assert!(!status.success());
+    assert_eq!(r["stream"]["table_gone"], true, "{}", r["stream"]);
+    let reason = r["status"]["reason"].as_str().unwrap();
+    assert!(reason.contains("table-sim disappeared"), "{reason}");
+}
+
+#[test]
+fn a_consumer_dying_mid_run_is_named_by_the_publishers() {
+    // nav-client is killed 2 s into the run: the IMU and the table have no subscriber
+    // left; both end within their ready timeout (5 s) and say that a subscriber left
+    // mid-run, not that peers were not ready.
+    let dir = temp_dir("hostile-consumer");
+    let sc = write_scenario(&dir, "c.toml", PLAN);
+    let (mut procs, _) = start_services(&sc, &dir, "hostile-consumer");
+    std::thread::sleep(Duration::from_millis(2000));
+    kill(&procs.children[0].1, "-KILL");
+    for i in [1, 2] {
+        let c = &mut procs.children[i].1;
+        let status = wait_bounded(c, Duration::from_secs(20));
+        assert!(!status.success());
+        let mut err = String::new();
+        std::io::Read::read_to_string(c.stderr.as_mut().unwrap(), &mut err).unwrap();
+        assert!(
+            err.contains("left mid-run"),
+            "{}: {err}",
+            procs.children[i].0
+        );
+        assert!(!err.contains("not ready"), "{err}");
+    }
+}
+
+fn check(dir: &Path, name: &str, body: &str) -> (Option<i32>, String, f64) {
+    let sc = write_scenario(dir, name, body);
+    let t0 = Instant::now();
+    let out = Command::new(bin_dir().join("table-sim"))
+        .arg(&sc)
+        .arg("--check")
+        .output()
+        .unwrap();
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+        t0.elapsed().as_secs_f64(),
+    )
+}
+
+#[test]
+fn configs_past_the_limits_are_refused_at_once_naming_the_field() {
+    let dir = temp_dir("hostile-config");
+    let cases: &[(&str, &str, &str)] = &[
+        ("duration_s = 2.0", "duration_s = 1e12", "at most 604800 s"),
+        (
+            "angle_deg = 90.0\nrate_deg_s = 90.0",
+            "angle_deg = 720000000000.0\nrate_deg_s = 90.0",
+            "at most 604800 s",
+        ),
+        (
+            "rate_deg_s = 90.0",
+            "rate_deg_s = 90.0\naccel_deg_s2 = 1e-300",
+            "at most 604800 s",
+        ),
+        (
+            "accel_delay_ns = [1000000, 0, 0]",
+            "accel_delay_ns = [-9223372036854775808, 0, 0]",
+            "imu.accel_delay_ns[1]",
+        ),
+        (
+            "[run]",
+            "[nav]\ncompensate_accel_delay_ns = [-9223372036854775808, 0, 0]\n[run]",
+            "compensate_accel_delay_ns",
+        ),
+        ("rate_hz = 200", "rate_hz = 0", "imu.rate_hz"),
+        ("rate_hz = 200", "rate_hz = 1000.5", "rate_hz"),
+        ("rate_hz = 200", "rate_hz = nan", "rate_hz"),
+        ("rate_hz = 200", "rate_hz = -1000", "rate_hz"),
+    ];
+    for (i, (from, to, want)) in cases.iter().enumerate() {
+        let (code, err, wall_s) = check(&dir, &format!("c{i}.toml"), &PLAN.replace(from, to));
+        assert_eq!(code, Some(2), "{to}: {err}");
+        assert!(err.contains(want), "{to}: {err}");
+        assert!(wall_s < 5.0, "{to}: took {wall_s} s");
+    }
+    // The plan itself passes.
+    let (code, err, _) = check(&dir, "ok.toml", PLAN);
+    assert_eq!(code, Some(0), "{err}");
+}
