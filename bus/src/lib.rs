@@ -70,6 +70,32 @@ pub async fn wait_until_gone(
     }
 }
 
+/// The positions of the run's consumers (their answers on `ack/*`, within 1 s) that
+/// hold a plan: a run is in progress, and a restarted publisher resumes from them.
+pub async fn stream_positions(
+    session: &zenoh::Session,
+    keys: &crate::Keys,
+) -> Vec<sinsbench_proto::v1::StreamPosition> {
+    let Ok(replies) = session
+        .get(keys.ack_all())
+        .timeout(std::time::Duration::from_secs(1))
+        .await
+    else {
+        return Vec::new();
+    };
+    let mut out = Vec::new();
+    while let Ok(r) = replies.recv_async().await {
+        let Ok(sample) = r.result() else { continue };
+        if let Ok(p) = <sinsbench_proto::v1::StreamPosition as prost::Message>::decode(
+            &*sample.payload().to_bytes(),
+        ) && p.plan.is_some()
+        {
+            out.push(p);
+        }
+    }
+    out
+}
+
 /// Waits until every process in `names` has its liveliness token up.
 pub async fn wait_for_peers(
     session: &zenoh::Session,

@@ -3,7 +3,7 @@
 //! an end-of-run message with the last sequence number. The IO shell of this crate.
 
 use prost::Message;
-use sinsbench_bus::consumer::{decode_plan, later_revision};
+use sinsbench_bus::consumer::{decode_plan, decode_plan_bytes, later_revision};
 use sinsbench_bus::{GateError, MatchGate};
 use sinsbench_bus::{Keys, keys};
 use sinsbench_imu::ImuParams;
@@ -106,28 +106,48 @@ pub async fn run(
         .await
         .map_err(z)?;
 
-    // The plan: the first valid one; malformed or foreign messages are counted.
+    // A restart: the consumers already hold the plan and expect the stream from where
+    // it stopped (their positions on `ack/*`); then this IMU takes the plan they hold
+    // and resumes at the next batch and sample they expect. Otherwise the plan comes on
+    // its key: the first valid one from the announced table.
     let mut rejected_plans = 0;
-    let deadline = tokio::time::Instant::now() + timeout;
-    let (table, (m, plan)) = loop {
-        tokio::select! {
-            s = plan_sub.recv_async() => {
-                let Ok(sample) = s else { return Err(ImuServiceError::NoPlan(cfg.ready_timeout_s)) };
-                let Some(table) = announced(&session, k, &sample).await else {
-                    rejected_plans += 1;
-                    tracing::warn!("imu-emu: ignored a plan from a session that is not the announced table-sim");
-                    continue;
-                };
-                match decode_plan(&sample) {
-                    Ok(x) => break (table, x),
-                    Err(e) => {
+    let resume = resume_point(&session, k).await;
+    let (table, (m, plan)) = if let Some(pos) = &resume {
+        let plan = pos.plan.as_ref().expect("a resume point has a plan");
+        let decoded = decode_plan_bytes(&plan.encode_to_vec()).map_err(|e| {
+            ImuServiceError::Zenoh(format!("the consumers' plan does not decode: {e}"))
+        })?;
+        tracing::warn!(
+            "imu-emu: resuming a run in progress at batch {}, sample {}",
+            pos.next_seq,
+            pos.next_index
+        );
+        (
+            current_table(&session, k).await.unwrap_or_default(),
+            decoded,
+        )
+    } else {
+        let deadline = tokio::time::Instant::now() + timeout;
+        loop {
+            tokio::select! {
+                s = plan_sub.recv_async() => {
+                    let Ok(sample) = s else { return Err(ImuServiceError::NoPlan(cfg.ready_timeout_s)) };
+                    let Some(table) = announced(&session, k, &sample).await else {
                         rejected_plans += 1;
-                        tracing::warn!("imu-emu: rejected a message on {}: {e}", k.plan());
+                        tracing::warn!("imu-emu: ignored a plan from a session that is not the announced table-sim");
+                        continue;
+                    };
+                    match decode_plan(&sample) {
+                        Ok(x) => break (table, x),
+                        Err(e) => {
+                            rejected_plans += 1;
+                            tracing::warn!("imu-emu: rejected a message on {}: {e}", k.plan());
+                        }
                     }
                 }
+                _ = tokio::time::sleep_until(deadline) => return Err(ImuServiceError::NoPlan(cfg.ready_timeout_s)),
+                _ = shutdown.changed() => return Ok(ImuOutcome { samples: 0, batches: 0, interrupted: true, rejected_plans }),
             }
-            _ = tokio::time::sleep_until(deadline) => return Err(ImuServiceError::NoPlan(cfg.ready_timeout_s)),
-            _ = shutdown.changed() => return Ok(ImuOutcome { samples: 0, batches: 0, interrupted: true, rejected_plans }),
         }
     };
     let realtime = m.pacing == v1::Pacing::Realtime as i32;
@@ -136,12 +156,19 @@ pub async fn run(
             .duration_since(UNIX_EPOCH)
             .map(|d| d.as_nanos() as i64)
             .unwrap_or(0);
-        // At most an hour ahead, whatever the message says.
+        // At most an hour ahead, whatever the message says; in the past when resuming
+        // (the samples already due go out at once).
         let lead_ns = m
             .start_unix_ns
             .saturating_sub(now_unix)
-            .clamp(0, 3_600_000_000_000);
-        Instant::now() + Duration::from_nanos(lead_ns as u64)
+            .clamp(-MAX_PLAN_AGO_NS, 3_600_000_000_000);
+        let now = Instant::now();
+        if lead_ns >= 0 {
+            now + Duration::from_nanos(lead_ns as u64)
+        } else {
+            now.checked_sub(Duration::from_nanos(lead_ns.unsigned_abs()))
+                .unwrap_or(now)
+        }
     } else {
         Instant::now()
     };
@@ -152,9 +179,15 @@ pub async fn run(
     };
 
     let mut imu = Imu::new(Arc::new(plan), cfg.params.clone());
+    let (seq0, index0) = resume
+        .as_ref()
+        .map_or((0, 1), |p| (p.next_seq, p.next_index));
+    // Exactly the samples an uninterrupted IMU would give from here (the noise and the
+    // quantization residual carried through the samples skipped).
+    imu.skip_to(index0);
     let mut header = BatchHeader {
-        seq: 0,
-        first_index: 1,
+        seq: seq0,
+        first_index: index0,
         rate_hz: cfg.params.rate_hz,
         form: cfg.params.form,
         delays: cfg.params.delays,
@@ -263,6 +296,36 @@ pub async fn run(
         interrupted,
         rejected_plans,
     })
+}
+
+/// How far in the past a resumed run's plan time 0 may lie (ns): the longest plan.
+const MAX_PLAN_AGO_NS: i64 = 8 * 86_400 * 1_000_000_000;
+
+/// Where the consumers of a run in progress stand: the one furthest behind, when any
+/// holds a plan (a run has started), else `None`.
+async fn resume_point(session: &zenoh::Session, k: &Keys) -> Option<v1::StreamPosition> {
+    sinsbench_bus::stream_positions(session, k)
+        .await
+        .into_iter()
+        .min_by_key(|p| p.next_index)
+}
+
+/// The source id of the table-sim session whose token is up.
+async fn current_table(session: &zenoh::Session, k: &Keys) -> Option<Vec<u8>> {
+    let replies = session
+        .liveliness()
+        .get(k.alive_any(keys::TABLE))
+        .await
+        .ok()?;
+    let mut zid = None;
+    while let Ok(r) = replies.recv_async().await {
+        if let Ok(sample) = r.result()
+            && let Some((_, Some(z))) = k.alive_of(sample.key_expr().as_str())
+        {
+            zid = Some(z.as_bytes().to_vec());
+        }
+    }
+    zid
 }
 
 /// The source id a plan message carries when its session is the announced table-sim

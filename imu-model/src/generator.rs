@@ -304,6 +304,20 @@ impl Imu {
         }
     }
 
+    /// Positions the IMU so that its next sample is `k`, exactly as if it had yielded
+    /// every sample before: directly for an ideal IMU (no state carries from sample to
+    /// sample), otherwise by generating and discarding them (the noise and the
+    /// quantization residual are sequential). A restarted imu-emu resumes this way.
+    pub fn skip_to(&mut self, k: u64) {
+        if self.params.errors.gyro.is_ideal() && self.params.errors.accel.is_ideal() {
+            self.next_index = self.next_index.max(k);
+            return;
+        }
+        while self.next_index < k {
+            self.next_sample();
+        }
+    }
+
     /// The next sample, with instrument errors applied.
     pub fn next_sample(&mut self) -> ImuSample {
         let k = self.next_index;
@@ -363,5 +377,65 @@ impl Imu {
     /// Index of the last sample whose nominal time is at or before `t_s`.
     pub fn last_index_at(&self, t_s: f64) -> u64 {
         self.params.clock().last_index_at(t_s)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ImuConfig;
+    use sinsbench_motion::config::BenchConfig;
+
+    fn plan() -> Arc<Plan> {
+        let toml = r#"
+            [site]
+            latitude_deg = 45.0
+            longitude_deg = 0.0
+            [table]
+            [[table.axis]]
+            direction_enu = [0.0, 1.0, 0.0]
+            max_rate_deg_s = 100.0
+            max_accel_deg_s2 = 100.0
+            [[plan.segment]]
+            kind = "rotate"
+            axis = 1
+            angle_deg = 30.0
+            rate_deg_s = 60.0
+        "#;
+        Arc::new(
+            BenchConfig::from_toml(toml)
+                .and_then(|c| c.to_plan())
+                .unwrap(),
+        )
+    }
+
+    #[test]
+    fn skip_to_yields_what_an_uninterrupted_imu_yields() {
+        // Exact resume: after skip_to(k) the next sample is the k-th sample of an IMU
+        // that never stopped, bit for bit, with and without the sequential errors
+        // (noise, bias random walk, quantization residual), in either form.
+        let with_errors = r#"
+            rate_hz = 400
+            form = "both"
+            accel_delay_ns = [1000000, 0, -5000]
+            [accel_errors]
+            vrw_mps_sqrt_h = [0.01, 0.01, 0.01]
+            bias_rw_mps2_sqrt_h = [1e-4, 1e-4, 1e-4]
+            quantum_mps = [1e-5, 1e-5, 1e-5]
+            [gyro_errors]
+            arw_deg_sqrt_h = [0.005, 0.005, 0.005]
+            quantum_rad = [1e-7, 1e-7, 1e-7]
+        "#;
+        for toml in [with_errors, "rate_hz = 400\nform = \"both\""] {
+            let p = ImuConfig::from_toml(toml).unwrap().to_params().unwrap();
+            let mut a = Imu::new(plan(), p.clone());
+            let all: Vec<ImuSample> = (0..300).map(|_| a.next_sample()).collect();
+            for k in [1u64, 2, 37, 150, 300] {
+                let mut b = Imu::new(plan(), p.clone());
+                b.skip_to(k);
+                assert_eq!(b.next_index(), k);
+                assert_eq!(b.next_sample(), all[(k - 1) as usize], "sample {k}");
+            }
+        }
     }
 }

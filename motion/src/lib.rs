@@ -15,6 +15,7 @@
 //! of the plan use it.
 
 pub mod config;
+pub mod control;
 pub mod error;
 pub mod plan;
 pub mod profile;

@@ -91,6 +91,7 @@ fn main() -> ExitCode {
             scenario: scenario.path.clone(),
             ready_timeout_s: scenario.run.ready_timeout_s,
             silence_timeout_s: scenario.run.silence_timeout_s,
+            resume_window_s: scenario.run.resume_window_s,
             publish_solution: cli.publish_solution,
         };
         let out = nav_client::service::run(cfg, session, shutdown).await?;

@@ -28,6 +28,9 @@ pub struct NavService {
     pub scenario: String,
     pub ready_timeout_s: f64,
     pub silence_timeout_s: f64,
+    /// How long to wait for a vanished IMU or table to come back and resume (s; 0:
+    /// a vanished publisher ends the run).
+    pub resume_window_s: f64,
     /// Publish the solution at every IMU sample on `nav/{algorithm}/solution` (and an
     /// end-of-run on `nav/{algorithm}/eor`), for the evaluator or any monitor.
     pub publish_solution: bool,
@@ -133,6 +136,11 @@ pub async fn run(
         ),
         false => None,
     };
+    // Where the streams stand for us, for a restarted publisher to resume from.
+    let ack = session
+        .declare_queryable(k.ack(keys::NAV))
+        .await
+        .map_err(z)?;
     let _alive = session
         .liveliness()
         .declare_token(k.alive(keys::NAV))
@@ -152,6 +160,9 @@ pub async fn run(
     let mut interrupted = false;
     let mut tick = tokio::time::interval(Duration::from_millis(50));
     let first_wait = Instant::now() + Duration::from_secs_f64(cfg.ready_timeout_s);
+    let resume_window = Duration::from_secs_f64(cfg.resume_window_s);
+    // Since when the IMU has been gone (a restart may bring it back within the window).
+    let mut imu_gone_at: Option<Instant> = None;
     loop {
         run.flush(&solution_pub).await?;
         tokio::select! {
@@ -162,6 +173,19 @@ pub async fn run(
             s = rx.alive.recv_async() => {
                 if let Ok(sample) = s {
                     c.on_alive(&sample);
+                    imu_gone_at = match (c.stream.imu_gone, imu_gone_at) {
+                        (true, None) => Some(Instant::now()),
+                        (true, at) => at,
+                        (false, _) => None,
+                    };
+                }
+            }
+            q = ack.recv_async() => {
+                if let Ok(query) = q {
+                    let pos = c.position(keys::NAV).encode_to_vec();
+                    if let Err(e) = query.reply(query.key_expr().clone(), pos).await {
+                        tracing::warn!("nav-client: could not answer a position query: {e}");
+                    }
                 }
             }
             _ = shutdown.changed() => {
@@ -183,13 +207,16 @@ pub async fn run(
             _ = tick.tick() => {
                 c.on_tick();
                 let quiet = c.quiet();
-                if c.stream.imu_gone && quiet > Duration::from_millis(200) {
+                if let Some(at) = imu_gone_at
+                    && quiet > Duration::from_millis(200)
+                    && at.elapsed() >= resume_window
+                {
                     break;
                 }
                 if c.imu_end.is_some() && quiet > Duration::from_millis(500) {
                     break; // end announced, the rest never came: counted lost below
                 }
-                if run.nav.is_some() && quiet > silence && !run.idle(&c) {
+                if run.nav.is_some() && quiet > silence && !run.idle(&c) && imu_gone_at.is_none() {
                     c.stream.imu_silent = true;
                     break;
                 }

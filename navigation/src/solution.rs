@@ -16,7 +16,7 @@ use std::sync::Arc;
 pub const QUATERNION_NORM_TOL: f64 = 1e-6;
 
 /// A solution checked and converted: its sample index and the state.
-fn check_solution(
+pub fn check_solution(
     m: &v1::NavSolution,
     algorithm: &str,
     rate_hz: u32,

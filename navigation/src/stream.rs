@@ -411,6 +411,24 @@ impl Pipeline {
         }
     }
 
+    /// Where the streams stand for this consumer, as a restarted publisher reads it
+    /// (`ack/{process}`): the next batch and sample, the truth received, the latest
+    /// plan revision.
+    pub fn position(&self, process: &str) -> v1::StreamPosition {
+        v1::StreamPosition {
+            process: process.into(),
+            next_seq: self.expected_seq,
+            next_index: self.next_index,
+            truth_received: self.truth_check.messages + self.held_truth.len() as u64,
+            plan: self.latest.clone(),
+        }
+    }
+
+    /// The batches and samples held back for a plan revision.
+    pub fn held(&self) -> (usize, usize) {
+        (self.held_batches.len(), self.held_samples)
+    }
+
     /// Where the stream stands: the next batch and sample expected (what a restarted
     /// IMU resumes from).
     pub fn next_expected(&self) -> (u64, u64) {

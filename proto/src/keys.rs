@@ -13,7 +13,8 @@
 //! | `{p}/{r}/nav/{algorithm}/solution` | `NavSolution` | a navigation client |
 //! | `{p}/{r}/nav/{algorithm}/eor` | `EndOfRun` | a navigation client, after its last solution |
 //! | `{p}/{r}/nav/{algorithm}/report` | `ErrorReport` | nav-client (its own), nav-eval (each algorithm it scores) |
-//! | `{p}/{r}/status/{process}` | `RunStatus` | every process |
+//! | `{p}/{r}/ack/{process}` | queryable: `StreamPosition` out | nav-client, nav-eval (where the streams stand, for a restarted publisher) |
+//! | `{p}/{r}/status/{process}` | `RunStatus` | table-sim, nav-client |
 //! | `{p}/{r}/eor/{process}` | `EndOfRun` | table-sim, imu-emu, nav-client |
 //! | `{p}/{r}/alive/{process}` | liveliness token | every other process while it runs |
 //! | `{p}/{r}/alive/{process}/{zid}` | liveliness token | table-sim, imu-emu (stream publishers) while they run |
@@ -163,6 +164,15 @@ impl Keys {
             Some(_) => None,
             None => (!rest.is_empty()).then_some((rest, None)),
         }
+    }
+    /// The queryable where consumer `process` says where the streams stand for it
+    /// (`StreamPosition`): what a restarted publisher resumes from.
+    pub fn ack(&self, process: &str) -> String {
+        self.key(format_args!("ack/{process}"))
+    }
+    /// Every consumer's position queryable.
+    pub fn ack_all(&self) -> String {
+        self.key(format_args!("ack/*"))
     }
     /// Every key of the run.
     pub fn all(&self) -> String {

@@ -56,6 +56,11 @@ pub struct RunConfig {
     /// `["imu-emu", "nav-client"]`; a run scored by the evaluator lists `nav-eval` and
     /// the foreign navigators, e.g. `["imu-emu", "nav-eval", "my-filter"]`.
     pub wait_for: Vec<String>,
+    /// How long a consumer waits for a vanished imu-emu or table-sim to come back (s,
+    /// wall clock) before it counts the stream as lost. 0 (the default): a vanished
+    /// publisher ends the run at once. A restarted publisher resumes exactly where the
+    /// consumers stand (`ack/{process}`, docs/protocol.md "Restarts").
+    pub resume_window_s: f64,
 }
 
 impl Default for RunConfig {
@@ -74,6 +79,7 @@ impl Default for RunConfig {
                 sinsbench_proto::keys::IMU.into(),
                 sinsbench_proto::keys::NAV.into(),
             ],
+            resume_window_s: 0.0,
         }
     }
 }
@@ -120,6 +126,7 @@ impl RunConfig {
         check("tail_s", self.tail_s, 0.0, 86_400.0)?;
         check("start_delay_s", self.start_delay_s, 0.0, 60.0)?;
         check("ready_timeout_s", self.ready_timeout_s, 0.1, 3600.0)?;
+        check("resume_window_s", self.resume_window_s, 0.0, 3600.0)?;
         check("silence_timeout_s", self.silence_timeout_s, 0.05, 3600.0)?;
         check("series_every_s", self.series_every_s, 0.0, 3600.0)?;
         for (i, name) in self.wait_for.iter().enumerate() {

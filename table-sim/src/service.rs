@@ -3,10 +3,11 @@
 //! ends the run. The science stays in the rest of this crate; this is the IO shell.
 
 use prost::Message;
+use sinsbench_bus::consumer::decode_plan_bytes;
 use sinsbench_bus::{GateError, Keys, MatchGate, keys};
-use sinsbench_motion::config::SegmentConfig;
+use sinsbench_motion::control::CommandedPlan;
 use sinsbench_motion::plan::Plan;
-use sinsbench_motion::wire::{plan_to_wire, segment_from_wire, truth_to_wire};
+use sinsbench_motion::wire::{plan_to_wire, truth_to_wire};
 use sinsbench_proto::v1;
 use sinsbench_proto::wire::decode;
 use sinsbench_scenario::{Control, Pacing, RunConfig};
@@ -69,100 +70,6 @@ fn status(process: &str, state: v1::RunState, t_s: f64, message: &str) -> Vec<u8
         message: message.into(),
     }
     .encode_to_vec()
-}
-
-/// The plan being run and its revision.
-struct Running {
-    plan: Arc<Plan>,
-    revision: u32,
-    /// More segments may be commanded.
-    open: bool,
-}
-
-/// What a command did.
-#[derive(Debug)]
-struct Accepted {
-    message: String,
-    first_new: Option<usize>,
-}
-
-/// Applies one command to the run (command mode). `now_s` is the current plan time in
-/// realtime pacing (segments never start before `now_s + start_delay_s`), `None` in
-/// fast pacing (segments follow each other directly).
-fn apply_command(
-    cmd: &v1::RunControl,
-    run: &mut Running,
-    loaded: &Plan,
-    now_s: Option<f64>,
-    lead_s: f64,
-) -> Result<Accepted, String> {
-    use v1::run_control::Command;
-    let Some(command) = &cmd.command else {
-        return Err(
-            "RunControl.command: missing (start, run_segment, run_segment_toml or stop)".into(),
-        );
-    };
-    if !run.open {
-        return Err("the run is stopping: no further commands are accepted".into());
-    }
-    let specs = match command {
-        Command::Stop(_) => {
-            run.open = false;
-            return Ok(Accepted {
-                message: format!(
-                    "stopping after the queued segments (plan ends at {:.6} s)",
-                    run.plan.duration_s()
-                ),
-                first_new: None,
-            });
-        }
-        Command::Start(_) => {
-            if !run.plan.segments.is_empty() {
-                return Err("RunControl.start: the scenario's plan starts from the table's initial pose, so it is accepted only once and before any other segment".into());
-            }
-            if loaded.segments.is_empty() {
-                return Err(
-                    "RunControl.start: the scenario has no [[plan.segment]] to start".into(),
-                );
-            }
-            loaded.specs()
-        }
-        Command::RunSegment(m) => {
-            vec![segment_from_wire(m).map_err(|e| format!("RunControl.run_segment: {e}"))?]
-        }
-        Command::RunSegmentToml(text) => {
-            let c = SegmentConfig::from_toml(text)
-                .map_err(|e| format!("RunControl.run_segment_toml: {e}"))?;
-            let index = run.plan.segments.len() + 1;
-            vec![
-                c.to_spec(&run.plan.table, run.plan.final_angles_rad(), index)
-                    .map_err(|e| format!("RunControl.run_segment_toml: {e}"))?,
-            ]
-        }
-    };
-    let mut more = Vec::with_capacity(specs.len() + 1);
-    if let Some(now) = now_s {
-        let gap = now + lead_s - run.plan.duration_s();
-        if gap > 0.0 {
-            more.push(run.plan.hold_spec("wait for command", gap));
-        }
-    }
-    let first_new = run.plan.segments.len() + more.len();
-    more.extend(specs);
-    let plan = run.plan.extended(more).map_err(|e| e.to_string())?;
-    let s = &plan.segments[first_new];
-    let message = format!(
-        "segment {} ({}) queued: {:.6} s .. {:.6} s",
-        first_new + 1,
-        s.kind.name(),
-        s.start_s,
-        plan.duration_s()
-    );
-    run.plan = Arc::new(plan);
-    Ok(Accepted {
-        message,
-        first_new: Some(first_new),
-    })
 }
 
 /// Runs the table until the plan (and its tail) is over or `shutdown` turns true. In
@@ -248,45 +155,80 @@ pub async fn run(
         }
     }
     let realtime = cfg.run.pacing == Pacing::Realtime;
-    // Plan time 0 at a wall-clock instant (realtime), announced with the plan.
-    let lead = if realtime {
-        Duration::from_secs_f64(cfg.run.start_delay_s)
-    } else {
-        Duration::ZERO
+    // A restart: the consumers already hold the plan (their positions on `ack/*`); then
+    // this table goes on with that plan and its wall-clock start, from the next truth
+    // message every consumer expects, and announces nothing again.
+    let resumed = sinsbench_bus::stream_positions(&session, k)
+        .await
+        .into_iter()
+        .min_by_key(|p| p.truth_received);
+    let (mut base, mut run, start_instant, first_truth) = match resumed {
+        Some(pos) => {
+            let m = pos.plan.expect("a position with a plan");
+            let (m, plan) = decode_plan_bytes(&m.encode_to_vec()).map_err(|e| {
+                TableServiceError::Zenoh(format!("the consumers' plan does not decode: {e}"))
+            })?;
+            tracing::warn!(
+                "table-sim: resuming a run in progress at plan revision {}, truth message {}",
+                m.revision,
+                pos.truth_received
+            );
+            let start = if realtime {
+                start_instant_of(m.start_unix_ns)
+            } else {
+                Instant::now()
+            };
+            let run = CommandedPlan {
+                plan: Arc::new(plan),
+                revision: m.revision,
+                open: m.open,
+            };
+            (m, run, start, Some(pos.truth_received))
+        }
+        None => {
+            // Plan time 0 at a wall-clock instant (realtime), announced with the plan.
+            let lead = if realtime {
+                Duration::from_secs_f64(cfg.run.start_delay_s)
+            } else {
+                Duration::ZERO
+            };
+            let start_wall = SystemTime::now() + lead;
+            let base = v1::TablePlan {
+                tail_s: cfg.run.tail_s,
+                truth_rate_hz: cfg.run.truth_rate_hz,
+                pacing: if realtime {
+                    v1::Pacing::Realtime
+                } else {
+                    v1::Pacing::Fast
+                } as i32,
+                start_unix_ns: if realtime {
+                    start_wall
+                        .duration_since(UNIX_EPOCH)
+                        .map(|d| d.as_nanos() as i64)
+                        .unwrap_or(0)
+                } else {
+                    0
+                },
+                ..Default::default()
+            };
+            let run = CommandedPlan {
+                plan: if command_mode {
+                    Arc::new(
+                        Plan::new(cfg.plan.table.clone(), Vec::new())
+                            .expect("an empty plan on a valid table is valid"),
+                    )
+                } else {
+                    cfg.plan.clone()
+                },
+                revision: 0,
+                open: command_mode,
+            };
+            (base, run, Instant::now() + lead, None)
+        }
     };
-    let start_wall = SystemTime::now() + lead;
-    let start_instant = Instant::now() + lead;
-    let mut base = v1::TablePlan {
-        tail_s: cfg.run.tail_s,
-        truth_rate_hz: cfg.run.truth_rate_hz,
-        pacing: if realtime {
-            v1::Pacing::Realtime
-        } else {
-            v1::Pacing::Fast
-        } as i32,
-        start_unix_ns: if realtime {
-            start_wall
-                .duration_since(UNIX_EPOCH)
-                .map(|d| d.as_nanos() as i64)
-                .unwrap_or(0)
-        } else {
-            0
-        },
-        ..Default::default()
-    };
-    let mut run = Running {
-        plan: if command_mode {
-            Arc::new(
-                Plan::new(cfg.plan.table.clone(), Vec::new())
-                    .expect("an empty plan on a valid table is valid"),
-            )
-        } else {
-            cfg.plan.clone()
-        },
-        revision: 0,
-        open: command_mode,
-    };
-    let announce = |run: &Running, base: &mut v1::TablePlan| {
+    // The run's own tail and truth rate (a resumed run keeps those it announced).
+    let (tail_s, truth_rate_hz) = (base.tail_s, base.truth_rate_hz);
+    let announce = |run: &CommandedPlan, base: &mut v1::TablePlan| {
         let w = plan_to_wire(&run.plan);
         base.setup = w.setup;
         base.segments = w.segments;
@@ -295,11 +237,13 @@ pub async fn run(
         base.open = run.open;
         base.encode_to_vec()
     };
-    plan_pub
-        .put(announce(&run, &mut base))
-        .attachment(source.clone())
-        .await
-        .map_err(z)?;
+    if first_truth.is_none() {
+        plan_pub
+            .put(announce(&run, &mut base))
+            .attachment(source.clone())
+            .await
+            .map_err(z)?;
+    }
     let control = if command_mode {
         Some(session.declare_queryable(k.control()).await.map_err(z)?)
     } else {
@@ -319,8 +263,8 @@ pub async fn run(
         .await
         .map_err(z)?;
 
-    let dt = 1.0 / cfg.run.truth_rate_hz;
-    let mut i = 0u64;
+    let dt = 1.0 / truth_rate_hz;
+    let mut i = first_truth.unwrap_or(0);
     let mut sent = 0;
     let mut interrupted = false;
     loop {
@@ -330,7 +274,7 @@ pub async fn run(
         }
         // How far the truth may go now: the queued plan (fast), wall clock (realtime,
         // the table rests between commands), or the end of the run once closed.
-        let end_s = run.plan.duration_s() + cfg.run.tail_s;
+        let end_s = run.plan.duration_s() + tail_s;
         let horizon_s = match (run.open, realtime) {
             (false, _) => end_s,
             (true, true) => f64::INFINITY,
@@ -374,7 +318,7 @@ pub async fn run(
                     .ok_or_else(|| "RunControl: empty query payload".to_string())
                     .and_then(|p| decode::<v1::RunControl>("RunControl", &p.to_bytes()).map_err(|e| e.to_string()));
                 let before = run.revision;
-                let result = decoded.and_then(|cmd| apply_command(&cmd, &mut run, &cfg.plan, now_s, cfg.run.start_delay_s));
+                let result = decoded.and_then(|cmd| run.apply(&cmd, &cfg.plan, now_s, cfg.run.start_delay_s));
                 let reply = match result {
                     Ok(a) => {
                         run.revision += 1;
@@ -411,7 +355,7 @@ pub async fn run(
             }
         }
     }
-    let end_s = run.plan.duration_s() + cfg.run.tail_s;
+    let end_s = run.plan.duration_s() + tail_s;
     let eor = v1::EndOfRun {
         process: keys::TABLE.into(),
         t_end_ns: sins_core::units::s_to_ns(end_s),
@@ -452,6 +396,26 @@ pub async fn run(
         truth_messages: sent,
         interrupted,
     })
+}
+
+/// The instant of a wall-clock plan time 0 (Unix ns): ahead for a new run, in the past
+/// for a resumed one (at most the longest plan and a day).
+fn start_instant_of(start_unix_ns: i64) -> Instant {
+    const MAX_AGO_NS: i64 = 8 * 86_400 * 1_000_000_000;
+    let now_unix = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_nanos() as i64)
+        .unwrap_or(0);
+    let lead_ns = start_unix_ns
+        .saturating_sub(now_unix)
+        .clamp(-MAX_AGO_NS, 3_600_000_000_000);
+    let now = Instant::now();
+    if lead_ns >= 0 {
+        now + Duration::from_nanos(lead_ns as u64)
+    } else {
+        now.checked_sub(Duration::from_nanos(lead_ns.unsigned_abs()))
+            .unwrap_or(now)
+    }
 }
 
 async fn publish_truth(
@@ -511,133 +475,5 @@ pub async fn send_command(
             });
         }
         tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use sinsbench_motion::BenchConfig;
-    use v1::run_control::Command;
-
-    fn loaded() -> Plan {
-        BenchConfig::from_toml(
-            r#"
-            [site]
-            latitude_deg = 55.75
-            longitude_deg = 37.62
-            height_m = 150.0
-            [table]
-            [[table.axis]]
-            direction_enu = [0.0, 1.0, 0.0]
-            max_rate_deg_s = 100.0
-            max_accel_deg_s2 = 100.0
-            [[plan.segment]]
-            kind = "hold"
-            duration_s = 2.0
-            "#,
-        )
-        .and_then(|c| c.to_plan())
-        .unwrap()
-    }
-
-    fn empty(plan: &Plan) -> Running {
-        Running {
-            plan: Arc::new(Plan::new(plan.table.clone(), vec![]).unwrap()),
-            revision: 0,
-            open: true,
-        }
-    }
-
-    fn cmd(c: Command) -> v1::RunControl {
-        v1::RunControl { command: Some(c) }
-    }
-
-    const ROLL: &str = "kind = \"roll\"\naxis = 1\nturns = 1\nrate_deg_s = 30.0";
-
-    #[test]
-    fn segments_append_in_fast_pacing_and_bad_ones_leave_the_plan_alone() {
-        let l = loaded();
-        let mut run = empty(&l);
-        let a = apply_command(
-            &cmd(Command::RunSegmentToml(ROLL.into())),
-            &mut run,
-            &l,
-            None,
-            0.5,
-        )
-        .unwrap();
-        assert_eq!(a.first_new, Some(0));
-        assert_eq!(run.plan.segments.len(), 1);
-        let before = run.plan.clone();
-        let too_fast = ROLL.replace("30.0", "300.0\naccel_deg_s2 = 100.0");
-        let e = apply_command(
-            &cmd(Command::RunSegmentToml(too_fast)),
-            &mut run,
-            &l,
-            None,
-            0.5,
-        )
-        .unwrap_err();
-        assert!(e.contains("max_rate_deg_s = 100"), "{e}");
-        assert_eq!(run.plan, before);
-        // `start` comes too late now.
-        let e = apply_command(&cmd(Command::Start(true)), &mut run, &l, None, 0.5).unwrap_err();
-        assert!(e.contains("only once"), "{e}");
-        // An exact wire segment, as a foreign controller would send it.
-        let wire = sinsbench_motion::wire::segment_to_wire(&before, 0);
-        apply_command(&cmd(Command::RunSegment(wire)), &mut run, &l, None, 0.5).unwrap();
-        assert_eq!(run.plan.segments.len(), 2);
-        assert_eq!(run.plan.segments[1].start_s, before.duration_s());
-        assert!(run.plan.first_change_after(&before).is_some());
-        apply_command(&cmd(Command::Stop(true)), &mut run, &l, None, 0.5).unwrap();
-        assert!(!run.open);
-        let e = apply_command(
-            &cmd(Command::RunSegmentToml(ROLL.into())),
-            &mut run,
-            &l,
-            None,
-            0.5,
-        )
-        .unwrap_err();
-        assert!(e.contains("stopping"), "{e}");
-        let e = apply_command(
-            &v1::RunControl { command: None },
-            &mut empty(&l),
-            &l,
-            None,
-            0.5,
-        )
-        .unwrap_err();
-        assert!(e.contains("RunControl.command: missing"), "{e}");
-    }
-
-    #[test]
-    fn realtime_segments_start_a_lead_after_the_command() {
-        // At plan time 7.25 s with a 0.5 s lead, on an idle table: a hold of 7.75 s is
-        // inserted before the commanded segment, which an IMU that has sampled up to
-        // ~7.25 s can still take exactly.
-        let l = loaded();
-        let mut run = empty(&l);
-        let a = apply_command(&cmd(Command::Start(true)), &mut run, &l, Some(7.25), 0.5).unwrap();
-        assert_eq!(a.first_new, Some(1));
-        assert_eq!(run.plan.segments[0].label, "wait for command");
-        assert!((run.plan.segments[0].duration_s - 7.75).abs() < 1e-12);
-        assert!((run.plan.segments[1].start_s - 7.75).abs() < 1e-12);
-        let e =
-            apply_command(&cmd(Command::Start(true)), &mut run, &l, Some(8.0), 0.5).unwrap_err();
-        assert!(e.contains("only once"), "{e}");
-        // While a queued segment still runs, the next one follows it directly.
-        let end = run.plan.duration_s();
-        apply_command(
-            &cmd(Command::RunSegmentToml(ROLL.into())),
-            &mut run,
-            &l,
-            Some(8.0),
-            0.5,
-        )
-        .unwrap();
-        assert_eq!(run.plan.segments.len(), 3);
-        assert_eq!(run.plan.segments[2].start_s, end);
     }
 }
