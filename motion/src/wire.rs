@@ -163,6 +163,10 @@ fn table_to_wire(t: &Table) -> v1::TableSetup {
     }
 }
 
+/// The largest initial gimbal angle a plan message may give (rad): far beyond any
+/// accumulated rotation of the longest plan, small enough for exact trigonometry.
+const MAX_INITIAL_ANGLE_RAD: f64 = 1e9;
+
 fn table_from_wire(s: &v1::TableSetup) -> Result<Table, WireError> {
     const M: &str = "TablePlan.setup";
     let site = s.site.as_ref().ok_or_else(|| bad(M, "site", "missing"))?;
@@ -174,10 +178,23 @@ fn table_from_wire(s: &v1::TableSetup) -> Result<Table, WireError> {
             format!("outside [-pi/2, pi/2]: {lat}"),
         ));
     }
+    // The same bounds as a scenario's [site] and [table] (motion::config).
+    let within = |field: &str, v: f64, lo: f64, hi: f64| -> Result<f64, WireError> {
+        if (lo..=hi).contains(&v) {
+            Ok(v)
+        } else {
+            Err(bad(M, field, format!("must be in [{lo}, {hi}], got {v}")))
+        }
+    };
     let site = Site {
         latitude_rad: lat,
-        longitude_rad: finite(M, "site.longitude_rad", site.longitude_rad)?,
-        height_m: finite(M, "site.height_m", site.height_m)?,
+        longitude_rad: within(
+            "site.longitude_rad",
+            site.longitude_rad,
+            -std::f64::consts::PI,
+            std::f64::consts::TAU,
+        )?,
+        height_m: within("site.height_m", site.height_m, -11_000.0, 50_000.0)?,
     };
     if s.axes.is_empty() || s.axes.len() > 3 {
         return Err(bad(M, "axes", format!("1 to 3 axes, got {}", s.axes.len())));
@@ -212,7 +229,12 @@ fn table_from_wire(s: &v1::TableSetup) -> Result<Table, WireError> {
                 max_accel_rad_s2: limit("max_accel_rad_s2", a.max_accel_rad_s2)?,
                 angle_range_rad: (lo != 0.0 || hi != 0.0).then_some((lo, hi)),
             },
-            initial_angle_rad: finite(M, &f("initial_angle_rad"), a.initial_angle_rad)?,
+            initial_angle_rad: within(
+                &f("initial_angle_rad"),
+                a.initial_angle_rad,
+                -MAX_INITIAL_ANGLE_RAD,
+                MAX_INITIAL_ANGLE_RAD,
+            )?,
         });
     }
     if s.inner_from_body_rows.len() != 9 {
@@ -230,6 +252,13 @@ fn table_from_wire(s: &v1::TableSetup) -> Result<Table, WireError> {
         return Err(bad(M, "inner_from_body_rows", "not a proper rotation"));
     }
     let lever = Vector3::from(vec3(M, "lever_arm_body_m", s.lever_arm_body_m.as_ref())?);
+    if lever.iter().any(|x| x.abs() > 10.0) {
+        return Err(bad(
+            M,
+            "lever_arm_body_m",
+            "each component must be in [-10, 10] m",
+        ));
+    }
     let offsets = match s.accel_axis_offset_body_m.len() {
         0 => None,
         3 => Some(
@@ -245,8 +274,15 @@ fn table_from_wire(s: &v1::TableSetup) -> Result<Table, WireError> {
             ));
         }
     };
-    if offsets.is_some_and(|o| o.iter().any(|v| v.iter().any(|x| !x.is_finite()))) {
-        return Err(bad(M, "accel_axis_offset_body_m", "not finite"));
+    if offsets.is_some_and(|o| {
+        o.iter()
+            .any(|v| v.iter().any(|x| !(-10.0..=10.0).contains(x)))
+    }) {
+        return Err(bad(
+            M,
+            "accel_axis_offset_body_m",
+            "each component must be in [-10, 10] m",
+        ));
     }
     Ok(Table::new(site, axes, m, lever, offsets))
 }
@@ -327,5 +363,66 @@ pub fn truth_to_wire(plan: &Plan, t: &Truth) -> v1::TruthState {
             height_m: site.height_m,
         }),
         vel_enu_mps: Some(to_vec3(t.centre_vel_enu_mps.into())),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::BenchConfig;
+
+    fn plan() -> Plan {
+        let toml = r#"
+            [site]
+            latitude_deg = 45.0
+            longitude_deg = 10.0
+            [table]
+            [[table.axis]]
+            direction_enu = [0.0, 1.0, 0.0]
+            max_rate_deg_s = 100.0
+            max_accel_deg_s2 = 100.0
+            [[plan.segment]]
+            kind = "roll"
+            axis = 1
+            turns = 1
+        "#;
+        BenchConfig::from_toml(toml)
+            .and_then(|c| c.to_plan())
+            .unwrap()
+    }
+
+    #[test]
+    fn a_plan_round_trips_through_the_wire() {
+        let p = plan();
+        let back = Plan::try_from(&plan_to_wire(&p)).unwrap();
+        assert_eq!(back, p);
+    }
+
+    #[test]
+    fn a_setup_outside_the_scenario_bounds_is_refused_naming_the_field() {
+        // Found by the wire_plan fuzz target: a site 1e183 m up decoded, and its
+        // gravity made the truth non-finite. The wire takes the scenario's bounds.
+        type Edit = fn(&mut v1::TableSetup);
+        let cases: [(Edit, &str); 4] = [
+            (
+                |s| s.site.as_mut().unwrap().height_m = 1.7e183,
+                "site.height_m",
+            ),
+            (
+                |s| s.site.as_mut().unwrap().longitude_rad = 1e10,
+                "site.longitude_rad",
+            ),
+            (
+                |s| s.lever_arm_body_m = Some(to_vec3([1e300, 0.0, 0.0])),
+                "lever_arm_body_m",
+            ),
+            (|s| s.axes[0].initial_angle_rad = 1e300, "initial_angle_rad"),
+        ];
+        for (edit, field) in cases {
+            let mut m = plan_to_wire(&plan());
+            edit(m.setup.as_mut().unwrap());
+            let e = Plan::try_from(&m).unwrap_err().to_string();
+            assert!(e.contains(field), "{field}: {e}");
+        }
     }
 }

@@ -778,3 +778,197 @@ pub fn decode_plan_bytes(bytes: &[u8]) -> Result<(v1::TablePlan, Plan), WireErro
     let p = Plan::try_from(&m)?;
     Ok((m, p))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use prost::Message;
+    use sinsbench_imu::generator::Imu;
+    use sinsbench_imu::wire::batch_to_wire;
+    use sinsbench_imu::{ImuParams, OutputForm};
+    use sinsbench_motion::config::BenchConfig;
+    use sinsbench_motion::wire::plan_to_wire;
+
+    const IMU: &[u8] = b"aa";
+    const TABLE: &[u8] = b"bb";
+
+    struct Fixture {
+        p: Pipeline,
+        keys: Keys,
+        batches: Vec<v1::ImuBatch>,
+    }
+
+    /// A pipeline that took a 2 s plan from the announced table, and the real batches
+    /// of its IMU (100 Hz, 10 samples each).
+    fn fixture() -> Fixture {
+        let toml = r#"
+            [site]
+            latitude_deg = 45.0
+            longitude_deg = 0.0
+            [table]
+            [[table.axis]]
+            direction_enu = [0.0, 1.0, 0.0]
+            [[plan.segment]]
+            kind = "hold"
+            duration_s = 2.0
+        "#;
+        let plan = Arc::new(
+            BenchConfig::from_toml(toml)
+                .and_then(|c| c.to_plan())
+                .unwrap(),
+        );
+        let keys = Keys::new("t", "r").unwrap();
+        let mut p = Pipeline::new(&keys, "test", true);
+        p.on_alive(&keys.alive_source(keys::TABLE, "bb"), true);
+        p.on_alive(&keys.alive_source(keys::IMU, "aa"), true);
+        let msg = plan_to_wire(&plan).encode_to_vec();
+        assert!(p.on_first_plan(&Msg {
+            key: &keys.plan(),
+            payload: &msg,
+            source: Some(TABLE),
+        }));
+        let params = ImuParams::ideal(100, OutputForm::Increments);
+        let mut imu = Imu::new(plan, params.clone());
+        let batches = (0..20)
+            .map(|seq| {
+                let s: Vec<_> = (0..10).map(|_| imu.next_sample()).collect();
+                let h = BatchHeader {
+                    seq,
+                    first_index: s[0].index,
+                    rate_hz: 100,
+                    form: params.form,
+                    delays: params.delays,
+                    plan_revision: 0,
+                };
+                batch_to_wire(&h, &s)
+            })
+            .collect();
+        Fixture { p, keys, batches }
+    }
+
+    impl Fixture {
+        fn send(&mut self, m: &v1::ImuBatch, source: Option<&[u8]>) -> bool {
+            let key = self.keys.imu_batch();
+            self.p
+                .on_batch(&Msg {
+                    key: &key,
+                    payload: &m.encode_to_vec(),
+                    source,
+                })
+                .is_some()
+        }
+    }
+
+    #[test]
+    fn the_real_stream_is_taken_whole_and_in_order() {
+        let mut f = fixture();
+        for b in f.batches.clone() {
+            assert!(f.send(&b, Some(IMU)));
+        }
+        assert_eq!(f.p.next_expected(), (20, 201));
+        assert_eq!(f.p.samples_received, 200);
+        assert_eq!(f.p.stream.lost_batches, 0);
+        // A repeat is out of order, not navigated again.
+        assert!(!f.send(&f.batches[3].clone(), Some(IMU)));
+        assert_eq!(f.p.stream.out_of_order_batches, 1);
+    }
+
+    #[test]
+    fn batches_that_do_not_follow_are_refused_and_change_nothing() {
+        let mut f = fixture();
+        assert!(f.send(&f.batches[0].clone(), Some(IMU)));
+        let next = f.batches[1].clone();
+        for (what, edit) in [
+            (
+                "index jump",
+                Box::new(|m: &mut v1::ImuBatch| m.first_index += 1_000_000_000_000)
+                    as Box<dyn Fn(&mut v1::ImuBatch)>,
+            ),
+            (
+                "index near 2^64",
+                Box::new(|m: &mut v1::ImuBatch| m.first_index = u64::MAX - 5),
+            ),
+            (
+                "seq u64::MAX",
+                Box::new(|m: &mut v1::ImuBatch| m.seq = u64::MAX),
+            ),
+            (
+                "seq + 1000, same index",
+                Box::new(|m: &mut v1::ImuBatch| m.seq += 1000),
+            ),
+            (
+                "past the plan",
+                Box::new(|m: &mut v1::ImuBatch| {
+                    m.seq += 1;
+                    m.first_index = 195;
+                }),
+            ),
+            (
+                "future revision of a closed plan",
+                Box::new(|m: &mut v1::ImuBatch| m.plan_revision = 1),
+            ),
+        ] {
+            let mut m = next.clone();
+            edit(&mut m);
+            assert!(!f.send(&m, Some(IMU)), "{what} accepted");
+            assert_eq!(f.p.next_expected(), (1, 11), "{what} moved the stream");
+        }
+        // The index overflow is already malformed at decoding; the others are refused.
+        assert_eq!(f.p.stream.malformed_messages, 1);
+        assert_eq!(f.p.stream.refused_messages, 5);
+        assert_eq!(f.p.stream.lost_batches, 0);
+        // The real next batch still follows.
+        assert!(f.send(&next, Some(IMU)));
+        // A real gap (two batches lost) is accepted and counted.
+        assert!(f.send(&f.batches[4].clone(), Some(IMU)));
+        assert_eq!(f.p.stream.lost_batches, 2);
+    }
+
+    #[test]
+    fn only_the_announced_imu_feeds_the_stream() {
+        let mut f = fixture();
+        let b0 = f.batches[0].clone();
+        assert!(!f.send(&b0, None));
+        assert!(!f.send(&b0, Some(b"cc")));
+        assert!(!f.send(&b0, Some(TABLE)));
+        assert_eq!(f.p.stream.foreign_messages, 3);
+        assert!(
+            f.p.stream
+                .first_foreign
+                .as_deref()
+                .unwrap()
+                .contains("no source id")
+        );
+        // A second session announcing the role is refused; the first stays the IMU.
+        f.p.on_alive(&f.keys.alive_source(keys::IMU, "cc"), true);
+        assert_eq!(f.p.stream.refused_messages, 1);
+        assert!(!f.send(&b0, Some(b"cc")));
+        assert!(f.send(&b0, Some(IMU)));
+    }
+
+    #[test]
+    fn a_vanished_imu_that_comes_back_goes_on_where_the_stream_stands() {
+        let mut f = fixture();
+        let all = f.batches.clone();
+        for b in &all[..5] {
+            assert!(f.send(b, Some(IMU)));
+        }
+        f.p.on_alive(&f.keys.alive_source(keys::IMU, "aa"), false);
+        assert!(f.p.stream.imu_gone);
+        // What the old session sent before it went is still its stream (in flight).
+        assert!(f.send(&f.batches[5].clone(), Some(IMU)));
+        f.p.on_alive(&f.keys.alive_source(keys::IMU, "dd"), true);
+        assert!(!f.p.stream.imu_gone);
+        assert_eq!(f.p.stream.imu_restarts, 1);
+        let pos = f.p.position("nav-client");
+        assert_eq!((pos.next_seq, pos.next_index), (6, 61));
+        assert!(pos.plan.is_some());
+        // Now only the new session is the IMU.
+        assert!(!f.send(&f.batches[6].clone(), Some(IMU)));
+        for b in &all[6..] {
+            assert!(f.send(b, Some(b"dd")));
+        }
+        assert_eq!(f.p.samples_received, 200);
+        assert_eq!(f.p.stream.interruptions.len(), 2);
+    }
+}
