@@ -183,8 +183,20 @@ pub async fn run(
         .as_ref()
         .map_or((0, 1), |p| (p.next_seq, p.next_index));
     // Exactly the samples an uninterrupted IMU would give from here (the noise and the
-    // quantization residual carried through the samples skipped).
-    imu.skip_to(index0);
+    // quantization residual carried through the samples skipped), in chunks so that a
+    // signal is honoured while a long run is skipped.
+    while imu.next_index() < index0 {
+        if *shutdown.borrow() {
+            return Ok(ImuOutcome {
+                samples: 0,
+                batches: 0,
+                interrupted: true,
+                rejected_plans,
+            });
+        }
+        imu.skip_to(index0.min(imu.next_index().saturating_add(100_000)));
+        tokio::task::yield_now().await;
+    }
     let mut header = BatchHeader {
         seq: seq0,
         first_index: index0,

@@ -33,6 +33,12 @@ pub const MAX_HELD_SAMPLES: usize = 1 << 18;
 /// The most samples one batch may carry (a scenario's `[run] batch_samples` limit).
 pub const MAX_BATCH_SAMPLES: u32 = sinsbench_imu::wire::MAX_BATCH_SAMPLES;
 
+/// The largest gap of lost samples a batch may follow (100 s at 2 kHz): the navigator
+/// and the linear model are stepped through a gap sample by sample, so a larger one
+/// would block the consumer; past it the stream cannot be recovered, and later batches
+/// are refused (their samples counted lost).
+pub const MAX_GAP_SAMPLES: u64 = 200_000;
+
 /// Truth messages waiting to be checked, at most (the main loop empties the inbox
 /// every 50 ms; more means it is blocked): later ones are dropped and counted.
 pub const MAX_TRUTH_INBOX: usize = 1 << 16;
@@ -344,7 +350,8 @@ impl Pipeline {
     /// The rules (docs/protocol.md, "What a consumer accepts"): the IMU header is the
     /// first batch's; a batch with the next sequence number starts at the next sample;
     /// after `k` lost batches it starts later, by at least `k` and at most `k` batches
-    /// of the largest size; no sample lies past the last one the plan can have.
+    /// of the largest size and [`MAX_GAP_SAMPLES`]; no sample lies past the last one
+    /// the plan can have.
     fn account(&mut self, batch: ImuBatch) -> Option<ImuBatch> {
         let h = batch.header;
         let n = batch.samples.len() as u64;
@@ -368,8 +375,10 @@ impl Pipeline {
             0 => (self.next_index, self.next_index),
             k => (
                 self.next_index.saturating_add(k),
-                self.next_index
-                    .saturating_add(k.saturating_mul(u64::from(MAX_BATCH_SAMPLES))),
+                self.next_index.saturating_add(
+                    k.saturating_mul(u64::from(MAX_BATCH_SAMPLES))
+                        .min(MAX_GAP_SAMPLES),
+                ),
             ),
         };
         let last = h.first_index.checked_add(n.saturating_sub(1));
