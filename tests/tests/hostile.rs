@@ -65,9 +65,15 @@ struct Forgery {
 }
 
 /// Runs the realtime plan while an attacker session watches the real batches and, at
-/// the fifth one, publishes each forgery (and a forged IMU end-of-run and plan);
-/// returns nav-client's report and exit status.
-fn run_attacked(run_id: &str, forgeries: &'static [Forgery]) -> (serde_json::Value, bool, f64) {
+/// the fifth one, publishes each forgery (and a forged IMU end-of-run); with `hijack`,
+/// it also publishes, as soon as the plan is out and before the IMU's first batch, a
+/// first batch of its own (seq 0, other delays, with its own id and with none).
+/// Returns nav-client's report and exit status.
+fn run_attacked(
+    run_id: &str,
+    forgeries: &'static [Forgery],
+    hijack: bool,
+) -> (serde_json::Value, bool, f64) {
     let dir = temp_dir(run_id);
     let sc = write_scenario(&dir, "attacked.toml", PLAN);
     let (mut procs, ports) = start_services(&sc, &dir, run_id);
@@ -78,6 +84,29 @@ fn run_attacked(run_id: &str, forgeries: &'static [Forgery]) -> (serde_json::Val
         let keys = bus.keys().unwrap();
         let s = bus.open().await.unwrap();
         let sub = s.declare_subscriber(keys.imu_batch()).await.unwrap();
+        if hijack {
+            let plans = s.declare_subscriber(keys.plan()).await.unwrap();
+            let _ = tokio::time::timeout(Duration::from_secs(15), plans.recv_async()).await;
+            let first = v1::ImuBatch {
+                seq: 0,
+                first_index: 1,
+                count: 1,
+                sample_rate_hz: 200,
+                form: v1::ImuForm::Increments as i32,
+                accel_delay_ns: vec![0, 0, 0],
+                gyro_delay_ns: vec![0, 0, 0],
+                dtheta_body_rad: vec![0.0; 3],
+                dv_body_mps: vec![0.0, 0.0, 0.049],
+                ..Default::default()
+            };
+            s.put(keys.imu_batch(), first.encode_to_vec())
+                .attachment(s.zid().to_string().into_bytes())
+                .await
+                .unwrap();
+            s.put(keys.imu_batch(), first.encode_to_vec())
+                .await
+                .unwrap();
+        }
         let mut seen = 0;
         let deadline = tokio::time::Instant::now() + Duration::from_secs(15);
         while let Ok(Ok(sample)) = tokio::time::timeout_at(deadline, sub.recv_async()).await {
@@ -196,7 +225,7 @@ fn forged_batches_with_the_imus_own_id_are_refused_and_the_run_completes() {
             },
         },
     ];
-    let (r, ok, wall_s) = run_attacked("hostile-as-imu", &F);
+    let (r, ok, wall_s) = run_attacked("hostile-as-imu", &F, false);
     assert!(ok, "{}", r["status"]);
     assert_complete(&r);
     // The 4 decodable batches that break a rule are refused; the two with bad values
@@ -230,9 +259,11 @@ fn forged_batches_with_the_imus_own_id_are_refused_and_the_run_completes() {
 
 #[test]
 fn forged_batches_from_another_session_are_foreign_and_change_nothing() {
-    // Forgeries carrying the attacker's own session id: a seq jump of 1000 (which used
-    // to count 55 800 samples lost), a well-formed batch with other delays (a
-    // hijacked header), the next batch with all-zero values. All are foreign.
+    // Forgeries carrying the attacker's own session id: a first batch with other
+    // delays sent before the IMU's (which used to fix the header and get all 300 real
+    // batches rejected), a seq jump of 1000 (which used to count 55 800 samples lost),
+    // a batch with other delays mid-run, the next batch with all-zero values. All are
+    // foreign.
     static F: [Forgery; 3] = [
         Forgery {
             name: "seq + 1000",
@@ -261,7 +292,7 @@ fn forged_batches_from_another_session_are_foreign_and_change_nothing() {
             },
         },
     ];
-    let (r, ok, _) = run_attacked("hostile-foreign", &F);
+    let (r, ok, _) = run_attacked("hostile-foreign", &F, true);
     assert!(ok, "{}", r["status"]);
     assert_complete(&r);
     // Three batches and the end-of-run.
