@@ -173,11 +173,6 @@ pub async fn run(
             s = rx.alive.recv_async() => {
                 if let Ok(sample) = s {
                     c.on_alive(&sample);
-                    imu_gone_at = match (c.stream.imu_gone, imu_gone_at) {
-                        (true, None) => Some(Instant::now()),
-                        (true, at) => at,
-                        (false, _) => None,
-                    };
                 }
             }
             q = ack.recv_async() => {
@@ -206,6 +201,12 @@ pub async fn run(
             }
             _ = tick.tick() => {
                 c.on_tick();
+                // Gone (also while the plan was awaited) and not back yet.
+                imu_gone_at = match (c.stream.imu_gone, imu_gone_at) {
+                    (true, None) => Some(Instant::now()),
+                    (true, at) => at,
+                    (false, _) => None,
+                };
                 let quiet = c.quiet();
                 if let Some(at) = imu_gone_at
                     && quiet > Duration::from_millis(200)

@@ -224,3 +224,40 @@ pub fn service(name: &str, scenario: &Path, run_id: &str) -> Command {
     cmd.arg(scenario).args(["--run-id", run_id]);
     cmd
 }
+
+/// Waits (at most 20 s) until nav-client says, on `ack/nav-client`, that it has taken
+/// `batches` batches of the run on `ports`; returns how many it has.
+pub fn wait_for_batches(ports: &[u16; 3], run_id: &str, batches: u64) -> u64 {
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        let bus = sinsbench_bus::BusArgs {
+            connect: ports.iter().map(|p| format!("tcp/127.0.0.1:{p}")).collect(),
+            listen: vec!["tcp/127.0.0.1:0".into()],
+            zenoh_config: None,
+            mode: "peer".into(),
+            prefix: "sinsbench".into(),
+            run_id: run_id.into(),
+        };
+        let k = bus.keys().unwrap();
+        let s = bus.open().await.unwrap();
+        let t0 = std::time::Instant::now();
+        loop {
+            assert!(
+                t0.elapsed() < Duration::from_secs(20),
+                "the run did not start"
+            );
+            let replies = s.get(k.ack("nav-client")).await.unwrap();
+            while let Ok(r) = replies.recv_async().await {
+                if let Ok(sample) = r.result() {
+                    let p: sinsbench_proto::v1::StreamPosition =
+                        prost::Message::decode(&*sample.payload().to_bytes()).unwrap();
+                    if p.next_seq >= batches {
+                        s.close().await.unwrap();
+                        return p.next_seq;
+                    }
+                }
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    })
+}

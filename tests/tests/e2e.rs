@@ -116,7 +116,7 @@ fn realtime_run_keeps_the_nominal_sample_rate() {
 
 #[test]
 fn killing_imu_emu_mid_run_is_reported_as_a_lost_stream() {
-    // Realtime 10 s run; imu-emu is killed (SIGKILL) after ~1.5 s. nav-client must see
+    // Realtime 10 s run; imu-emu is killed (SIGKILL) after 1 s of samples. nav-client must see
     // the liveliness token vanish, report the lost stream and exit non-zero, within a
     // bounded time.
     let dir = temp_dir("e2e-kill");
@@ -128,8 +128,9 @@ fn killing_imu_emu_mid_run_is_reported_as_a_lost_stream() {
             SHORT_PLAN.replace("duration_s = 1.0", "duration_s = 8.0")
         ),
     );
-    let (mut procs, _) = start_services(&sc, &dir, "e2e-kill");
-    std::thread::sleep(Duration::from_millis(1500));
+    let (mut procs, ports) = start_services(&sc, &dir, "e2e-kill");
+    // Mid-stream: once nav-client has 10 batches (0.1 s of samples each).
+    sinsbench_tests::wait_for_batches(&ports, "e2e-kill", 10);
     let imu = &mut procs.children[1].1;
     imu.kill().unwrap();
     imu.wait().unwrap();

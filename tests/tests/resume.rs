@@ -6,7 +6,9 @@
 //! the interruption recorded (docs/protocol.md, "Restarts").
 
 use sinsbench_scenario::Scenario;
-use sinsbench_tests::{report, service, start_services, temp_dir, wait_bounded, write_scenario};
+use sinsbench_tests::{
+    report, service, start_services, temp_dir, wait_bounded, wait_for_batches, write_scenario,
+};
 use std::process::{Command, Stdio};
 use std::sync::Arc;
 use std::time::Duration;
@@ -67,42 +69,6 @@ fn uninterrupted(path: &std::path::Path) -> serde_json::Value {
         &Default::default(),
     );
     serde_json::to_value(&r).unwrap()
-}
-
-/// Waits until nav-client says (on `ack/nav-client`) that it has `batches` batches.
-fn wait_for_batches(ports: &[u16; 3], run_id: &str, batches: u64) -> u64 {
-    let rt = tokio::runtime::Runtime::new().unwrap();
-    rt.block_on(async {
-        let bus = sinsbench_bus::BusArgs {
-            connect: ports.iter().map(|p| format!("tcp/127.0.0.1:{p}")).collect(),
-            listen: vec!["tcp/127.0.0.1:0".into()],
-            zenoh_config: None,
-            mode: "peer".into(),
-            prefix: "sinsbench".into(),
-            run_id: run_id.into(),
-        };
-        let k = bus.keys().unwrap();
-        let s = bus.open().await.unwrap();
-        let t0 = std::time::Instant::now();
-        loop {
-            assert!(
-                t0.elapsed() < Duration::from_secs(20),
-                "the run did not start"
-            );
-            let replies = s.get(k.ack("nav-client")).await.unwrap();
-            while let Ok(r) = replies.recv_async().await {
-                if let Ok(sample) = r.result() {
-                    let p: sinsbench_proto::v1::StreamPosition =
-                        prost::Message::decode(&*sample.payload().to_bytes()).unwrap();
-                    if p.next_seq >= batches {
-                        s.close().await.unwrap();
-                        return p.next_seq;
-                    }
-                }
-            }
-            tokio::time::sleep(Duration::from_millis(50)).await;
-        }
-    })
 }
 
 /// Kills process `victim` (1: imu-emu, 2: table-sim) once nav-client has 10 batches
