@@ -5,9 +5,9 @@
 use clap::Args;
 use std::path::PathBuf;
 
-/// The largest message a session opened from [`BusArgs`] without a config file accepts
-/// (bytes): 64 MiB, above the largest valid plan (100 000 segments) and batch (100 000
-/// samples). A `--zenoh-config` file sets its own `transport/link/rx/max_message_size`.
+/// The largest message a session opened from [`BusArgs`] accepts (bytes): 64 MiB, above
+/// the largest valid plan (100 000 segments) and batch (100 000 samples). A
+/// `--zenoh-config` file that sets `transport/link/rx/max_message_size` keeps its value.
 pub const MAX_MESSAGE_BYTES: usize = 64 << 20;
 
 /// Zenoh and key-space options of every bench process.
@@ -84,16 +84,20 @@ impl BusArgs {
                 if self.listen.is_empty() {
                     set(&mut c, "listen/endpoints", "[\"tcp/127.0.0.1:0\"]")?;
                 }
-                // The largest message a peer may send us (zenoh's default is 1 GiB):
-                // room for the largest valid plan or batch, not for a memory attack.
-                set(
-                    &mut c,
-                    "transport/link/rx/max_message_size",
-                    &MAX_MESSAGE_BYTES.to_string(),
-                )?;
                 c
             }
         };
+        // The largest message a peer may send us: room for the largest valid plan or
+        // batch, not for a memory attack. Zenoh's default (1 GiB) is lowered; a config
+        // file that sets its own value keeps it.
+        const ZENOH_DEFAULT_MAX_MESSAGE: &str = "1073741824";
+        let key = "transport/link/rx/max_message_size";
+        if config
+            .get_json(key)
+            .is_ok_and(|v| v == ZENOH_DEFAULT_MAX_MESSAGE)
+        {
+            set(&mut config, key, &MAX_MESSAGE_BYTES.to_string())?;
+        }
         let list = |v: &[String]| serde_json::to_string(v).expect("strings serialise");
         if !self.listen.is_empty() {
             set(&mut config, "listen/endpoints", &list(&self.listen))?;
@@ -114,5 +118,46 @@ impl BusArgs {
         zenoh::open(self.zenoh_config()?)
             .await
             .map_err(|e| BusError::Zenoh(e.to_string()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args() -> BusArgs {
+        BusArgs {
+            connect: vec![],
+            listen: vec![],
+            zenoh_config: None,
+            mode: "peer".into(),
+            prefix: "sinsbench".into(),
+            run_id: "default".into(),
+        }
+    }
+
+    #[test]
+    fn sessions_refuse_messages_larger_than_64_mib() {
+        let c = args().zenoh_config().unwrap();
+        assert_eq!(
+            c.get_json("transport/link/rx/max_message_size").unwrap(),
+            (64u64 << 20).to_string()
+        );
+        // A config file's own value is kept.
+        let dir = std::env::temp_dir().join(format!("sinsbench-bus-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let f = dir.join("z.json5");
+        std::fs::write(
+            &f,
+            "{ transport: { link: { rx: { max_message_size: 1048576 } } } }",
+        )
+        .unwrap();
+        let mut a = args();
+        a.zenoh_config = Some(f);
+        let c = a.zenoh_config().unwrap();
+        assert_eq!(
+            c.get_json("transport/link/rx/max_message_size").unwrap(),
+            "1048576"
+        );
     }
 }
