@@ -121,6 +121,37 @@ impl Scoring {
         }
     }
 
+    /// Before [`Scoring::on_solution`]: when the solution will be scored far past the
+    /// last one, steps that algorithm's linear model there in chunks of 20 000 samples,
+    /// yielding between them; returns false when a signal came meanwhile.
+    async fn prepare(
+        &mut self,
+        c: &Consumer,
+        k: &Keys,
+        sample: &zenoh::sample::Sample,
+        shutdown: &mut watch::Receiver<bool>,
+    ) -> bool {
+        let Some(alg) = k.algorithm_of(sample.key_expr().as_str()) else {
+            return true;
+        };
+        let Some(Some(s)) = self.scored.get_mut(alg) else {
+            return true;
+        };
+        let Ok(m) = decode::<v1::NavSolution>("NavSolution", &sample.payload().to_bytes()) else {
+            return true;
+        };
+        let Some(index) = s.will_score(&m, solution_bound(c, c.newest_index)) else {
+            return true;
+        };
+        while !s.prepare(index, 20_000) {
+            tokio::task::yield_now().await;
+            if *shutdown.borrow() {
+                return false;
+            }
+        }
+        true
+    }
+
     /// A message on `nav/{algorithm}/solution`. Returns whether the solutions held for
     /// want of an IMU header stay within [`MAX_HELD_SOLUTIONS`].
     fn on_solution(&mut self, c: &mut Consumer, k: &Keys, sample: &zenoh::sample::Sample) -> bool {
@@ -319,6 +350,12 @@ pub async fn run(
             }
             s = sol_sub.recv_async() => {
                 let Ok(sample) = s else { continue };
+                // A solution far past the last one scored: the linear model is stepped
+                // through the samples between in chunks, so signals are still heard.
+                if !sc.prepare(&c, k, &sample, &mut shutdown).await {
+                    interrupted = true;
+                    break;
+                }
                 if !sc.on_solution(&mut c, k, &sample) {
                     // Solutions keep coming and no IMU batch: nothing can be scored.
                     return Err(ConsumerError::NoImu(cfg.ready_timeout_s).into());

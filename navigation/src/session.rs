@@ -189,6 +189,23 @@ impl Scorer {
         self.last = nav_errors(state, &truth);
         self.last.t_s = t;
         self.last_index = Some(index);
+        self.step_linear(index);
+        if let Some((lin, _)) = &self.lin {
+            let att = lin.att_err_enu_rad();
+            self.last_lin = Some(NavErrors {
+                t_s: t,
+                vel_err_enu_mps: lin.vel_err_enu_mps(),
+                pos_err_enu_m: lin.pos_err_enu_m(),
+                att_err_enu_rad: att,
+                heading_err_rad: crate::errors::heading_error_rad(&att),
+            });
+        }
+        self.record(t, &truth);
+    }
+
+    /// Steps the linear model through every IMU sample up to `index`.
+    fn step_linear(&mut self, index: u64) {
+        let h = self.imu.interval_s();
         if let Some((lin, f0)) = &mut self.lin {
             while self.lin_index < index {
                 self.lin_index += 1;
@@ -203,16 +220,16 @@ impl Scorer {
                 lin.step(h, f0, &fm, &f1);
                 *f0 = f1;
             }
-            let att = lin.att_err_enu_rad();
-            self.last_lin = Some(NavErrors {
-                t_s: t,
-                vel_err_enu_mps: lin.vel_err_enu_mps(),
-                pos_err_enu_m: lin.pos_err_enu_m(),
-                att_err_enu_rad: att,
-                heading_err_rad: crate::errors::heading_error_rad(&att),
-            });
         }
-        self.record(t, &truth);
+    }
+
+    /// Steps the linear model towards sample `index` (the next solution to be scored),
+    /// at most `max_steps` samples; returns whether it is there. A caller that must stay
+    /// responsive (signals) catches up a long gap in such chunks before [`Scorer::score`]:
+    /// the result is the same as one call of `score`.
+    pub fn step_linear_towards(&mut self, index: u64, max_steps: u64) -> bool {
+        self.step_linear(index.min(self.lin_index.saturating_add(max_steps)));
+        self.lin.is_none() || self.lin_index >= index
     }
 
     fn record(&mut self, t: f64, truth: &TruePoint) {

@@ -118,6 +118,19 @@ impl Scored {
         }
     }
 
+    /// The sample index `m` will be scored at, if [`Scored::accept`] will score it
+    /// (valid, newer than the last scored, within `max_index`).
+    pub fn will_score(&self, m: &v1::NavSolution, max_index: u64) -> Option<u64> {
+        let (k, _) = check_solution(m, &self.algorithm, self.rate_hz).ok()?;
+        (k <= max_index && self.scorer.last_index().is_none_or(|l| k > l)).then_some(k)
+    }
+
+    /// Steps the linear model towards sample `k` by at most `max_steps` samples
+    /// ([`Scorer::step_linear_towards`]); returns whether it is there.
+    pub fn prepare(&mut self, k: u64, max_steps: u64) -> bool {
+        self.scorer.step_linear_towards(k, max_steps)
+    }
+
     /// Takes one solution message. `imu_newest` is the newest IMU sample seen so far,
     /// `wall_lag_s` the solution's wall-clock lag (realtime pacing only).
     ///
