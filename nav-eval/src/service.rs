@@ -97,7 +97,8 @@ impl Scoring {
             .ok()?
             .as_nanos() as i64;
         let t_k_ns = sins_core::clock::SampleClock::new(rate_hz).t_ns(index);
-        Some((now - start - t_k_ns) as f64 * 1e-9)
+        // Checked: the start instant comes from the wire.
+        Some(now.checked_sub(start)?.checked_sub(t_k_ns)? as f64 * 1e-9)
     }
 
     /// A batch was accepted: the scorers exist from now on; held solutions are scored.
