@@ -11,7 +11,7 @@ use sinsbench_imu::generator::{Imu, PlanUpdateError};
 use sinsbench_imu::wire::{BatchHeader, batch_to_wire};
 use sinsbench_proto::v1;
 use std::sync::Arc;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 use tokio::sync::watch;
 use zenoh::qos::CongestionControl;
 
@@ -151,24 +151,10 @@ pub async fn run(
         }
     };
     let realtime = m.pacing == v1::Pacing::Realtime as i32;
+    // Paced against the plan's wall-clock start (in the past when resuming: the
+    // samples already due go out at once).
     let start = if realtime {
-        let now_unix = SystemTime::now()
-            .duration_since(UNIX_EPOCH)
-            .map(|d| d.as_nanos() as i64)
-            .unwrap_or(0);
-        // At most an hour ahead, whatever the message says; in the past when resuming
-        // (the samples already due go out at once).
-        let lead_ns = m
-            .start_unix_ns
-            .saturating_sub(now_unix)
-            .clamp(-MAX_PLAN_AGO_NS, 3_600_000_000_000);
-        let now = Instant::now();
-        if lead_ns >= 0 {
-            now + Duration::from_nanos(lead_ns as u64)
-        } else {
-            now.checked_sub(Duration::from_nanos(lead_ns.unsigned_abs()))
-                .unwrap_or(now)
-        }
+        sinsbench_bus::start_instant_of(m.start_unix_ns)
     } else {
         Instant::now()
     };
@@ -310,9 +296,6 @@ pub async fn run(
     })
 }
 
-/// How far in the past a resumed run's plan time 0 may lie (ns): the longest plan.
-const MAX_PLAN_AGO_NS: i64 = 8 * 86_400 * 1_000_000_000;
-
 /// Where the consumers of a run in progress stand: the one furthest behind, when any
 /// holds a plan (a run has started), else `None`.
 async fn resume_point(session: &zenoh::Session, k: &Keys) -> Option<v1::StreamPosition> {
@@ -349,7 +332,10 @@ async fn announced(
 ) -> Option<Vec<u8>> {
     let zid = sample.attachment()?.to_bytes().to_vec();
     let zid_str = std::str::from_utf8(&zid).ok()?;
-    keys::Keys::check_algorithm(zid_str).ok()?;
+    // A Zenoh id is hex digits: anything else cannot name a token (nor a key chunk).
+    if zid_str.is_empty() || !zid_str.bytes().all(|b| b.is_ascii_hexdigit()) {
+        return None;
+    }
     let replies = session
         .liveliness()
         .get(k.alive_source(keys::TABLE, zid_str))

@@ -174,7 +174,7 @@ pub async fn run(
                 pos.truth_received
             );
             let start = if realtime {
-                start_instant_of(m.start_unix_ns)
+                sinsbench_bus::start_instant_of(m.start_unix_ns)
             } else {
                 Instant::now()
             };
@@ -396,26 +396,6 @@ pub async fn run(
         truth_messages: sent,
         interrupted,
     })
-}
-
-/// The instant of a wall-clock plan time 0 (Unix ns): ahead for a new run, in the past
-/// for a resumed one (at most the longest plan and a day).
-fn start_instant_of(start_unix_ns: i64) -> Instant {
-    const MAX_AGO_NS: i64 = 8 * 86_400 * 1_000_000_000;
-    let now_unix = SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map(|d| d.as_nanos() as i64)
-        .unwrap_or(0);
-    let lead_ns = start_unix_ns
-        .saturating_sub(now_unix)
-        .clamp(-MAX_AGO_NS, 3_600_000_000_000);
-    let now = Instant::now();
-    if lead_ns >= 0 {
-        now + Duration::from_nanos(lead_ns as u64)
-    } else {
-        now.checked_sub(Duration::from_nanos(lead_ns.unsigned_abs()))
-            .unwrap_or(now)
-    }
 }
 
 async fn publish_truth(
