@@ -261,3 +261,30 @@ pub fn wait_for_batches(ports: &[u16; 3], run_id: &str, batches: u64) -> u64 {
         }
     })
 }
+
+/// A 1-axis bench plan of 5.68 s at Moscow (hold 1 s, a 90 deg move about North at
+/// 90 deg/s with 100 deg/s^2 ramps, hold 2 s): the site, table and plan sections of the
+/// realtime scenarios of the hostile-input and resume tests, which add their `[imu]`
+/// and `[run]`.
+pub const ROTATE_90_PLAN: &str = r#"
+[site]
+latitude_deg = 55.75
+longitude_deg = 37.62
+height_m = 150.0
+[table]
+[[table.axis]]
+direction_enu = [0.0, 1.0, 0.0]
+max_rate_deg_s = 100.0
+max_accel_deg_s2 = 100.0
+[[plan.segment]]
+kind = "hold"
+duration_s = 1.0
+[[plan.segment]]
+kind = "rotate"
+axis = 1
+angle_deg = 90.0
+rate_deg_s = 90.0
+[[plan.segment]]
+kind = "hold"
+duration_s = 2.0
+"#;

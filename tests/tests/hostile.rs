@@ -14,27 +14,7 @@ use std::time::{Duration, Instant};
 /// A 1-axis plan of 5.68 s (hold 1 s, a 90 deg move at 90 deg/s, hold 2 s) at 200 Hz in
 /// batches of 20 (10 batches a second), wall-clock paced so that an attacker can act
 /// mid-run.
-const PLAN: &str = r#"
-[site]
-latitude_deg = 55.75
-longitude_deg = 37.62
-height_m = 150.0
-[table]
-[[table.axis]]
-direction_enu = [0.0, 1.0, 0.0]
-max_rate_deg_s = 100.0
-max_accel_deg_s2 = 100.0
-[[plan.segment]]
-kind = "hold"
-duration_s = 1.0
-[[plan.segment]]
-kind = "rotate"
-axis = 1
-angle_deg = 90.0
-rate_deg_s = 90.0
-[[plan.segment]]
-kind = "hold"
-duration_s = 2.0
+const IMU_AND_RUN: &str = r#"
 [imu]
 rate_hz = 200
 accel_delay_ns = [1000000, 0, 0]
@@ -44,6 +24,10 @@ batch_samples = 20
 silence_timeout_s = 3.0
 ready_timeout_s = 5.0
 "#;
+
+fn plan() -> String {
+    format!("{}{IMU_AND_RUN}", sinsbench_tests::ROTATE_90_PLAN)
+}
 
 fn bus(ports: &[u16; 3], run_id: &str) -> sinsbench_bus::BusArgs {
     sinsbench_bus::BusArgs {
@@ -75,7 +59,7 @@ fn run_attacked(
     hijack: bool,
 ) -> (serde_json::Value, bool, f64) {
     let dir = temp_dir(run_id);
-    let sc = write_scenario(&dir, "attacked.toml", PLAN);
+    let sc = write_scenario(&dir, "attacked.toml", &plan());
     let (mut procs, ports) = start_services(&sc, &dir, run_id);
     let t0 = Instant::now();
     let rt = tokio::runtime::Runtime::new().unwrap();
@@ -148,7 +132,7 @@ fn run_attacked(
 
 /// The samples of the plan at 200 Hz (increments: indices 1..=200 * duration).
 fn samples() -> u64 {
-    let d = sinsbench_scenario::Scenario::parse("p.toml", PLAN)
+    let d = sinsbench_scenario::Scenario::parse("p.toml", &plan())
         .and_then(|s| s.plan())
         .unwrap()
         .duration_s();
@@ -328,7 +312,7 @@ fn a_killed_table_is_named_in_the_verdict() {
     // table-sim is killed (SIGKILL) 2 s into the run; the IMU has the plan and goes
     // on, nav-client navigates it all, and its verdict names the table, not a count.
     let dir = temp_dir("hostile-table");
-    let sc = write_scenario(&dir, "t.toml", PLAN);
+    let sc = write_scenario(&dir, "t.toml", &plan());
     let (mut procs, _) = start_services(&sc, &dir, "hostile-table");
     std::thread::sleep(Duration::from_millis(2000));
     kill(&procs.children[2].1, "-KILL");
@@ -346,7 +330,7 @@ fn a_consumer_dying_mid_run_is_named_by_the_publishers() {
     // left; both end within their ready timeout (5 s) and say that a subscriber left
     // mid-run, not that peers were not ready.
     let dir = temp_dir("hostile-consumer");
-    let sc = write_scenario(&dir, "c.toml", PLAN);
+    let sc = write_scenario(&dir, "c.toml", &plan());
     let (mut procs, _) = start_services(&sc, &dir, "hostile-consumer");
     std::thread::sleep(Duration::from_millis(2000));
     kill(&procs.children[0].1, "-KILL");
@@ -411,12 +395,12 @@ fn configs_past_the_limits_are_refused_at_once_naming_the_field() {
         ("rate_hz = 200", "rate_hz = -1000", "rate_hz"),
     ];
     for (i, (from, to, want)) in cases.iter().enumerate() {
-        let (code, err, wall_s) = check(&dir, &format!("c{i}.toml"), &PLAN.replace(from, to));
+        let (code, err, wall_s) = check(&dir, &format!("c{i}.toml"), &plan().replace(from, to));
         assert_eq!(code, Some(2), "{to}: {err}");
         assert!(err.contains(want), "{to}: {err}");
         assert!(wall_s < 5.0, "{to}: took {wall_s} s");
     }
     // The plan itself passes.
-    let (code, err, _) = check(&dir, "ok.toml", PLAN);
+    let (code, err, _) = check(&dir, "ok.toml", &plan());
     assert_eq!(code, Some(0), "{err}");
 }

@@ -16,27 +16,7 @@ use std::time::Duration;
 /// 5.7 s of realtime motion at 200 Hz in batches of 20, with instrument errors on (the
 /// noise, the bias random walk and the quantization residual carry state from sample
 /// to sample, so a resumed IMU must reproduce the samples it skipped exactly).
-const PLAN: &str = r#"
-[site]
-latitude_deg = 55.75
-longitude_deg = 37.62
-height_m = 150.0
-[table]
-[[table.axis]]
-direction_enu = [0.0, 1.0, 0.0]
-max_rate_deg_s = 100.0
-max_accel_deg_s2 = 100.0
-[[plan.segment]]
-kind = "hold"
-duration_s = 1.0
-[[plan.segment]]
-kind = "rotate"
-axis = 1
-angle_deg = 90.0
-rate_deg_s = 90.0
-[[plan.segment]]
-kind = "hold"
-duration_s = 2.0
+const IMU_AND_RUN: &str = r#"
 [imu]
 rate_hz = 200
 accel_delay_ns = [1000000, 0, 0]
@@ -56,6 +36,10 @@ silence_timeout_s = 3.0
 ready_timeout_s = 10.0
 resume_window_s = 10.0
 "#;
+
+fn plan() -> String {
+    format!("{}{IMU_AND_RUN}", sinsbench_tests::ROTATE_90_PLAN)
+}
 
 /// The uninterrupted run's report, in-process.
 fn uninterrupted(path: &std::path::Path) -> serde_json::Value {
@@ -80,7 +64,7 @@ fn kill_and_restart(
     victim: usize,
 ) -> (serde_json::Value, bool, serde_json::Value, u64) {
     let dir = temp_dir(run_id);
-    let sc = write_scenario(&dir, "resume.toml", PLAN);
+    let sc = write_scenario(&dir, "resume.toml", &plan());
     let (mut procs, ports) = start_services(&sc, &dir, run_id);
     let had = wait_for_batches(&ports, run_id, 10);
     let (name, child) = &mut procs.children[victim];
