@@ -392,6 +392,27 @@ impl Plan {
         })
     }
 
+    /// True when a phase change (or the plan's start or end) lies in `[a, b]`: the
+    /// motion is analytic on the open interval otherwise, and one piece covers it.
+    #[inline]
+    pub fn has_break_within(&self, a: f64, b: f64) -> bool {
+        let i = self.breaks_s.partition_point(|&x| x < a);
+        self.breaks_s.get(i).is_some_and(|&next| next <= b)
+    }
+
+    /// The span `[lo, hi)` between the breaks around `t_s` (infinite outside the
+    /// plan), and its piece: no phase change lies strictly inside.
+    pub fn piece_span_at(&self, t_s: f64) -> (f64, f64, Piece) {
+        let i = self.breaks_s.partition_point(|&x| x <= t_s);
+        let lo = if i == 0 {
+            f64::NEG_INFINITY
+        } else {
+            self.breaks_s[i - 1]
+        };
+        let hi = self.breaks_s.get(i).copied().unwrap_or(f64::INFINITY);
+        (lo, hi, self.piece_at(t_s))
+    }
+
     /// Gimbal states at `t_s`; the table rests at its initial pose before 0 and at its
     /// final pose after the end.
     pub fn axis_states(&self, t_s: f64) -> [AxisKin; MAX_AXES] {

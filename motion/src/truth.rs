@@ -59,7 +59,57 @@ impl Truth {
     }
 }
 
+/// What the inertial sensors sense at one instant, body components: the absolute
+/// angular rate, and the specific force each accelerometer axis measures at its own
+/// centre. The same values (and bits) as the fields of [`Truth`].
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Sensed {
+    pub omega_ib_body_rad_s: Vector3<f64>,
+    pub f_axis_mps2: Vector3<f64>,
+}
+
 impl Plan {
+    /// The sensed values at `t_s`, only the triads asked for (the others zero): what
+    /// [`Plan::truth`] gives in `omega_ib_body_rad_s` and `f_axis_mps2`, bit for bit,
+    /// for less work (no derivatives, no lever-arm motion, no segment search).
+    #[inline]
+    pub fn sensed(&self, t_s: f64, gyro: bool, accel: bool) -> Sensed {
+        let kin = self.kinematics(t_s);
+        let mut out = Sensed::default();
+        if gyro {
+            let (omega_eb_body, u_body) = self.body_rates(&kin);
+            out.omega_ib_body_rad_s = omega_eb_body + u_body;
+        }
+        if accel {
+            let f_body = self.specific_force_body(&kin, &self.table.lever_arm_body_m);
+            out.f_axis_mps2 = self.f_axis(&kin, f_body);
+        }
+        out
+    }
+
+    /// Body components of the rate relative to Earth and of the Earth rate.
+    #[inline]
+    fn body_rates(&self, kin: &Kinematics) -> (Vector3<f64>, Vector3<f64>) {
+        let c_t = kin.nav_from_body.transpose();
+        (
+            c_t * kin.omega_eb_enu_rad_s,
+            c_t * self.table.earth_rate_enu_rad_s,
+        )
+    }
+
+    /// What each accelerometer axis measures, given the specific force at the common
+    /// centre `f_body`.
+    #[inline]
+    fn f_axis(&self, kin: &Kinematics, f_body: Vector3<f64>) -> Vector3<f64> {
+        if self.table.single_accel_centre() {
+            f_body
+        } else {
+            Vector3::from_fn(|i, _| {
+                self.specific_force_body(kin, &self.table.accel_centre_body_m(i))[i]
+            })
+        }
+    }
+
     /// Rotation kinematics at plan time `t_s` (any `t`, also before the start and after
     /// the end, where the table rests).
     pub fn kinematics(&self, t_s: f64) -> Kinematics {
@@ -126,20 +176,13 @@ impl Plan {
         let kin = self.kinematics(t_s);
         let table = &self.table;
         let c_t = kin.nav_from_body.transpose();
-        let omega_eb_body = c_t * kin.omega_eb_enu_rad_s;
-        let u_body = c_t * table.earth_rate_enu_rad_s;
+        let (omega_eb_body, u_body) = self.body_rates(&kin);
         // d/dt (D_px omega_eb) = D_px d/dt(omega_eb) since omega x omega = 0; and
         // d/dt (D_px u) = -omega_eb_body x u_body (u is constant in ENU).
         let omega_ib_dot = c_t * kin.omega_eb_dot_enu_rad_s2 - omega_eb_body.cross(&u_body);
         let lever = table.lever_arm_body_m;
         let f_body = self.specific_force_body(&kin, &lever);
-        let f_axis = if table.single_accel_centre() {
-            f_body
-        } else {
-            Vector3::from_fn(|i, _| {
-                self.specific_force_body(&kin, &table.accel_centre_body_m(i))[i]
-            })
-        };
+        let f_axis = self.f_axis(&kin, f_body);
         let centre = kin.nav_from_body * lever;
         Truth {
             segment: self.segment_index_at(t_s),

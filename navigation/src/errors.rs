@@ -10,7 +10,7 @@ use crate::strapdown::NavState;
 use nalgebra::{Matrix3, Vector3};
 use sins_core::earth;
 use sins_core::rotation::rotation_vector_between;
-use sinsbench_motion::Plan;
+use sinsbench_motion::{Plan, Truth};
 
 /// True navigation quantities of the accelerometer measurement centre at one time.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -26,7 +26,11 @@ pub struct TruePoint {
 /// The truth of the measurement centre at `t_s`: the site plus the lever arm rotated
 /// with the body (latitude and longitude to first order in the offset / radius).
 pub fn true_point(plan: &Plan, t_s: f64) -> TruePoint {
-    let tr = plan.truth(t_s);
+    true_point_of(plan, t_s, &plan.truth(t_s))
+}
+
+/// [`true_point`] from `tr`, the truth of `plan` at `t_s` already evaluated.
+pub fn true_point_of(plan: &Plan, t_s: f64, tr: &Truth) -> TruePoint {
     let p = tr.centre_position(&plan.table.site);
     TruePoint {
         t_s,

@@ -27,7 +27,8 @@
 
 use nalgebra::{SVector, Vector3};
 use sins_core::earth::{self, EARTH_RATE_RAD_S};
-use sinsbench_motion::Plan;
+use sinsbench_motion::truth::Sensed;
+use sinsbench_motion::{Plan, Truth};
 
 type State = SVector<f64, 7>;
 
@@ -41,20 +42,234 @@ pub fn delay_forcing(
     accel_delay_s: &[f64; 3],
     gyro_delay_s: &[f64; 3],
 ) -> Forcing {
-    let now = plan.truth(t_s);
-    let mut df_b = Vector3::zeros();
-    let mut nu_b = Vector3::zeros();
-    for i in 0..3 {
-        if accel_delay_s[i] != 0.0 {
-            df_b[i] = plan.truth(t_s - accel_delay_s[i]).f_axis_mps2[i] - now.f_axis_mps2[i];
+    DelayForcing::new(accel_delay_s, gyro_delay_s).at(plan, t_s, &plan.truth(t_s))
+}
+
+/// The delay forcing in body axes (`Delta f_i`, `nu_i`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BodyForcing {
+    pub df_b: Vector3<f64>,
+    pub nu_b: Vector3<f64>,
+}
+
+impl BodyForcing {
+    /// In ENU, with the truth's attitude at the forcing's time.
+    #[inline]
+    pub fn rotated(&self, now: &Truth) -> Forcing {
+        let c = now.kin.nav_from_body;
+        (c * self.df_b, c * self.nu_b)
+    }
+}
+
+/// Channels that share one nonzero delay: their delayed values come from one
+/// evaluation of the motion.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct DelayGroup {
+    delay_s: f64,
+    gyro: [bool; 3],
+    accel: [bool; 3],
+}
+
+/// The delay forcing of one IMU's delays (see the module docs), evaluated from the
+/// truth at the forcing's time when the caller already has it: one evaluation of the
+/// motion per distinct delay instead of one per delayed channel.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DelayForcing {
+    groups: Vec<DelayGroup>,
+    /// Earliest and latest lag of the times read, `min(0, tau)` and `max(0, tau)` (s).
+    lag_min_s: f64,
+    lag_max_s: f64,
+}
+
+impl DelayForcing {
+    /// The forcing of accelerometer and gyro delays (s, per instrument axis).
+    pub fn new(accel_delay_s: &[f64; 3], gyro_delay_s: &[f64; 3]) -> Self {
+        let mut groups: Vec<DelayGroup> = Vec::new();
+        let channels = gyro_delay_s
+            .iter()
+            .enumerate()
+            .map(|(i, d)| (false, i, *d))
+            .chain(accel_delay_s.iter().enumerate().map(|(i, d)| (true, i, *d)));
+        for (accel, i, d) in channels.filter(|c| c.2 != 0.0) {
+            let g = match groups.iter_mut().position(|g| g.delay_s == d) {
+                Some(k) => &mut groups[k],
+                None => {
+                    groups.push(DelayGroup {
+                        delay_s: d,
+                        gyro: [false; 3],
+                        accel: [false; 3],
+                    });
+                    groups.last_mut().expect("just pushed")
+                }
+            };
+            if accel {
+                g.accel[i] = true;
+            } else {
+                g.gyro[i] = true;
+            }
         }
-        if gyro_delay_s[i] != 0.0 {
-            nu_b[i] = plan.truth(t_s - gyro_delay_s[i]).omega_ib_body_rad_s[i]
-                - now.omega_ib_body_rad_s[i];
+        let delays = groups.iter().map(|g| g.delay_s);
+        Self {
+            lag_min_s: delays.clone().fold(0.0, f64::min),
+            lag_max_s: delays.fold(0.0, f64::max),
+            groups,
         }
     }
-    let c = now.kin.nav_from_body;
-    (c * df_b, c * nu_b)
+
+    /// The forcing at `t_s`, given `now`, the truth of `plan` at `t_s`: bit for bit
+    /// what [`delay_forcing`] gives.
+    #[inline]
+    pub fn at(&self, plan: &Plan, t_s: f64, now: &Truth) -> Forcing {
+        self.combine(|g| {
+            let d = self.evaluate(plan, t_s, g);
+            Sensed {
+                omega_ib_body_rad_s: d.omega_ib_body_rad_s - now.omega_ib_body_rad_s,
+                f_axis_mps2: d.f_axis_mps2 - now.f_axis_mps2,
+            }
+        })
+        .rotated(now)
+    }
+
+    /// The number of delay groups (distinct nonzero delays).
+    pub fn group_count(&self) -> usize {
+        self.groups.len()
+    }
+
+    /// The delay of group `g` (s).
+    pub fn group_delay_s(&self, g: usize) -> f64 {
+        self.groups[g].delay_s
+    }
+
+    /// Group `g`'s delayed values at `t_s`, evaluated from the motion.
+    #[inline]
+    pub fn evaluate(&self, plan: &Plan, t_s: f64, g: usize) -> Sensed {
+        let g = &self.groups[g];
+        plan.sensed(
+            t_s - g.delay_s,
+            g.gyro.iter().any(|&x| x),
+            g.accel.iter().any(|&x| x),
+        )
+    }
+
+    /// The body-frame forcing from each group's delayed values minus the values now,
+    /// `lag(g)`.
+    #[inline]
+    pub fn combine(&self, mut lag: impl FnMut(usize) -> Sensed) -> BodyForcing {
+        let mut df_b = Vector3::zeros();
+        let mut nu_b = Vector3::zeros();
+        for (k, g) in self.groups.iter().enumerate() {
+            let d = lag(k);
+            for i in 0..3 {
+                if g.accel[i] {
+                    df_b[i] = d.f_axis_mps2[i];
+                }
+                if g.gyro[i] {
+                    nu_b[i] = d.omega_ib_body_rad_s[i];
+                }
+            }
+        }
+        BodyForcing { df_b, nu_b }
+    }
+
+    /// The span of plan time the forcing at `t_s` reads, `[t - max(0, tau), t - min(0, tau)]`.
+    #[inline]
+    pub fn reads_s(&self, t_s: f64) -> (f64, f64) {
+        (t_s - self.lag_max_s, t_s - self.lag_min_s)
+    }
+
+    /// True when no delay is set (the forcing is zero).
+    pub fn is_zero(&self) -> bool {
+        self.groups.is_empty()
+    }
+}
+
+/// The most samples a delay may span for its delayed values to be interpolated from
+/// the samples around them (longer delays are evaluated from the motion).
+pub const MAX_STENCIL_LAG_SAMPLES: f64 = 100.0;
+
+/// The largest `content h` at which delayed values are interpolated: the eight-point
+/// rule's truncation error is at most `1.1e-3 (h w)^8 |f|`, below 3e-17 relative here,
+/// under the rounding of the values themselves (docs/physics.md#linear-model).
+pub const LAG_MAX_CONTENT_STEP: f64 = 0.02;
+
+/// Eight-point Lagrange interpolation of a signal sampled every `h` at the lag `tau`
+/// behind a sample: the two middle nodes bracket the delayed time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LagStencil {
+    /// Offset of the first node from the sample (in samples; the others follow).
+    pub first_offset: i64,
+    pub weights: [f64; 8],
+}
+
+impl LagStencil {
+    /// The stencil of a delay `tau_s` at the sample interval `h_s`, or `None` past
+    /// [`MAX_STENCIL_LAG_SAMPLES`].
+    pub fn new(tau_s: f64, h_s: f64) -> Option<Self> {
+        let x = tau_s / h_s;
+        if !x.is_finite() || x.abs() > MAX_STENCIL_LAG_SAMPLES {
+            return None;
+        }
+        // Target at -x; nodes -m-4 ..= -m+3 with m = floor(x).
+        let first_offset = -(x.floor() as i64) - 4;
+        let node = |i: usize| (first_offset + i as i64) as f64;
+        let weights = std::array::from_fn(|i| {
+            (0..8)
+                .filter(|&k| k != i)
+                .map(|k| (-x - node(k)) / (node(i) - node(k)))
+                .product()
+        });
+        Some(Self {
+            first_offset,
+            weights,
+        })
+    }
+
+    /// The delayed values minus the values `now`, from the eight nodes' values, in the
+    /// difference form `sum w_i (node_i - now)`: exact for a constant signal, and
+    /// without the cancellation of subtracting two nearly equal values.
+    #[inline]
+    pub fn lag(&self, now: &Sensed, nodes: [&Sensed; 8]) -> Sensed {
+        let mut dw = Vector3::zeros();
+        let mut df = Vector3::zeros();
+        for (w, n) in self.weights.iter().zip(nodes) {
+            dw += (n.omega_ib_body_rad_s - now.omega_ib_body_rad_s) * *w;
+            df += (n.f_axis_mps2 - now.f_axis_mps2) * *w;
+        }
+        Sensed {
+            omega_ib_body_rad_s: dw,
+            f_axis_mps2: df,
+        }
+    }
+}
+
+/// Weights of the six-point Lagrange interpolation at the midpoint of the central
+/// interval of six equally spaced samples: `(3, -25, 150, 150, -25, 3) / 256`.
+pub const MIDPOINT_WEIGHTS: [f64; 6] = [
+    3.0 / 256.0,
+    -25.0 / 256.0,
+    150.0 / 256.0,
+    150.0 / 256.0,
+    -25.0 / 256.0,
+    3.0 / 256.0,
+];
+
+/// The largest `2 content h` (content: the frequency content bound of the motion's
+/// piece, doubled for the product of the rotation and the body forcing) at which the
+/// forcing at a midpoint is interpolated from the samples around it. The truncation
+/// error of the six-point rule is `(225/1024)/720 (h w)^6 |u|`, about 3e-16 relative
+/// here: below the rounding of the forcing itself (docs/physics.md#linear-model).
+pub const MIDPOINT_MAX_CONTENT_STEP: f64 = 0.01;
+
+/// The forcing at the midpoint of `u[2]` and `u[3]`, six consecutive sample values.
+#[inline]
+pub fn midpoint_forcing(u: [&Forcing; 6]) -> Forcing {
+    let mut a = Vector3::zeros();
+    let mut b = Vector3::zeros();
+    for (w, f) in MIDPOINT_WEIGHTS.iter().zip(u) {
+        a += f.0 * *w;
+        b += f.1 * *w;
+    }
+    (a, b)
 }
 
 /// The 7-state model at a site.
@@ -64,7 +279,9 @@ pub struct LinearErrorModel {
     g: f64,
     r_east: f64,
     r_north: f64,
-    lat: f64,
+    /// `2 U sin(lat)` and `tan(lat)`, evaluated once.
+    two_u_sin_lat: f64,
+    tan_lat: f64,
     u: Vector3<f64>,
 }
 
@@ -77,13 +294,14 @@ impl LinearErrorModel {
             g: plan.table.gravity_mps2,
             r_east: earth::prime_vertical_radius_m(site.latitude_rad) + site.height_m,
             r_north: earth::meridian_radius_m(site.latitude_rad) + site.height_m,
-            lat: site.latitude_rad,
+            two_u_sin_lat: 2.0 * EARTH_RATE_RAD_S * site.latitude_rad.sin(),
+            tan_lat: site.latitude_rad.tan(),
             u: plan.table.earth_rate_enu_rad_s,
         }
     }
 
     fn derivative(&self, x: &State, (df, nu): &Forcing) -> State {
-        let two_u_s = 2.0 * EARTH_RATE_RAD_S * self.lat.sin();
+        let two_u_s = self.two_u_sin_lat;
         let psi = Vector3::new(x[4], x[5], x[6]);
         let dpsi = -self.u.cross(&psi) - nu;
         State::from_column_slice(&[
@@ -123,7 +341,7 @@ impl LinearErrorModel {
         Vector3::new(
             self.x[4] - dn / self.r_north,
             self.x[5] + de / self.r_east,
-            self.x[6] + de * self.lat.tan() / self.r_east,
+            self.x[6] + de * self.tan_lat / self.r_east,
         )
     }
 }

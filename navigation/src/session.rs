@@ -3,8 +3,13 @@
 //! time, as the service receives them) or in-process from the IMU emulator.
 
 use crate::compensation::TriadCompensator;
-use crate::errors::{LineFit, NavErrors, TruePoint, initial_state, nav_errors, true_point};
-use crate::linear_model::{Forcing, LinearErrorModel, delay_forcing};
+use crate::errors::{
+    LineFit, NavErrors, TruePoint, initial_state, nav_errors, true_point, true_point_of,
+};
+use crate::linear_model::{
+    DelayForcing, Forcing, LAG_MAX_CONTENT_STEP, LagStencil, LinearErrorModel,
+    MAX_STENCIL_LAG_SAMPLES, MIDPOINT_MAX_CONTENT_STEP, midpoint_forcing,
+};
 use crate::predictions;
 use crate::report::{
     ClosedForm, ClosedFormSegment, EstimatedDelays, Identity, ImuStats, LinearModel, LinearSegment,
@@ -15,7 +20,8 @@ use nalgebra::Vector3;
 use sins_core::units::rad_s_to_deg_h;
 use sinsbench_imu::generator::{Imu, PlanUpdateError};
 use sinsbench_imu::{ImuParams, ImuSample, OutputForm};
-use sinsbench_motion::Plan;
+use sinsbench_motion::truth::Sensed;
+use sinsbench_motion::{Plan, Truth};
 use sinsbench_motion::plan::SegmentKind;
 use std::sync::Arc;
 
@@ -66,13 +72,28 @@ struct Mark {
 /// navigator feeds it (through [`NavSession`]) exactly as the evaluator feeds it the
 /// solutions of a foreign algorithm, so both give the same report for the same
 /// solutions.
+#[derive(Clone)]
 pub struct Scorer {
     plan: Arc<Plan>,
     imu: ImuParams,
     opts: NavOptions,
-    lin: Option<(LinearErrorModel, Forcing)>,
+    lin: Option<LinearErrorModel>,
     /// Index of the last IMU sample the linear model has been stepped to.
     lin_index: u64,
+    forcing: DelayForcing,
+    /// The truth and the delay forcing at the latest sample times evaluated, slot
+    /// `index % RING` (the score and the linear model share them).
+    ring: Box<[Option<Slot>; RING]>,
+    /// Latest plan time read so far (truth and delayed forcing).
+    read_until_s: f64,
+    /// Per delay group, the stencil of its delayed values (`None`: evaluated).
+    stencils: Vec<Option<LagStencil>>,
+    /// Forcing midpoints interpolated and evaluated directly (near phase changes).
+    midpoints: (u64, u64),
+    /// Delayed values interpolated and evaluated directly.
+    lagged: (u64, u64),
+    /// The latest piece looked up: its span between breaks and its content.
+    span: (f64, f64, f64),
     accel_delay_s: [f64; 3],
     gyro_delay_s: [f64; 3],
     /// Index of the first sample a solution can be scored at (the start state).
@@ -95,6 +116,24 @@ pub struct Scorer {
     last_index: Option<u64>,
     series: Vec<SeriesPoint>,
     next_series_t: f64,
+    /// The segment of the latest sample scored (or the next one), and the next
+    /// boundary whose mark is not yet set.
+    segment_cursor: usize,
+    mark_cursor: usize,
+}
+
+/// Sample times kept: the span of the longest interpolated delay
+/// ([`MAX_STENCIL_LAG_SAMPLES`]) with its stencil, and the midpoint stencil ahead.
+const RING: usize = 256;
+const _: () = assert!(RING as f64 > 2.0 * (MAX_STENCIL_LAG_SAMPLES + 5.0) + 6.0);
+
+/// The truth, the sensed values and (once needed) the delay forcing at one sample.
+#[derive(Clone, Copy, Debug)]
+struct Slot {
+    index: u64,
+    truth: Truth,
+    sensed: Sensed,
+    forcing: Option<Forcing>,
 }
 
 impl Scorer {
@@ -108,10 +147,13 @@ impl Scorer {
         let truth0 = true_point(&plan, t_start);
         let accel_delay_s = imu.delays.accel_s();
         let gyro_delay_s = imu.delays.gyro_s();
-        let lin = opts.linear_model.then(|| {
-            let f0 = delay_forcing(&plan, t_start, &accel_delay_s, &gyro_delay_s);
-            (LinearErrorModel::new(&plan), f0)
-        });
+        let lin = opts
+            .linear_model
+            .then(|| LinearErrorModel::new(&plan));
+        let forcing = DelayForcing::new(&accel_delay_s, &gyro_delay_s);
+        let stencils = (0..forcing.group_count())
+            .map(|g| LagStencil::new(forcing.group_delay_s(g), imu.interval_s()))
+            .collect();
         let mut boundaries_s: Vec<f64> = plan.segments.iter().map(|s| s.start_s).collect();
         boundaries_s.push(plan.duration_s());
         let zero = nav_errors(&initial_state(&truth0), &truth0);
@@ -126,6 +168,15 @@ impl Scorer {
             imu,
             lin,
             lin_index: start_index,
+            stencils,
+            forcing,
+            ring: Box::new([None; RING]),
+            lagged: (0, 0),
+            span: (0.0, 0.0, 0.0),
+            read_until_s: f64::NEG_INFINITY,
+            midpoints: (0, 0),
+            segment_cursor: 0,
+            mark_cursor: 0,
             accel_delay_s,
             gyro_delay_s,
             start_index,
@@ -185,12 +236,13 @@ impl Scorer {
         debug_assert!(self.last_index.is_none_or(|l| index > l));
         let h = self.imu.interval_s();
         let t = index as f64 * h;
-        let truth = true_point(&self.plan, t);
+        self.step_linear(index);
+        let plan = self.plan.clone();
+        let truth = true_point_of(&plan, t, self.truth_at(index));
         self.last = nav_errors(state, &truth);
         self.last.t_s = t;
         self.last_index = Some(index);
-        self.step_linear(index);
-        if let Some((lin, _)) = &self.lin {
+        if let Some(lin) = &self.lin {
             let att = lin.att_err_enu_rad();
             self.last_lin = Some(NavErrors {
                 t_s: t,
@@ -203,24 +255,159 @@ impl Scorer {
         self.record(t, &truth);
     }
 
-    /// Steps the linear model through every IMU sample up to `index`.
-    fn step_linear(&mut self, index: u64) {
+    /// The ring position of sample `j`, with its truth evaluated unless it is there.
+    fn truth_slot(&mut self, j: u64) -> usize {
+        let k = (j % RING as u64) as usize;
+        if self.ring[k].as_ref().is_none_or(|s| s.index != j) {
+            let t = j as f64 * self.imu.interval_s();
+            let truth = self.plan.truth(t);
+            self.read_until_s = self.read_until_s.max(t);
+            self.ring[k] = Some(Slot {
+                index: j,
+                sensed: Sensed {
+                    omega_ib_body_rad_s: truth.omega_ib_body_rad_s,
+                    f_axis_mps2: truth.f_axis_mps2,
+                },
+                truth,
+                forcing: None,
+            });
+        }
+        k
+    }
+
+    /// The truth at sample `j`.
+    fn truth_at(&mut self, j: u64) -> &Truth {
+        let k = self.truth_slot(j);
+        &self.ring[k].as_ref().expect("filled").truth
+    }
+
+    /// The frequency content of the motion over `[lo, hi]` when no phase change lies
+    /// in it (the closed interval), `None` otherwise. The span of the latest piece
+    /// looked up is kept: consecutive windows mostly fall in it.
+    fn smooth_content(&mut self, lo: f64, hi: f64) -> Option<f64> {
+        let (a, b, content) = self.span;
+        if lo > a && hi < b {
+            return Some(content);
+        }
+        let (a, b, piece) = self.plan.piece_span_at(lo);
+        self.span = (a, b, piece.content_rad_s);
+        (lo > a && hi < b).then_some(piece.content_rad_s)
+    }
+
+    /// The delay forcing at sample `j`. Each delay group's delayed values are
+    /// interpolated from the eight samples around the delayed time ([`LagStencil`])
+    /// where the motion is analytic over them and slow enough for the rule to be exact
+    /// to rounding, else evaluated from the motion (near phase changes, bit for bit
+    /// [`crate::linear_model::delay_forcing`]).
+    fn forcing_at(&mut self, j: u64) -> Forcing {
+        let k = self.truth_slot(j);
+        let slot = self.ring[k].as_ref().expect("filled");
+        if let Some(f) = slot.forcing {
+            return f;
+        }
+        if self.lin.is_none() || self.forcing.is_zero() {
+            return (Vector3::zeros(), Vector3::zeros());
+        }
+        let (now_c, now_sensed) = (slot.truth.kin.nav_from_body, slot.sensed);
         let h = self.imu.interval_s();
-        if let Some((lin, f0)) = &mut self.lin {
-            while self.lin_index < index {
-                self.lin_index += 1;
-                let tk = self.lin_index as f64 * h;
-                let fm = delay_forcing(
-                    &self.plan,
-                    tk - 0.5 * h,
-                    &self.accel_delay_s,
-                    &self.gyro_delay_s,
-                );
-                let f1 = delay_forcing(&self.plan, tk, &self.accel_delay_s, &self.gyro_delay_s);
-                lin.step(h, f0, &fm, &f1);
-                *f0 = f1;
+        let t = j as f64 * h;
+        let mut lags = [Sensed::default(); 6];
+        for g in 0..self.forcing.group_count() {
+            let smooth = self.stencils[g].filter(|st| {
+                let Some(first) = (j as i64).checked_add(st.first_offset).filter(|&f| f >= 0)
+                else {
+                    return false;
+                };
+                let (lo, hi) = (first as f64 * h, (first + 7) as f64 * h);
+                self.smooth_content(lo, hi)
+                    .is_some_and(|w| w * h <= LAG_MAX_CONTENT_STEP)
+            });
+            lags[g] = match smooth {
+                Some(st) => {
+                    let first = (j as i64 + st.first_offset) as u64;
+                    let nodes: [Sensed; 8] = std::array::from_fn(|i| {
+                        let p = self.truth_slot(first + i as u64);
+                        self.ring[p].as_ref().expect("filled").sensed
+                    });
+                    self.lagged.0 += 1;
+                    st.lag(&now_sensed, std::array::from_fn(|i| &nodes[i]))
+                }
+                None => {
+                    self.lagged.1 += 1;
+                    let d = self.forcing.evaluate(&self.plan, t, g);
+                    self.read_until_s = self
+                        .read_until_s
+                        .max(t - self.forcing.group_delay_s(g));
+                    Sensed {
+                        omega_ib_body_rad_s: d.omega_ib_body_rad_s
+                            - now_sensed.omega_ib_body_rad_s,
+                        f_axis_mps2: d.f_axis_mps2 - now_sensed.f_axis_mps2,
+                    }
+                }
+            };
+        }
+        let b = self.forcing.combine(|g| lags[g]);
+        let f = (now_c * b.df_b, now_c * b.nu_b);
+        let k = self.truth_slot(j);
+        self.ring[k].as_mut().expect("filled").forcing = Some(f);
+        f
+    }
+
+    /// The forcing at the midpoint of samples `j - 1` and `j`: interpolated from the
+    /// six samples around it where the motion is analytic and slow enough for the
+    /// rule to be exact to rounding ([`MIDPOINT_MAX_CONTENT_STEP`]), else evaluated.
+    fn midpoint(&mut self, j: u64) -> Forcing {
+        let h = self.imu.interval_s();
+        let tm = j as f64 * h - 0.5 * h;
+        if self.forcing.is_zero() {
+            return (Vector3::zeros(), Vector3::zeros());
+        }
+        if j >= 3 {
+            let (lo, _) = self.forcing.reads_s((j - 3) as f64 * h);
+            let (_, hi) = self.forcing.reads_s((j + 2) as f64 * h);
+            if self
+                .smooth_content(lo, hi)
+                .is_some_and(|w| 2.0 * w * h <= MIDPOINT_MAX_CONTENT_STEP)
+            {
+                let u: [Forcing; 6] = std::array::from_fn(|i| self.forcing_at(j - 3 + i as u64));
+                self.midpoints.0 += 1;
+                return midpoint_forcing([&u[0], &u[1], &u[2], &u[3], &u[4], &u[5]]);
             }
         }
+        self.midpoints.1 += 1;
+        self.read_until_s = self.read_until_s.max(self.forcing.reads_s(tm).1);
+        self.forcing.at(&self.plan, tm, &self.plan.truth(tm))
+    }
+
+    /// Steps the linear model through every IMU sample up to `index`: classical
+    /// Runge–Kutta at the IMU interval, with the forcing at both sample times and at
+    /// the midpoint.
+    fn step_linear(&mut self, index: u64) {
+        if self.lin.is_none() {
+            return;
+        }
+        let h = self.imu.interval_s();
+        while self.lin_index < index {
+            let j = self.lin_index + 1;
+            let f0 = self.forcing_at(j - 1);
+            let fm = self.midpoint(j);
+            let f1 = self.forcing_at(j);
+            if let Some(lin) = &mut self.lin {
+                lin.step(h, &f0, &fm, &f1);
+            }
+            self.lin_index = j;
+        }
+    }
+
+    /// How many forcing midpoints were interpolated and how many evaluated directly.
+    pub fn midpoint_counts(&self) -> (u64, u64) {
+        self.midpoints
+    }
+
+    /// How many delayed values (per delay group and sample) were interpolated and how
+    /// many evaluated from the motion.
+    pub fn lag_counts(&self) -> (u64, u64) {
+        self.lagged
     }
 
     /// Steps the linear model towards sample `index` (the next solution to be scored),
@@ -243,12 +430,19 @@ impl Scorer {
                 self.lin_fit.push(t, l.heading_err_rad);
             }
         }
-        if let Some(i) = self
-            .plan
-            .segments
-            .iter()
-            .position(|s| t >= s.start_s && t <= s.end_s())
+        // The first segment holding t (segments are in order and t increases).
+        let segs = &self.plan.segments;
+        while segs
+            .get(self.segment_cursor)
+            .is_some_and(|s| t > s.end_s())
         {
+            self.segment_cursor += 1;
+        }
+        let current = segs
+            .get(self.segment_cursor)
+            .filter(|s| t >= s.start_s)
+            .map(|_| self.segment_cursor);
+        if let Some(i) = current {
             // Trapezoidal integral of the Coriolis term over the segment; only the
             // horizontal part (the vertical channel is held or damped).
             let mut c = -2.0
@@ -274,14 +468,21 @@ impl Scorer {
                 }
             }
         }
-        for (b, m) in self.boundaries_s.iter().zip(self.marks.iter_mut()) {
-            if m.is_none() && t >= *b {
+        // Marks are set in order: the boundaries ascend and t increases.
+        while self
+            .boundaries_s
+            .get(self.mark_cursor)
+            .is_some_and(|b| t >= *b)
+        {
+            let m = &mut self.marks[self.mark_cursor];
+            if m.is_none() {
                 *m = Some(Mark {
                     vel: self.last.vel_err_enu_mps,
                     att: self.last.att_err_enu_rad,
                     lin: self.last_lin.map(|l| l.vel_err_enu_mps),
                 });
             }
+            self.mark_cursor += 1;
         }
         if let Some(dt) = self.opts.series_every_s
             && t >= self.next_series_t
@@ -309,7 +510,7 @@ impl Scorer {
         // at t - tau: later than t only for a leading (negative) delay.
         let lead_s = self.imu.delays.max_lead_s();
         let done = self.last_index.unwrap_or(0).max(self.lin_index);
-        let horizon_s = done as f64 * self.imu.interval_s() + lead_s;
+        let horizon_s = (done as f64 * self.imu.interval_s() + lead_s).max(self.read_until_s);
         if done > 0 && change_s < horizon_s {
             return Err(PlanUpdateError::Late {
                 change_s,
