@@ -2,11 +2,20 @@
 //! whole table, IMU and navigator in this process, the same code path as
 //! `nav-client --in-process`), gives the report and the series kept under
 //! `tests/fixtures/in-process/<scenario>/`, produced by the code before the crates were
-//! restructured. Identical means identical: both files compare equal as text (the JSON
-//! is written with the shortest representation that reads back to the same f64, so
-//! equal text is equal bits). Only the run id and the
-//! wall-clock fields may differ; an in-process run has neither (run id "in-process",
-//! no arrival rate), so nothing is masked.
+//! restructured. Identical means identical: every number outside the linear model's
+//! prediction compares equal as text (the JSON is written with the shortest
+//! representation that reads back to the same f64, so equal text is equal bits). Only
+//! the run id and the wall-clock fields may differ; an in-process run has neither (run
+//! id "in-process", no arrival rate), so nothing is masked.
+//!
+//! The linear model's prediction (`predicted.linear_model`, the series' `lin_*`
+//! columns) reads the delayed motion from the samples around the delayed time
+//! (docs/physics.md#linear-model, "Evaluating the forcing"), where the fixtures'
+//! code evaluated the motion at the rounded time `t - tau`. The two agree to the
+//! rounding of that time: an effective delay error of up to `ulp(t) / 2`, i.e. a
+//! relative error of `ulp(t) / (2 tau)` (3.6e-9 for a 1 µs delay at 60 s), plus the
+//! cancellation floor of `f(t - tau) - f(t)`. Those numbers must agree within
+//! [`LINEAR_REL`] relative plus an absolute floor per unit ([`linear_floor`]).
 
 use sinsbench_scenario::Scenario;
 use std::path::Path;
@@ -46,6 +55,107 @@ fn fixture(name: &str) -> (String, String) {
     (json, csv)
 }
 
+/// Relative agreement of the linear model's numbers with the fixtures: above the
+/// largest time-rounding error of the fixtures' direct evaluation in the shipped
+/// scenarios (1.6e-8 measured, precession's heading drift, 1 µs gyro delays).
+const LINEAR_REL: f64 = 5e-8;
+
+/// Absolute floor of the agreement by unit (the field name's suffix): far below the
+/// smallest delay effect the scenarios show (a 1 µs delay moves a roll step by ~5e-6
+/// m/s), and above the measured differences of results that cancel to ~1e-13 m/s
+/// (equal delays) where a relative bound means nothing.
+fn linear_floor(name: &str) -> f64 {
+    if name.ends_with("_mps") {
+        1e-12
+    } else if name.ends_with("_m") {
+        1e-11
+    } else if name.ends_with("_rad") {
+        1e-15
+    } else if name.ends_with("_deg_h") {
+        1e-11
+    } else {
+        0.0
+    }
+}
+
+fn close(name: &str, a: f64, b: f64) -> bool {
+    (a - b).abs() <= LINEAR_REL * a.abs().max(b.abs()) + linear_floor(name)
+}
+
+/// Compares two reports: exactly, except under `predicted.linear_model` (within the
+/// tolerance above). Returns the differing paths.
+fn report_diff(
+    got: &serde_json::Value,
+    want: &serde_json::Value,
+    path: &str,
+    field: &str,
+    out: &mut Vec<String>,
+) {
+    use serde_json::Value;
+    let linear = path.starts_with(".predicted.linear_model");
+    match (got, want) {
+        (Value::Object(a), Value::Object(b)) => {
+            if a.len() != b.len() || a.keys().any(|k| !b.contains_key(k)) {
+                out.push(format!("{path}: keys differ"));
+                return;
+            }
+            for (k, v) in a {
+                report_diff(v, &b[k], &format!("{path}.{k}"), k, out);
+            }
+        }
+        (Value::Array(a), Value::Array(b)) if a.len() == b.len() => {
+            for (i, (x, y)) in a.iter().zip(b).enumerate() {
+                report_diff(x, y, &format!("{path}[{i}]"), field, out);
+            }
+        }
+        (Value::Number(a), Value::Number(b)) if linear => {
+            let (a, b) = (a.as_f64().unwrap(), b.as_f64().unwrap());
+            if !close(field, a, b) {
+                out.push(format!("{path}: {a:e} vs {b:e}"));
+            }
+        }
+        _ if got != want => out.push(format!("{path}: {got} vs {want}")),
+        _ => {}
+    }
+}
+
+/// Compares two series: every column exactly as text, the linear model's within the
+/// tolerance above, relative to the column's largest value: an error of the effective
+/// delay scales the whole history of the prediction (the steps it accumulated), so a
+/// value passing through zero keeps the error of the steps before it.
+fn series_diff(got: &str, want: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    let (g, w): (Vec<&str>, Vec<&str>) = (got.lines().collect(), want.lines().collect());
+    if g.len() != w.len() || g.first() != w.first() {
+        return vec![format!("{} vs {} lines, or other columns", g.len(), w.len())];
+    }
+    let header: Vec<&str> = g[0].split(',').collect();
+    let num = |x: &str| x.parse::<f64>().unwrap_or(f64::NAN);
+    let scale: Vec<f64> = (0..header.len())
+        .map(|c| {
+            w.iter()
+                .skip(1)
+                .filter_map(|l| l.split(',').nth(c))
+                .map(|x| num(x).abs())
+                .fold(0.0, f64::max)
+        })
+        .collect();
+    for (n, (a, b)) in g.iter().zip(&w).enumerate().skip(1) {
+        for (c, ((name, x), y)) in header.iter().zip(a.split(',')).zip(b.split(',')).enumerate() {
+            let same = match name.starts_with("lin_") {
+                true => {
+                    (num(x) - num(y)).abs() <= LINEAR_REL * scale[c] + linear_floor(name)
+                }
+                false => x == y,
+            };
+            if !same {
+                out.push(format!("line {n}, {name}: {x} vs {y}"));
+            }
+        }
+    }
+    out
+}
+
 #[test]
 fn every_shipped_scenario_gives_the_fixture_report_and_series() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios");
@@ -61,13 +171,23 @@ fn every_shipped_scenario_gives_the_fixture_report_and_series() {
     for name in &names {
         let (report, csv) = run(name);
         let (want_report, want_csv) = fixture(name);
-        assert_eq!(
-            report, want_report,
-            "{name}: report.json differs from the fixture"
+        let mut diff = Vec::new();
+        report_diff(
+            &serde_json::from_str(&report).unwrap(),
+            &serde_json::from_str(&want_report).unwrap(),
+            "",
+            "",
+            &mut diff,
         );
         assert!(
-            csv == want_csv,
-            "{name}: series.csv differs from the fixture"
+            diff.is_empty(),
+            "{name}: report.json differs from the fixture: {diff:#?}"
+        );
+        let diff = series_diff(&csv, &want_csv);
+        assert!(
+            diff.is_empty(),
+            "{name}: series.csv differs from the fixture: {:#?}",
+            &diff[..diff.len().min(10)]
         );
     }
 }
