@@ -345,3 +345,136 @@ impl LinearErrorModel {
         )
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sinsbench_motion::BenchConfig;
+
+    /// A roll about North at 30 deg/s (the 1 h bench scenario's motion), 2 kHz.
+    fn roll_plan() -> Plan {
+        BenchConfig::from_toml(
+            r#"
+            [site]
+            latitude_deg = 55.75
+            longitude_deg = 37.62
+            [table]
+            lever_arm_body_m = [0.02, 0.01, -0.03]
+            [[table.axis]]
+            direction_enu = [0.0, 1.0, 0.0]
+            max_rate_deg_s = 100.0
+            max_accel_deg_s2 = 100.0
+            [[plan.segment]]
+            kind = "roll"
+            axis = 1
+            turns = 1
+            rate_deg_s = 30.0
+            accel_deg_s2 = 30.0
+            "#,
+        )
+        .and_then(|c| c.to_plan())
+        .unwrap()
+    }
+
+    #[test]
+    fn grouped_forcing_is_bit_for_bit_the_per_channel_formula() {
+        // The module docs' forcing, one truth evaluation per delayed channel (the form
+        // the fixtures were made with), against one evaluation per delay group.
+        let plan = roll_plan();
+        let a = [1e-3, 1e-3, -2.5e-4];
+        let g = [1e-6, 0.0, 1e-6];
+        for t in [0.0, 0.3, 1.0, 2.7, 6.1, 12.9] {
+            let now = plan.truth(t);
+            let mut df_b = Vector3::zeros();
+            let mut nu_b = Vector3::zeros();
+            for i in 0..3 {
+                if a[i] != 0.0 {
+                    df_b[i] = plan.truth(t - a[i]).f_axis_mps2[i] - now.f_axis_mps2[i];
+                }
+                if g[i] != 0.0 {
+                    nu_b[i] =
+                        plan.truth(t - g[i]).omega_ib_body_rad_s[i] - now.omega_ib_body_rad_s[i];
+                }
+            }
+            let c = now.kin.nav_from_body;
+            assert_eq!(delay_forcing(&plan, t, &a, &g), (c * df_b, c * nu_b), "t = {t}");
+        }
+    }
+
+    #[test]
+    fn lag_stencils_are_exact_for_degree_seven() {
+        // Lagrange interpolation on eight nodes reproduces any polynomial of degree 7;
+        // checked on t^7 - 3 t^3 + 1 at lags of a fraction of a sample to 99 samples,
+        // either sign. Values ~1e2 at the farthest nodes: 1e-11 absolute is rounding.
+        let h = 5e-4;
+        let p = |k: f64| {
+            let x = k * 0.1;
+            x.powi(7) - 3.0 * x.powi(3) + 1.0
+        };
+        for x in [0.3, 1.0, 2.0, 2.5, -0.7, -3.2, 41.6, 99.0] {
+            let st = LagStencil::new(x * h, h).unwrap();
+            assert!((st.weights.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+            let now = 0.0;
+            let value: f64 = st
+                .weights
+                .iter()
+                .enumerate()
+                .map(|(i, w)| w * (p((st.first_offset + i as i64) as f64) - p(now)))
+                .sum();
+            let want = p(-x) - p(now);
+            assert!(
+                (value - want).abs() < 1e-13 * want.abs().max(1.0),
+                "lag {x}: {value} vs {want}"
+            );
+        }
+        assert!(LagStencil::new(101.0 * h, h).is_none());
+        assert!(LagStencil::new(f64::NAN, h).is_none());
+    }
+
+    #[test]
+    fn interpolated_delayed_values_match_the_motion_to_rounding() {
+        // docs/physics.md#linear-model, "Evaluating the forcing": on the cruise of a
+        // 30 deg/s roll (content w ~ 1 rad/s with the lever arm, w h ~ 5e-4 at 2 kHz)
+        // the eight-point rule gives the delayed values to its truncation error (far
+        // below rounding). Near t = 6 s the direct evaluation's own floors are the
+        // cancellation of f(t - tau) - f(t), 1e-16 |f| / |df| (~2e-13 relative for
+        // 1 ms, 2e-10 for 1 µs), and ulp(t) / (2 tau) (4e-13 and 4e-10): the bound is
+        // ten times their sum, for each delay and signal (the gyro difference on the
+        // cruise is only the Earth rate turning in the body, ~1e-8 rad/s of 0.5: its
+        // floor is 1e-8 relative).
+        let plan = roll_plan();
+        let h = 5e-4;
+        for tau in [1e-3, 2.5e-4, -3e-4, 1e-6] {
+            let st = LagStencil::new(tau, h).unwrap();
+            for k in [12_000u64, 12_345, 12_999] {
+                let t = k as f64 * h;
+                let now = plan.sensed(t, true, true);
+                let nodes: Vec<Sensed> = (0..8)
+                    .map(|i| plan.sensed((k as i64 + st.first_offset + i) as f64 * h, true, true))
+                    .collect();
+                let lag = st.lag(&now, std::array::from_fn(|i| &nodes[i]));
+                let d = plan.sensed(t - tau, true, true);
+                let direct_f = d.f_axis_mps2 - now.f_axis_mps2;
+                let direct_w = d.omega_ib_body_rad_s - now.omega_ib_body_rad_s;
+                let ulp_t = f64::EPSILON * t;
+                let check = |lag: Vector3<f64>, direct: Vector3<f64>, value: Vector3<f64>| {
+                    let floor = f64::EPSILON * value.norm() / direct.norm()
+                        + ulp_t / (2.0 * tau.abs());
+                    let rel = (lag - direct).norm() / direct.norm();
+                    assert!(rel < 10.0 * floor, "tau {tau}, k {k}: {rel:e} vs {floor:e}");
+                };
+                check(lag.f_axis_mps2, direct_f, now.f_axis_mps2);
+                check(lag.omega_ib_body_rad_s, direct_w, now.omega_ib_body_rad_s);
+            }
+        }
+    }
+
+    #[test]
+    fn midpoint_weights_are_exact_for_degree_five() {
+        let p = |x: f64| 2.0 * x.powi(5) - x.powi(2) + 0.5;
+        let f = |x: f64| (Vector3::repeat(p(x)), Vector3::repeat(-p(x)));
+        let u: Vec<Forcing> = (-3..3).map(|i| f(f64::from(i) + 0.5)).collect();
+        let m = midpoint_forcing(std::array::from_fn(|i| &u[i]));
+        assert!((m.0.x - p(0.0)).abs() < 1e-13 && (m.1.y + p(0.0)).abs() < 1e-13);
+    }
+}

@@ -825,7 +825,9 @@ impl NavSession {
 /// Runs `plan` through the IMU emulator and the navigator in-process, until `tail_s`
 /// seconds after the plan's end, and concludes the report: a complete stream (every
 /// sample, in order) whose results are finite is "ok". Returns the report and the
-/// error time series.
+/// error time series. The IMU runs on a thread of its own, a few chunks of samples
+/// ahead of the navigator (two cores: the slower of the two sets the pace); the
+/// samples and the results are those of one thread doing both.
 pub fn run_in_process(
     plan: Arc<Plan>,
     imu: ImuParams,
@@ -833,13 +835,29 @@ pub fn run_in_process(
     tail_s: f64,
     id: &Identity,
 ) -> (Report, Vec<SeriesPoint>) {
+    const CHUNK: u64 = 4096;
     let mut imu_gen = Imu::new(plan.clone(), imu.clone());
     let mut session = NavSession::new(plan.clone(), imu, opts);
     let last = imu_gen.last_index_at(plan.duration_s() + tail_s);
-    for _ in 0..last {
-        let s = imu_gen.next_sample();
-        session.push(&s);
-    }
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<ImuSample>>(4);
+    std::thread::scope(|scope| {
+        scope.spawn(move || {
+            let mut left = last;
+            while left > 0 {
+                let n = left.min(CHUNK);
+                let chunk: Vec<ImuSample> = (0..n).map(|_| imu_gen.next_sample()).collect();
+                left -= n;
+                if tx.send(chunk).is_err() {
+                    return;
+                }
+            }
+        });
+        for chunk in rx {
+            for s in &chunk {
+                session.push(s);
+            }
+        }
+    });
     let mut report = session.report(id);
     report.conclude(StreamStats::default(), &Default::default());
     (report, session.scorer.series)

@@ -1,7 +1,9 @@
 //! `loop-bench`: the end-to-end throughput of the whole loop in fast mode (one hour of
 //! 2 kHz IMU data, 7.2 million samples; target and figures in
-//! docs/benchmarks.md#end-to-end), beside the raw Zenoh publish/subscribe rate of one IMU batch
-//! message between two sessions over localhost TCP, measured in the same run.
+//! docs/benchmarks.md#end-to-end), beside the same scenario in-process (`nav-client
+//! --in-process`: no network) and the raw Zenoh publish/subscribe rate of one IMU
+//! batch message between two sessions over localhost TCP, all measured in the same run,
+//! with the ratios.
 use anyhow::{Context, Result, bail};
 use clap::Parser;
 use prost::Message;
@@ -141,16 +143,45 @@ fn main() -> Result<()> {
         samples as f64 / wall,
         report["status"]["reason"]
     );
+    let e2e_rate = samples as f64 / wall;
+
+    // The same scenario in one process: the IMU and the navigator without the network.
+    let in_dir = report_dir.join("in-process");
+    let t1 = Instant::now();
+    let in_status = std::process::Command::new(dir.join("nav-client"))
+        .arg(&cli.scenario)
+        .args(["--in-process", "--report-dir"])
+        .arg(&in_dir)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .status()
+        .context("cannot start nav-client (build the workspace with --release)")?;
+    let in_wall = t1.elapsed().as_secs_f64();
+    let in_report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(in_dir.join("report.json"))?)?;
+    let in_samples = in_report["imu"]["samples"].as_u64().unwrap_or(0);
+    let in_rate = in_samples as f64 / in_wall;
+    println!(
+        "in-process: {in_samples} samples in {in_wall:.2} s = {in_rate:.0} samples/s (status {})",
+        in_report["status"]["reason"]
+    );
+
     let batch = batch_message(run.batch_samples);
     let rt = tokio::runtime::Runtime::new()?;
     let (n, rate) = rt.block_on(raw_zenoh(batch.clone(), cli.raw_s))?;
+    let raw_rate = rate * f64::from(run.batch_samples);
     println!(
-        "raw zenoh:  {n} batch messages of {} B ({} samples) = {rate:.0} messages/s = {:.0} samples/s",
+        "raw zenoh:  {n} batch messages of {} B ({} samples) = {rate:.0} messages/s = {raw_rate:.0} samples/s",
         batch.len(),
         run.batch_samples,
-        rate * f64::from(run.batch_samples)
     );
-    if !status.success() || lost != 0 {
+    println!(
+        "ratios:     end to end / in-process = {:.2}, end to end / raw zenoh = {:.3}",
+        e2e_rate / in_rate,
+        e2e_rate / raw_rate
+    );
+    let _ = std::fs::remove_dir_all(&report_dir);
+    if !status.success() || lost != 0 || !in_status.success() || in_samples != samples {
         bail!("the loop run failed");
     }
     Ok(())
