@@ -397,7 +397,11 @@ mod tests {
                 }
             }
             let c = now.kin.nav_from_body;
-            assert_eq!(delay_forcing(&plan, t, &a, &g), (c * df_b, c * nu_b), "t = {t}");
+            assert_eq!(
+                delay_forcing(&plan, t, &a, &g),
+                (c * df_b, c * nu_b),
+                "t = {t}"
+            );
         }
     }
 
@@ -458,8 +462,8 @@ mod tests {
                 let direct_w = d.omega_ib_body_rad_s - now.omega_ib_body_rad_s;
                 let ulp_t = f64::EPSILON * t;
                 let check = |lag: Vector3<f64>, direct: Vector3<f64>, value: Vector3<f64>| {
-                    let floor = f64::EPSILON * value.norm() / direct.norm()
-                        + ulp_t / (2.0 * tau.abs());
+                    let floor =
+                        f64::EPSILON * value.norm() / direct.norm() + ulp_t / (2.0 * tau.abs());
                     let rel = (lag - direct).norm() / direct.norm();
                     assert!(rel < 10.0 * floor, "tau {tau}, k {k}: {rel:e} vs {floor:e}");
                 };

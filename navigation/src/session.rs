@@ -20,9 +20,9 @@ use nalgebra::Vector3;
 use sins_core::units::rad_s_to_deg_h;
 use sinsbench_imu::generator::{Imu, PlanUpdateError};
 use sinsbench_imu::{ImuParams, ImuSample, OutputForm};
+use sinsbench_motion::plan::SegmentKind;
 use sinsbench_motion::truth::Sensed;
 use sinsbench_motion::{Plan, Truth};
-use sinsbench_motion::plan::SegmentKind;
 use std::sync::Arc;
 
 /// Known delays to compensate (ns, per instrument axis).
@@ -147,9 +147,7 @@ impl Scorer {
         let truth0 = true_point(&plan, t_start);
         let accel_delay_s = imu.delays.accel_s();
         let gyro_delay_s = imu.delays.gyro_s();
-        let lin = opts
-            .linear_model
-            .then(|| LinearErrorModel::new(&plan));
+        let lin = opts.linear_model.then(|| LinearErrorModel::new(&plan));
         let forcing = DelayForcing::new(&accel_delay_s, &gyro_delay_s);
         let stencils = (0..forcing.group_count())
             .map(|g| LagStencil::new(forcing.group_delay_s(g), imu.interval_s()))
@@ -312,7 +310,7 @@ impl Scorer {
         let h = self.imu.interval_s();
         let t = j as f64 * h;
         let mut lags = [Sensed::default(); 6];
-        for g in 0..self.forcing.group_count() {
+        for (g, lag) in lags.iter_mut().enumerate().take(self.forcing.group_count()) {
             let smooth = self.stencils[g].filter(|st| {
                 let Some(first) = (j as i64).checked_add(st.first_offset).filter(|&f| f >= 0)
                 else {
@@ -322,7 +320,7 @@ impl Scorer {
                 self.smooth_content(lo, hi)
                     .is_some_and(|w| w * h <= LAG_MAX_CONTENT_STEP)
             });
-            lags[g] = match smooth {
+            *lag = match smooth {
                 Some(st) => {
                     let first = (j as i64 + st.first_offset) as u64;
                     let nodes: [Sensed; 8] = std::array::from_fn(|i| {
@@ -335,12 +333,9 @@ impl Scorer {
                 None => {
                     self.lagged.1 += 1;
                     let d = self.forcing.evaluate(&self.plan, t, g);
-                    self.read_until_s = self
-                        .read_until_s
-                        .max(t - self.forcing.group_delay_s(g));
+                    self.read_until_s = self.read_until_s.max(t - self.forcing.group_delay_s(g));
                     Sensed {
-                        omega_ib_body_rad_s: d.omega_ib_body_rad_s
-                            - now_sensed.omega_ib_body_rad_s,
+                        omega_ib_body_rad_s: d.omega_ib_body_rad_s - now_sensed.omega_ib_body_rad_s,
                         f_axis_mps2: d.f_axis_mps2 - now_sensed.f_axis_mps2,
                     }
                 }
@@ -432,10 +427,7 @@ impl Scorer {
         }
         // The first segment holding t (segments are in order and t increases).
         let segs = &self.plan.segments;
-        while segs
-            .get(self.segment_cursor)
-            .is_some_and(|s| t > s.end_s())
-        {
+        while segs.get(self.segment_cursor).is_some_and(|s| t > s.end_s()) {
             self.segment_cursor += 1;
         }
         let current = segs

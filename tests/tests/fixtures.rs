@@ -127,7 +127,11 @@ fn series_diff(got: &str, want: &str) -> Vec<String> {
     let mut out = Vec::new();
     let (g, w): (Vec<&str>, Vec<&str>) = (got.lines().collect(), want.lines().collect());
     if g.len() != w.len() || g.first() != w.first() {
-        return vec![format!("{} vs {} lines, or other columns", g.len(), w.len())];
+        return vec![format!(
+            "{} vs {} lines, or other columns",
+            g.len(),
+            w.len()
+        )];
     }
     let header: Vec<&str> = g[0].split(',').collect();
     let num = |x: &str| x.parse::<f64>().unwrap_or(f64::NAN);
@@ -141,11 +145,14 @@ fn series_diff(got: &str, want: &str) -> Vec<String> {
         })
         .collect();
     for (n, (a, b)) in g.iter().zip(&w).enumerate().skip(1) {
-        for (c, ((name, x), y)) in header.iter().zip(a.split(',')).zip(b.split(',')).enumerate() {
+        for (c, ((name, x), y)) in header
+            .iter()
+            .zip(a.split(','))
+            .zip(b.split(','))
+            .enumerate()
+        {
             let same = match name.starts_with("lin_") {
-                true => {
-                    (num(x) - num(y)).abs() <= LINEAR_REL * scale[c] + linear_floor(name)
-                }
+                true => (num(x) - num(y)).abs() <= LINEAR_REL * scale[c] + linear_floor(name),
                 false => x == y,
             };
             if !same {
