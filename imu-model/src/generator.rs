@@ -113,6 +113,9 @@ pub struct Imu {
     accel_inc: ChannelState,
     gyro_rate: ChannelState,
     accel_rate: ChannelState,
+    /// The sensed values on the latest still piece (all six channels), which are the
+    /// same at every time in it: evaluated once per hold.
+    still: std::cell::Cell<Option<((Option<usize>, bool), Six)>>,
 }
 
 fn delay_groups(gyro_ns: [i64; 3], accel_ns: [i64; 3]) -> Vec<DelayGroup> {
@@ -150,6 +153,7 @@ impl Imu {
             accel_inc: ChannelState::new(e.accel.clone(), e.seed, 1),
             gyro_rate: ChannelState::new(e.gyro.clone(), e.seed, 2),
             accel_rate: ChannelState::new(e.accel.clone(), e.seed, 3),
+            still: std::cell::Cell::new(None),
             plan,
             params,
         }
@@ -183,6 +187,23 @@ impl Imu {
     /// True sensor values at `t_s`: gyro (absolute rate, body) and accelerometer
     /// (specific force, each axis at its own centre), only the triads asked for.
     fn sensed(&self, piece: Piece, t_s: f64, gyro: bool, accel: bool) -> Six {
+        // On a still piece every time gives the same values, bit for bit: all six are
+        // evaluated once and kept (the callers read only the channels they asked for).
+        if let Some(key) = piece.still_key(t_s) {
+            if let Some((k, v)) = self.still.get()
+                && k == key
+            {
+                return v;
+            }
+            let v = self.sensed_now(piece, t_s, true, true);
+            self.still.set(Some((key, v)));
+            return v;
+        }
+        self.sensed_now(piece, t_s, gyro, accel)
+    }
+
+    /// [`Self::sensed`] evaluated from the motion.
+    fn sensed_now(&self, piece: Piece, t_s: f64, gyro: bool, accel: bool) -> Six {
         let kin = self.plan.kinematics_on(piece, t_s);
         let mut out = [0.0; 6];
         if gyro {
@@ -371,6 +392,9 @@ impl Imu {
             });
         }
         self.plan = plan;
+        // A hold that was the last segment may now be followed by others; its values
+        // stay the same, but the rest after the plan is another pose.
+        self.still.set(None);
         Ok(())
     }
 

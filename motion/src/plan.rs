@@ -97,6 +97,9 @@ pub struct Piece {
     pub segment: Option<usize>,
     /// Bound of the frequency content of the sensor signals (rad/s).
     pub content_rad_s: f64,
+    /// Every axis stands still on this piece (a hold, or the rest before and after the
+    /// plan): the truth is the same at every time in it.
+    pub still: bool,
 }
 
 impl Piece {
@@ -104,7 +107,16 @@ impl Piece {
     pub const REST: Piece = Piece {
         segment: None,
         content_rad_s: 0.0,
+        still: true,
     };
+
+    /// A key naming this piece among the still ones of a plan, for the truth at `t_s`
+    /// in it: the segment, or the rest before (`t < 0`) or after the plan. `None` when
+    /// the piece moves.
+    #[inline]
+    pub fn still_key(&self, t_s: f64) -> Option<(Option<usize>, bool)> {
+        self.still.then_some((self.segment, self.segment.is_none() && t_s < 0.0))
+    }
 }
 
 /// Relative slack on limit checks, so that a plan exactly at a limit passes despite the
@@ -293,6 +305,10 @@ impl Plan {
                 pieces.push(Piece {
                     segment: Some(index),
                     content_rad_s: factor * w,
+                    still: s
+                        .profiles
+                        .iter()
+                        .all(|p| matches!(p, crate::profile::Profile::Hold { .. })),
                 });
                 lo = b;
             }

@@ -92,8 +92,11 @@ pub struct Scorer {
     midpoints: (u64, u64),
     /// Delayed values interpolated and evaluated directly.
     lagged: (u64, u64),
-    /// The latest piece looked up: its span between breaks and its content.
-    span: (f64, f64, f64),
+    /// The latest piece looked up: its span between breaks, its content and whether
+    /// it stands still.
+    span: (f64, f64, f64, bool),
+    /// The truth on the latest still piece (see [`Scorer::truth_of`]).
+    still: Option<((Option<usize>, bool), Truth)>,
     accel_delay_s: [f64; 3],
     gyro_delay_s: [f64; 3],
     /// Index of the first sample a solution can be scored at (the start state).
@@ -170,7 +173,8 @@ impl Scorer {
             forcing,
             ring: Box::new([None; RING]),
             lagged: (0, 0),
-            span: (0.0, 0.0, 0.0),
+            span: (0.0, 0.0, 0.0, false),
+            still: None,
             read_until_s: f64::NEG_INFINITY,
             midpoints: (0, 0),
             segment_cursor: 0,
@@ -258,7 +262,7 @@ impl Scorer {
         let k = (j % RING as u64) as usize;
         if self.ring[k].as_ref().is_none_or(|s| s.index != j) {
             let t = j as f64 * self.imu.interval_s();
-            let truth = self.plan.truth(t);
+            let truth = self.truth_of(t);
             self.read_until_s = self.read_until_s.max(t);
             self.ring[k] = Some(Slot {
                 index: j,
@@ -273,6 +277,24 @@ impl Scorer {
         k
     }
 
+    /// The truth of the plan at `t`. On a still piece (a hold, the rest) it is the same
+    /// at every time but for its time stamp, bit for bit: evaluated once per piece.
+    fn truth_of(&mut self, t: f64) -> Truth {
+        let Some(key) = self.plan.piece_at(t).still_key(t) else {
+            return self.plan.truth(t);
+        };
+        if let Some((k, tr)) = &self.still
+            && *k == key
+        {
+            let mut tr = *tr;
+            tr.kin.t_s = t;
+            return tr;
+        }
+        let tr = self.plan.truth(t);
+        self.still = Some((key, tr));
+        tr
+    }
+
     /// The truth at sample `j`.
     fn truth_at(&mut self, j: u64) -> &Truth {
         let k = self.truth_slot(j);
@@ -283,13 +305,18 @@ impl Scorer {
     /// in it (the closed interval), `None` otherwise. The span of the latest piece
     /// looked up is kept: consecutive windows mostly fall in it.
     fn smooth_content(&mut self, lo: f64, hi: f64) -> Option<f64> {
-        let (a, b, content) = self.span;
+        self.smooth_piece(lo, hi).map(|(w, _)| w)
+    }
+
+    /// [`Scorer::smooth_content`], and whether the piece stands still.
+    fn smooth_piece(&mut self, lo: f64, hi: f64) -> Option<(f64, bool)> {
+        let (a, b, content, still) = self.span;
         if lo > a && hi < b {
-            return Some(content);
+            return Some((content, still));
         }
         let (a, b, piece) = self.plan.piece_span_at(lo);
-        self.span = (a, b, piece.content_rad_s);
-        (lo > a && hi < b).then_some(piece.content_rad_s)
+        self.span = (a, b, piece.content_rad_s, piece.still);
+        (lo > a && hi < b).then_some((piece.content_rad_s, piece.still))
     }
 
     /// The delay forcing at sample `j`. Each delay group's delayed values are
@@ -311,16 +338,31 @@ impl Scorer {
         let t = j as f64 * h;
         let mut lags = [Sensed::default(); 6];
         for (g, lag) in lags.iter_mut().enumerate().take(self.forcing.group_count()) {
+            let mut still = false;
             let smooth = self.stencils[g].filter(|st| {
                 let Some(first) = (j as i64).checked_add(st.first_offset).filter(|&f| f >= 0)
                 else {
                     return false;
                 };
                 let (lo, hi) = (first as f64 * h, (first + 7) as f64 * h);
-                self.smooth_content(lo, hi)
-                    .is_some_and(|w| w * h <= LAG_MAX_CONTENT_STEP)
+                match self.smooth_piece(lo.min(t), hi.max(t)) {
+                    Some((w, s)) => {
+                        still = s;
+                        w * h <= LAG_MAX_CONTENT_STEP
+                    }
+                    None => self
+                        .smooth_content(lo, hi)
+                        .is_some_and(|w| w * h <= LAG_MAX_CONTENT_STEP),
+                }
             });
             *lag = match smooth {
+                // Every node and the sample itself on one still piece: the values are
+                // all the same, and the rule's sum of weighted zero differences is
+                // exactly +0.
+                Some(_) if still => {
+                    self.lagged.0 += 1;
+                    Sensed::default()
+                }
                 Some(st) => {
                     let first = (j as i64 + st.first_offset) as u64;
                     let nodes: [Sensed; 8] = std::array::from_fn(|i| {
@@ -519,6 +561,9 @@ impl Scorer {
         self.coriolis_dv
             .resize(plan.segments.len(), Vector3::zeros());
         self.plan = plan;
+        // The rest after the old plan is not the new plan's (its segments follow).
+        self.still = None;
+        self.span = (0.0, 0.0, 0.0, false);
         Ok(())
     }
 
