@@ -21,6 +21,7 @@ use std::time::Duration;
 use tokio::sync::watch;
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::Subscriber;
+use zenoh::query::{Query, Queryable};
 use zenoh::sample::{Sample, SampleKind};
 
 /// Why a consumer could not start.
@@ -145,20 +146,38 @@ impl Consumer {
     }
 
     /// Waits (at most `ready_timeout_s`) for the first valid plan from the announced
-    /// table; anything else on the plan key is counted as malformed or foreign.
+    /// table; anything else on the plan key is counted as malformed or foreign. With
+    /// `ack` (the consumer's position queryable, named by `process`), position queries
+    /// are answered meanwhile (no plan yet): a starting table or IMU asks before it
+    /// announces anything, and must not wait for its query's timeout.
     pub async fn wait_plan(
         &mut self,
         rx: &Receivers,
+        ack: Option<(&Queryable<FifoChannelHandler<Query>>, &str)>,
         ready_timeout_s: f64,
         shutdown: &mut watch::Receiver<bool>,
     ) -> Result<(), ConsumerError> {
         let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(ready_timeout_s);
+        let next_query = || async {
+            match ack {
+                Some((q, _)) => q.recv_async().await.ok(),
+                None => std::future::pending().await,
+            }
+        };
         loop {
             tokio::select! {
                 biased;
                 s = rx.alive.recv_async() => {
                     if let Ok(sample) = s {
                         self.on_alive(&sample);
+                    }
+                }
+                q = next_query() => {
+                    if let (Some(query), Some((_, process))) = (q, ack) {
+                        let pos = prost::Message::encode_to_vec(&self.position(process));
+                        if let Err(e) = query.reply(query.key_expr().clone(), pos).await {
+                            tracing::warn!("{process}: could not answer a position query: {e}");
+                        }
                     }
                 }
                 s = rx.plan.recv_async() => {

@@ -115,7 +115,8 @@ impl Piece {
     /// the piece moves.
     #[inline]
     pub fn still_key(&self, t_s: f64) -> Option<(Option<usize>, bool)> {
-        self.still.then_some((self.segment, self.segment.is_none() && t_s < 0.0))
+        self.still
+            .then_some((self.segment, self.segment.is_none() && t_s < 0.0))
     }
 }
 

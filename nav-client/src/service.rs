@@ -146,7 +146,13 @@ pub async fn run(
         .declare_token(k.alive(keys::NAV))
         .await
         .map_err(z)?;
-    c.wait_plan(&rx, cfg.ready_timeout_s, &mut shutdown).await?;
+    c.wait_plan(
+        &rx,
+        Some((&ack, keys::NAV)),
+        cfg.ready_timeout_s,
+        &mut shutdown,
+    )
+    .await?;
 
     let mut run = Navigating {
         opts: cfg.opts.clone(),

@@ -294,7 +294,8 @@ pub async fn run(
         .declare_token(k.alive(keys::EVAL))
         .await
         .map_err(z)?;
-    c.wait_plan(&rx, cfg.ready_timeout_s, &mut shutdown).await?;
+    c.wait_plan(&rx, None, cfg.ready_timeout_s, &mut shutdown)
+        .await?;
     if c.open {
         return Err(EvalError::OpenPlan);
     }
