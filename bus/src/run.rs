@@ -21,6 +21,11 @@ pub const EXIT_ERROR: u8 = 2;
 /// The exit code of `result`: [`EXIT_OK`] for `Ok(true)`, [`EXIT_NOT_OK`] for
 /// `Ok(false)`, [`EXIT_ERROR`] for an error (printed once, prefixed by `program`).
 pub fn exit_code(program: &str, result: anyhow::Result<bool>) -> ExitCode {
+    if std::env::var_os(PEAK_RSS_ENV).is_some()
+        && let Some(kib) = peak_rss_kib()
+    {
+        eprintln!("{program}: peak RSS {kib} KiB");
+    }
     match result {
         Ok(true) => ExitCode::from(EXIT_OK),
         Ok(false) => ExitCode::from(EXIT_NOT_OK),
@@ -55,4 +60,18 @@ where
         Ok(ok)
     });
     exit_code(program, result)
+}
+
+/// With this variable set, every service prints its peak resident set size at exit
+/// (`{program}: peak RSS {n} KiB`, on stderr): the memory benchmark reads it.
+pub const PEAK_RSS_ENV: &str = "SINSBENCH_PEAK_RSS";
+
+/// This process's peak resident set size (KiB), from `/proc/self/status` (`VmHWM`);
+/// `None` where that is not available.
+pub fn peak_rss_kib() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
 }

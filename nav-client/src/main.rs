@@ -93,8 +93,19 @@ fn main() -> ExitCode {
             silence_timeout_s: scenario.run.silence_timeout_s,
             resume_window_s: scenario.run.resume_window_s,
             publish_solution: cli.publish_solution,
+            series_csv: Some(cli.report_dir.join("series.csv")),
         };
         let out = nav_client::service::run(cfg, session, shutdown).await?;
-        finish(out.report, out.series)
+        summary(&out.report);
+        let json = sinsbench_nav::report::write_report_json(&cli.report_dir, &out.report)
+            .context("cannot write the report")?;
+        match out.series_written {
+            Some(Ok(csv)) => {
+                eprintln!("nav-client: wrote {} and {}", json.display(), csv.display());
+            }
+            Some(Err(e)) => anyhow::bail!("cannot write the series: {e}"),
+            None => eprintln!("nav-client: wrote {}", json.display()),
+        }
+        Ok(out.report.status.ok)
     })
 }

@@ -9,7 +9,9 @@ use sinsbench_bus::consumer::{Consumer, ConsumerError, z};
 use sinsbench_bus::{Keys, keys};
 use sinsbench_imu::wire::ImuBatch;
 use sinsbench_motion::Plan;
-use sinsbench_nav::report::{Ending, Identity, Report, SeriesPoint};
+use sinsbench_nav::report::{
+    Ending, Identity, Report, SERIES_CSV_HEADER, SeriesPoint, series_csv_row,
+};
 use sinsbench_nav::session::{NavOptions, NavSession};
 use sinsbench_nav::strapdown::NavState;
 use sinsbench_proto::v1;
@@ -34,13 +36,72 @@ pub struct NavService {
     /// Publish the solution at every IMU sample on `nav/{algorithm}/solution` (and an
     /// end-of-run on `nav/{algorithm}/eor`), for the evaluator or any monitor.
     pub publish_solution: bool,
+    /// Write the error series to this CSV file as it is produced (the memory of a run
+    /// then stays flat in its length); `None` keeps it in [`NavOutcome::series`].
+    pub series_csv: Option<std::path::PathBuf>,
 }
 
 /// The run's result.
 #[derive(Clone, Debug)]
 pub struct NavOutcome {
     pub report: Report,
+    /// The series, when it was not streamed to a file.
     pub series: Vec<SeriesPoint>,
+    /// Where the series was streamed, or why that failed (the first write error; the
+    /// rest of the series was then dropped, and the run says so).
+    pub series_written: Option<Result<std::path::PathBuf, String>>,
+}
+
+/// The series file being written.
+struct SeriesFile {
+    path: std::path::PathBuf,
+    out: Option<std::io::BufWriter<std::fs::File>>,
+    error: Option<String>,
+}
+
+impl SeriesFile {
+    fn create(path: &std::path::Path) -> Self {
+        let open = || -> std::io::Result<std::io::BufWriter<std::fs::File>> {
+            if let Some(dir) = path.parent() {
+                std::fs::create_dir_all(dir)?;
+            }
+            let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);
+            std::io::Write::write_all(&mut w, SERIES_CSV_HEADER.as_bytes())?;
+            Ok(w)
+        };
+        let (out, error) = match open() {
+            Ok(w) => (Some(w), None),
+            Err(e) => (None, Some(format!("{}: {e}", path.display()))),
+        };
+        Self {
+            path: path.to_path_buf(),
+            out,
+            error,
+        }
+    }
+
+    fn write(&mut self, points: Vec<SeriesPoint>) {
+        let Some(w) = &mut self.out else { return };
+        for p in &points {
+            if let Err(e) = std::io::Write::write_all(w, series_csv_row(p).as_bytes()) {
+                self.error = Some(format!("{}: {e}", self.path.display()));
+                self.out = None;
+                return;
+            }
+        }
+    }
+
+    fn finish(mut self) -> Result<std::path::PathBuf, String> {
+        if let Some(mut w) = self.out.take()
+            && let Err(e) = std::io::Write::flush(&mut w)
+        {
+            self.error = Some(format!("{}: {e}", self.path.display()));
+        }
+        match self.error {
+            Some(e) => Err(e),
+            None => Ok(self.path),
+        }
+    }
 }
 
 /// A run that could not start (no plan, no IMU, a Zenoh error).
@@ -154,6 +215,7 @@ pub async fn run(
     )
     .await?;
 
+    let mut series_file = cfg.series_csv.as_deref().map(SeriesFile::create);
     let mut run = Navigating {
         opts: cfg.opts.clone(),
         nav: None,
@@ -171,6 +233,9 @@ pub async fn run(
     let mut imu_gone_at: Option<Instant> = None;
     loop {
         run.flush(&solution_pub).await?;
+        if let (Some(f), Some(ns)) = (&mut series_file, &mut run.nav) {
+            f.write(ns.take_series());
+        }
         tokio::select! {
             // In this order: liveliness first (a publisher's token is known before its
             // messages), the periodic work and the plan before the batches, so that a
@@ -254,6 +319,10 @@ pub async fn run(
                 if let Some(b) = c.on_batch(&sample) {
                     run.on_batch(&b, &c);
                 }
+                // The truth received meanwhile, checked now rather than at the next
+                // tick: in fast pacing the table sends all of it at once, and what
+                // waits in the inbox is memory (the peak then grows with the run).
+                c.on_tick();
                 if last_status.elapsed() > Duration::from_millis(200)
                     && let Some(ns) = &run.nav
                 {
@@ -312,9 +381,14 @@ pub async fn run(
             .congestion_control(CongestionControl::Block)
             .await;
     }
+    let series_written = series_file.map(|mut f| {
+        f.write(ns.take_series());
+        f.finish()
+    });
     Ok(NavOutcome {
         series: ns.series().to_vec(),
         report,
+        series_written,
     })
 }
 

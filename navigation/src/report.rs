@@ -521,42 +521,58 @@ pub fn write_report_files(
     report: &Report,
     series: &[SeriesPoint],
 ) -> std::io::Result<(std::path::PathBuf, std::path::PathBuf)> {
-    let with_path = |p: &std::path::Path, e: std::io::Error| {
-        std::io::Error::new(e.kind(), format!("{}: {e}", p.display()))
-    };
-    std::fs::create_dir_all(dir).map_err(|e| with_path(dir, e))?;
-    let json = dir.join("report.json");
-    let text = serde_json::to_string_pretty(report).map_err(std::io::Error::other)?;
-    std::fs::write(&json, text).map_err(|e| with_path(&json, e))?;
+    let json = write_report_json(dir, report)?;
     let csv = dir.join("series.csv");
     std::fs::write(&csv, series_csv(series)).map_err(|e| with_path(&csv, e))?;
     Ok((json, csv))
 }
 
+fn with_path(p: &std::path::Path, e: std::io::Error) -> std::io::Error {
+    std::io::Error::new(e.kind(), format!("{}: {e}", p.display()))
+}
+
+/// Writes `report.json` into `dir` (created if needed); returns its path.
+pub fn write_report_json(
+    dir: &std::path::Path,
+    report: &Report,
+) -> std::io::Result<std::path::PathBuf> {
+    std::fs::create_dir_all(dir).map_err(|e| with_path(dir, e))?;
+    let json = dir.join("report.json");
+    let text = serde_json::to_string_pretty(report).map_err(std::io::Error::other)?;
+    std::fs::write(&json, text).map_err(|e| with_path(&json, e))?;
+    Ok(json)
+}
+
+/// The first line of the series CSV.
+pub const SERIES_CSV_HEADER: &str = "t_s,angle1_rad,angle2_rad,angle3_rad,vel_err_e_mps,vel_err_n_mps,vel_err_u_mps,\
+     att_err_e_rad,att_err_n_rad,att_err_u_rad,lin_vel_err_e_mps,lin_vel_err_n_mps\n";
+
+/// One line of the series CSV.
+pub fn series_csv_row(p: &SeriesPoint) -> String {
+    let lin = p
+        .linear_vel_err_enu_mps
+        .map_or(",".to_string(), |v| format!("{:e},{:e}", v[0], v[1]));
+    format!(
+        "{},{},{},{},{:e},{:e},{:e},{:e},{:e},{:e},{}\n",
+        p.t_s,
+        p.axis_angle_rad[0],
+        p.axis_angle_rad[1],
+        p.axis_angle_rad[2],
+        p.vel_err_enu_mps[0],
+        p.vel_err_enu_mps[1],
+        p.vel_err_enu_mps[2],
+        p.att_err_enu_rad[0],
+        p.att_err_enu_rad[1],
+        p.att_err_enu_rad[2],
+        lin
+    )
+}
+
 /// The time series as CSV: plan time, table angles, errors (and the linear model's).
 pub fn series_csv(series: &[SeriesPoint]) -> String {
-    let mut out = String::from(
-        "t_s,angle1_rad,angle2_rad,angle3_rad,vel_err_e_mps,vel_err_n_mps,vel_err_u_mps,\
-         att_err_e_rad,att_err_n_rad,att_err_u_rad,lin_vel_err_e_mps,lin_vel_err_n_mps\n",
-    );
+    let mut out = String::from(SERIES_CSV_HEADER);
     for p in series {
-        let lin = p
-            .linear_vel_err_enu_mps
-            .map_or(",".to_string(), |v| format!("{:e},{:e}", v[0], v[1]));
-        out.push_str(&format!(
-            "{},{},{},{},{:e},{:e},{:e},{:e},{:e},{:e},{}\n",
-            p.t_s,
-            p.axis_angle_rad[0],
-            p.axis_angle_rad[1],
-            p.axis_angle_rad[2],
-            p.vel_err_enu_mps[0],
-            p.vel_err_enu_mps[1],
-            p.vel_err_enu_mps[2],
-            p.att_err_enu_rad[0],
-            p.att_err_enu_rad[1],
-            p.att_err_enu_rad[2],
-            lin
-        ));
+        out.push_str(&series_csv_row(p));
     }
     out
 }

@@ -589,9 +589,15 @@ impl Scorer {
         Some(dv)
     }
 
-    /// The error time series so far.
+    /// The error time series so far (since the last [`Scorer::take_series`]).
     pub fn series(&self) -> &[SeriesPoint] {
         &self.series
+    }
+
+    /// Takes the series points produced since the last call: a caller that streams the
+    /// series to a file keeps the memory of a run flat in its length.
+    pub fn take_series(&mut self) -> Vec<SeriesPoint> {
+        std::mem::take(&mut self.series)
     }
 
     /// The report so far (normally called once the stream has ended), with the given
@@ -856,6 +862,11 @@ impl NavSession {
     /// The error time series so far.
     pub fn series(&self) -> &[SeriesPoint] {
         self.scorer.series()
+    }
+
+    /// Takes the series points produced since the last call ([`Scorer::take_series`]).
+    pub fn take_series(&mut self) -> Vec<SeriesPoint> {
+        self.scorer.take_series()
     }
 }
 
