@@ -224,3 +224,28 @@ impl MatchGate {
         Ok(t0.elapsed())
     }
 }
+
+/// How far before a deadline [`sleep_until_precise`] stops sleeping and spins: above
+/// the kernel's timer slack (50 µs by default) plus a scheduler wake-up.
+pub const SPIN_BEFORE_DEADLINE: std::time::Duration = std::time::Duration::from_micros(150);
+
+/// Waits until `due` to within a few microseconds: the runtime's timer (1 ms
+/// resolution) for most of the wait, then a thread sleep to [`SPIN_BEFORE_DEADLINE`]
+/// short of it, then a spin. For realtime pacing, where a sample must leave at its
+/// instant (hardware in the loop); it holds a core for the last microseconds of each
+/// wait.
+pub async fn sleep_until_precise(due: std::time::Instant) {
+    let coarse = std::time::Duration::from_millis(2);
+    if let Some(far) = due.checked_sub(coarse)
+        && std::time::Instant::now() < far
+    {
+        tokio::time::sleep_until(far.into()).await;
+    }
+    let left = due.saturating_duration_since(std::time::Instant::now());
+    if left > SPIN_BEFORE_DEADLINE {
+        std::thread::sleep(left - SPIN_BEFORE_DEADLINE);
+    }
+    while std::time::Instant::now() < due {
+        std::hint::spin_loop();
+    }
+}

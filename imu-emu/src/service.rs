@@ -151,6 +151,21 @@ pub async fn run(
         }
     };
     let realtime = m.pacing == v1::Pacing::Realtime as i32;
+    // In real time each batch leaves at its instant, not batched with the next one by
+    // Zenoh (express). The gate keeps watching the first publisher: same key, same
+    // subscribers.
+    let realtime_pub = match realtime {
+        true => Some(
+            session
+                .declare_publisher(k.imu_batch())
+                .congestion_control(CongestionControl::Block)
+                .express(true)
+                .await
+                .map_err(z)?,
+        ),
+        false => None,
+    };
+    let batch_out = realtime_pub.as_ref().unwrap_or(&batch_pub);
     // Paced against the plan's wall-clock start (in the past when resuming: the
     // samples already due go out at once).
     let start = if realtime {
@@ -233,7 +248,7 @@ pub async fn run(
             let t_last = imu.nominal_time_s(buf.last().map_or(0, |s| s.index));
             let due = start + Duration::from_secs_f64(t_last);
             tokio::select! {
-                _ = tokio::time::sleep_until(due.into()) => {}
+                _ = sinsbench_bus::sleep_until_precise(due) => {}
                 _ = shutdown.changed() => { interrupted = true; break; }
             }
         }
@@ -259,7 +274,7 @@ pub async fn run(
                 Err(GateError::Zenoh(e)) => return Err(ImuServiceError::Zenoh(e)),
             }
         }
-        batch_pub
+        batch_out
             .put(batch_to_wire(&header, &buf).encode_to_vec())
             .attachment(source.clone())
             .await

@@ -9,6 +9,7 @@ use sinsbench_bus::consumer::{Consumer, ConsumerError, z};
 use sinsbench_bus::{Keys, keys};
 use sinsbench_imu::wire::ImuBatch;
 use sinsbench_motion::Plan;
+use sinsbench_nav::latency::LatencyHistogram;
 use sinsbench_nav::report::{
     Ending, Identity, Report, SERIES_CSV_HEADER, SeriesPoint, series_csv_row,
 };
@@ -114,11 +115,28 @@ struct Navigating {
     nav: Option<NavSession>,
     /// With `publish_solution`: the algorithm's name and the solutions to publish.
     solutions: Option<(String, Vec<v1::NavSolution>)>,
+    /// Realtime pacing: the plan's wall-clock start (Unix ns) and the samples'
+    /// latencies from their instants to their arrival here.
+    latency: Option<(i64, LatencyHistogram)>,
+}
+
+/// The wall clock now, Unix ns (0 before 1970).
+fn unix_now_ns() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX))
 }
 
 impl Navigating {
-    /// Navigates one batch that the pipeline released in order.
-    fn on_batch(&mut self, batch: &ImuBatch, c: &Consumer) {
+    /// Navigates one batch that the pipeline released in order, which arrived (or was
+    /// released, when it had been held) at `arrival_ns` (Unix ns).
+    fn on_batch(&mut self, batch: &ImuBatch, c: &Consumer, arrival_ns: i64) {
+        if let Some((start_ns, h)) = &mut self.latency {
+            for s in &batch.samples {
+                let instant = start_ns.saturating_add(s.t_ns);
+                h.record_ns(arrival_ns.saturating_sub(instant));
+            }
+        }
         let h0 = c.header0.expect("a released batch set the header");
         let (opts, plan) = (&self.opts, c.plan());
         let ns = self
@@ -216,7 +234,12 @@ pub async fn run(
     .await?;
 
     let mut series_file = cfg.series_csv.as_deref().map(SeriesFile::create);
+    let realtime = c
+        .first
+        .as_ref()
+        .filter(|m| m.pacing == v1::Pacing::Realtime as i32 && m.start_unix_ns > 0);
     let mut run = Navigating {
+        latency: realtime.map(|m| (m.start_unix_ns, LatencyHistogram::default())),
         opts: cfg.opts.clone(),
         nav: None,
         solutions: cfg
@@ -300,8 +323,9 @@ pub async fn run(
                 let Ok(sample) = s else { continue };
                 let before = c.plan().clone();
                 let released = c.on_plan(&sample, |p| run.extend(p, &before));
+                let now = unix_now_ns();
                 for b in &released {
-                    run.on_batch(b, &c);
+                    run.on_batch(b, &c, now);
                 }
                 if c.imu_done() {
                     break;
@@ -316,8 +340,9 @@ pub async fn run(
             }
             s = rx.batch.recv_async() => {
                 let Ok(sample) = s else { break };
+                let arrival = unix_now_ns();
                 if let Some(b) = c.on_batch(&sample) {
-                    run.on_batch(&b, &c);
+                    run.on_batch(&b, &c, arrival);
                 }
                 // The truth received meanwhile, checked now rather than at the next
                 // tick: in fast pacing the table sends all of it at once, and what
@@ -359,6 +384,7 @@ pub async fn run(
             solution_problem: None,
         },
     );
+    report.stream.latency = run.latency.as_ref().and_then(|(_, h)| h.stats());
     let _ = report_pub.put(report.to_wire().encode_to_vec()).await;
     let t_end_ns = sins_core::units::s_to_ns(report.final_errors.t_s);
     let eor = v1::EndOfRun {

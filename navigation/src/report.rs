@@ -175,6 +175,10 @@ pub struct StreamStats {
     /// Samples per second of wall-clock time: least-squares slope of the samples
     /// received against the batches' arrival times.
     pub received_rate_hz: Option<f64>,
+    /// Realtime pacing only: each sample's latency from its wall-clock instant (the
+    /// plan's start plus its nominal time) to its arrival in the navigator.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub latency: Option<crate::latency::LatencyStats>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -67,6 +67,13 @@ fn run_attacked(
         let bus = bus(&ports, run_id);
         let keys = bus.keys().unwrap();
         let s = bus.open().await.unwrap();
+        // Peers do not relay (peer mode, no gossip): a forgery reaches nav-client only
+        // over a connection of ours to it, which a loaded machine may open late. Its
+        // token, seen here, shows that connection is up.
+        let (_stop, never) = tokio::sync::watch::channel(false);
+        sinsbench_bus::wait_for_peers(&s, &keys, &["nav-client"], Duration::from_secs(15), &never)
+            .await
+            .expect("nav-client reachable from the attacker's session");
         let sub = s.declare_subscriber(keys.imu_batch()).await.unwrap();
         if hijack {
             let plans = s.declare_subscriber(keys.plan()).await.unwrap();
