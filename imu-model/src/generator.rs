@@ -16,7 +16,7 @@ use crate::errors::ChannelState;
 use nalgebra::Vector3;
 use sins_core::quadrature::{self, MAX_NODES, chebyshev, integrate};
 use sinsbench_motion::Plan;
-use sinsbench_motion::plan::Piece;
+use sinsbench_motion::plan::{Piece, StillKey};
 use std::ops::{Add, Mul};
 use std::sync::Arc;
 
@@ -115,7 +115,7 @@ pub struct Imu {
     accel_rate: ChannelState,
     /// The sensed values on the latest still piece (all six channels), which are the
     /// same at every time in it: evaluated once per hold.
-    still: std::cell::Cell<Option<((Option<usize>, bool), Six)>>,
+    still: std::cell::Cell<Option<(StillKey, Six)>>,
 }
 
 fn delay_groups(gyro_ns: [i64; 3], accel_ns: [i64; 3]) -> Vec<DelayGroup> {

@@ -90,6 +90,10 @@ pub struct Plan {
     final_angle_rad: Vec<f64>,
 }
 
+/// Names a still piece of a plan: its segment (`None`: the rest), and for the rest
+/// whether it is the one before the plan.
+pub type StillKey = (Option<usize>, bool);
+
 /// One interval of plan time on which the motion is analytic.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Piece {
@@ -114,7 +118,7 @@ impl Piece {
     /// in it: the segment, or the rest before (`t < 0`) or after the plan. `None` when
     /// the piece moves.
     #[inline]
-    pub fn still_key(&self, t_s: f64) -> Option<(Option<usize>, bool)> {
+    pub fn still_key(&self, t_s: f64) -> Option<StillKey> {
         self.still
             .then_some((self.segment, self.segment.is_none() && t_s < 0.0))
     }

@@ -96,7 +96,7 @@ pub struct Scorer {
     /// it stands still.
     span: (f64, f64, f64, bool),
     /// The truth on the latest still piece (see [`Scorer::truth_of`]).
-    still: Option<((Option<usize>, bool), Truth)>,
+    still: Option<(sinsbench_motion::plan::StillKey, Truth)>,
     accel_delay_s: [f64; 3],
     gyro_delay_s: [f64; 3],
     /// Index of the first sample a solution can be scored at (the start state).
