@@ -47,6 +47,8 @@ pub struct Table {
     /// Earth rate in ENU at the site (rad/s), cached.
     pub earth_rate_enu_rad_s: Vector3<f64>,
     gravity_near_site: GravityNearSite,
+    /// `R_N + h` and `(R_E + h) cos(lat)` at the site (m).
+    site_radii_m: (f64, f64),
     /// True when `inner_from_body` is the identity (saves a product per evaluation).
     pub(crate) mount_is_identity: bool,
 }
@@ -93,7 +95,10 @@ impl Table {
         accel_axis_offset_body_m: Option<[Vector3<f64>; 3]>,
     ) -> Self {
         let gravity_near_site = GravityNearSite::new(&site);
+        let r_n = earth::meridian_radius_m(site.latitude_rad) + site.height_m;
+        let r_e = earth::prime_vertical_radius_m(site.latitude_rad) + site.height_m;
         Self {
+            site_radii_m: (r_n, r_e * site.latitude_rad.cos()),
             gravity_mps2: gravity_near_site.at_height(site.height_m),
             gravity_near_site,
             mount_is_identity: inner_from_body == Matrix3::identity(),
@@ -104,6 +109,12 @@ impl Table {
             lever_arm_body_m,
             accel_axis_offset_body_m,
         }
+    }
+
+    /// `R_N + h` and `(R_E + h) cos(lat)` at the site (m), evaluated once.
+    #[inline]
+    pub fn site_radii_m(&self) -> (f64, f64) {
+        self.site_radii_m
     }
 
     /// Measurement centre of accelerometer axis `i` (body, m).

@@ -44,6 +44,20 @@ pub struct Truth {
 }
 
 impl Truth {
+    /// [`Truth::centre_position`] at the table's own site, with the site's radii of
+    /// curvature evaluated once (the same values, bit for bit).
+    #[inline]
+    pub fn centre_position_on(&self, table: &crate::table::Table) -> crate::table::Site {
+        let site = &table.site;
+        let off = self.centre_enu_m;
+        let (r_n, r_e_cos_lat) = table.site_radii_m();
+        crate::table::Site {
+            latitude_rad: site.latitude_rad + off.y / r_n,
+            longitude_rad: site.longitude_rad + off.x / r_e_cos_lat,
+            height_m: site.height_m + off.z,
+        }
+    }
+
     /// Geodetic position of the measurement centre: the site moved by
     /// `centre_enu_m` (latitude and longitude to first order in offset / radius, a
     /// relative error below 1e-7 for a lever arm of a metre).

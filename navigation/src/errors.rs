@@ -31,7 +31,7 @@ pub fn true_point(plan: &Plan, t_s: f64) -> TruePoint {
 
 /// [`true_point`] from `tr`, the truth of `plan` at `t_s` already evaluated.
 pub fn true_point_of(plan: &Plan, t_s: f64, tr: &Truth) -> TruePoint {
-    let p = tr.centre_position(&plan.table.site);
+    let p = tr.centre_position_on(&plan.table);
     TruePoint {
         t_s,
         latitude_rad: p.latitude_rad,
@@ -74,16 +74,56 @@ pub fn heading_error_rad(att_err_enu_rad: &Vector3<f64>) -> f64 {
 
 /// Errors of `nav` against `truth` (both at the same time).
 pub fn nav_errors(nav: &NavState, truth: &TruePoint) -> NavErrors {
-    let lat = truth.latitude_rad;
-    let r_n = earth::meridian_radius_m(lat) + truth.height_m;
-    let r_e = earth::prime_vertical_radius_m(lat) + truth.height_m;
+    nav_errors_at(nav, truth, &Radii::of(truth))
+}
+
+/// The radii of curvature at a true position and the cosine of its latitude, as
+/// [`nav_errors`] uses them: a caller scoring many solutions at one position (a bench
+/// at rest) evaluates them once.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Radii {
+    latitude_rad: f64,
+    height_m: f64,
+    r_n: f64,
+    r_e: f64,
+    cos_lat: f64,
+}
+
+impl Radii {
+    /// At `truth`'s position.
+    pub fn of(truth: &TruePoint) -> Self {
+        let lat = truth.latitude_rad;
+        Self {
+            latitude_rad: lat,
+            height_m: truth.height_m,
+            r_n: earth::meridian_radius_m(lat) + truth.height_m,
+            r_e: earth::prime_vertical_radius_m(lat) + truth.height_m,
+            cos_lat: lat.cos(),
+        }
+    }
+
+    /// These radii if they are for `truth`'s position (the same bits), else new ones.
+    pub fn for_point(self, truth: &TruePoint) -> Self {
+        if self.latitude_rad.to_bits() == truth.latitude_rad.to_bits()
+            && self.height_m.to_bits() == truth.height_m.to_bits()
+        {
+            self
+        } else {
+            Self::of(truth)
+        }
+    }
+}
+
+/// [`nav_errors`] with the radii at `truth`'s position (see [`Radii::for_point`]).
+pub fn nav_errors_at(nav: &NavState, truth: &TruePoint, radii: &Radii) -> NavErrors {
+    let (r_n, r_e) = (radii.r_n, radii.r_e);
     let c_nav = nav.nav_from_body.to_rotation_matrix().into_inner();
     let att = rotation_vector_between(&truth.nav_from_body, &c_nav);
     NavErrors {
         t_s: nav.t_s,
         vel_err_enu_mps: nav.vel_enu_mps - truth.vel_enu_mps,
         pos_err_enu_m: Vector3::new(
-            (nav.longitude_rad - truth.longitude_rad) * r_e * lat.cos(),
+            (nav.longitude_rad - truth.longitude_rad) * r_e * radii.cos_lat,
             (nav.latitude_rad - truth.latitude_rad) * r_n,
             nav.height_m - truth.height_m,
         ),

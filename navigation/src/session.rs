@@ -4,7 +4,8 @@
 
 use crate::compensation::TriadCompensator;
 use crate::errors::{
-    LineFit, NavErrors, TruePoint, initial_state, nav_errors, true_point, true_point_of,
+    LineFit, NavErrors, Radii, TruePoint, initial_state, nav_errors, nav_errors_at, true_point,
+    true_point_of,
 };
 use crate::linear_model::{
     DelayForcing, Forcing, LAG_MAX_CONTENT_STEP, LagStencil, LinearErrorModel,
@@ -95,6 +96,8 @@ pub struct Scorer {
     /// The latest piece looked up: its span between breaks, its content and whether
     /// it stands still.
     span: (f64, f64, f64, bool),
+    /// The radii of curvature at the latest true position.
+    radii: Option<Radii>,
     /// The truth on the latest still piece (see [`Scorer::truth_of`]).
     still: Option<(sinsbench_motion::plan::StillKey, Truth)>,
     accel_delay_s: [f64; 3],
@@ -175,6 +178,7 @@ impl Scorer {
             lagged: (0, 0),
             span: (0.0, 0.0, 0.0, false),
             still: None,
+            radii: None,
             read_until_s: f64::NEG_INFINITY,
             midpoints: (0, 0),
             segment_cursor: 0,
@@ -241,7 +245,12 @@ impl Scorer {
         self.step_linear(index);
         let plan = self.plan.clone();
         let truth = true_point_of(&plan, t, self.truth_at(index));
-        self.last = nav_errors(state, &truth);
+        let radii = match self.radii {
+            Some(r) => r.for_point(&truth),
+            None => Radii::of(&truth),
+        };
+        self.radii = Some(radii);
+        self.last = nav_errors_at(state, &truth, &radii);
         self.last.t_s = t;
         self.last_index = Some(index);
         if let Some(lin) = &self.lin {
