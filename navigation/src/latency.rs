@@ -110,7 +110,9 @@ mod tests {
 
     #[test]
     fn quantiles_of_a_known_distribution() {
-        // 1000 samples at 1..=1000 µs (+0.5 µs): the p-quantile's bin holds p * 1000.
+        // 1000 samples at 1.5, 2.5, ..., 1000.5 µs, and one of 200 ms: 1001 in all.
+        // The q-quantile is the sample of rank ceil(q 1001), reported as the upper
+        // edge of its 1 µs bin: rank 501 is 501.5 µs, in bin 501, reported as 502.
         let mut h = LatencyHistogram::default();
         for us in 1..=1000i64 {
             h.record_ns(us * 1000 + 500);
@@ -120,7 +122,7 @@ mod tests {
         let s = h.stats().unwrap();
         assert_eq!(s.samples, 1001);
         assert_eq!(s.early, 1);
-        assert_eq!(s.p50_us, 501.0);
+        assert_eq!(s.p50_us, 502.0);
         assert_eq!(s.p99_us, 992.0);
         assert_eq!(s.over_1ms, 2);
         assert_eq!(s.over_5ms, 1);
