@@ -67,7 +67,9 @@ fn the_evaluator_scores_our_own_solutions_to_our_own_report_bit_for_bit() {
     let sc = write_scenario(
         &dir,
         "roll.toml",
-        &short_roll(&["imu-emu", "nav-client", "nav-eval"]),
+        // The example subscriber too: it must see the plan, which the table announces
+        // as soon as those it waits for are up.
+        &short_roll(&["imu-emu", "nav-client", "nav-eval", "example-subscriber"]),
     );
     let run = "eval-own";
     let mut nav = service("nav-client", &sc, run);

@@ -49,6 +49,13 @@ async fn main() -> Result<()> {
         .declare_subscriber(k.end_of_run(keys::IMU))
         .await
         .map_err(z)?;
+    // Subscribed: say so with a liveliness token, so that a table told to wait for us
+    // (`[run] wait_for = ["example-subscriber"]`) does not announce its plan before.
+    let _alive = session
+        .liveliness()
+        .declare_token(k.alive("example-subscriber"))
+        .await
+        .map_err(z)?;
     println!("listening on {}/{}/...", k.prefix(), k.run_id());
     let (mut n_batches, mut n_truth, mut n_solutions) = (0u64, 0u64, 0u64);
     let mut ended = false;
