@@ -61,7 +61,10 @@ fn json(path: &std::path::Path) -> serde_json::Value {
 /// The physics of a report (everything but the wall-clock rate of arrival).
 fn physics(r: &serde_json::Value) -> serde_json::Value {
     let mut stream = r["stream"].clone();
+    // Wall clock: the arrival rate, and the samples' latency from their instants (a
+    // replay at full speed delivers them long after the recorded run's instants).
     stream.as_object_mut().unwrap().remove("received_rate_hz");
+    stream.as_object_mut().unwrap().remove("latency");
     serde_json::json!({
         "status": r["status"], "imu": r["imu"], "final": r["final"],
         "heading_drift_deg_h": r["heading_drift_deg_h"], "segments": r["segments"],
