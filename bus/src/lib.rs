@@ -249,3 +249,10 @@ pub async fn sleep_until_precise(due: std::time::Instant) {
         std::hint::spin_loop();
     }
 }
+
+/// The wall clock now, Unix ns (0 before 1970, saturating far ahead).
+pub fn unix_now_ns() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX))
+}

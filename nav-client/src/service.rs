@@ -120,13 +120,6 @@ struct Navigating {
     latency: Option<(i64, LatencyHistogram)>,
 }
 
-/// The wall clock now, Unix ns (0 before 1970).
-fn unix_now_ns() -> i64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX))
-}
-
 impl Navigating {
     /// Navigates one batch that the pipeline released in order, which arrived (or was
     /// released, when it had been held) at `arrival_ns` (Unix ns).
@@ -323,7 +316,7 @@ pub async fn run(
                 let Ok(sample) = s else { continue };
                 let before = c.plan().clone();
                 let released = c.on_plan(&sample, |p| run.extend(p, &before));
-                let now = unix_now_ns();
+                let now = sinsbench_bus::unix_now_ns();
                 for b in &released {
                     run.on_batch(b, &c, now);
                 }
@@ -340,7 +333,7 @@ pub async fn run(
             }
             s = rx.batch.recv_async() => {
                 let Ok(sample) = s else { break };
-                let arrival = unix_now_ns();
+                let arrival = sinsbench_bus::unix_now_ns();
                 if let Some(b) = c.on_batch(&sample) {
                     run.on_batch(&b, &c, arrival);
                 }

@@ -120,14 +120,23 @@ impl DelayForcing {
     /// what [`delay_forcing`] gives.
     #[inline]
     pub fn at(&self, plan: &Plan, t_s: f64, now: &Truth) -> Forcing {
-        self.combine(|g| {
-            let d = self.evaluate(plan, t_s, g);
-            Sensed {
-                omega_ib_body_rad_s: d.omega_ib_body_rad_s - now.omega_ib_body_rad_s,
-                f_axis_mps2: d.f_axis_mps2 - now.f_axis_mps2,
-            }
-        })
-        .rotated(now)
+        let now_sensed = Sensed {
+            omega_ib_body_rad_s: now.omega_ib_body_rad_s,
+            f_axis_mps2: now.f_axis_mps2,
+        };
+        self.combine(|g| self.lag(plan, t_s, g, &now_sensed))
+            .rotated(now)
+    }
+
+    /// Group `g`'s delayed values at `t_s` minus the values `now`, evaluated from the
+    /// motion.
+    #[inline]
+    pub fn lag(&self, plan: &Plan, t_s: f64, g: usize, now: &Sensed) -> Sensed {
+        let d = self.evaluate(plan, t_s, g);
+        Sensed {
+            omega_ib_body_rad_s: d.omega_ib_body_rad_s - now.omega_ib_body_rad_s,
+            f_axis_mps2: d.f_axis_mps2 - now.f_axis_mps2,
+        }
     }
 
     /// The number of delay groups (distinct nonzero delays).

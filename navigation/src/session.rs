@@ -383,12 +383,8 @@ impl Scorer {
                 }
                 None => {
                     self.lagged.1 += 1;
-                    let d = self.forcing.evaluate(&self.plan, t, g);
                     self.read_until_s = self.read_until_s.max(t - self.forcing.group_delay_s(g));
-                    Sensed {
-                        omega_ib_body_rad_s: d.omega_ib_body_rad_s - now_sensed.omega_ib_body_rad_s,
-                        f_axis_mps2: d.f_axis_mps2 - now_sensed.f_axis_mps2,
-                    }
+                    self.forcing.lag(&self.plan, t, g, &now_sensed)
                 }
             };
         }

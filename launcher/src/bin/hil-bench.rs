@@ -80,12 +80,6 @@ fn print(who: &str, s: &Option<LatencyStats>) {
     }
 }
 
-fn unix_now_ns() -> i64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX))
-}
-
 #[tokio::main]
 async fn main() -> Result<()> {
     let cli = Cli::parse();
@@ -130,7 +124,7 @@ async fn main() -> Result<()> {
     let _batches = session
         .declare_subscriber(keys.imu_batch())
         .callback(move |s| {
-            let arrival = unix_now_ns();
+            let arrival = sinsbench_bus::unix_now_ns();
             let start = s1.load(Ordering::Relaxed);
             if start == 0 {
                 return;
