@@ -1,5 +1,6 @@
 //! `[nav]` section of a scenario, validated into [`NavOptions`].
 
+use crate::estimator::{EPOCH_RANGE_S, EstimatorOptions, MAX_ITERATIONS};
 use crate::session::{KnownDelays, NavOptions};
 use crate::strapdown::VerticalChannel;
 use serde::Deserialize;
@@ -45,6 +46,58 @@ pub struct NavConfig {
     /// Seconds to navigate past the end of the plan (default 0).
     #[serde(default)]
     pub tail_s: f64,
+    /// Fit the delays and instrument errors to the run's errors (docs/physics.md#model-fit).
+    pub estimate: Option<EstimateConfig>,
+}
+
+/// `[nav.estimate]`: what the model fit estimates.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct EstimateConfig {
+    /// The six delays (default true).
+    pub delays: Option<bool>,
+    /// The six constant biases (default true).
+    pub biases: Option<bool>,
+    /// The six scale factors (default false).
+    pub scale_factors: Option<bool>,
+    /// Epoch of the fit (s, default 0.1).
+    pub epoch_s: Option<f64>,
+    /// Gauss–Newton iterations at most (default 8).
+    pub max_iterations: Option<u32>,
+}
+
+impl EstimateConfig {
+    /// Validates into estimator options.
+    pub fn to_options(&self) -> Result<EstimatorOptions, NavConfigError> {
+        let d = EstimatorOptions::default();
+        let o = EstimatorOptions {
+            delays: self.delays.unwrap_or(d.delays),
+            biases: self.biases.unwrap_or(d.biases),
+            scale_factors: self.scale_factors.unwrap_or(d.scale_factors),
+            epoch_s: self.epoch_s.unwrap_or(d.epoch_s),
+            max_iterations: self.max_iterations.unwrap_or(d.max_iterations),
+        };
+        let (lo, hi) = EPOCH_RANGE_S;
+        if !(o.epoch_s.is_finite() && (lo..=hi).contains(&o.epoch_s)) {
+            return Err(field(
+                "nav.estimate.epoch_s",
+                format!("must be in [{lo}, {hi}] s, got {}", o.epoch_s),
+            ));
+        }
+        if !(1..=MAX_ITERATIONS).contains(&o.max_iterations) {
+            return Err(field(
+                "nav.estimate.max_iterations",
+                format!("must be in [1, {MAX_ITERATIONS}], got {}", o.max_iterations),
+            ));
+        }
+        if !(o.delays || o.biases || o.scale_factors) {
+            return Err(field(
+                "nav.estimate",
+                "asks for nothing: set delays, biases or scale_factors".into(),
+            ));
+        }
+        Ok(o)
+    }
 }
 
 fn field(field: &str, message: String) -> NavConfigError {
@@ -117,6 +170,7 @@ impl NavConfig {
             compensate,
             linear_model: self.linear_model.unwrap_or(true),
             drift_window_s,
+            estimate: self.estimate.as_ref().map(|e| e.to_options()).transpose()?,
             ..NavOptions::default()
         })
     }
@@ -148,6 +202,28 @@ mod tests {
             .to_options()
             .unwrap_err();
         assert!(e.to_string().contains("compensate_gyro_delay_ns[2]"), "{e}");
+        let o = NavConfig::from_toml("[estimate]\nepoch_s = 0.5")
+            .unwrap()
+            .to_options()
+            .unwrap();
+        let e = o.estimate.unwrap();
+        assert!(e.delays && e.biases && !e.scale_factors && e.epoch_s == 0.5);
+        for (text, name) in [
+            ("[estimate]\nepoch_s = 0.0", "nav.estimate.epoch_s"),
+            (
+                "[estimate]\nmax_iterations = 0",
+                "nav.estimate.max_iterations",
+            ),
+            ("[estimate]\ndelays = false\nbiases = false", "nav.estimate"),
+        ] {
+            let e = NavConfig::from_toml(text)
+                .unwrap()
+                .to_options()
+                .unwrap_err();
+            assert!(e.to_string().contains(name), "{text}: {e}");
+        }
+        let e = NavConfig::from_toml("[estimate]\nepochs = 1").unwrap_err();
+        assert!(e.to_string().contains("unknown field `epochs`"), "{e}");
         let e = NavConfig::from_toml("verticle = \"held\"").unwrap_err();
         assert!(e.to_string().contains("unknown field `verticle`"), "{e}");
     }

@@ -21,6 +21,7 @@
 pub mod compensation;
 pub mod config;
 pub mod errors;
+pub mod estimator;
 pub mod latency;
 pub mod linear_model;
 pub mod predictions;

@@ -334,6 +334,36 @@ impl LinearErrorModel {
         self.x = x + (k1 + 2.0 * k2 + 2.0 * k3 + k4) * (h_s / 6.0);
     }
 
+    /// The state `[dr_E, dr_N, dv_E, dv_N, psi_E, psi_N, psi_U]`.
+    pub fn state(&self) -> [f64; 7] {
+        self.x.into()
+    }
+
+    /// This model (same site) with the state `x`.
+    pub fn with_state(&self, x: [f64; 7]) -> Self {
+        Self {
+            x: State::from(x),
+            ..self.clone()
+        }
+    }
+
+    /// The state matching measured errors against the truth: position and horizontal
+    /// velocity as they are, `psi = phi - dtheta` (the inverse of
+    /// [`Self::att_err_enu_rad`]).
+    pub fn state_of(&self, e: &crate::errors::NavErrors) -> [f64; 7] {
+        let (de, dn) = (e.pos_err_enu_m.x, e.pos_err_enu_m.y);
+        let a = e.att_err_enu_rad;
+        [
+            de,
+            dn,
+            e.vel_err_enu_mps.x,
+            e.vel_err_enu_mps.y,
+            a.x + dn / self.r_north,
+            a.y - de / self.r_east,
+            a.z - de * self.tan_lat / self.r_east,
+        ]
+    }
+
     /// Predicted velocity error (ENU; vertical held, so 0).
     pub fn vel_err_enu_mps(&self) -> Vector3<f64> {
         Vector3::new(self.x[2], self.x[3], 0.0)

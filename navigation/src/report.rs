@@ -240,6 +240,55 @@ pub struct Predicted {
     pub closed_form: ClosedForm,
     pub linear_model: Option<LinearModel>,
     pub estimated_delays: Option<EstimatedDelays>,
+    /// The model-based fit of the delays and instrument errors (docs/physics.md#model-fit),
+    /// when `[nav.estimate]` asks for it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model_fit: Option<ModelFit>,
+}
+
+/// The model-based fit (docs/physics.md#model-fit): every parameter asked for, with
+/// its 1σ from the IMU's noise model, and what the plan cannot observe.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ModelFit {
+    pub method: String,
+    /// Why there is no fit (too short, too long a record...); the rest is empty then.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    pub epoch_s: f64,
+    pub epochs: usize,
+    pub iterations: u32,
+    pub converged: bool,
+    /// Weighted residual sum of squares per degree of freedom (about 1 when the noise
+    /// model describes the IMU; far below 1 without noise, where the 1σ are floors).
+    pub chi2_per_dof: f64,
+    /// Rank of the information matrix among `parameters.len()`, and its condition
+    /// number (normalised to unit diagonal) over the observed directions.
+    pub rank: usize,
+    pub condition_number: Option<f64>,
+    pub parameters: Vec<FittedParameter>,
+    /// Delay differences observed where neither delay is observed alone.
+    pub delay_differences: Vec<FittedDifference>,
+    /// A basis of the combinations the plan does not observe (coefficients in SI units:
+    /// s, rad/s, m/s², 1), e.g. `1 tau_g1 + 1 tau_g2`.
+    pub unobservable: Vec<String>,
+}
+
+/// One fitted parameter, in its report unit.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FittedParameter {
+    pub name: String,
+    pub unit: String,
+    pub observable: bool,
+    pub value: Option<f64>,
+    pub sigma: Option<f64>,
+}
+
+/// A fitted delay difference (ns).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FittedDifference {
+    pub name: String,
+    pub value_ns: f64,
+    pub sigma_ns: f64,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -714,6 +763,7 @@ mod tests {
                 closed_form: ClosedForm { segments: vec![] },
                 linear_model: None,
                 estimated_delays: None,
+                model_fit: None,
             },
             stream: StreamStats::default(),
             solution: None,

@@ -7,6 +7,7 @@ use crate::errors::{
     LineFit, NavErrors, Radii, TruePoint, initial_state, nav_errors, nav_errors_at, true_point,
     true_point_of,
 };
+use crate::estimator::{self, ErrorRecord, EstimatorOptions};
 use crate::linear_model::{
     DelayForcing, Forcing, LAG_MAX_CONTENT_STEP, LagStencil, LinearErrorModel,
     MAX_STENCIL_LAG_SAMPLES, MIDPOINT_MAX_CONTENT_STEP, midpoint_forcing,
@@ -43,6 +44,9 @@ pub struct NavOptions {
     pub drift_window_s: Option<(f64, f64)>,
     /// Keep a time series of the errors every this many seconds (for plots).
     pub series_every_s: Option<f64>,
+    /// Fit the delays and instrument errors to the record of the errors at the end
+    /// (docs/physics.md#model-fit).
+    pub estimate: Option<EstimatorOptions>,
 }
 
 impl Default for NavOptions {
@@ -55,6 +59,7 @@ impl Default for NavOptions {
             linear_model: true,
             drift_window_s: None,
             series_every_s: None,
+            estimate: None,
         }
     }
 }
@@ -126,6 +131,8 @@ pub struct Scorer {
     /// boundary whose mark is not yet set.
     segment_cursor: usize,
     mark_cursor: usize,
+    /// The error states kept for the model fit, and the model that maps errors to them.
+    record: Option<(ErrorRecord, LinearErrorModel)>,
 }
 
 /// Sample times kept: the span of the longest interpolated delay
@@ -162,6 +169,13 @@ impl Scorer {
         boundaries_s.push(plan.duration_s());
         let zero = nav_errors(&initial_state(&truth0), &truth0);
         let plan_segments = plan.segments.len();
+        let record = opts.estimate.map(|e| {
+            let every = (e.epoch_s / imu.interval_s()).round().max(1.0) as u64;
+            (
+                ErrorRecord::new(start_index, every),
+                LinearErrorModel::new(&plan),
+            )
+        });
         Self {
             marks: vec![None; boundaries_s.len()],
             boundaries_s,
@@ -194,6 +208,7 @@ impl Scorer {
             last_coriolis: None,
             last_index: None,
             series: Vec::new(),
+            record,
             opts,
         }
     }
@@ -252,6 +267,9 @@ impl Scorer {
         self.radii = Some(radii);
         self.last = nav_errors_at(state, &truth, &radii);
         self.last.t_s = t;
+        if let Some((rec, model)) = &mut self.record {
+            rec.offer(index, || model.state_of(&self.last));
+        }
         self.last_index = Some(index);
         if let Some(lin) = &self.lin {
             let att = lin.att_err_enu_rad();
@@ -688,10 +706,19 @@ impl Scorer {
                     method: e.method().to_string(),
                     accel_minus_gyro_delay_ns: e.accel_minus_gyro_delay_s.map(|x| x * 1e9),
                 }),
+                model_fit: self.model_fit(),
             },
             stream: StreamStats::default(),
             solution: None,
         }
+    }
+
+    /// The model fit over the record so far, when the options ask for it.
+    fn model_fit(&self) -> Option<crate::report::ModelFit> {
+        let (rec, _) = self.record.as_ref()?;
+        let opts = self.opts.estimate.as_ref()?;
+        let fit = estimator::fit(&self.plan, &self.imu, rec, opts);
+        Some(estimator::model_fit_report(&fit, opts))
     }
 
     /// Precession segment `i`: the time average of the gyro-delay forcing over the

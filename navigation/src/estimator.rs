@@ -1,0 +1,839 @@
+//! Model-based estimation of the sensor delays and instrument errors, with their
+//! covariance and the observability of the plan (docs/physics.md#model-fit).
+//!
+//! The record is the measured error state (position, velocity, attitude against the
+//! truth) at epochs every `epoch_s`. Over each epoch the linear error model
+//! (docs/physics.md#linear-model), started from the measured state, predicts the next
+//! one from the sensor errors that the parameters cause; the parameters are fitted to
+//! the one-epoch residuals by Gauss–Newton, weighted by the covariance of the state
+//! the IMU's white noise builds over an epoch. The residuals of successive epochs are
+//! independent (the noise increments are), so the inverse of the information matrix
+//! is the estimate's covariance. Delays enter the sensor errors nonlinearly,
+//! `s(t - tau) - s(t)`, evaluated exactly from the truth at the current estimate: the
+//! fit converges to the delays themselves, not to a linearisation.
+
+use crate::linear_model::{Forcing, LinearErrorModel};
+use nalgebra::{DMatrix, DVector, Matrix3, SMatrix, SVector, Vector3};
+use sins_core::units::rad_s_to_deg_h;
+use sinsbench_imu::ImuParams;
+use sinsbench_motion::Plan;
+use sinsbench_motion::truth::Sensed;
+
+/// States of the linear model `[dr_E, dr_N, dv_E, dv_N, psi_E, psi_N, psi_U]`.
+pub const N_STATE: usize = 7;
+/// Inputs of the linear model: `df_E, df_N, nu_E, nu_N, nu_U`.
+const N_INPUT: usize = 5;
+type Mat7 = SMatrix<f64, N_STATE, N_STATE>;
+type Mat75 = SMatrix<f64, N_STATE, N_INPUT>;
+/// One error state.
+pub type ErrorState = SVector<f64, N_STATE>;
+
+/// The most epochs a record keeps (64 MiB); a longer run needs a longer epoch.
+pub const MAX_EPOCHS: usize = 1_000_000;
+/// Epoch lengths accepted (s).
+pub const EPOCH_RANGE_S: (f64, f64) = (1e-3, 60.0);
+/// The most Gauss–Newton iterations accepted.
+pub const MAX_ITERATIONS: u32 = 50;
+
+/// Step of the numerical time derivative of the sensed values in the Jacobian (s).
+/// Only the Jacobian uses it: the fitted point is where the exact residual is
+/// orthogonal to it, so it sets the convergence rate, not the result.
+const DERIVATIVE_STEP_S: f64 = 1e-6;
+
+/// Standard deviations added to the noise covariance of an epoch: what the linear
+/// model leaves out (second-order terms, the strapdown's own floor, rounding). They
+/// only weigh the components in a run without noise.
+const FLOOR_SIGMA: [f64; N_STATE] = [1e-8, 1e-8, 1e-9, 1e-9, 1e-10, 1e-10, 1e-10];
+
+/// Relative eigenvalue (of the normalised information matrix) below which a
+/// direction of the parameters counts as unobservable.
+const RANK_THRESHOLD: f64 = 1e-10;
+
+/// What the fit estimates, and how.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EstimatorOptions {
+    /// The six delays (gyro and accelerometer, per axis).
+    pub delays: bool,
+    /// The six constant biases.
+    pub biases: bool,
+    /// The six scale factors.
+    pub scale_factors: bool,
+    /// Length of an epoch (s).
+    pub epoch_s: f64,
+    /// At most this many Gauss–Newton iterations.
+    pub max_iterations: u32,
+}
+
+impl Default for EstimatorOptions {
+    fn default() -> Self {
+        Self {
+            delays: true,
+            biases: true,
+            scale_factors: false,
+            epoch_s: 0.1,
+            max_iterations: 8,
+        }
+    }
+}
+
+/// The instrument triad of a parameter.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Triad {
+    Gyro,
+    Accel,
+}
+
+/// What a parameter is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ParamKind {
+    Delay,
+    Bias,
+    ScaleFactor,
+}
+
+/// One estimated parameter: a delay, bias or scale factor of one instrument axis.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Param {
+    pub kind: ParamKind,
+    pub triad: Triad,
+    /// Instrument axis, 0-based.
+    pub axis: usize,
+}
+
+impl Param {
+    /// The name in reports: `tau_a1`, `b_g2`, `k_a3`...
+    pub fn name(&self) -> String {
+        let k = match self.kind {
+            ParamKind::Delay => "tau",
+            ParamKind::Bias => "b",
+            ParamKind::ScaleFactor => "k",
+        };
+        let t = match self.triad {
+            Triad::Gyro => "g",
+            Triad::Accel => "a",
+        };
+        format!("{k}_{t}{}", self.axis + 1)
+    }
+
+    /// The unit of [`Param::in_unit`].
+    pub fn unit(&self) -> &'static str {
+        match (self.kind, self.triad) {
+            (ParamKind::Delay, _) => "ns",
+            (ParamKind::Bias, Triad::Gyro) => "deg/h",
+            (ParamKind::Bias, Triad::Accel) => "m/s2",
+            (ParamKind::ScaleFactor, _) => "ppm",
+        }
+    }
+
+    /// A value of this parameter (SI: s, rad/s, m/s², 1) in its report unit.
+    pub fn in_unit(&self, si: f64) -> f64 {
+        match (self.kind, self.triad) {
+            (ParamKind::Delay, _) => si * 1e9,
+            (ParamKind::Bias, Triad::Gyro) => rad_s_to_deg_h(si),
+            (ParamKind::Bias, Triad::Accel) => si,
+            (ParamKind::ScaleFactor, _) => si * 1e6,
+        }
+    }
+
+    /// The channel: gyro axes 0..3, accelerometer axes 3..6.
+    fn channel(&self) -> usize {
+        match self.triad {
+            Triad::Gyro => self.axis,
+            Triad::Accel => 3 + self.axis,
+        }
+    }
+
+    /// The parameters `opts` asks for, in report order.
+    pub fn list(opts: &EstimatorOptions) -> Vec<Param> {
+        let mut out = Vec::new();
+        for (on, kind) in [
+            (opts.delays, ParamKind::Delay),
+            (opts.biases, ParamKind::Bias),
+            (opts.scale_factors, ParamKind::ScaleFactor),
+        ] {
+            if on {
+                for triad in [Triad::Accel, Triad::Gyro] {
+                    for axis in 0..3 {
+                        out.push(Param { kind, triad, axis });
+                    }
+                }
+            }
+        }
+        out
+    }
+}
+
+/// The measured error states at the epochs, kept while the run goes on.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ErrorRecord {
+    every: u64,
+    next: u64,
+    points: Vec<(u64, ErrorState)>,
+    overflow: bool,
+}
+
+impl ErrorRecord {
+    /// A record of the state every `every` samples from sample `start_index` (the
+    /// start state, whose errors are zero).
+    pub fn new(start_index: u64, every: u64) -> Self {
+        Self {
+            every: every.max(1),
+            next: start_index.saturating_add(every.max(1)),
+            points: vec![(start_index, ErrorState::zeros())],
+            overflow: false,
+        }
+    }
+
+    /// Offers the errors of sample `index` (indices increase): kept when an epoch is
+    /// due. A missing sample moves the epoch to the next one scored.
+    pub fn offer(&mut self, index: u64, state: impl FnOnce() -> [f64; N_STATE]) {
+        if index < self.next || self.overflow {
+            return;
+        }
+        if self.points.len() >= MAX_EPOCHS {
+            self.overflow = true;
+            return;
+        }
+        self.points.push((index, ErrorState::from(state())));
+        self.next = index.saturating_add(self.every);
+    }
+
+    /// The epochs kept: sample index and error state.
+    pub fn points(&self) -> &[(u64, ErrorState)] {
+        &self.points
+    }
+
+    /// Whether the run was longer than [`MAX_EPOCHS`] epochs (the rest was not kept).
+    pub fn overflowed(&self) -> bool {
+        self.overflow
+    }
+}
+
+/// Why a fit could not be made.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum EstimateError {
+    #[error("the record has {0} epochs: the fit needs at least 2")]
+    TooFewEpochs(usize),
+    #[error("the run is longer than {MAX_EPOCHS} epochs: raise [nav.estimate] epoch_s")]
+    Overflow,
+    #[error("no parameter to estimate")]
+    NoParameters,
+    #[error("the fit's information matrix is not finite (iteration {0})")]
+    NotFinite(u32),
+}
+
+/// The estimate of one parameter.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ParamEstimate {
+    pub param: Param,
+    /// SI value; `None` when the plan does not observe it.
+    pub value: Option<f64>,
+    /// 1σ from the noise model (SI).
+    pub sigma: Option<f64>,
+}
+
+/// A difference of two delays of which neither is observed alone.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DelayDifference {
+    pub first: Param,
+    pub second: Param,
+    /// `first - second` (s) and its 1σ.
+    pub value_s: f64,
+    pub sigma_s: f64,
+}
+
+/// The result of a fit.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Estimate {
+    pub params: Vec<ParamEstimate>,
+    pub delay_differences: Vec<DelayDifference>,
+    /// Combinations of the parameters (SI coefficients, a basis) the plan does not
+    /// observe.
+    pub unobservable: Vec<Vec<(Param, f64)>>,
+    /// Rank of the information matrix, and its condition number (normalised to unit
+    /// diagonal) over the observed directions.
+    pub rank: usize,
+    pub condition_number: f64,
+    pub epochs: usize,
+    pub epoch_s: f64,
+    pub iterations: u32,
+    pub converged: bool,
+    /// Weighted residual sum of squares per degree of freedom: about 1 when the noise
+    /// model describes the IMU.
+    pub chi2_per_dof: f64,
+    /// The covariance of the observed parameters (SI), `params` order.
+    pub covariance: DMatrix<f64>,
+}
+
+/// The linear model's Runge–Kutta step as matrices:
+/// `x1 = A x + B0 u0 + Bm um + B1 u1` (the model is time-invariant).
+struct Lti {
+    a: Mat7,
+    b0: Mat75,
+    bm: Mat75,
+    b1: Mat75,
+}
+
+fn forcing_of(u: &SVector<f64, N_INPUT>) -> Forcing {
+    (
+        Vector3::new(u[0], u[1], 0.0),
+        Vector3::new(u[2], u[3], u[4]),
+    )
+}
+
+impl Lti {
+    fn new(model: &LinearErrorModel, h: f64) -> Self {
+        let zero: Forcing = (Vector3::zeros(), Vector3::zeros());
+        let run = |x: [f64; N_STATE], f: [Forcing; 3]| {
+            let mut m = model.with_state(x);
+            m.step(h, &f[0], &f[1], &f[2]);
+            ErrorState::from(m.state())
+        };
+        let a = Mat7::from_fn(|r, c| {
+            let mut x = [0.0; N_STATE];
+            x[c] = 1.0;
+            run(x, [zero; 3])[r]
+        });
+        let b = |which: usize| {
+            Mat75::from_fn(|r, c| {
+                let mut u = SVector::<f64, N_INPUT>::zeros();
+                u[c] = 1.0;
+                let mut f = [zero; 3];
+                f[which] = forcing_of(&u);
+                run([0.0; N_STATE], f)[r]
+            })
+        };
+        Self {
+            a,
+            b0: b(0),
+            bm: b(1),
+            b1: b(2),
+        }
+    }
+}
+
+/// White-noise densities (per axis, SI) of the IMU, for the weights.
+#[derive(Clone, Copy, Debug)]
+struct Noise {
+    gyro: Vector3<f64>,
+    accel: Vector3<f64>,
+}
+
+/// The sensor-error inputs at one time: column 0 the errors at the current
+/// parameters, then their derivative with respect to each parameter.
+struct Inputs {
+    u: DMatrix<f64>,
+    /// `nav_from_body` at that time (for the noise).
+    c: Matrix3<f64>,
+    /// The Up component of column 0's `df` (the model has no vertical channel, the
+    /// second-order terms need it).
+    df_up: f64,
+}
+
+struct Model<'a> {
+    plan: &'a Plan,
+    params: &'a [Param],
+    delays: bool,
+}
+
+impl Model<'_> {
+    /// Sensor errors and their sensitivities at `t` for parameters `theta` (SI).
+    fn inputs(&self, t: f64, theta: &Theta) -> Inputs {
+        let truth = self.plan.truth(t);
+        let c = truth.kin.nav_from_body;
+        let now = six(&Sensed {
+            omega_ib_body_rad_s: truth.omega_ib_body_rad_s,
+            f_axis_mps2: truth.f_axis_mps2,
+        });
+        // Delayed values and their time derivatives, one evaluation per distinct delay.
+        let mut delayed = [0.0; 6];
+        let mut rate = [0.0; 6];
+        let mut done = [false; 6];
+        for ch in 0..6 {
+            if done[ch] {
+                continue;
+            }
+            let tau = theta.delay[ch];
+            let same: Vec<usize> = (ch..6)
+                .filter(|&k| !done[k] && theta.delay[k] == tau)
+                .collect();
+            let gyro = same.iter().any(|&k| k < 3);
+            let accel = same.iter().any(|&k| k >= 3);
+            let d = if tau == 0.0 {
+                now
+            } else {
+                six(&self.plan.sensed(t - tau, gyro, accel))
+            };
+            let r = if self.delays {
+                let hi = six(&self
+                    .plan
+                    .sensed(t - tau + 0.5 * DERIVATIVE_STEP_S, gyro, accel));
+                let lo = six(&self
+                    .plan
+                    .sensed(t - tau - 0.5 * DERIVATIVE_STEP_S, gyro, accel));
+                std::array::from_fn(|k| (hi[k] - lo[k]) / DERIVATIVE_STEP_S)
+            } else {
+                [0.0; 6]
+            };
+            for &k in &same {
+                delayed[k] = d[k];
+                rate[k] = r[k];
+                done[k] = true;
+            }
+        }
+        let mut u = DMatrix::zeros(N_INPUT, 1 + self.params.len());
+        // The errors in body axes: gyro 0..3, accelerometer 3..6.
+        let err: [f64; 6] = std::array::from_fn(|k| {
+            (delayed[k] - now[k]) + theta.scale[k] * delayed[k] + theta.bias[k]
+        });
+        let nu_b = Vector3::new(err[0], err[1], err[2]);
+        let df_b = Vector3::new(err[3], err[4], err[5]);
+        let df = c * df_b;
+        put(&mut u, 0, &df, &(c * nu_b));
+        for (j, p) in self.params.iter().enumerate() {
+            let ch = p.channel();
+            let d = match p.kind {
+                ParamKind::Delay => -(1.0 + theta.scale[ch]) * rate[ch],
+                ParamKind::Bias => 1.0,
+                ParamKind::ScaleFactor => delayed[ch],
+            };
+            let col = c.column(p.axis) * d;
+            let zero = Vector3::zeros();
+            match p.triad {
+                Triad::Gyro => put(&mut u, 1 + j, &zero, &col),
+                Triad::Accel => put(&mut u, 1 + j, &col, &zero),
+            }
+        }
+        Inputs { u, c, df_up: df.z }
+    }
+}
+
+fn six(s: &Sensed) -> [f64; 6] {
+    let (w, f) = (s.omega_ib_body_rad_s, s.f_axis_mps2);
+    [w.x, w.y, w.z, f.x, f.y, f.z]
+}
+
+fn put(u: &mut DMatrix<f64>, col: usize, df: &Vector3<f64>, nu: &Vector3<f64>) {
+    u[(0, col)] = df.x;
+    u[(1, col)] = df.y;
+    u[(2, col)] = nu.x;
+    u[(3, col)] = nu.y;
+    u[(4, col)] = nu.z;
+}
+
+/// The current parameters per channel (SI): delays, biases, scale factors.
+#[derive(Clone, Copy, Debug, Default)]
+struct Theta {
+    delay: [f64; 6],
+    bias: [f64; 6],
+    scale: [f64; 6],
+}
+
+impl Theta {
+    fn add(&mut self, params: &[Param], dx: &DVector<f64>) {
+        for (p, d) in params.iter().zip(dx.iter()) {
+            let ch = p.channel();
+            match p.kind {
+                ParamKind::Delay => self.delay[ch] += d,
+                ParamKind::Bias => self.bias[ch] += d,
+                ParamKind::ScaleFactor => self.scale[ch] += d,
+            }
+        }
+    }
+
+    fn get(&self, p: &Param) -> f64 {
+        let ch = p.channel();
+        match p.kind {
+            ParamKind::Delay => self.delay[ch],
+            ParamKind::Bias => self.bias[ch],
+            ParamKind::ScaleFactor => self.scale[ch],
+        }
+    }
+}
+
+/// The normal equations of one pass over the record.
+struct Normal {
+    n: DMatrix<f64>,
+    y: DVector<f64>,
+    chi2: f64,
+}
+
+/// One pass: propagates every epoch from its measured state with the sensor errors at
+/// `theta`, and sums the weighted residuals against the next measured state.
+fn pass(
+    model: &Model<'_>,
+    lti: &Lti,
+    h: f64,
+    noise: &Noise,
+    points: &[(u64, ErrorState)],
+    theta: &Theta,
+) -> Normal {
+    let np = model.params.len();
+    let g = model.plan.table.gravity_mps2;
+    let mut normal = Normal {
+        n: DMatrix::zeros(np, np),
+        y: DVector::zeros(np),
+        chi2: 0.0,
+    };
+    let a = DMatrix::from_column_slice(N_STATE, N_STATE, lti.a.as_slice());
+    let b = [lti.b0, lti.bm, lti.b1]
+        .map(|m| DMatrix::from_column_slice(N_STATE, N_INPUT, m.as_slice()));
+    let floor = Mat7::from_diagonal(&ErrorState::from(FLOOR_SIGMA.map(|s| s * s)));
+    let mut x = DMatrix::zeros(N_STATE, 1 + np);
+    let mut next = DMatrix::zeros(N_STATE, 1 + np);
+    let mut start: Option<Inputs> = None;
+    for pair in points.windows(2) {
+        let ((k0, x0), (k1, x1)) = (pair[0], pair[1]);
+        x.fill(0.0);
+        x.set_column(0, &DVector::from_column_slice(x0.as_slice()));
+        let mut p = Mat7::zeros();
+        for j in k0 + 1..=k1 {
+            let t1 = j as f64 * h;
+            let u0 = match start.take() {
+                Some(u) => u,
+                None => model.inputs(t1 - h, theta),
+            };
+            let um = model.inputs(t1 - 0.5 * h, theta);
+            let u1 = model.inputs(t1, theta);
+            next.gemm(1.0, &a, &x, 0.0);
+            next.gemm(1.0, &b[0], &u0.u, 1.0);
+            next.gemm(1.0, &b[1], &um.u, 1.0);
+            next.gemm(1.0, &b[2], &u1.u, 1.0);
+            // The second-order terms of the predicted errors themselves, with the
+            // attitude error at the start of the step.
+            let psi = Vector3::new(x[(4, 0)], x[(5, 0)], x[(6, 0)]);
+            let extra = lti.b0 * second_order(&u0, &psi, g)
+                + lti.bm * second_order(&um, &psi, g)
+                + lti.b1 * second_order(&u1, &psi, g);
+            for r in 0..N_STATE {
+                next[(r, 0)] += extra[r];
+            }
+            std::mem::swap(&mut x, &mut next);
+            p = lti.a * p * lti.a.transpose() + step_noise(&u1.c, noise, h);
+            start = Some(u1);
+        }
+        let r = x1 - ErrorState::from_iterator(x.column(0).iter().copied());
+        let w = match (p + floor).try_inverse() {
+            Some(w) => w,
+            None => continue,
+        };
+        let jac = x.columns(1, np);
+        let wj = DMatrix::from_column_slice(N_STATE, N_STATE, w.as_slice()) * jac;
+        normal.n += jac.transpose() * &wj;
+        let wr = w * r;
+        normal.y += jac.transpose() * DVector::from_column_slice(wr.as_slice());
+        normal.chi2 += r.dot(&wr);
+    }
+    normal
+}
+
+/// The second-order part of the sensor errors' effect (docs/physics.md#model-fit): the
+/// computed frame is off by `psi`, so the velocity sees `-psi x df` and the attitude
+/// `+psi x nu / 2` beside the first-order `df` and `-nu`, and gravity in the tilted
+/// frame its second-order `psi x (psi x g) / 2`.
+fn second_order(i: &Inputs, psi: &Vector3<f64>, g: f64) -> SVector<f64, N_INPUT> {
+    let u = &i.u;
+    let df = Vector3::new(u[(0, 0)], u[(1, 0)], i.df_up);
+    let nu = Vector3::new(u[(2, 0)], u[(3, 0)], u[(4, 0)]);
+    let g_up = Vector3::new(0.0, 0.0, g);
+    let ddf = -psi.cross(&df) + 0.5 * psi.cross(&psi.cross(&g_up));
+    let dnu = -0.5 * psi.cross(&nu);
+    SVector::<f64, N_INPUT>::from([ddf.x, ddf.y, dnu.x, dnu.y, dnu.z])
+}
+
+/// The state covariance that the white noise of one step adds: velocity random walk
+/// on `dv` (horizontal) and angle random walk on `psi`, rotated to ENU.
+fn step_noise(c: &Matrix3<f64>, noise: &Noise, h: f64) -> Mat7 {
+    let qa =
+        c * Matrix3::from_diagonal(&noise.accel.component_mul(&noise.accel)) * c.transpose() * h;
+    let qg = c * Matrix3::from_diagonal(&noise.gyro.component_mul(&noise.gyro)) * c.transpose() * h;
+    let mut q = Mat7::zeros();
+    for r in 0..2 {
+        for k in 0..2 {
+            q[(2 + r, 2 + k)] = qa[(r, k)];
+        }
+    }
+    for r in 0..3 {
+        for k in 0..3 {
+            q[(4 + r, 4 + k)] = qg[(r, k)];
+        }
+    }
+    q
+}
+
+/// Fits the parameters `opts` asks for to `record`, a run of an IMU with `imu`'s rate
+/// and noise densities on `plan`.
+pub fn fit(
+    plan: &Plan,
+    imu: &ImuParams,
+    record: &ErrorRecord,
+    opts: &EstimatorOptions,
+) -> Result<Estimate, EstimateError> {
+    if record.overflowed() {
+        return Err(EstimateError::Overflow);
+    }
+    let points = record.points();
+    if points.len() < 2 {
+        return Err(EstimateError::TooFewEpochs(points.len()));
+    }
+    let params = Param::list(opts);
+    let np = params.len();
+    if np == 0 {
+        return Err(EstimateError::NoParameters);
+    }
+    let h = imu.interval_s();
+    let lti = Lti::new(&LinearErrorModel::new(plan), h);
+    let noise = Noise {
+        gyro: imu.errors.gyro.white_density,
+        accel: imu.errors.accel.white_density,
+    };
+    let model = Model {
+        plan,
+        params: &params,
+        delays: opts.delays,
+    };
+    let mut theta = Theta::default();
+    let mut iterations = 0;
+    let mut converged = false;
+    let (mut cov, mut null, mut scale, mut rank, mut cond, mut chi2) = (
+        DMatrix::zeros(np, np),
+        Vec::new(),
+        DVector::zeros(np),
+        0,
+        f64::INFINITY,
+        0.0,
+    );
+    while iterations < opts.max_iterations.max(1) {
+        let normal = pass(&model, &lti, h, &noise, points, &theta);
+        iterations += 1;
+        if !(normal.n.iter().all(|v| v.is_finite()) && normal.y.iter().all(|v| v.is_finite())) {
+            return Err(EstimateError::NotFinite(iterations));
+        }
+        let solved = solve(&normal.n);
+        cov = solved.cov;
+        null = solved.null;
+        scale = solved.scale;
+        rank = solved.rank;
+        cond = solved.condition;
+        chi2 = normal.chi2;
+        let dx = &cov * &normal.y;
+        theta.add(&params, &dx);
+        converged = params.iter().enumerate().all(|(i, p)| {
+            let tol: f64 = match p.kind {
+                ParamKind::Delay => 1e-12,
+                ParamKind::Bias => 1e-14,
+                ParamKind::ScaleFactor => 1e-12,
+            };
+            dx[i].abs() <= tol.max(1e-3 * cov[(i, i)].max(0.0).sqrt())
+        });
+        if converged {
+            break;
+        }
+    }
+    // `a . theta` is observed when `a` lies in the range of the information matrix:
+    // in the normalised coordinates `S a` is orthogonal to every unobserved direction.
+    let estimable = |a: &DVector<f64>| -> bool {
+        if a.iter()
+            .zip(scale.iter())
+            .any(|(c, s)| *c != 0.0 && *s == 0.0)
+        {
+            return false;
+        }
+        let sa = a.component_mul(&scale);
+        let norm = sa.norm();
+        norm > 0.0
+            && null
+                .iter()
+                .all(|v: &DVector<f64>| (sa.dot(v) / norm).abs() < 1e-6)
+    };
+    let unit = |i: usize| DVector::from_fn(np, |k, _| if k == i { 1.0 } else { 0.0 });
+    let estimates: Vec<ParamEstimate> = params
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let ok = estimable(&unit(i));
+            ParamEstimate {
+                param: *p,
+                value: ok.then(|| theta.get(p)),
+                sigma: ok.then(|| cov[(i, i)].max(0.0).sqrt()),
+            }
+        })
+        .collect();
+    let mut delay_differences = Vec::new();
+    for i in 0..np {
+        for j in i + 1..np {
+            let (pi, pj) = (params[i], params[j]);
+            if pi.kind != ParamKind::Delay
+                || pj.kind != ParamKind::Delay
+                || estimates[i].value.is_some()
+                || estimates[j].value.is_some()
+            {
+                continue;
+            }
+            let a = unit(i) - unit(j);
+            if estimable(&a) {
+                let var = (a.transpose() * &cov * &a)[(0, 0)];
+                delay_differences.push(DelayDifference {
+                    first: pi,
+                    second: pj,
+                    value_s: theta.get(&pi) - theta.get(&pj),
+                    sigma_s: var.max(0.0).sqrt(),
+                });
+            }
+        }
+    }
+    let unobservable = null
+        .iter()
+        .map(|v| {
+            // In SI coordinates, theta = S theta_n (a parameter with no information
+            // at all is its own direction).
+            let v = DVector::from_fn(np, |i, _| {
+                if scale[i] > 0.0 {
+                    v[i] * scale[i]
+                } else {
+                    v[i]
+                }
+            });
+            let m = v.amax();
+            params
+                .iter()
+                .zip(v.iter())
+                .filter(|(_, c)| c.abs() > 1e-3 * m)
+                .map(|(p, c)| (*p, c / m))
+                .collect()
+        })
+        .collect();
+    let epochs = points.len() - 1;
+    let dof = (N_STATE * epochs).saturating_sub(rank).max(1);
+    Ok(Estimate {
+        params: estimates,
+        delay_differences,
+        unobservable,
+        rank,
+        condition_number: cond,
+        epochs,
+        epoch_s: opts.epoch_s,
+        iterations,
+        converged,
+        chi2_per_dof: chi2 / dof as f64,
+        covariance: cov,
+    })
+}
+
+/// The pseudo-inverse of an information matrix over its observed directions.
+struct Solved {
+    cov: DMatrix<f64>,
+    /// Unobserved directions (unit vectors), in the normalised coordinates
+    /// `theta_n = S^-1 theta`.
+    null: Vec<DVector<f64>>,
+    /// `S`: the inverse square roots of the information's diagonal (0: none).
+    scale: DVector<f64>,
+    rank: usize,
+    condition: f64,
+}
+
+fn solve(n: &DMatrix<f64>) -> Solved {
+    let np = n.nrows();
+    // Normalise to unit diagonal: the parameters' units span many decades.
+    let scale = DVector::from_fn(np, |i, _| {
+        let d = n[(i, i)];
+        if d > 0.0 { 1.0 / d.sqrt() } else { 0.0 }
+    });
+    let nn = DMatrix::from_fn(np, np, |i, j| scale[i] * n[(i, j)] * scale[j]);
+    let eig = nalgebra::SymmetricEigen::new(nn);
+    let max = eig.eigenvalues.iter().copied().fold(0.0_f64, f64::max);
+    let mut inv = DMatrix::zeros(np, np);
+    let mut null = Vec::new();
+    let (mut rank, mut min) = (0, f64::INFINITY);
+    for (k, &l) in eig.eigenvalues.iter().enumerate() {
+        let v = eig.eigenvectors.column(k).into_owned();
+        if max > 0.0 && l > RANK_THRESHOLD * max {
+            inv += &v * v.transpose() / l;
+            rank += 1;
+            min = min.min(l);
+        } else {
+            null.push(v);
+        }
+    }
+    let cov = DMatrix::from_fn(np, np, |i, j| scale[i] * inv[(i, j)] * scale[j]);
+    Solved {
+        cov,
+        null,
+        scale,
+        rank,
+        condition: if rank > 0 { max / min } else { f64::INFINITY },
+    }
+}
+
+/// The method named in reports.
+pub const METHOD: &str = "Gauss-Newton fit of the linear error model to one-epoch residuals, \
+                          weighted by the IMU's white noise (docs/physics.md#model-fit)";
+
+/// The report's section for a fit (or for why there is none).
+pub fn model_fit_report(
+    fit: &Result<Estimate, EstimateError>,
+    opts: &EstimatorOptions,
+) -> crate::report::ModelFit {
+    use crate::report::{FittedDifference, FittedParameter, ModelFit};
+    let e = match fit {
+        Ok(e) => e,
+        Err(err) => {
+            return ModelFit {
+                method: METHOD.into(),
+                error: Some(err.to_string()),
+                epoch_s: opts.epoch_s,
+                epochs: 0,
+                iterations: 0,
+                converged: false,
+                chi2_per_dof: 0.0,
+                rank: 0,
+                condition_number: None,
+                parameters: Vec::new(),
+                delay_differences: Vec::new(),
+                unobservable: Vec::new(),
+            };
+        }
+    };
+    ModelFit {
+        method: METHOD.into(),
+        error: None,
+        epoch_s: e.epoch_s,
+        epochs: e.epochs,
+        iterations: e.iterations,
+        converged: e.converged,
+        chi2_per_dof: e.chi2_per_dof,
+        rank: e.rank,
+        condition_number: e.condition_number.is_finite().then_some(e.condition_number),
+        parameters: e
+            .params
+            .iter()
+            .map(|p| FittedParameter {
+                name: p.param.name(),
+                unit: p.param.unit().into(),
+                observable: p.value.is_some(),
+                value: p.value.map(|v| p.param.in_unit(v)),
+                sigma: p.sigma.map(|v| p.param.in_unit(v)),
+            })
+            .collect(),
+        delay_differences: e
+            .delay_differences
+            .iter()
+            .map(|d| FittedDifference {
+                name: format!("{} - {}", d.first.name(), d.second.name()),
+                value_ns: d.value_s * 1e9,
+                sigma_ns: d.sigma_s * 1e9,
+            })
+            .collect(),
+        unobservable: e
+            .unobservable
+            .iter()
+            .map(|terms| {
+                terms
+                    .iter()
+                    .map(|(p, c)| format!("{c:+.3} {}", p.name()))
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            })
+            .collect(),
+    }
+}
