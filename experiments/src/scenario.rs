@@ -53,6 +53,8 @@ pub struct Scenario {
     /// `[nav] drift_window_s`: where the run's heading drift is fitted.
     pub drift_window_s: Option<[f64; 2]>,
     pub series_every_s: f64,
+    /// Further `[nav]` tables, e.g. `[nav.estimate]`, written after its keys.
+    pub nav_tables: String,
 }
 
 impl Scenario {
@@ -70,6 +72,7 @@ impl Scenario {
             compensate_gyro_delay_ns: None,
             drift_window_s: None,
             series_every_s: 0.1,
+            nav_tables: String::new(),
         }
     }
 
@@ -146,6 +149,7 @@ impl Scenario {
         if let Some(w) = self.drift_window_s {
             let _ = writeln!(s, "drift_window_s = {w:?}");
         }
+        s.push_str(&self.nav_tables);
         let _ = writeln!(s, "\n[run]\nseries_every_s = {:?}", self.series_every_s);
         s
     }

@@ -1,9 +1,11 @@
 //! `[nav]` section of a scenario, validated into [`NavOptions`].
 
-use crate::estimator::{EPOCH_RANGE_S, EstimatorOptions, MAX_ITERATIONS};
+use crate::estimator::{EPOCH_RANGE_S, EstimatorOptions, MAX_ITERATIONS, WhiteNoise};
 use crate::session::{KnownDelays, NavOptions};
 use crate::strapdown::VerticalChannel;
+use nalgebra::Vector3;
 use serde::Deserialize;
+use sins_core::units::deg_to_rad;
 
 /// A rejected `[nav]` section.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -64,6 +66,11 @@ pub struct EstimateConfig {
     pub epoch_s: Option<f64>,
     /// Gauss–Newton iterations at most (default 8).
     pub max_iterations: Option<u32>,
+    /// The IMU's angle random walk (deg/√h per axis) for the weights; default: the
+    /// scenario's `[imu.gyro_errors]`, else none.
+    pub arw_deg_sqrt_h: Option<[f64; 3]>,
+    /// The IMU's velocity random walk (m/s/√h per axis); default as above.
+    pub vrw_mps_sqrt_h: Option<[f64; 3]>,
 }
 
 impl EstimateConfig {
@@ -76,6 +83,31 @@ impl EstimateConfig {
             scale_factors: self.scale_factors.unwrap_or(d.scale_factors),
             epoch_s: self.epoch_s.unwrap_or(d.epoch_s),
             max_iterations: self.max_iterations.unwrap_or(d.max_iterations),
+            noise: None,
+        };
+        let density = |name: &str, v: Option<[f64; 3]>, to_si: f64| match v {
+            None => Ok(None),
+            Some(v) if v.iter().all(|x| x.is_finite() && (0.0..=1e3).contains(x)) => {
+                Ok(Some(Vector3::from(v) * to_si))
+            }
+            Some(v) => Err(field(
+                &format!("nav.estimate.{name}"),
+                format!("each must be in [0, 1000], got {v:?}"),
+            )),
+        };
+        // deg/√h -> rad/√s and m/s/√h -> m/s/√s.
+        let arw = density(
+            "arw_deg_sqrt_h",
+            self.arw_deg_sqrt_h,
+            deg_to_rad(1.0) / 60.0,
+        )?;
+        let vrw = density("vrw_mps_sqrt_h", self.vrw_mps_sqrt_h, 1.0 / 60.0)?;
+        let o = EstimatorOptions {
+            noise: (arw.is_some() || vrw.is_some()).then(|| WhiteNoise {
+                gyro_rad_sqrt_s: arw.unwrap_or_default(),
+                accel_mps_sqrt_s: vrw.unwrap_or_default(),
+            }),
+            ..o
         };
         let (lo, hi) = EPOCH_RANGE_S;
         if !(o.epoch_s.is_finite() && (lo..=hi).contains(&o.epoch_s)) {

@@ -62,6 +62,19 @@ pub struct EstimatorOptions {
     pub epoch_s: f64,
     /// At most this many Gauss–Newton iterations.
     pub max_iterations: u32,
+    /// The IMU's white-noise densities for the weights and the covariance; `None`:
+    /// those of the IMU parameters the fit is given (none over the wire: the scenario
+    /// fills them in from its `[imu]` section).
+    pub noise: Option<WhiteNoise>,
+}
+
+/// White-noise densities per instrument axis.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WhiteNoise {
+    /// Angle random walk (rad/√s).
+    pub gyro_rad_sqrt_s: Vector3<f64>,
+    /// Velocity random walk (m/s/√s).
+    pub accel_mps_sqrt_s: Vector3<f64>,
 }
 
 impl Default for EstimatorOptions {
@@ -72,6 +85,7 @@ impl Default for EstimatorOptions {
             scale_factors: false,
             epoch_s: 0.1,
             max_iterations: 8,
+            noise: None,
         }
     }
 }
@@ -583,9 +597,15 @@ pub fn fit(
     }
     let h = imu.interval_s();
     let lti = Lti::new(&LinearErrorModel::new(plan), h);
-    let noise = Noise {
-        gyro: imu.errors.gyro.white_density,
-        accel: imu.errors.accel.white_density,
+    let noise = match opts.noise {
+        Some(n) => Noise {
+            gyro: n.gyro_rad_sqrt_s,
+            accel: n.accel_mps_sqrt_s,
+        },
+        None => Noise {
+            gyro: imu.errors.gyro.white_density,
+            accel: imu.errors.accel.white_density,
+        },
     };
     let model = Model {
         plan,
@@ -835,5 +855,132 @@ pub fn model_fit_report(
                     .join(" ")
             })
             .collect(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::report::Identity;
+    use crate::session::{NavOptions, run_in_process};
+    use sinsbench_imu::ImuConfig;
+    use sinsbench_motion::BenchConfig;
+    use std::sync::Arc;
+
+    /// A 2π roll about North (instrument axis 2 along it) between holds, 500 Hz.
+    const ROLL: &str = r#"
+        [site]
+        latitude_deg = 45.0
+        longitude_deg = 10.0
+        height_m = 0.0
+        [table]
+        [[table.axis]]
+        direction_enu = [0.0, 1.0, 0.0]
+        max_rate_deg_s = 60.0
+        max_accel_deg_s2 = 60.0
+        [[plan.segment]]
+        kind = "hold"
+        duration_s = 2.0
+        [[plan.segment]]
+        kind = "roll"
+        axis = 1
+        turns = 1
+        rate_deg_s = 30.0
+        accel_deg_s2 = 30.0
+        [[plan.segment]]
+        kind = "hold"
+        duration_s = 2.0
+    "#;
+
+    fn fit_roll(imu: &str) -> crate::report::ModelFit {
+        let plan = Arc::new(BenchConfig::from_toml(ROLL).unwrap().to_plan().unwrap());
+        let imu = ImuConfig::from_toml(imu).unwrap().to_params().unwrap();
+        let opts = NavOptions {
+            estimate: Some(EstimatorOptions::default()),
+            ..NavOptions::default()
+        };
+        let (report, _) = run_in_process(plan, imu, opts, 0.0, &Identity::default());
+        report.predicted.model_fit.expect("asked for")
+    }
+
+    fn param<'a>(f: &'a crate::report::ModelFit, name: &str) -> &'a crate::report::FittedParameter {
+        f.parameters.iter().find(|p| p.name == name).expect(name)
+    }
+
+    /// docs/physics.md#model-fit: a roll about instrument axis 2 leaves that axis's
+    /// accelerometer at zero specific force, so its delay is the one direction the
+    /// record does not see (rank 11 of 12); every other delay comes out exactly.
+    #[test]
+    fn a_single_roll_observes_all_but_the_roll_axis_accelerometer_delay() {
+        let f = fit_roll(
+            "rate_hz = 500\naccel_delay_ns = [600000, 0, -200000]\ngyro_delay_ns = [0, 150000, 0]",
+        );
+        assert!(f.error.is_none() && f.converged, "{f:?}");
+        assert_eq!(f.rank, 11, "{f:?}");
+        assert_eq!(f.unobservable, vec!["+1.000 tau_a2".to_string()]);
+        assert!(!param(&f, "tau_a2").observable);
+        // 1 ns: the target of the fit without noise (the linear model with its
+        // second-order terms agrees with the full SINS to ~1e-7 relative, 0.1 ns here).
+        for (name, truth_ns) in [
+            ("tau_a1", 600_000.0),
+            ("tau_a3", -200_000.0),
+            ("tau_g2", 150_000.0),
+        ] {
+            let v = param(&f, name).value.unwrap();
+            assert!(
+                (v - truth_ns).abs() < 1.0,
+                "{name}: {v} ns against {truth_ns}"
+            );
+        }
+        // The gyros across the roll axis see only the Earth rate turning in them
+        // (7e-5 rad/s): observed, but a thousand times less well than the others.
+        let s1 = param(&f, "tau_g1").sigma.unwrap();
+        assert!(s1 > 1e3 * param(&f, "tau_g2").sigma.unwrap(), "{s1}");
+    }
+
+    /// docs/physics.md#model-fit: with white noise the weights are the noise's, so the
+    /// weighted residual per degree of freedom is 1 within its spread (sqrt(2 / dof),
+    /// 0.02 for ~900 epochs of 7 states; 0.15 is seven of those) and the truth lies
+    /// within a few of the fit's own 1σ.
+    #[test]
+    fn with_noise_the_residual_matches_the_noise_model() {
+        let f = fit_roll(
+            "rate_hz = 500\naccel_delay_ns = [600000, 0, -200000]\ngyro_delay_ns = [0, 150000, 0]\n\
+             seed = 3\n[accel_errors]\nvrw_mps_sqrt_h = [0.003, 0.003, 0.003]\n\
+             [gyro_errors]\narw_deg_sqrt_h = [0.002, 0.002, 0.002]",
+        );
+        assert!((f.chi2_per_dof - 1.0).abs() < 0.15, "{}", f.chi2_per_dof);
+        for (name, truth_ns) in [
+            ("tau_a1", 600_000.0),
+            ("tau_a3", -200_000.0),
+            ("tau_g2", 150_000.0),
+        ] {
+            let p = param(&f, name);
+            let (v, s) = (p.value.unwrap(), p.sigma.unwrap());
+            // 5σ: three parameters, a false alarm below 2e-6.
+            assert!(
+                (v - truth_ns).abs() < 5.0 * s,
+                "{name}: {v} ± {s} ns against {truth_ns}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_record_is_bounded_and_skips_missing_samples() {
+        let mut r = ErrorRecord::new(0, 10);
+        r.offer(5, || [1.0; N_STATE]);
+        r.offer(12, || [2.0; N_STATE]);
+        r.offer(21, || [3.0; N_STATE]);
+        r.offer(22, || [4.0; N_STATE]);
+        let idx: Vec<u64> = r.points().iter().map(|p| p.0).collect();
+        assert_eq!(idx, vec![0, 12, 22]);
+        let plan = BenchConfig::from_toml(ROLL).unwrap().to_plan().unwrap();
+        let imu = ImuConfig::from_toml("rate_hz = 500")
+            .unwrap()
+            .to_params()
+            .unwrap();
+        let short = ErrorRecord::new(0, 10);
+        let e = fit(&plan, &imu, &short, &EstimatorOptions::default()).unwrap_err();
+        assert_eq!(e, EstimateError::TooFewEpochs(1));
     }
 }

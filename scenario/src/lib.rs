@@ -131,6 +131,18 @@ impl Scenario {
             .to_options()
             .map_err(|e| self.section_error("nav", e))?;
         opts.series_every_s = Some(self.run.series_every_s);
+        // The model fit weighs by the IMU's noise: the IMU's own, where the file has
+        // it and `[nav.estimate]` names none (the wire does not carry it).
+        if let Some(e) = &mut opts.estimate
+            && e.noise.is_none()
+            && self.imu.is_some()
+        {
+            let errors = self.imu_params()?.errors;
+            e.noise = Some(sinsbench_nav::estimator::WhiteNoise {
+                gyro_rad_sqrt_s: errors.gyro.white_density,
+                accel_mps_sqrt_s: errors.accel.white_density,
+            });
+        }
         Ok(opts)
     }
 
