@@ -813,7 +813,7 @@ async fn model_fit(ctx: &Ctx) -> Result<Outcome> {
     ];
     let (da, dg) = (clean[0].1, clean[0].2);
     let seeds: u64 = if ctx.reduced { 4 } else { 100 };
-    let compensated_seeds: u64 = if ctx.reduced { 1 } else { 20 };
+    let compensated_seeds: u64 = if ctx.reduced { 1 } else { seeds };
     let mut specs = Vec::new();
     for (name, a, g) in &clean {
         let mut s = three_roll_plan(&format!("model fit, set {name}, no noise"));
@@ -1622,6 +1622,26 @@ async fn precession(ctx: &Ctx) -> Result<Outcome> {
         }
     }
     let (drift0, forcing0, m0) = at_zero.context("no run at detuning 0")?;
+    // The report's own drift: line fits over the segment's steady part.
+    let r0 = dets
+        .iter()
+        .position(|&d| d == 0.0)
+        .map(|k| &runs[k])
+        .context("no run at detuning 0")?;
+    let i0 = indices_of(&r0.report, "precession")[0];
+    let reported = r0.report.segments[i0 - 1]
+        .attitude_drift_enu_deg_h
+        .context("detuning 0: no attitude drift in the report")?;
+    for k in 0..2 {
+        o.checks.push(Check::absolute(
+            format!("report's attitude drift {} at 1:2 = − mean forcing", ["E", "N"][k]),
+            reported[k],
+            -forcing0[k],
+            1e-2 * m0,
+            "docs/physics.md#precession: segments[].attitude_drift_enu_deg_h, line fits over the cruise; 1% \
+             of the drift, as for the endpoint difference (the ripple at 2σ±Ω averages out of a fit as well)",
+        ));
+    }
     for k in 0..2 {
         o.checks.push(Check::absolute(format!("tilt drift component {} at 1:2 = − mean forcing", ["E", "N"][k]), drift0[k], -forcing0[k], 1e-2 * m0,
             "docs/physics.md#precession: the reference is the time average of D_xp(−T_g ω̇_p) over the cruise; 1% of the drift: the attitude ripple of the other forcing terms (frequencies 2σ±Ω, weight (1−cosθ)/2) leaves ~(1−cosθ)/((1+cosθ)·2ΩT) = 2e-3 at T = 30 s in the endpoint difference"));

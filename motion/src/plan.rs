@@ -75,6 +75,19 @@ impl Segment {
     pub fn end_s(&self) -> f64 {
         self.start_s + self.duration_s
     }
+
+    /// The plan times `[t0, t1]` where every axis moves steadily (the intersection of
+    /// the profiles' steady spans): drift fits exclude the ramps. Empty (`t0 == t1`)
+    /// for a segment that is all ramps.
+    pub fn steady_span_s(&self) -> (f64, f64) {
+        let (mut a, mut b) = (0.0_f64, self.duration_s);
+        for p in &self.profiles {
+            let (x, y) = p.steady_span_s();
+            a = a.max(x);
+            b = b.min(y);
+        }
+        (self.start_s + a, self.start_s + b.max(a))
+    }
 }
 
 /// A validated test plan on a table.

@@ -68,6 +68,20 @@ fn envelope_up(ramp: f64, s: f64) -> (f64, f64, f64) {
 }
 
 impl Profile {
+    /// The part `[t0, t1]` of the profile (s from its start) where the axis moves
+    /// steadily: a hold whole, a slew's cruise, a rocking between its amplitude ramps.
+    pub fn steady_span_s(&self) -> (f64, f64) {
+        match *self {
+            Profile::Hold { duration_s } => (0.0, duration_s),
+            Profile::Slew {
+                ramp_s, cruise_s, ..
+            } => (ramp_s, ramp_s + cruise_s),
+            Profile::Rocking {
+                ramp_s, duration_s, ..
+            } => (ramp_s, (duration_s - ramp_s).max(ramp_s)),
+        }
+    }
+
     /// Duration of the profile (s).
     #[inline]
     pub fn duration_s(&self) -> f64 {

@@ -193,7 +193,12 @@ pub struct SegmentOut {
     pub bridged_dv_enu_mps: Option<[f64; 3]>,
     /// The step less the drift the errors carried into the segment cause during it.
     pub drift_corrected_dv_enu_mps: [f64; 3],
+    /// Slope of the heading error over the segment's steady part (its ramps excluded).
     pub heading_drift_deg_h: Option<f64>,
+    /// Precession segments: slopes of the attitude error's ENU components over the
+    /// steady part, the measured counterpart of `-mean_gyro_forcing_enu_deg_h`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub attitude_drift_enu_deg_h: Option<[f64; 3]>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -117,6 +117,9 @@ pub struct Scorer {
     segment_fits: Vec<LineFit>,
     /// Per segment, line fits of the three velocity error components (holds only).
     hold_vel_fits: Vec<[LineFit; 3]>,
+    /// Per segment, line fits of the attitude error components (precession only,
+    /// steady part).
+    att_fits: Vec<[LineFit; 3]>,
     /// Per segment, the integral of the Coriolis term `-2 omega_ie x dv_err` (ENU).
     coriolis_dv: Vec<Vector3<f64>>,
     /// Time and Coriolis term at the previous sample (trapezoidal rule).
@@ -204,6 +207,7 @@ impl Scorer {
             lin_fit: LineFit::default(),
             segment_fits: vec![LineFit::default(); plan_segments],
             hold_vel_fits: vec![Default::default(); plan_segments],
+            att_fits: vec![Default::default(); plan_segments],
             coriolis_dv: vec![Vector3::zeros(); plan_segments],
             last_coriolis: None,
             last_index: None,
@@ -515,7 +519,19 @@ impl Scorer {
                 self.coriolis_dv[i] += 0.5 * (c0 + c) * (t - t0);
             }
             self.last_coriolis = Some((t, c));
-            self.segment_fits[i].push(t, self.last.heading_err_rad);
+            let seg = &self.plan.segments[i];
+            let (a, b) = seg.steady_span_s();
+            if (a..=b).contains(&t) && a < b {
+                self.segment_fits[i].push(t, self.last.heading_err_rad);
+                if seg.kind == SegmentKind::Precession {
+                    for (f, v) in self.att_fits[i]
+                        .iter_mut()
+                        .zip(self.last.att_err_enu_rad.iter())
+                    {
+                        f.push(t, *v);
+                    }
+                }
+            }
             if self.plan.segments[i].kind == SegmentKind::Hold {
                 for (f, v) in self.hold_vel_fits[i]
                     .iter_mut()
@@ -580,6 +596,8 @@ impl Scorer {
         self.segment_fits
             .resize(plan.segments.len(), LineFit::default());
         self.hold_vel_fits
+            .resize(plan.segments.len(), Default::default());
+        self.att_fits
             .resize(plan.segments.len(), Default::default());
         self.coriolis_dv
             .resize(plan.segments.len(), Vector3::zeros());
@@ -652,6 +670,12 @@ impl Scorer {
                 bridged_dv_enu_mps: self.bridged_step(i),
                 drift_corrected_dv_enu_mps: (b.vel - a.vel - self.coriolis_dv[i] - tilt).into(),
                 heading_drift_deg_h: self.segment_fits[i].slope().map(rad_s_to_deg_h),
+                attitude_drift_enu_deg_h: (s.kind == SegmentKind::Precession)
+                    .then(|| {
+                        let f = &self.att_fits[i];
+                        Some([f[0].slope()?, f[1].slope()?, f[2].slope()?].map(rad_s_to_deg_h))
+                    })
+                    .flatten(),
             });
             if let Some((x, y)) = a.lin.zip(b.lin) {
                 linear.push(LinearSegment {
