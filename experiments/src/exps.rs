@@ -1076,6 +1076,76 @@ async fn model_fit(ctx: &Ctx) -> Result<Outcome> {
          2 pi g x (its 1σ of ~2.5 µs) = 1.5e-4 m/s, 600× below the step (the text gives the worst seed)",
     ));
     }
+    // Rocking: the gyro delays' difference, which the heading drift carries
+    // (docs/physics.md#rocking-j1), fitted with its 1σ.
+    let rock_g = [1_700_i64, -600, 0];
+    let rock_truth = (rock_g[0] - rock_g[1]) as f64;
+    let rock_seeds: u64 = if ctx.reduced { 2 } else { 20 };
+    let rock = |title: &str| {
+        let mut s = rocking_scenario(title, 45.0, 8.0, 2.0, 0, 62.0, 2000);
+        s.gyro_delay_ns = rock_g;
+        s.nav_tables = "\n[nav.estimate]\nbiases = false\n".into();
+        s
+    };
+    let mut rock_specs = vec![spec(
+        "rocking_no_noise",
+        &rock("rocking 8 deg at 2 Hz, psi0 = 45 deg, model fit"),
+    )];
+    for seed in 1..=rock_seeds {
+        let mut s = rock(&format!(
+            "rocking 8 deg at 2 Hz, psi0 = 45 deg, ARW, seed {seed}"
+        ));
+        s.imu_errors =
+            format!("seed = {seed}\n[imu.gyro_errors]\narw_deg_sqrt_h = [0.002, 0.002, 0.002]\n");
+        rock_specs.push(spec(&format!("rocking_seed{seed:03}"), &s));
+    }
+    let rr = sweep(ctx, "model_fit_rocking", rock_specs).await?;
+    o.runs += rr.len();
+    let diff_of = |r: &RunOutput| -> Result<(f64, f64)> {
+        let f = fit_of(r)?;
+        f.delay_differences
+            .iter()
+            .find(|d| d.name == "tau_g1 - tau_g2")
+            .map(|d| (d.value_ns, d.sigma_ns))
+            .with_context(|| format!("run {}: tau_g1 - tau_g2 not observed", r.name))
+    };
+    let mut rock_table = String::from(
+        "| run | fitted τ_g1 − τ_g2 (ns) | 1σ (ns) | error (ns) |\n|---|---|---|---|\n",
+    );
+    let (d0, s0) = diff_of(&rr[0])?;
+    rock_table.push_str(&format!(
+        "| no noise | {d0:.6} | {s0:.1e} (floor) | {:+.2e} |\n",
+        d0 - rock_truth
+    ));
+    o.checks.push(Check::absolute(
+        "rocking, no noise: tau_g1 - tau_g2",
+        d0,
+        rock_truth,
+        1.0,
+        "docs/physics.md#model-fit and #rocking-j1; 1 ns, the target without noise",
+    ));
+    let mut rock_vals = Vec::new();
+    for r in &rr[1..] {
+        let (d, sd) = diff_of(r)?;
+        rock_vals.push((d, sd));
+        o.checks.push(Check::absolute(
+            format!("{}: tau_g1 - tau_g2 within 5σ", r.name),
+            d,
+            rock_truth,
+            5.0 * sd,
+            "docs/physics.md#model-fit: the fit's own 1σ, from the ARW of the weights",
+        ));
+    }
+    let nr = rock_vals.len() as f64;
+    let rmean = rock_vals.iter().map(|v| v.0).sum::<f64>() / nr;
+    let rsd = (rock_vals.iter().map(|v| (v.0 - rmean).powi(2)).sum::<f64>() / (nr - 1.0)).sqrt();
+    let rsig = rock_vals.iter().map(|v| v.1).sum::<f64>() / nr;
+    rock_table.push_str(&format!(
+        "| ARW 0.002 deg/√h, {} seeds | mean {rmean:.3} | predicted {rsig:.3} | spread {rsd:.3} (s.e. of the mean {:.3}) |\n",
+        rock_vals.len(),
+        rsd / nr.sqrt()
+    ));
+    o.tables.push(rock_table);
     o.text = format!(
         "The plan of the three-roll experiment, fitted by docs/physics.md#model-fit: all six delays and six \
          biases at once, from the whole record of the errors against the truth (0.1 s epochs), with their \
@@ -1084,7 +1154,9 @@ async fn model_fit(ctx: &Ctx) -> Result<Outcome> {
          predicted 1σ, and its mean against the truth ({within_one} of {} means within one standard error; \
          68% is what an unbiased estimate gives). The fitted delays, fed back, take the delays' share of the \
          roll steps down by {:.0}× on the mean over {} seeds; one seed's residual is its own fit error, \
-         limited by the noise (worst seed: {:.0}×), and the raw steps cannot fall below the noise's own.",
+         limited by the noise (worst seed: {:.0}×), and the raw steps cannot fall below the noise's own. \
+         Last, rocking 8° at 2 Hz about North with axis 2 at ψ0 = 45°: the fit (delays only) gives \
+         τ_g1 − τ_g2 = 2.3 µs with its 1σ, without noise and with angle random walk.",
         fits.len(),
         names.len(),
         mean_before / mean_after,
@@ -1138,7 +1210,9 @@ fn rocking_scenario(
     let mut s = Scenario::new(title, axes).segment(format!(
         "kind = \"rocking\"\naxis = 1\namplitude_deg = {amp_deg:?}\nfrequency_hz = {f_hz:?}\nduration_s = {duration_s:?}\nramp_s = {ramp:?}"
     ));
-    s.mount_euler_zyx_deg = Some([psi0_deg, 0.0, 0.0]);
+    // Axis 2 at heading psi0 (clockwise) from the North rocking axis: the mount's yaw
+    // turns counterclockwise (docs/physics.md#rocking-j1).
+    s.mount_euler_zyx_deg = Some([-psi0_deg, 0.0, 0.0]);
     s.gyro_delay_ns = [dtau_ns, 0, 0];
     s.rate_hz = rate_hz;
     s.series_every_s = 1.0 / (8.0 * f_hz);

@@ -246,7 +246,8 @@ pub struct ParamEstimate {
     pub sigma: Option<f64>,
 }
 
-/// A difference of two delays of which neither is observed alone.
+/// A difference of two delays of the same triad, with its 1σ (their correlation
+/// included): observed even where neither delay is alone.
 #[derive(Clone, Debug, PartialEq)]
 pub struct DelayDifference {
     pub first: Param,
@@ -683,11 +684,7 @@ pub fn fit(
     for i in 0..np {
         for j in i + 1..np {
             let (pi, pj) = (params[i], params[j]);
-            if pi.kind != ParamKind::Delay
-                || pj.kind != ParamKind::Delay
-                || estimates[i].value.is_some()
-                || estimates[j].value.is_some()
-            {
+            if pi.kind != ParamKind::Delay || pj.kind != ParamKind::Delay || pi.triad != pj.triad {
                 continue;
             }
             let a = unit(i) - unit(j);

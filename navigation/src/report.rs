@@ -271,7 +271,8 @@ pub struct ModelFit {
     pub rank: usize,
     pub condition_number: Option<f64>,
     pub parameters: Vec<FittedParameter>,
-    /// Delay differences observed where neither delay is observed alone.
+    /// Differences of two delays of the same triad, with their 1σ (the correlation
+    /// included): observed even where neither delay is alone (rocking about one axis).
     pub delay_differences: Vec<FittedDifference>,
     /// A basis of the combinations the plan does not observe (coefficients in SI units:
     /// s, rad/s, m/s², 1), e.g. `1 tau_g1 + 1 tau_g2`.

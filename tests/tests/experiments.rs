@@ -77,8 +77,9 @@ fn the_three_roll_plan_recovers_the_delays_within_one_percent_without_noise() {
 fn the_model_fit_recovers_every_delay_to_the_nanosecond_and_its_noise() {
     let o = experiment("model_fit");
     // Sets E and F: six delays each within 1 ns and the full rank; four noisy seeds:
-    // twelve parameters within 5σ and chi2/dof each; one compensated seed.
-    assert_eq!(o.checks.len(), 2 * (6 + 1) + 4 * 12 + 4 + 1);
+    // twelve parameters within 5σ and chi2/dof each; one compensated seed; rocking
+    // without noise and two seeds with ARW.
+    assert_eq!(o.checks.len(), 2 * (6 + 1) + 4 * 12 + 4 + 1 + 1 + 2);
 }
 
 #[test]
