@@ -117,7 +117,7 @@ pub enum SegmentConfig {
         duration_s: f64,
         accel_deg_s2: Option<f64>,
     },
-    /// `amplitude_deg * sin(2 pi frequency_hz t)` about `axis` for `duration_s` in all,
+    /// `amplitude_deg * sin(2 pi frequency_hz t + phase_deg)` about `axis` for `duration_s` in all,
     /// with amplitude ramps of `ramp_s` at both ends (default: two periods; 0 = none,
     /// allowed only on an axis without an acceleration limit).
     Rocking {
@@ -127,6 +127,8 @@ pub enum SegmentConfig {
         frequency_hz: f64,
         duration_s: f64,
         ramp_s: Option<f64>,
+        /// Phase of the sine at the segment's start (deg, default 0; needs ramps).
+        phase_deg: Option<f64>,
     },
     /// 3-axis precession: outer axis at `outer_rate_deg_s`, middle gimbal held at
     /// `cone_angle_deg` (it must already be there), inner axis at `inner_rate_deg_s`
@@ -503,6 +505,7 @@ impl SegmentConfig {
                 frequency_hz,
                 duration_s,
                 ramp_s,
+                phase_deg,
                 ..
             } => {
                 let j = axis_index(axis)?;
@@ -530,6 +533,19 @@ impl SegmentConfig {
                         2.0 * ramp
                     )));
                 }
+                let phase = phase_deg.unwrap_or(0.0);
+                if !(phase.is_finite() && phase.abs() <= 360.0) {
+                    return Err(err(format!(
+                        "phase_deg must be in [-360, 360], got {phase}"
+                    )));
+                }
+                if ramp == 0.0 && phase != 0.0 {
+                    return Err(err(
+                        "phase_deg needs ramp_s > 0: without ramps the angle would jump at the \
+                         start"
+                            .into(),
+                    ));
+                }
                 single(
                     j,
                     Profile::Rocking {
@@ -537,6 +553,7 @@ impl SegmentConfig {
                         omega_rad_s: TAU * frequency_hz,
                         ramp_s: ramp,
                         duration_s,
+                        phase_rad: deg_to_rad(phase),
                     },
                 )
             }

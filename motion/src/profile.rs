@@ -29,14 +29,16 @@ pub enum Profile {
         ramp_s: f64,
         cruise_s: f64,
     },
-    /// `angle = amplitude * E(t) * sin(omega t)`, where the envelope `E` rises as
-    /// `x - sin(2 pi x)/(2 pi)` (`x = t/ramp`) over `ramp_s`, stays 1, and falls
-    /// mirrored over the last `ramp_s`; `ramp_s = 0` means no envelope (E = 1).
+    /// `angle = amplitude * E(t) * sin(omega t + phase)`, where the envelope `E` rises
+    /// as `x - sin(2 pi x)/(2 pi)` (`x = t/ramp`) over `ramp_s`, stays 1, and falls
+    /// mirrored over the last `ramp_s`; `ramp_s = 0` means no envelope (E = 1, and the
+    /// phase 0: the angle may not jump).
     Rocking {
         amplitude_rad: f64,
         omega_rad_s: f64,
         ramp_s: f64,
         duration_s: f64,
+        phase_rad: f64,
     },
 }
 
@@ -141,6 +143,7 @@ impl Profile {
                 omega_rad_s: w,
                 ramp_s: te,
                 duration_s: d,
+                phase_rad: phase,
             } => {
                 let (e, de, dde) = if te <= 0.0 {
                     (1.0, 0.0, 0.0)
@@ -152,7 +155,12 @@ impl Profile {
                 } else {
                     (1.0, 0.0, 0.0)
                 };
-                let (sn, cs) = (w * s).sin_cos();
+                // Phase 0 evaluates `w s` itself (the same bits as before phases).
+                let (sn, cs) = if phase == 0.0 {
+                    (w * s).sin_cos()
+                } else {
+                    (w * s + phase).sin_cos()
+                };
                 let (a, da, dda) = (a0 * e, a0 * de, a0 * dde);
                 AxisKin {
                     angle_rad: a * sn,
@@ -196,6 +204,7 @@ impl Profile {
                 omega_rad_s,
                 ramp_s,
                 duration_s,
+                ..
             } => {
                 let in_ramp = ramp_s > 0.0 && (s < ramp_s || s > duration_s - ramp_s);
                 let env = if in_ramp { TAU / ramp_s } else { 0.0 };
@@ -229,6 +238,7 @@ impl Profile {
                 omega_rad_s: w,
                 ramp_s,
                 duration_s,
+                ..
             } => {
                 let mut ex = Extremes::default();
                 let steady = duration_s - 2.0 * ramp_s.max(0.0);
@@ -328,6 +338,14 @@ mod tests {
                 omega_rad_s: 2.0 * PI * 1.5,
                 ramp_s: 1.0,
                 duration_s: 6.0,
+                phase_rad: 0.0,
+            },
+            Profile::Rocking {
+                amplitude_rad: 0.1,
+                omega_rad_s: 2.0 * PI * 2.0,
+                ramp_s: 0.5,
+                duration_s: 3.0,
+                phase_rad: 1.1,
             },
         ]
     }

@@ -10,6 +10,9 @@ use nalgebra::{Matrix3, Vector3};
 use sinsbench_proto::v1;
 use sinsbench_proto::wire::{WireError, bad, finite, to_vec3, vec3};
 
+/// The largest rocking phase a message may carry (rad): one turn either way.
+pub const MAX_ROCKING_PHASE_RAD: f64 = std::f64::consts::TAU;
+
 fn profile_to_wire(p: &Profile) -> v1::AxisProfile {
     use v1::axis_profile::Profile as P;
     let profile = match *p {
@@ -28,11 +31,13 @@ fn profile_to_wire(p: &Profile) -> v1::AxisProfile {
             omega_rad_s,
             ramp_s,
             duration_s,
+            phase_rad,
         } => P::Rocking(v1::Rocking {
             amplitude_rad,
             angular_frequency_rad_s: omega_rad_s,
             ramp_s,
             duration_s,
+            phase_rad,
         }),
     };
     v1::AxisProfile {
@@ -85,11 +90,27 @@ fn profile_from_wire(p: &v1::AxisProfile, field: &str) -> Result<Profile, WireEr
                     "two ramps exceed the duration",
                 ));
             }
+            let phase = finite(M, &format!("{field}.phase_rad"), r.phase_rad)?;
+            if phase.abs() > MAX_ROCKING_PHASE_RAD {
+                return Err(bad(
+                    M,
+                    format!("{field}.phase_rad"),
+                    format!("|phase| must be at most {MAX_ROCKING_PHASE_RAD} rad (2 pi)"),
+                ));
+            }
+            if ramp == 0.0 && phase != 0.0 {
+                return Err(bad(
+                    M,
+                    format!("{field}.phase_rad"),
+                    "a rocking without ramps must start at phase 0 (the angle may not jump)",
+                ));
+            }
             Ok(Profile::Rocking {
                 amplitude_rad: finite(M, &format!("{field}.amplitude_rad"), r.amplitude_rad)?,
                 omega_rad_s: positive("angular_frequency_rad_s", r.angular_frequency_rad_s)?,
                 ramp_s: ramp,
                 duration_s: d,
+                phase_rad: phase,
             })
         }
     }
@@ -423,6 +444,60 @@ mod tests {
             edit(m.setup.as_mut().unwrap());
             let e = Plan::try_from(&m).unwrap_err().to_string();
             assert!(e.contains(field), "{field}: {e}");
+        }
+    }
+
+    fn rocking_plan(phase_deg: f64, ramp_s: f64) -> Result<Plan, crate::TableError> {
+        BenchConfig::from_toml(&format!(
+            r#"
+            [site]
+            latitude_deg = 45.0
+            longitude_deg = 10.0
+            [table]
+            [[table.axis]]
+            direction_enu = [0.0, 1.0, 0.0]
+            max_rate_deg_s = 300.0
+            [[plan.segment]]
+            kind = "rocking"
+            axis = 1
+            amplitude_deg = 5.0
+            frequency_hz = 1.0
+            duration_s = 6.0
+            ramp_s = {ramp_s:?}
+            phase_deg = {phase_deg:?}
+        "#
+        ))
+        .and_then(|c| c.to_plan())
+    }
+
+    #[test]
+    fn a_rocking_phase_round_trips_and_out_of_bounds_phases_are_refused() {
+        let p = rocking_plan(60.0, 1.0).unwrap();
+        assert_eq!(Plan::try_from(&plan_to_wire(&p)).unwrap(), p);
+        // The phase shifts the sine: at the steady part, angle = a sin(w t + phase).
+        let t = 2.25;
+        let want = 5f64.to_radians() * (std::f64::consts::TAU * t + 60f64.to_radians()).sin();
+        // 1e-12 rad: a few ulps of the angle's evaluation.
+        assert!((p.axis_states(t)[0].angle_rad - want).abs() < 1e-12);
+        let e = rocking_plan(30.0, 0.0).unwrap_err().to_string();
+        assert!(e.contains("phase_deg needs ramp_s > 0"), "{e}");
+        let e = rocking_plan(400.0, 1.0).unwrap_err().to_string();
+        assert!(e.contains("phase_deg must be in [-360, 360]"), "{e}");
+        for (phase, ramp, why) in [
+            (f64::NAN, 1.0, "phase_rad"),
+            (7.0, 1.0, "at most"),
+            (0.5, 0.0, "phase 0"),
+        ] {
+            let mut m = plan_to_wire(&p);
+            let seg = &mut m.segments[0];
+            let Some(v1::axis_profile::Profile::Rocking(r)) = seg.profiles[0].profile.as_mut()
+            else {
+                panic!("a rocking profile");
+            };
+            r.phase_rad = phase;
+            r.ramp_s = ramp;
+            let e = Plan::try_from(&m).unwrap_err().to_string();
+            assert!(e.contains(why), "{phase} {ramp}: {e}");
         }
     }
 }
