@@ -45,6 +45,11 @@ const DERIVATIVE_STEP_S: f64 = 1e-6;
 /// only weigh the components in a run without noise.
 const FLOOR_SIGMA: [f64; N_STATE] = [1e-8, 1e-8, 1e-9, 1e-9, 1e-10, 1e-10, 1e-10];
 
+/// 1σ of the zero-mean prior on every delay (s). It keeps a delay the record barely
+/// sees (a vertical gyro under rocking about a horizontal axis) from wandering; a delay
+/// the record sees to 2 µs moves by `tau (2 µs / 10 ms)^2`, below 1e-4 ns.
+pub const DELAY_PRIOR_S: f64 = 0.01;
+
 /// Relative eigenvalue (of the normalised information matrix) below which a
 /// direction of the parameters counts as unobservable.
 const RANK_THRESHOLD: f64 = 1e-10;
@@ -630,14 +635,25 @@ pub fn fit(
         if !(normal.n.iter().all(|v| v.is_finite()) && normal.y.iter().all(|v| v.is_finite())) {
             return Err(EstimateError::NotFinite(iterations));
         }
+        // What the record observes: rank, conditioning, the unobserved directions.
         let solved = solve(&normal.n);
-        cov = solved.cov;
         null = solved.null;
         scale = solved.scale;
         rank = solved.rank;
         cond = solved.condition;
         chi2 = normal.chi2;
-        let dx = &cov * &normal.y;
+        // The step and the covariance with the delays' prior (zero mean, 1σ
+        // `DELAY_PRIOR_S`): a delay the record barely sees stays near it instead of
+        // wandering where the model's nonlinearity stalls the iteration.
+        let (mut n, mut y) = (normal.n.clone(), normal.y.clone());
+        for (i, p) in params.iter().enumerate() {
+            if p.kind == ParamKind::Delay {
+                n[(i, i)] += 1.0 / (DELAY_PRIOR_S * DELAY_PRIOR_S);
+                y[i] -= theta.get(p) / (DELAY_PRIOR_S * DELAY_PRIOR_S);
+            }
+        }
+        cov = solve(&n).cov;
+        let dx = &cov * &y;
         theta.add(&params, &dx);
         converged = params.iter().enumerate().all(|(i, p)| {
             let tol: f64 = match p.kind {
@@ -653,10 +669,23 @@ pub fn fit(
     }
     // `a . theta` is observed when `a` lies in the range of the information matrix:
     // in the normalised coordinates `S a` is orthogonal to every unobserved direction.
+    // A delay combination is observed only where the record, not the prior, sets it:
+    // its 1σ at most half the prior's.
+    let data_bound = |a: &DVector<f64>| -> bool {
+        let delays = a
+            .iter()
+            .zip(&params)
+            .filter(|(c, p)| **c != 0.0 && p.kind == ParamKind::Delay)
+            .map(|(c, _)| c * c)
+            .sum::<f64>();
+        delays == 0.0
+            || (a.transpose() * &cov * a)[(0, 0)].max(0.0) <= 0.25 * DELAY_PRIOR_S.powi(2) * delays
+    };
     let estimable = |a: &DVector<f64>| -> bool {
-        if a.iter()
-            .zip(scale.iter())
-            .any(|(c, s)| *c != 0.0 && *s == 0.0)
+        if !data_bound(a)
+            || a.iter()
+                .zip(scale.iter())
+                .any(|(c, s)| *c != 0.0 && *s == 0.0)
         {
             return false;
         }
