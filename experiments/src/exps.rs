@@ -813,7 +813,7 @@ async fn model_fit(ctx: &Ctx) -> Result<Outcome> {
     ];
     let (da, dg) = (clean[0].1, clean[0].2);
     let seeds: u64 = if ctx.reduced { 4 } else { 100 };
-    let compensated_seeds: u64 = if ctx.reduced { 1 } else { seeds };
+    let compensated_seeds: u64 = if ctx.reduced { 1 } else { 50 };
     let mut specs = Vec::new();
     for (name, a, g) in &clean {
         let mut s = three_roll_plan(&format!("model fit, set {name}, no noise"));
