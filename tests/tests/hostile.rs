@@ -70,14 +70,18 @@ fn run_attacked(
         // Peers do not relay (peer mode, no gossip): a forgery reaches nav-client only
         // over a connection of ours to it, which a loaded machine may open late. Its
         // token, seen here, shows that connection is up.
+        // Subscribed before the wait: the table announces its plan as soon as its
+        // consumers are up, which can be before the wait below returns.
+        let plans = s.declare_subscriber(keys.plan()).await.unwrap();
         let (_stop, never) = tokio::sync::watch::channel(false);
         sinsbench_bus::wait_for_peers(&s, &keys, &["nav-client"], Duration::from_secs(15), &never)
             .await
             .expect("nav-client reachable from the attacker's session");
         let sub = s.declare_subscriber(keys.imu_batch()).await.unwrap();
         if hijack {
-            let plans = s.declare_subscriber(keys.plan()).await.unwrap();
-            let _ = tokio::time::timeout(Duration::from_secs(15), plans.recv_async()).await;
+            // A plan missed all the same must not hold the forgeries past the run (it
+            // lasts ~6 s).
+            let _ = tokio::time::timeout(Duration::from_secs(2), plans.recv_async()).await;
             let first = v1::ImuBatch {
                 seq: 0,
                 first_index: 1,
