@@ -1023,9 +1023,11 @@ async fn model_fit(ctx: &Ctx) -> Result<Outcome> {
         }
         for (k, &j) in rolls.iter().enumerate() {
             let (su, sc, sr) = (step(u, j), step(c, j), step(r0, j));
+            // Means over the seeds (two runs per seed).
+            let n = (rc.len() / 2) as f64;
             for m in 0..2 {
-                before[k][m] += (su[m] - sr[m]) / rc.len() as f64 * 2.0;
-                after[k][m] += (sc[m] - sr[m]) / rc.len() as f64 * 2.0;
+                before[k][m] += (su[m] - sr[m]) / n;
+                after[k][m] += (sc[m] - sr[m]) / n;
             }
         }
     }

@@ -126,7 +126,8 @@ impl ImuParams {
     }
 }
 
-const SQRT_S_PER_SQRT_H: f64 = 60.0; // sqrt(3600 s/h)
+/// sqrt(3600 s/h): a density per √h in one per √s.
+pub const SQRT_S_PER_SQRT_H: f64 = 60.0;
 
 fn check3(field: &str, v: [f64; 3], max: f64) -> Result<Vector3<f64>, ImuError> {
     for (i, x) in v.iter().enumerate() {

@@ -477,7 +477,8 @@ mod tests {
         // The phase shifts the sine: at the steady part, angle = a sin(w t + phase).
         let t = 2.25;
         let want = 5f64.to_radians() * (std::f64::consts::TAU * t + 60f64.to_radians()).sin();
-        // 1e-12 rad: a few ulps of the angle's evaluation.
+        // 1e-12 rad: the sine's argument (~14 rad) is rounded to ~2e-15, times the
+        // 0.087 rad amplitude, with the envelope's own rounding: far below it.
         assert!((p.axis_states(t)[0].angle_rad - want).abs() < 1e-12);
         let e = rocking_plan(30.0, 0.0).unwrap_err().to_string();
         assert!(e.contains("phase_deg needs ramp_s > 0"), "{e}");

@@ -6,6 +6,7 @@ use crate::strapdown::VerticalChannel;
 use nalgebra::Vector3;
 use serde::Deserialize;
 use sins_core::units::deg_to_rad;
+use sinsbench_imu::config::SQRT_S_PER_SQRT_H;
 
 /// A rejected `[nav]` section.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -77,14 +78,6 @@ impl EstimateConfig {
     /// Validates into estimator options.
     pub fn to_options(&self) -> Result<EstimatorOptions, NavConfigError> {
         let d = EstimatorOptions::default();
-        let o = EstimatorOptions {
-            delays: self.delays.unwrap_or(d.delays),
-            biases: self.biases.unwrap_or(d.biases),
-            scale_factors: self.scale_factors.unwrap_or(d.scale_factors),
-            epoch_s: self.epoch_s.unwrap_or(d.epoch_s),
-            max_iterations: self.max_iterations.unwrap_or(d.max_iterations),
-            noise: None,
-        };
         let density = |name: &str, v: Option<[f64; 3]>, to_si: f64| match v {
             None => Ok(None),
             Some(v) if v.iter().all(|x| x.is_finite() && (0.0..=1e3).contains(x)) => {
@@ -95,19 +88,23 @@ impl EstimateConfig {
                 format!("each must be in [0, 1000], got {v:?}"),
             )),
         };
-        // deg/√h -> rad/√s and m/s/√h -> m/s/√s.
+        let per_sqrt_s = 1.0 / SQRT_S_PER_SQRT_H;
         let arw = density(
             "arw_deg_sqrt_h",
             self.arw_deg_sqrt_h,
-            deg_to_rad(1.0) / 60.0,
+            deg_to_rad(per_sqrt_s),
         )?;
-        let vrw = density("vrw_mps_sqrt_h", self.vrw_mps_sqrt_h, 1.0 / 60.0)?;
+        let vrw = density("vrw_mps_sqrt_h", self.vrw_mps_sqrt_h, per_sqrt_s)?;
         let o = EstimatorOptions {
+            delays: self.delays.unwrap_or(d.delays),
+            biases: self.biases.unwrap_or(d.biases),
+            scale_factors: self.scale_factors.unwrap_or(d.scale_factors),
+            epoch_s: self.epoch_s.unwrap_or(d.epoch_s),
+            max_iterations: self.max_iterations.unwrap_or(d.max_iterations),
             noise: (arw.is_some() || vrw.is_some()).then(|| WhiteNoise {
                 gyro_rad_sqrt_s: arw.unwrap_or_default(),
                 accel_mps_sqrt_s: vrw.unwrap_or_default(),
             }),
-            ..o
         };
         let (lo, hi) = EPOCH_RANGE_S;
         if !(o.epoch_s.is_finite() && (lo..=hi).contains(&o.epoch_s)) {

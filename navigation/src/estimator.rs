@@ -51,7 +51,9 @@ const FLOOR_SIGMA: [f64; N_STATE] = [1e-8, 1e-8, 1e-9, 1e-9, 1e-10, 1e-10, 1e-10
 pub const DELAY_PRIOR_S: f64 = 0.01;
 
 /// Relative eigenvalue (of the normalised information matrix) below which a
-/// direction of the parameters counts as unobservable.
+/// direction of the parameters counts as unobservable. A true null direction comes out
+/// at rounding, ~1e-16 of the largest; the weakest real one met (a cross-roll gyro's
+/// delay seen through the Earth rate) near 1e-8.
 const RANK_THRESHOLD: f64 = 1e-10;
 
 /// What the fit estimates, and how.
@@ -80,6 +82,16 @@ pub struct WhiteNoise {
     pub gyro_rad_sqrt_s: Vector3<f64>,
     /// Velocity random walk (m/s/√s).
     pub accel_mps_sqrt_s: Vector3<f64>,
+}
+
+impl WhiteNoise {
+    /// The white-noise densities of an IMU's error model.
+    pub fn of(errors: &sinsbench_imu::errors::ErrorModel) -> Self {
+        Self {
+            gyro_rad_sqrt_s: errors.gyro.white_density,
+            accel_mps_sqrt_s: errors.accel.white_density,
+        }
+    }
 }
 
 impl Default for EstimatorOptions {
@@ -332,13 +344,6 @@ impl Lti {
     }
 }
 
-/// White-noise densities (per axis, SI) of the IMU, for the weights.
-#[derive(Clone, Copy, Debug)]
-struct Noise {
-    gyro: Vector3<f64>,
-    accel: Vector3<f64>,
-}
-
 /// The sensor-error inputs at one time: column 0 the errors at the current
 /// parameters, then their derivative with respect to each parameter.
 struct Inputs {
@@ -350,6 +355,16 @@ struct Inputs {
     df_up: f64,
 }
 
+impl Inputs {
+    fn new(params: usize) -> Self {
+        Self {
+            u: DMatrix::zeros(N_INPUT, 1 + params),
+            c: Matrix3::identity(),
+            df_up: 0.0,
+        }
+    }
+}
+
 struct Model<'a> {
     plan: &'a Plan,
     params: &'a [Param],
@@ -357,8 +372,9 @@ struct Model<'a> {
 }
 
 impl Model<'_> {
-    /// Sensor errors and their sensitivities at `t` for parameters `theta` (SI).
-    fn inputs(&self, t: f64, theta: &Theta) -> Inputs {
+    /// Sensor errors and their sensitivities at `t` for parameters `theta` (SI), into
+    /// `out` (the buffers are reused: this runs three times per IMU interval).
+    fn inputs_into(&self, t: f64, theta: &Theta, out: &mut Inputs) {
         let truth = self.plan.truth(t);
         let c = truth.kin.nav_from_body;
         let now = six(&Sensed {
@@ -373,12 +389,10 @@ impl Model<'_> {
             if done[ch] {
                 continue;
             }
-            let tau = theta.delay[ch];
-            let same: Vec<usize> = (ch..6)
-                .filter(|&k| !done[k] && theta.delay[k] == tau)
-                .collect();
-            let gyro = same.iter().any(|&k| k < 3);
-            let accel = same.iter().any(|&k| k >= 3);
+            let tau = theta.delay_s[ch];
+            let same: [bool; 6] = std::array::from_fn(|k| !done[k] && theta.delay_s[k] == tau);
+            let gyro = same[..3].contains(&true);
+            let accel = same[3..].contains(&true);
             let d = if tau == 0.0 {
                 now
             } else {
@@ -395,21 +409,21 @@ impl Model<'_> {
             } else {
                 [0.0; 6]
             };
-            for &k in &same {
+            for k in (0..6).filter(|&k| same[k]) {
                 delayed[k] = d[k];
                 rate[k] = r[k];
                 done[k] = true;
             }
         }
-        let mut u = DMatrix::zeros(N_INPUT, 1 + self.params.len());
+        let u = &mut out.u;
         // The errors in body axes: gyro 0..3, accelerometer 3..6.
         let err: [f64; 6] = std::array::from_fn(|k| {
-            (delayed[k] - now[k]) + theta.scale[k] * delayed[k] + theta.bias[k]
+            (delayed[k] - now[k]) + theta.scale[k] * delayed[k] + theta.bias_si[k]
         });
         let nu_b = Vector3::new(err[0], err[1], err[2]);
         let df_b = Vector3::new(err[3], err[4], err[5]);
         let df = c * df_b;
-        put(&mut u, 0, &df, &(c * nu_b));
+        put(u, 0, &df, &(c * nu_b));
         for (j, p) in self.params.iter().enumerate() {
             let ch = p.channel();
             let d = match p.kind {
@@ -420,11 +434,12 @@ impl Model<'_> {
             let col = c.column(p.axis) * d;
             let zero = Vector3::zeros();
             match p.triad {
-                Triad::Gyro => put(&mut u, 1 + j, &zero, &col),
-                Triad::Accel => put(&mut u, 1 + j, &col, &zero),
+                Triad::Gyro => put(u, 1 + j, &zero, &col),
+                Triad::Accel => put(u, 1 + j, &col, &zero),
             }
         }
-        Inputs { u, c, df_up: df.z }
+        out.c = c;
+        out.df_up = df.z;
     }
 }
 
@@ -441,11 +456,13 @@ fn put(u: &mut DMatrix<f64>, col: usize, df: &Vector3<f64>, nu: &Vector3<f64>) {
     u[(4, col)] = nu.z;
 }
 
-/// The current parameters per channel (SI): delays, biases, scale factors.
+/// The current parameters per channel (gyro 0..3, accelerometer 3..6).
 #[derive(Clone, Copy, Debug, Default)]
 struct Theta {
-    delay: [f64; 6],
-    bias: [f64; 6],
+    delay_s: [f64; 6],
+    /// rad/s for the gyros, m/s² for the accelerometers.
+    bias_si: [f64; 6],
+    /// Dimensionless.
     scale: [f64; 6],
 }
 
@@ -454,8 +471,8 @@ impl Theta {
         for (p, d) in params.iter().zip(dx.iter()) {
             let ch = p.channel();
             match p.kind {
-                ParamKind::Delay => self.delay[ch] += d,
-                ParamKind::Bias => self.bias[ch] += d,
+                ParamKind::Delay => self.delay_s[ch] += d,
+                ParamKind::Bias => self.bias_si[ch] += d,
                 ParamKind::ScaleFactor => self.scale[ch] += d,
             }
         }
@@ -464,8 +481,8 @@ impl Theta {
     fn get(&self, p: &Param) -> f64 {
         let ch = p.channel();
         match p.kind {
-            ParamKind::Delay => self.delay[ch],
-            ParamKind::Bias => self.bias[ch],
+            ParamKind::Delay => self.delay_s[ch],
+            ParamKind::Bias => self.bias_si[ch],
             ParamKind::ScaleFactor => self.scale[ch],
         }
     }
@@ -484,7 +501,7 @@ fn pass(
     model: &Model<'_>,
     lti: &Lti,
     h: f64,
-    noise: &Noise,
+    noise: &WhiteNoise,
     points: &[(u64, ErrorState)],
     theta: &Theta,
 ) -> Normal {
@@ -501,7 +518,12 @@ fn pass(
     let floor = Mat7::from_diagonal(&ErrorState::from(FLOOR_SIGMA.map(|s| s * s)));
     let mut x = DMatrix::zeros(N_STATE, 1 + np);
     let mut next = DMatrix::zeros(N_STATE, 1 + np);
-    let mut start: Option<Inputs> = None;
+    // The inputs at the start, middle and end of an interval; the end's are the next
+    // interval's start (the epochs follow each other).
+    let (mut u0, mut um, mut u1) = (Inputs::new(np), Inputs::new(np), Inputs::new(np));
+    if let Some((k, _)) = points.first() {
+        model.inputs_into(*k as f64 * h, theta, &mut u0);
+    }
     for pair in points.windows(2) {
         let ((k0, x0), (k1, x1)) = (pair[0], pair[1]);
         x.fill(0.0);
@@ -509,12 +531,8 @@ fn pass(
         let mut p = Mat7::zeros();
         for j in k0 + 1..=k1 {
             let t1 = j as f64 * h;
-            let u0 = match start.take() {
-                Some(u) => u,
-                None => model.inputs(t1 - h, theta),
-            };
-            let um = model.inputs(t1 - 0.5 * h, theta);
-            let u1 = model.inputs(t1, theta);
+            model.inputs_into(t1 - 0.5 * h, theta, &mut um);
+            model.inputs_into(t1, theta, &mut u1);
             next.gemm(1.0, &a, &x, 0.0);
             next.gemm(1.0, &b[0], &u0.u, 1.0);
             next.gemm(1.0, &b[1], &um.u, 1.0);
@@ -530,7 +548,7 @@ fn pass(
             }
             std::mem::swap(&mut x, &mut next);
             p = lti.a * p * lti.a.transpose() + step_noise(&u1.c, noise, h);
-            start = Some(u1);
+            std::mem::swap(&mut u0, &mut u1);
         }
         let r = x1 - ErrorState::from_iterator(x.column(0).iter().copied());
         let w = match (p + floor).try_inverse() {
@@ -563,10 +581,18 @@ fn second_order(i: &Inputs, psi: &Vector3<f64>, g: f64) -> SVector<f64, N_INPUT>
 
 /// The state covariance that the white noise of one step adds: velocity random walk
 /// on `dv` (horizontal) and angle random walk on `psi`, rotated to ENU.
-fn step_noise(c: &Matrix3<f64>, noise: &Noise, h: f64) -> Mat7 {
+fn step_noise(c: &Matrix3<f64>, noise: &WhiteNoise, h: f64) -> Mat7 {
     let qa =
-        c * Matrix3::from_diagonal(&noise.accel.component_mul(&noise.accel)) * c.transpose() * h;
-    let qg = c * Matrix3::from_diagonal(&noise.gyro.component_mul(&noise.gyro)) * c.transpose() * h;
+        c * Matrix3::from_diagonal(
+            &noise
+                .accel_mps_sqrt_s
+                .component_mul(&noise.accel_mps_sqrt_s),
+        ) * c.transpose()
+            * h;
+    let qg = c
+        * Matrix3::from_diagonal(&noise.gyro_rad_sqrt_s.component_mul(&noise.gyro_rad_sqrt_s))
+        * c.transpose()
+        * h;
     let mut q = Mat7::zeros();
     for r in 0..2 {
         for k in 0..2 {
@@ -603,16 +629,7 @@ pub fn fit(
     }
     let h = imu.interval_s();
     let lti = Lti::new(&LinearErrorModel::new(plan), h);
-    let noise = match opts.noise {
-        Some(n) => Noise {
-            gyro: n.gyro_rad_sqrt_s,
-            accel: n.accel_mps_sqrt_s,
-        },
-        None => Noise {
-            gyro: imu.errors.gyro.white_density,
-            accel: imu.errors.accel.white_density,
-        },
-    };
+    let noise = opts.noise.unwrap_or_else(|| WhiteNoise::of(&imu.errors));
     let model = Model {
         plan,
         params: &params,

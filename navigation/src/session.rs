@@ -120,6 +120,11 @@ pub struct Scorer {
     /// Per segment, line fits of the attitude error components (precession only,
     /// steady part).
     att_fits: Vec<[LineFit; 3]>,
+    /// Per segment, its steady part (s, plan time: [`Segment::steady_span_s`]), where
+    /// the drift fits take their points.
+    ///
+    /// [`Segment::steady_span_s`]: sinsbench_motion::plan::Segment::steady_span_s
+    steady_s: Vec<(f64, f64)>,
     /// Per segment, the integral of the Coriolis term `-2 omega_ie x dv_err` (ENU).
     coriolis_dv: Vec<Vector3<f64>>,
     /// Time and Coriolis term at the previous sample (trapezoidal rule).
@@ -172,6 +177,7 @@ impl Scorer {
         boundaries_s.push(plan.duration_s());
         let zero = nav_errors(&initial_state(&truth0), &truth0);
         let plan_segments = plan.segments.len();
+        let steady_s = plan.segments.iter().map(|s| s.steady_span_s()).collect();
         let record = opts.estimate.map(|e| {
             let every = (e.epoch_s / imu.interval_s()).round().max(1.0) as u64;
             (
@@ -208,6 +214,7 @@ impl Scorer {
             segment_fits: vec![LineFit::default(); plan_segments],
             hold_vel_fits: vec![Default::default(); plan_segments],
             att_fits: vec![Default::default(); plan_segments],
+            steady_s,
             coriolis_dv: vec![Vector3::zeros(); plan_segments],
             last_coriolis: None,
             last_index: None,
@@ -519,11 +526,11 @@ impl Scorer {
                 self.coriolis_dv[i] += 0.5 * (c0 + c) * (t - t0);
             }
             self.last_coriolis = Some((t, c));
-            let seg = &self.plan.segments[i];
-            let (a, b) = seg.steady_span_s();
+            let kind = self.plan.segments[i].kind;
+            let (a, b) = self.steady_s[i];
             if (a..=b).contains(&t) && a < b {
                 self.segment_fits[i].push(t, self.last.heading_err_rad);
-                if seg.kind == SegmentKind::Precession {
+                if kind == SegmentKind::Precession {
                     for (f, v) in self.att_fits[i]
                         .iter_mut()
                         .zip(self.last.att_err_enu_rad.iter())
@@ -532,7 +539,7 @@ impl Scorer {
                     }
                 }
             }
-            if self.plan.segments[i].kind == SegmentKind::Hold {
+            if kind == SegmentKind::Hold {
                 for (f, v) in self.hold_vel_fits[i]
                     .iter_mut()
                     .zip(self.last.vel_err_enu_mps.iter())
@@ -599,6 +606,7 @@ impl Scorer {
             .resize(plan.segments.len(), Default::default());
         self.att_fits
             .resize(plan.segments.len(), Default::default());
+        self.steady_s = plan.segments.iter().map(|s| s.steady_span_s()).collect();
         self.coriolis_dv
             .resize(plan.segments.len(), Vector3::zeros());
         self.plan = plan;

@@ -137,11 +137,9 @@ impl Scenario {
             && e.noise.is_none()
             && self.imu.is_some()
         {
-            let errors = self.imu_params()?.errors;
-            e.noise = Some(sinsbench_nav::estimator::WhiteNoise {
-                gyro_rad_sqrt_s: errors.gyro.white_density,
-                accel_mps_sqrt_s: errors.accel.white_density,
-            });
+            e.noise = Some(sinsbench_nav::estimator::WhiteNoise::of(
+                &self.imu_params()?.errors,
+            ));
         }
         Ok(opts)
     }
