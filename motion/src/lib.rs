@@ -6,6 +6,7 @@
 //! - [`table`]: geometry (gimbal axes, mounting, lever arms) and the site's gravity.
 //! - [`profile`]: closed-form one-axis motions (slews, rocking).
 //! - [`plan`]: sequences of segments, checked against the table's limits.
+//! - [`track`]: the motion as the encoders logged it (a spline residual from the plan).
 //! - [`truth`]: angles, `nav_from_body`, absolute angular rate and its derivative, and the
 //!   specific force at the measurement centre(s), at any time.
 //!
@@ -20,6 +21,7 @@ pub mod error;
 pub mod plan;
 pub mod profile;
 pub mod table;
+pub mod track;
 pub mod truth;
 pub mod wire;
 

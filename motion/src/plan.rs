@@ -3,8 +3,10 @@
 use crate::error::TableError;
 use crate::profile::{AxisKin, Profile};
 use crate::table::Table;
+use crate::track::Track;
 use crate::truth::MAX_AXES;
 use sins_core::units::rad_to_deg;
+use std::sync::Arc;
 
 /// What a segment does, as named in configs and reports.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -101,6 +103,11 @@ pub struct Plan {
     pieces: Vec<Piece>,
     initial_angle_rad: Vec<f64>,
     final_angle_rad: Vec<f64>,
+    /// The piece before and after the plan (the table rests, unless a track moves it).
+    rest: Piece,
+    /// The table's motion as its encoders logged it, as a residual from the segments
+    /// (`with_track`); `None` for a plan as commanded.
+    track: Option<Arc<Track>>,
 }
 
 /// Names a still piece of a plan: its segment (`None`: the rest), and for the rest
@@ -301,7 +308,40 @@ impl Plan {
             pieces,
             initial_angle_rad,
             final_angle_rad: angles,
+            rest: Piece::REST,
+            track: None,
         })
+    }
+
+    /// The plan as the table ran it: `track` (the encoders' residual from this plan,
+    /// [`Track`]) added to every axis state (docs/physics.md#encoder-truth). Nothing
+    /// stands still any more, and every piece's frequency content grows by the track's.
+    /// The track lives only in-process: the wire carries the plan without it.
+    pub fn with_track(mut self, track: Arc<Track>) -> Result<Plan, TableError> {
+        if track.axes() != self.table.axes.len() {
+            return Err(TableError::Plan(format!(
+                "the encoder log has {} axes but the table has {}",
+                track.axes(),
+                self.table.axes.len()
+            )));
+        }
+        let extra = track.content_rad_s();
+        for p in &mut self.pieces {
+            p.still = false;
+            p.content_rad_s += extra;
+        }
+        self.rest = Piece {
+            segment: None,
+            content_rad_s: extra,
+            still: false,
+        };
+        self.track = Some(track);
+        Ok(self)
+    }
+
+    /// The encoder track the plan carries, if any.
+    pub fn track(&self) -> Option<&Arc<Track>> {
+        self.track.as_ref()
     }
 
     fn pieces(segments: &[Segment], lever_arms: bool) -> (Vec<f64>, Vec<Piece>) {
@@ -406,7 +446,7 @@ impl Plan {
     pub fn piece_at(&self, t_s: f64) -> Piece {
         let i = self.breaks_s.partition_point(|&x| x <= t_s);
         if i == 0 || i > self.pieces.len() {
-            Piece::REST
+            self.rest
         } else {
             self.pieces[i - 1]
         }
@@ -420,7 +460,7 @@ impl Plan {
             return None;
         }
         Some(if i == 0 || i > self.pieces.len() {
-            Piece::REST
+            self.rest
         } else {
             self.pieces[i - 1]
         })
@@ -466,6 +506,7 @@ impl Plan {
             for (o, a) in out.iter_mut().zip(angles) {
                 o.angle_rad = *a;
             }
+            self.add_track(&mut out, t_s);
             return out;
         };
         let seg = &self.segments[index];
@@ -474,7 +515,21 @@ impl Plan {
             *o = p.eval(s);
             o.angle_rad += a0;
         }
+        self.add_track(&mut out, t_s);
         out
+    }
+
+    /// Adds the encoder track's residual (if any) to the axis states at `t_s`.
+    #[inline]
+    fn add_track(&self, out: &mut [AxisKin; MAX_AXES], t_s: f64) {
+        if let Some(tr) = &self.track {
+            for (j, o) in out.iter_mut().enumerate().take(tr.axes()) {
+                let r = tr.eval(j, t_s);
+                o.angle_rad += r.angle_rad;
+                o.rate_rad_s += r.rate_rad_s;
+                o.accel_rad_s2 += r.accel_rad_s2;
+            }
+        }
     }
 
     /// Calls `f(lo, hi, piece)` for each piece of `[a, b]` on which the motion is
@@ -489,7 +544,7 @@ impl Plan {
             }
             f(lo, brk, piece);
             lo = brk;
-            piece = self.pieces.get(i).copied().unwrap_or(Piece::REST);
+            piece = self.pieces.get(i).copied().unwrap_or(self.rest);
         }
         f(lo, b, piece);
     }

@@ -18,6 +18,7 @@
 //! `nav-client` (our navigator) and `nav-eval` (scores any algorithm's published
 //! solutions) use it.
 
+pub mod bench_log;
 pub mod compensation;
 pub mod config;
 pub mod errors;

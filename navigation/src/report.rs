@@ -84,13 +84,16 @@ pub fn verdict(c: &RunCounts) -> Status {
         )
     } else if s.truth_lost > 0 {
         format!(
-            "{} truth messages lost{}",
+            "{} truth messages lost{}{}",
             s.truth_lost,
             if s.table_end_of_run {
                 ""
             } else {
                 " (no end-of-run from table-sim)"
-            }
+            },
+            s.truth_received_span
+                .as_ref()
+                .map_or(String::new(), |d| format!(": {d}"))
         )
     } else if s.truth_mismatches > 0 {
         format!(
@@ -143,6 +146,10 @@ pub struct StreamStats {
     /// behind); they count in `truth_lost` too.
     #[serde(default)]
     pub truth_dropped: u64,
+    /// Where the truth received lies in the run, when some was lost (start, inside or
+    /// end of the run): absent on a complete stream.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub truth_received_span: Option<String>,
     /// Truth messages whose gimbal angles or attitude differ from the truth evaluated
     /// here from the announced plan by more than their time-stamp rounding allows.
     pub truth_mismatches: u64,
@@ -317,6 +324,10 @@ pub struct Report {
     /// absent from nav-client's own report.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub solution: Option<SolutionStats>,
+    /// The truth of a bench log rebuilt from the table's encoders (`nav-log run`);
+    /// absent when the truth is the plan as commanded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub encoder_truth: Option<crate::bench_log::EncoderTruth>,
 }
 
 /// How an algorithm's solution stream arrived at the evaluator. Solutions are
@@ -773,6 +784,7 @@ mod tests {
             },
             stream: StreamStats::default(),
             solution: None,
+            encoder_truth: None,
         };
         let text = serde_json::to_string_pretty(&r).unwrap();
         let back: Report = serde_json::from_str(&text).unwrap();

@@ -742,6 +742,7 @@ impl Scorer {
             },
             stream: StreamStats::default(),
             solution: None,
+            encoder_truth: None,
         }
     }
 

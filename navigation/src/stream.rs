@@ -712,6 +712,12 @@ impl Pipeline {
                 ((plan.duration_s() + self.tail_s) * truth_rate_hz + 1e-9).floor() as u64 + 1;
             self.stream.truth_lost =
                 expected.saturating_sub(self.truth_check.messages + self.held_truth.len() as u64);
+            if self.stream.truth_lost > 0 {
+                self.stream.truth_received_span = Some(
+                    self.truth_check
+                        .describe_span(plan.duration_s() + self.tail_s, truth_rate_hz),
+                );
+            }
         }
         self.stream.truth_messages = self.truth_check.messages;
         self.stream.truth_mismatches = self.truth_check.mismatches;

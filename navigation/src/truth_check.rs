@@ -11,9 +11,39 @@ pub struct TruthCheck {
     pub messages: u64,
     pub mismatches: u64,
     pub max_angle_dev_rad: f64,
+    /// Earliest and latest plan time received (ns), for naming where truth was lost.
+    pub first_t_ns: Option<i64>,
+    pub last_t_ns: Option<i64>,
+    /// Largest step between consecutive messages' plan times (ns) and the time it
+    /// followed: a hole in the stream, when truth is lost inside the run.
+    pub largest_step_ns: i64,
+    pub largest_step_after_ns: i64,
 }
 
 impl TruthCheck {
+    /// Where the truth received lies among the plan times the table sent
+    /// (`0 ..= end_s` at `rate_hz`): the span received and its largest hole, to name
+    /// where messages were lost (start, inside or end of the run).
+    pub fn describe_span(&self, end_s: f64, rate_hz: f64) -> String {
+        let (Some(first), Some(last)) = (self.first_t_ns, self.last_t_ns) else {
+            return format!("none received of plan times 0 to {end_s:.3} s");
+        };
+        let period_ns = if rate_hz > 0.0 { 1e9 / rate_hz } else { 0.0 };
+        let mut d = format!(
+            "received plan times {:.3} to {:.3} s of 0 to {end_s:.3} s",
+            first as f64 * 1e-9,
+            last as f64 * 1e-9
+        );
+        if self.largest_step_ns as f64 > 1.5 * period_ns {
+            d += &format!(
+                "; largest hole {:.3} s after {:.3} s",
+                self.largest_step_ns as f64 * 1e-9,
+                self.largest_step_after_ns as f64 * 1e-9
+            );
+        }
+        d
+    }
+
     /// Compares the gimbal angles and the attitude quaternion of `m` with the plan's.
     /// The message carries its time rounded to the nanosecond, so the tolerance is
     /// 1e-12 rad plus the motion over 0.5 ns at the message's own rates (x1.02).
@@ -31,6 +61,15 @@ impl TruthCheck {
             return;
         }
         self.messages += 1;
+        if let Some(prev) = self.last_t_ns {
+            let step = m.t_ns.saturating_sub(prev);
+            if step > self.largest_step_ns {
+                self.largest_step_ns = step;
+                self.largest_step_after_ns = prev;
+            }
+        }
+        self.first_t_ns = Some(self.first_t_ns.map_or(m.t_ns, |f| f.min(m.t_ns)));
+        self.last_t_ns = Some(self.last_t_ns.map_or(m.t_ns, |l| l.max(m.t_ns)));
         let truth = plan.truth(t);
         let n = plan.table.axes.len();
         let mut dev: f64 = 0.0;
@@ -69,5 +108,37 @@ impl TruthCheck {
         if !ok {
             self.mismatches += 1;
         }
+    }
+}
+
+#[cfg(test)]
+mod span_tests {
+    use super::TruthCheck;
+
+    #[test]
+    fn the_span_names_a_hole_inside_the_run_and_a_missing_end() {
+        // 100 Hz truth over 0..=2 s: received 0..=1.5 s with 0.70 and 0.71 missing.
+        let c = TruthCheck {
+            first_t_ns: Some(0),
+            last_t_ns: Some(1_500_000_000),
+            largest_step_ns: 30_000_000,
+            largest_step_after_ns: 690_000_000,
+            ..Default::default()
+        };
+        assert_eq!(
+            c.describe_span(2.0, 100.0),
+            "received plan times 0.000 to 1.500 s of 0 to 2.000 s; largest hole 0.030 s after 0.690 s"
+        );
+        // A regular stream has no hole to name; nothing received says so.
+        let regular = TruthCheck {
+            largest_step_ns: 10_000_000,
+            ..c
+        };
+        assert!(!regular.describe_span(2.0, 100.0).contains("hole"));
+        assert!(
+            TruthCheck::default()
+                .describe_span(2.0, 100.0)
+                .starts_with("none received")
+        );
     }
 }

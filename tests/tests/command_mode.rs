@@ -88,7 +88,12 @@ fn commanded_segments_run_exactly_and_bad_commands_are_refused() {
     assert_eq!(c, 0, "{out}");
     let status = wait_bounded(procs.get("nav-client"), Duration::from_secs(60));
     let r = report(&dir);
-    assert!(status.success(), "{}", r["status"]);
+    assert!(
+        status.success(),
+        "{} (stream: {})",
+        r["status"],
+        r["stream"]
+    );
     // 3 + 14 + 5 s of plan and the scenario's 2 s tail, at 1 kHz.
     assert_eq!(r["imu"]["samples"], 24_000);
     assert_eq!(r["imu"]["lost"], 0);
@@ -132,7 +137,12 @@ fn realtime_commands_start_after_the_lead_and_the_table_rests_in_between() {
     assert_eq!(c, 0, "{out}");
     let status = wait_bounded(procs.get("nav-client"), Duration::from_secs(40));
     let r = report(&dir);
-    assert!(status.success(), "{}", r["status"]);
+    assert!(
+        status.success(),
+        "{} (stream: {})",
+        r["status"],
+        r["stream"]
+    );
     assert_eq!(r["imu"]["lost"], 0);
     assert_eq!(r["stream"]["truth_mismatches"], 0);
     let segs = segments(&r);

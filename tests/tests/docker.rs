@@ -133,7 +133,12 @@ fn default_scenario_through_compose_without_any_pull() {
     let status = wait_bounded(&mut up, Duration::from_secs(180));
     eprintln!("compose run: {:.1} s", t0.elapsed().as_secs_f64());
     let r = report(&reports);
-    assert!(status.success(), "{}", r["status"]);
+    assert!(
+        status.success(),
+        "{} (stream: {})",
+        r["status"],
+        r["stream"]
+    );
     assert_eq!(r["imu"]["lost"], 0);
     assert_eq!(r["imu"]["samples"], 44_000);
     assert_eq!(r["stream"]["truth_lost"], 0);
@@ -400,7 +405,12 @@ fn tls_and_acl_keep_a_forged_imu_publisher_out() {
     let status = wait_bounded(&mut up, Duration::from_secs(120));
     let intruded = wait_bounded(&mut intruder, Duration::from_secs(60));
     let r = report(&reports);
-    assert!(status.success(), "{}", r["status"]);
+    assert!(
+        status.success(),
+        "{} (stream: {})",
+        r["status"],
+        r["stream"]
+    );
     assert!(
         intruded.success(),
         "the intruder could not even connect: the test proves nothing"

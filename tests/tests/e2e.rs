@@ -264,7 +264,12 @@ fn foreign_and_malformed_messages_on_our_keys_are_counted_and_dropped() {
     });
     let status = wait_bounded(&mut procs.children[0].1, Duration::from_secs(20));
     let r = report(&dir);
-    assert!(status.success(), "{}", r["status"]);
+    assert!(
+        status.success(),
+        "{} (stream: {})",
+        r["status"],
+        r["stream"]
+    );
     assert_eq!(r["imu"]["lost"], 0);
     let dropped = r["stream"]["foreign_messages"].as_u64().unwrap();
     assert!(dropped >= sent, "dropped {dropped} of {sent}");

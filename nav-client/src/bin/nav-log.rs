@@ -1,0 +1,322 @@
+//! `nav-log`: bench logs in and out (docs/bench-logs.md).
+//!
+//! ```text
+//! nav-log run SCENARIO --imu imu.csv [--encoders encoders.csv] [--report-dir D]
+//! nav-log export SCENARIO --out DIR [--encoder-rate-hz 500] [--encoder-lsb-deg 1e-4]
+//! ```
+//!
+//! `run` navigates a recorded IMU log against the truth rebuilt from the table's
+//! encoder log (or, without one, the scenario's plan as commanded), fits the delays and
+//! instrument errors when the scenario has `[nav.estimate]`, and writes the report.
+//! The scenario gives the site, the table, the plan the table ran and the IMU's rate,
+//! form and noise grade; its delays and instrument errors are not used (they are what
+//! the log is to tell). `export` writes an emulated run of the scenario in the same
+//! formats, with the encoders sampled and quantised like a real table's.
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand};
+use sinsbench_imu::Imu;
+use sinsbench_nav::bench_log::{self, EncoderLog, ImuLogReader};
+use sinsbench_nav::report::{Identity, StreamStats};
+use sinsbench_nav::session::NavSession;
+use std::io::{BufRead, BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Arc;
+
+/// Largest log file read (bytes).
+const MAX_LOG_BYTES: u64 = 64 << 30;
+/// Largest encoder log read into memory (bytes).
+const MAX_ENCODER_LOG_BYTES: u64 = 4 << 30;
+
+#[derive(Parser)]
+#[command(
+    version,
+    about = "Bench logs: navigate a recorded IMU log against the truth from the table's \
+             encoders, or export an emulated run as such logs"
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Navigate a bench log and fit its delays (report.json, series.csv).
+    Run {
+        /// Scenario: site, table, the plan the table ran, [imu] rate/form/noise, [nav].
+        scenario: PathBuf,
+        /// The IMU log (CSV, docs/bench-logs.md).
+        #[arg(long)]
+        imu: PathBuf,
+        /// The table's encoder log (CSV); without it the truth is the plan as commanded.
+        #[arg(long)]
+        encoders: Option<PathBuf>,
+        /// Knot spacing of the encoder spline (ms), 0.1 to 10000.
+        #[arg(long, default_value_t = 20.0)]
+        knot_ms: f64,
+        /// Table clock minus IMU clock (s), within ±1e6.
+        #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+        table_clock_offset_s: f64,
+        /// Directory for report.json and series.csv.
+        #[arg(long, default_value = "reports")]
+        report_dir: PathBuf,
+    },
+    /// Emulate the scenario and write its IMU log and encoder log.
+    Export {
+        scenario: PathBuf,
+        /// Directory for imu.csv and encoders.csv.
+        #[arg(long)]
+        out: PathBuf,
+        /// Encoder sample rate (Hz), 1 to 100000.
+        #[arg(long, default_value_t = 500.0)]
+        encoder_rate_hz: f64,
+        /// Encoder count (deg): angles are rounded to it; 0 to 1 (0: no rounding).
+        #[arg(long, default_value_t = 1e-4)]
+        encoder_lsb_deg: f64,
+        /// IMU clock reading at plan time 0 (s), within ±1e6: where the logs' time
+        /// stamps start.
+        #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+        clock_origin_s: f64,
+    },
+}
+
+fn check(name: &str, v: f64, lo: f64, hi: f64) -> Result<f64> {
+    if !(v.is_finite() && (lo..=hi).contains(&v)) {
+        bail!("--{name} = {v}: must lie in [{lo}, {hi}]");
+    }
+    Ok(v)
+}
+
+fn open_bounded(path: &Path, max: u64) -> Result<std::fs::File> {
+    let f = std::fs::File::open(path).with_context(|| format!("cannot open {}", path.display()))?;
+    let len = f.metadata()?.len();
+    if len > max {
+        bail!("{}: {len} bytes, at most {max}", path.display());
+    }
+    Ok(f)
+}
+
+fn run(
+    scenario: &Path,
+    imu_path: &Path,
+    encoders: Option<&Path>,
+    knot_ms: f64,
+    offset_s: f64,
+    report_dir: &Path,
+) -> Result<bool> {
+    let knot_s = check("knot-ms", knot_ms, 0.1, 10_000.0)? * 1e-3;
+    let offset_s = check("table-clock-offset-s", offset_s, -1e6, 1e6)?;
+    let sc = sinsbench_scenario::Scenario::load(scenario)?;
+    let opts = sc.nav_options()?;
+    let imu = sc.imu_params()?;
+    let plan = sc.plan()?;
+    let file = open_bounded(imu_path, MAX_LOG_BYTES)?;
+    let mut lines = std::io::BufReader::new(file).lines();
+    let mut line_no = 0u64;
+    // Reads the next data line (skipping comments), bounded in length.
+    let mut next_line = |line_no: &mut u64| -> Result<Option<String>> {
+        for l in lines.by_ref() {
+            *line_no += 1;
+            let l = l.with_context(|| format!("{} line {line_no}", imu_path.display()))?;
+            if l.len() > bench_log::MAX_LINE_BYTES {
+                bail!(
+                    "{} line {line_no}: longer than {} bytes",
+                    imu_path.display(),
+                    bench_log::MAX_LINE_BYTES
+                );
+            }
+            if bench_log::is_data(&l) {
+                return Ok(Some(l));
+            }
+        }
+        Ok(None)
+    };
+    let header = next_line(&mut line_no)?.context("the IMU log has no header line")?;
+    let mut reader = ImuLogReader::new(&header, &imu)?;
+    if !reader.ignored_columns.is_empty() {
+        eprintln!(
+            "nav-log: IMU log columns not used: {}",
+            reader.ignored_columns.join(", ")
+        );
+    }
+    let first_line = next_line(&mut line_no)?.context("the IMU log has no sample")?;
+    let first = reader.sample(line_no, &first_line)?;
+    let origin_s = reader.origin_s().expect("a sample was read");
+    let (plan, encoder_truth) = match encoders {
+        Some(path) => {
+            let mut text = String::new();
+            std::io::Read::read_to_string(
+                &mut open_bounded(path, MAX_ENCODER_LOG_BYTES)?,
+                &mut text,
+            )
+            .with_context(|| format!("cannot read {}", path.display()))?;
+            let log = EncoderLog::parse(
+                text.lines().enumerate().map(|(i, l)| (i as u64 + 1, l)),
+                plan.table.axes.len(),
+            )?;
+            let (track, info) = log.track(&plan, origin_s, offset_s, knot_s)?;
+            eprintln!(
+                "nav-log: encoder truth from {} samples at {:.1} Hz over plan time {:.3} to \
+                 {:.3} s; spline knots every {:.2} ms; encoder rms about the spline {:?} deg; \
+                 largest residual from the plan {:?} deg",
+                info.samples,
+                info.rate_hz,
+                info.span_s.0,
+                info.span_s.1,
+                info.knot_s * 1e3,
+                info.fit_rms_deg,
+                info.max_residual_from_plan_deg
+            );
+            (plan.with_track(Arc::new(track))?, Some(info))
+        }
+        None => (plan, None),
+    };
+    let plan = Arc::new(plan);
+    let last = Imu::new(plan.clone(), imu.clone()).last_index_at(plan.duration_s() + sc.tail_s());
+    let mut session = NavSession::new(plan.clone(), imu, opts);
+    let mut past_end = 0u64;
+    let mut push = |s: &sinsbench_imu::ImuSample, session: &mut NavSession| {
+        if s.index > last {
+            past_end += 1;
+        } else {
+            session.push(s);
+        }
+    };
+    push(&first, &mut session);
+    while let Some(l) = next_line(&mut line_no)? {
+        let s = reader.sample(line_no, &l)?;
+        push(&s, &mut session);
+    }
+    session.count_missing_through(last);
+    if past_end > 0 {
+        eprintln!(
+            "nav-log: {past_end} IMU samples after the plan's end and tail ({:.3} s) were not navigated",
+            plan.duration_s() + sc.tail_s()
+        );
+    }
+    eprintln!(
+        "nav-log: IMU time stamps within {:.3e} s of the sample clock; plan time 0 at {} s",
+        reader.max_jitter_s, origin_s
+    );
+    let id = Identity {
+        scenario: sc.path.clone(),
+        run_id: "bench-log".into(),
+        algorithm: "sinsbench".into(),
+    };
+    let mut report = session.report(&id);
+    report.encoder_truth = encoder_truth;
+    report.conclude(StreamStats::default(), &Default::default());
+    let (json, csv) =
+        sinsbench_nav::report::write_report_files(report_dir, &report, session.series())
+            .context("cannot write the report")?;
+    let r = &report;
+    eprintln!(
+        "nav-log: {} samples at {} Hz ({}), lost {}, out of order {}; {}",
+        r.imu.samples, r.imu.rate_hz, r.imu.form, r.imu.lost, r.imu.out_of_order, r.status.reason
+    );
+    if let Some(fit) = &r.predicted.model_fit {
+        eprintln!(
+            "nav-log: model fit: rank {}, chi2/dof {:.3}{}",
+            fit.rank,
+            fit.chi2_per_dof,
+            fit.error
+                .as_ref()
+                .map_or(String::new(), |e| format!(", {e}"))
+        );
+        for p in &fit.parameters {
+            match (p.value, p.sigma) {
+                (Some(v), Some(s)) => eprintln!(
+                    "nav-log:   {} = {v:+.6e} ± {s:.3e} {}{}",
+                    p.name,
+                    p.unit,
+                    if p.observable { "" } else { " (not observed)" }
+                ),
+                _ => eprintln!("nav-log:   {}: not fitted", p.name),
+            }
+        }
+    }
+    eprintln!("nav-log: wrote {} and {}", json.display(), csv.display());
+    Ok(r.status.ok)
+}
+
+fn export(scenario: &Path, out: &Path, rate_hz: f64, lsb_deg: f64, origin_s: f64) -> Result<bool> {
+    let rate_hz = check("encoder-rate-hz", rate_hz, 1.0, 100_000.0)?;
+    let lsb_deg = check("encoder-lsb-deg", lsb_deg, 0.0, 1.0)?;
+    let origin_s = check("clock-origin-s", origin_s, -1e6, 1e6)?;
+    let sc = sinsbench_scenario::Scenario::load(scenario)?;
+    let imu = sc.imu_params()?;
+    let plan = Arc::new(sc.plan()?);
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let end_s = plan.duration_s() + sc.tail_s();
+    let mut emulator = Imu::new(plan.clone(), imu.clone());
+    let last = emulator.last_index_at(end_s);
+    let h = imu.interval_s();
+    let imu_path = out.join("imu.csv");
+    let mut w = BufWriter::new(
+        std::fs::File::create(&imu_path)
+            .with_context(|| format!("cannot create {}", imu_path.display()))?,
+    );
+    writeln!(
+        w,
+        "# sinsbench IMU log: {} Hz, emulated from {}",
+        imu.rate_hz, sc.path
+    )?;
+    writeln!(w, "{}", bench_log::imu_csv_header(imu.form))?;
+    for _ in 0..last {
+        let s = emulator.next_sample();
+        writeln!(
+            w,
+            "{}",
+            bench_log::imu_csv_line(s.index as f64 * h + origin_s, &s, imu.form)
+        )?;
+    }
+    w.flush()?;
+    let enc_path = out.join("encoders.csv");
+    std::fs::write(
+        &enc_path,
+        bench_log::encoder_csv(&plan, rate_hz, lsb_deg, end_s, origin_s),
+    )
+    .with_context(|| format!("cannot write {}", enc_path.display()))?;
+    eprintln!(
+        "nav-log: wrote {} ({last} samples) and {} ({rate_hz} Hz, counts of {lsb_deg} deg)",
+        imu_path.display(),
+        enc_path.display()
+    );
+    Ok(true)
+}
+
+fn main() -> ExitCode {
+    sinsbench_bus::init_tracing();
+    let cli = Cli::parse();
+    let result = match &cli.cmd {
+        Cmd::Run {
+            scenario,
+            imu,
+            encoders,
+            knot_ms,
+            table_clock_offset_s,
+            report_dir,
+        } => run(
+            scenario,
+            imu,
+            encoders.as_deref(),
+            *knot_ms,
+            *table_clock_offset_s,
+            report_dir,
+        ),
+        Cmd::Export {
+            scenario,
+            out,
+            encoder_rate_hz,
+            encoder_lsb_deg,
+            clock_origin_s,
+        } => export(
+            scenario,
+            out,
+            *encoder_rate_hz,
+            *encoder_lsb_deg,
+            *clock_origin_s,
+        ),
+    };
+    sinsbench_bus::exit_code("nav-log", result)
+}
