@@ -24,7 +24,7 @@ pub struct Ctx {
 }
 
 /// The experiments, in the order of the page docs/experiments.md.
-pub const ALL: [&str; 7] = [
+pub const ALL: [&str; 8] = [
     "roll_staircase",
     "unequal_delays",
     "gyro_vs_accel",
@@ -32,6 +32,7 @@ pub const ALL: [&str; 7] = [
     "model_fit",
     "rocking",
     "precession",
+    "bench_log",
 ];
 
 /// Runs experiment `id`.
@@ -45,6 +46,7 @@ pub async fn run(ctx: &Ctx, id: &str) -> Result<Outcome> {
         "model_fit" => model_fit(ctx).await,
         "rocking" => rocking(ctx).await,
         "precession" => precession(ctx).await,
+        "bench_log" => bench_log(ctx).await,
         other => anyhow::bail!("unknown experiment {other:?}; known: {ALL:?}"),
     }
     .with_context(|| format!("experiment {id}"))?;
@@ -1277,7 +1279,7 @@ async fn rocking(ctx: &Ctx) -> Result<Outcome> {
     let red = ctx.reduced;
     let mut o = Outcome {
         id: "rocking",
-        title: "5. Harmonic rocking with an inter-axis gyro delay".into(),
+        title: "6. Harmonic rocking with an inter-axis gyro delay".into(),
         ..Default::default()
     };
     // (a) drift against psi0: 8° at 2 Hz, dtau = 10 µs.
@@ -1666,7 +1668,7 @@ async fn precession(ctx: &Ctx) -> Result<Outcome> {
     let runs = sweep(ctx, "precession", specs).await?;
     let mut o = Outcome {
         id: "precession",
-        title: "6. 1:2 precession: the resonance and its detuning".into(),
+        title: "7. 1:2 precession: the resonance and its detuning".into(),
         runs: runs.len(),
         ..Default::default()
     };
@@ -1805,5 +1807,315 @@ async fn precession(ctx: &Ctx) -> Result<Outcome> {
             Style::Line,
         )),
     )?;
+    Ok(o)
+}
+
+/// One bench-log case: the encoders' count and rate, the IMU's noise, and how many
+/// re-quantised truths estimate the encoders' share of the uncertainty.
+struct LogCase {
+    name: &'static str,
+    lsb_deg: f64,
+    rate_hz: f64,
+    knot_ms: f64,
+    noisy: bool,
+    truth_runs: u32,
+}
+
+/// What `nav-log run` gave for a case: per delay (name, fitted, fit 1σ, total 1σ).
+type LogFit = Vec<(String, f64, f64, Option<f64>)>;
+
+/// Exports the case's emulated run as CSV logs and runs `nav-log run` on them.
+fn bench_log_case(
+    bin: &std::path::Path,
+    dir: &std::path::Path,
+    sc: &Scenario,
+    c: &LogCase,
+) -> Result<LogFit> {
+    std::fs::create_dir_all(dir)?;
+    let scenario = dir.join("scenario.toml");
+    std::fs::write(&scenario, sc.toml())?;
+    let nav_log = bin.join("nav-log");
+    let run = |args: Vec<String>| -> Result<()> {
+        let out = std::process::Command::new(&nav_log)
+            .args(&args)
+            .output()
+            .with_context(|| format!("cannot run {}", nav_log.display()))?;
+        anyhow::ensure!(
+            out.status.success(),
+            "nav-log {} failed: {}",
+            args.join(" "),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        Ok(())
+    };
+    let p = |x: &std::path::Path| x.display().to_string();
+    run(vec![
+        "export".into(),
+        p(&scenario),
+        "--out".into(),
+        p(dir),
+        "--encoder-rate-hz".into(),
+        c.rate_hz.to_string(),
+        "--encoder-lsb-deg".into(),
+        c.lsb_deg.to_string(),
+    ])?;
+    run(vec![
+        "run".into(),
+        p(&scenario),
+        "--imu".into(),
+        p(&dir.join("imu.csv")),
+        "--encoders".into(),
+        p(&dir.join("encoders.csv")),
+        "--knot-ms".into(),
+        c.knot_ms.to_string(),
+        "--encoder-lsb-deg".into(),
+        if c.truth_runs > 0 { c.lsb_deg } else { 0.0 }.to_string(),
+        "--truth-runs".into(),
+        c.truth_runs.to_string(),
+        "--report-dir".into(),
+        p(&dir.join("report")),
+    ])?;
+    let r = sinsbench_nav::Report::read(&dir.join("report").join("report.json"))
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    anyhow::ensure!(r.status.ok, "case {}: {}", c.name, r.status.reason);
+    let fit = r
+        .predicted
+        .model_fit
+        .as_ref()
+        .context("no model fit in the report")?;
+    let total = r.encoder_truth.as_ref().map(|e| &e.total_sigma);
+    let mut v = Vec::new();
+    for (i, q) in fit.parameters.iter().enumerate() {
+        if !q.name.starts_with("tau") {
+            continue;
+        }
+        let (Some(x), Some(s)) = (q.value, q.sigma) else {
+            anyhow::bail!("case {}: {} not observed", c.name, q.name);
+        };
+        let t = total.and_then(|t| t.get(i)).and_then(|t| t.sigma);
+        v.push((q.name.clone(), x, s, t));
+    }
+    Ok(v)
+}
+
+async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
+    // Set E's delays (model_fit), away from the tests' scenario.
+    let (da, dg) = (
+        [730_000i64, -260_000, 1_410_000],
+        [-120_000i64, 340_000, 55_000],
+    );
+    let full = !ctx.reduced;
+    let boot = if full { 8 } else { 4 };
+    let mut cases = vec![LogCase {
+        name: "exact",
+        lsb_deg: 0.0,
+        rate_hz: 500.0,
+        knot_ms: 20.0,
+        noisy: false,
+        truth_runs: 0,
+    }];
+    if full {
+        for (name, lsb) in [("lsb_1e-6", 1e-6), ("lsb_1e-5", 1e-5)] {
+            cases.push(LogCase {
+                name,
+                lsb_deg: lsb,
+                rate_hz: 500.0,
+                knot_ms: 20.0,
+                noisy: false,
+                truth_runs: boot,
+            });
+        }
+    }
+    cases.push(LogCase {
+        name: "lsb_1e-4",
+        lsb_deg: 1e-4,
+        rate_hz: 500.0,
+        knot_ms: 20.0,
+        noisy: false,
+        truth_runs: if full { boot } else { 0 },
+    });
+    if full {
+        cases.push(LogCase {
+            name: "lsb_1e-4_100hz",
+            lsb_deg: 1e-4,
+            rate_hz: 100.0,
+            knot_ms: 50.0,
+            noisy: false,
+            truth_runs: 0,
+        });
+        cases.push(LogCase {
+            name: "lsb_1e-4_2000hz",
+            lsb_deg: 1e-4,
+            rate_hz: 2000.0,
+            knot_ms: 20.0,
+            noisy: false,
+            truth_runs: 0,
+        });
+    }
+    cases.push(LogCase {
+        name: "noisy_lsb_1e-4",
+        lsb_deg: 1e-4,
+        rate_hz: 500.0,
+        knot_ms: 20.0,
+        noisy: true,
+        truth_runs: boot,
+    });
+    let out = ctx.sweep.out.join("bench_log");
+    let bin = ctx.sweep.bin_dir.clone();
+    let jobs = ctx.sweep.jobs.max(1);
+    let mut results: Vec<Option<LogFit>> = (0..cases.len()).map(|_| None).collect();
+    let cases = std::sync::Arc::new(cases);
+    for start in (0..cases.len()).step_by(jobs) {
+        let mut handles = Vec::new();
+        for i in start..(start + jobs).min(cases.len()) {
+            let (cases, bin, dir) = (cases.clone(), bin.clone(), out.join(cases[i].name));
+            handles.push(tokio::task::spawn_blocking(move || {
+                let c = &cases[i];
+                let mut s = three_roll_plan(&format!("bench log, {}", c.name));
+                s.accel_delay_ns = da;
+                s.gyro_delay_ns = dg;
+                s.nav_tables = FIT_TABLES.into();
+                if c.noisy {
+                    s.imu_errors = format!("seed = 1\n{NAV_GRADE_ERRORS}");
+                }
+                (i, bench_log_case(&bin, &dir, &s, c))
+            }));
+        }
+        for h in handles {
+            let (i, r) = h.await.context("a bench-log case panicked")?;
+            results[i] = Some(r.with_context(|| format!("bench-log case {}", cases[i].name))?);
+        }
+    }
+    let results: Vec<LogFit> = results
+        .into_iter()
+        .map(|r| r.expect("every case ran"))
+        .collect();
+    let mut o = Outcome {
+        id: "bench_log",
+        title: "8. Bench logs: the truth from the table's encoders".into(),
+        runs: cases.len(),
+        ..Default::default()
+    };
+    let truth = |name: &str| fit_truth(name, &da, &dg, false);
+    let mut table = String::from(
+        "| case | encoder count (deg) | encoder rate (Hz) | IMU noise | worst delay error (ns) | of | its encoder share 1σ (ns) | worst error / total 1σ |\n|---|---|---|---|---|---|---|---|\n",
+    );
+    let mut points = Vec::new();
+    let mut shares = Vec::new();
+    for (c, fit) in cases.iter().zip(&results) {
+        let mut worst = (0.0f64, String::new(), None::<f64>);
+        let mut worst_ratio: Option<f64> = None;
+        for (name, v, sd, total) in fit {
+            let e = v - truth(name)?;
+            if e.abs() >= worst.0.abs() {
+                let share = total.map(|t| (t * t - sd * sd).max(0.0).sqrt());
+                worst = (e, name.clone(), share);
+            }
+            if let Some(t) = total {
+                let r = e.abs() / t;
+                worst_ratio = Some(worst_ratio.map_or(r, |w: f64| w.max(r)));
+            }
+            if c.name == "exact" {
+                o.checks.push(Check::absolute(
+                    format!("exact encoders: {name}"),
+                    *v,
+                    truth(name)?,
+                    1.0,
+                    "docs/physics.md#encoder-truth: without rounding the rebuilt truth is the plan's to 1e-13 deg, \
+                     so the model fit's 1 ns target of docs/physics.md#model-fit holds through the CSV logs",
+                ));
+            }
+            if c.noisy {
+                let t = total.context("a total 1σ for the noisy case")?;
+                o.checks.push(Check::absolute(
+                    format!("navigation-grade IMU, 1e-4 deg encoders: {name} within 3 total 1σ"),
+                    *v,
+                    truth(name)?,
+                    3.0 * t,
+                    "docs/physics.md#encoder-truth: the fit's 1σ (IMU white noise) and the encoders' share from \
+                     re-quantised truths in quadrature; 3σ holds for all six with probability 0.98",
+                ));
+            }
+        }
+        table.push_str(&format!(
+            "| {} | {} | {} | {} | {:+.1} | {} | {} | {} |\n",
+            c.name,
+            if c.lsb_deg > 0.0 {
+                format!("{:e}", c.lsb_deg)
+            } else {
+                "exact".into()
+            },
+            c.rate_hz,
+            if c.noisy { "set D" } else { "none" },
+            worst.0,
+            worst.1,
+            worst.2.map_or("–".into(), |s| format!("{s:.1}")),
+            worst_ratio.map_or("–".into(), |r| format!("{r:.2}")),
+        ));
+        if !c.noisy && c.rate_hz == 500.0 && c.lsb_deg > 0.0 {
+            points.push((c.lsb_deg, worst.0.abs()));
+            if let Some(s) = worst.2 {
+                shares.push((c.lsb_deg, s));
+            }
+        }
+    }
+    o.tables.push(table);
+    if points.len() >= 2 {
+        let mut chart = Chart::new(
+            "Bench log: worst delay error against the encoder count (500 Hz, no IMU noise)",
+            "encoder count (deg)",
+            "worst delay error (ns)",
+        )
+        .log_log()
+        .curve(Curve::new("worst |error|", points, Style::Points));
+        if shares.len() >= 2 {
+            chart = chart.curve(Curve::new("its encoder share, 1σ", shares, Style::Dashed));
+        }
+        fig(
+            ctx,
+            &mut o,
+            "bench_log_quantisation",
+            "The worst delay error of the model fit against the encoder count",
+            &chart,
+        )?;
+    } else {
+        let f = &results[0];
+        let pts: Vec<(f64, f64)> = f
+            .iter()
+            .enumerate()
+            .map(|(i, (n, v, _, _))| {
+                (
+                    i as f64 + 1.0,
+                    (v - truth(n).unwrap_or(0.0)).abs().max(1e-6),
+                )
+            })
+            .collect();
+        fig(
+            ctx,
+            &mut o,
+            "bench_log_quantisation",
+            "The delay errors through exact encoder logs",
+            &Chart::new(
+                "Bench log, exact encoders: delay errors",
+                "delay (1..6)",
+                "|error| (ns)",
+            )
+            .curve(Curve::new("|error|", pts, Style::Points)),
+        )?;
+    }
+    o.text = format!(
+        "The three-roll plan with set E's delays, exported by `nav-log export` as the CSV logs of \
+         docs/bench-logs.md (the IMU's samples, and the encoder angles at the rate given, rounded to \
+         the count given) and navigated back by `nav-log run`. The truth is rebuilt from the encoders \
+         (docs/physics.md#encoder-truth: a cubic spline with 20 ms knots of their residual from the plan); the \
+         model fit then estimates the six delays and six biases. \"Its encoder share\" is the standard \
+         deviation of the worst delay over {boot} fits against re-quantised truths (a random sub-count \
+         shift of each axis's zero), and \"total 1σ\" adds it in quadrature to the fit's own 1σ. \
+         Without noise the fit's own 1σ is a floor, so the total is the encoder share alone.\n\n\
+         Quantisation is the limit, not the encoder rate: the error grows about linearly with the count, and \
+         100, 500 or 2000 Hz at the same count give errors of the same size. Its errors are deterministic patterns \
+         (constant over a hold; slow sawtooths in the ramps), not white noise: the re-quantised truths \
+         estimate their effect, with the spread of an estimate from {boot} samples (±25 %)."
+    );
     Ok(o)
 }

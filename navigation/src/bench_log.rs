@@ -303,6 +303,23 @@ pub struct EncoderTruth {
     pub max_residual_from_plan_deg: Vec<f64>,
     /// Table clock minus IMU clock (s), as given.
     pub clock_offset_s: f64,
+    /// The encoders' count (deg), as given; 0 when unknown (then the uncertainty
+    /// the encoders add is not estimated).
+    #[serde(default)]
+    pub lsb_deg: f64,
+    /// Fits against re-quantised truths behind `encoder_sigma` (0: none).
+    #[serde(default)]
+    pub truth_runs: u32,
+    /// Per fitted parameter, the spread its estimate takes from the encoders'
+    /// quantisation alone: the standard deviation over `truth_runs` fits against
+    /// truths re-quantised with a random sub-count shift per axis
+    /// (docs/physics.md#encoder-truth).
+    #[serde(default)]
+    pub encoder_sigma: Vec<crate::report::FittedParameter>,
+    /// Per fitted parameter, the model fit's 1σ (IMU noise) and the encoders' added
+    /// in quadrature: the uncertainty of the estimate from this log.
+    #[serde(default)]
+    pub total_sigma: Vec<crate::report::FittedParameter>,
 }
 
 impl EncoderLog {
@@ -446,8 +463,38 @@ impl EncoderLog {
             fit_rms_deg: track.fit_rms_rad.iter().map(|r| r.to_degrees()).collect(),
             max_residual_from_plan_deg: max_res,
             clock_offset_s,
+            ..Default::default()
         };
         Ok((track, info))
+    }
+}
+
+impl EncoderLog {
+    /// The log a table moving as `truth` (a plan with its track: the best estimate of
+    /// the motion) would give through encoders of count `lsb_rad` whose zero sits
+    /// `shift_rad[j]` (a fraction of a count) away: the angles re-quantised, on the
+    /// same time stamps. Fits against such logs show how much the quantisation alone
+    /// moves an estimate.
+    pub fn requantised(
+        &self,
+        truth: &Plan,
+        origin_s: f64,
+        clock_offset_s: f64,
+        lsb_rad: f64,
+        shift_rad: &[f64],
+    ) -> EncoderLog {
+        let mut angle_rad = vec![Vec::with_capacity(self.t_s.len()); self.angle_rad.len()];
+        for &t in &self.t_s {
+            let s = truth.axis_states(t - clock_offset_s - origin_s);
+            for (j, out) in angle_rad.iter_mut().enumerate() {
+                let a = s[j].angle_rad + shift_rad[j];
+                out.push((a / lsb_rad).round() * lsb_rad - shift_rad[j]);
+            }
+        }
+        EncoderLog {
+            t_s: self.t_s.clone(),
+            angle_rad,
+        }
     }
 }
 

@@ -91,3 +91,11 @@ fn rocking_drift_follows_the_j1_law_and_fig4_amplitudes_are_found_by_runs() {
 fn the_precession_drift_is_constant_only_at_the_1_to_2_ratio() {
     experiment("precession");
 }
+
+#[test]
+fn bench_logs_give_the_delays_back_through_the_csv_files() {
+    let o = experiment("bench_log");
+    // Exact encoders: six delays within 1 ns; a noisy IMU behind 1e-4 deg encoders:
+    // six delays within 3 total 1σ.
+    assert_eq!(o.checks.len(), 6 + 6);
+}

@@ -14,9 +14,12 @@
 //! formats, with the encoders sampled and quantised like a real table's.
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
-use sinsbench_imu::Imu;
+use rand::{Rng, SeedableRng};
+use sinsbench_imu::{Imu, ImuParams, ImuSample};
+use sinsbench_motion::Plan;
+use sinsbench_nav::NavOptions;
 use sinsbench_nav::bench_log::{self, EncoderLog, ImuLogReader};
-use sinsbench_nav::report::{Identity, StreamStats};
+use sinsbench_nav::report::{Identity, Report, SeriesPoint, StreamStats};
 use sinsbench_nav::session::NavSession;
 use std::io::{BufRead, BufWriter, Write};
 use std::path::{Path, PathBuf};
@@ -57,6 +60,14 @@ enum Cmd {
         /// Table clock minus IMU clock (s), within ±1e6.
         #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
         table_clock_offset_s: f64,
+        /// The encoders' count (deg), 0 to 1: with it, the uncertainty the
+        /// quantisation adds to each estimate is found by fits against re-quantised
+        /// truths (0: not estimated).
+        #[arg(long, default_value_t = 0.0)]
+        encoder_lsb_deg: f64,
+        /// How many re-quantised truths (each one more pass over the log), at most 1000.
+        #[arg(long, default_value_t = 8)]
+        truth_runs: u32,
         /// Directory for report.json and series.csv.
         #[arg(long, default_value = "reports")]
         report_dir: PathBuf,
@@ -96,32 +107,32 @@ fn open_bounded(path: &Path, max: u64) -> Result<std::fs::File> {
     Ok(f)
 }
 
-fn run(
-    scenario: &Path,
-    imu_path: &Path,
-    encoders: Option<&Path>,
-    knot_ms: f64,
-    offset_s: f64,
-    report_dir: &Path,
-) -> Result<bool> {
-    let knot_s = check("knot-ms", knot_ms, 0.1, 10_000.0)? * 1e-3;
-    let offset_s = check("table-clock-offset-s", offset_s, -1e6, 1e6)?;
-    let sc = sinsbench_scenario::Scenario::load(scenario)?;
-    let opts = sc.nav_options()?;
-    let imu = sc.imu_params()?;
-    let plan = sc.plan()?;
-    let file = open_bounded(imu_path, MAX_LOG_BYTES)?;
-    let mut lines = std::io::BufReader::new(file).lines();
-    let mut line_no = 0u64;
-    // Reads the next data line (skipping comments), bounded in length.
-    let mut next_line = |line_no: &mut u64| -> Result<Option<String>> {
-        for l in lines.by_ref() {
-            *line_no += 1;
-            let l = l.with_context(|| format!("{} line {line_no}", imu_path.display()))?;
+/// The IMU log, read line by line: the data lines (comments skipped), each bounded.
+struct ImuLines {
+    path: PathBuf,
+    lines: std::io::Lines<std::io::BufReader<std::fs::File>>,
+    line_no: u64,
+}
+
+impl ImuLines {
+    fn open(path: &Path) -> Result<Self> {
+        let file = open_bounded(path, MAX_LOG_BYTES)?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            lines: std::io::BufReader::new(file).lines(),
+            line_no: 0,
+        })
+    }
+
+    fn next_data(&mut self) -> Result<Option<String>> {
+        for l in self.lines.by_ref() {
+            self.line_no += 1;
+            let l = l.with_context(|| format!("{} line {}", self.path.display(), self.line_no))?;
             if l.len() > bench_log::MAX_LINE_BYTES {
                 bail!(
-                    "{} line {line_no}: longer than {} bytes",
-                    imu_path.display(),
+                    "{} line {}: longer than {} bytes",
+                    self.path.display(),
+                    self.line_no,
                     bench_log::MAX_LINE_BYTES
                 );
             }
@@ -130,19 +141,110 @@ fn run(
             }
         }
         Ok(None)
-    };
-    let header = next_line(&mut line_no)?.context("the IMU log has no header line")?;
-    let mut reader = ImuLogReader::new(&header, &imu)?;
+    }
+
+    /// The reader (from the header) and the first sample.
+    fn start(&mut self, imu: &ImuParams) -> Result<(ImuLogReader, ImuSample)> {
+        let header = self
+            .next_data()?
+            .context("the IMU log has no header line")?;
+        let mut reader = ImuLogReader::new(&header, imu)?;
+        let first_line = self.next_data()?.context("the IMU log has no sample")?;
+        let first = reader.sample(self.line_no, &first_line)?;
+        Ok((reader, first))
+    }
+}
+
+/// What one pass over the IMU log gave.
+struct Pass {
+    report: Report,
+    series: Vec<SeriesPoint>,
+    past_end: u64,
+    jitter_s: f64,
+}
+
+/// Navigates the whole IMU log against `plan`'s truth: the report (not concluded)
+/// and its series, the samples past the plan's end, the largest clock jitter.
+fn navigate(
+    imu_path: &Path,
+    plan: Arc<Plan>,
+    imu: &ImuParams,
+    opts: NavOptions,
+    tail_s: f64,
+    id: &Identity,
+) -> Result<Pass> {
+    let mut lines = ImuLines::open(imu_path)?;
+    let (mut reader, first) = lines.start(imu)?;
+    let last = Imu::new(plan.clone(), imu.clone()).last_index_at(plan.duration_s() + tail_s);
+    let mut session = NavSession::new(plan, imu.clone(), opts);
+    let mut past_end = 0u64;
+    let mut sample = Some(first);
+    while let Some(s) = sample {
+        if s.index > last {
+            past_end += 1;
+        } else {
+            session.push(&s);
+        }
+        sample = match lines.next_data()? {
+            Some(l) => Some(reader.sample(lines.line_no, &l)?),
+            None => None,
+        };
+    }
+    session.count_missing_through(last);
+    Ok(Pass {
+        report: session.report(id),
+        series: session.take_series(),
+        past_end,
+        jitter_s: reader.max_jitter_s,
+    })
+}
+
+/// The fitted parameters' values of a report's model fit, in order.
+fn fitted(r: &Report) -> Vec<Option<f64>> {
+    r.predicted
+        .model_fit
+        .as_ref()
+        .map(|f| f.parameters.iter().map(|p| p.value).collect())
+        .unwrap_or_default()
+}
+
+/// What `nav-log run` was asked.
+struct RunArgs<'a> {
+    scenario: &'a Path,
+    imu: &'a Path,
+    encoders: Option<&'a Path>,
+    knot_ms: f64,
+    offset_s: f64,
+    lsb_deg: f64,
+    truth_runs: u32,
+    report_dir: &'a Path,
+}
+
+fn run(a: RunArgs) -> Result<bool> {
+    let knot_s = check("knot-ms", a.knot_ms, 0.1, 10_000.0)? * 1e-3;
+    let offset_s = check("table-clock-offset-s", a.offset_s, -1e6, 1e6)?;
+    let lsb_deg = check("encoder-lsb-deg", a.lsb_deg, 0.0, 1.0)?;
+    if a.truth_runs > 1000 {
+        bail!("--truth-runs = {}: at most 1000", a.truth_runs);
+    }
+    let sc = sinsbench_scenario::Scenario::load(a.scenario)?;
+    let opts = sc.nav_options()?;
+    let imu = sc.imu_params()?;
+    let plan = sc.plan()?;
+    let (reader, _) = ImuLines::open(a.imu)?.start(&imu)?;
     if !reader.ignored_columns.is_empty() {
         eprintln!(
             "nav-log: IMU log columns not used: {}",
             reader.ignored_columns.join(", ")
         );
     }
-    let first_line = next_line(&mut line_no)?.context("the IMU log has no sample")?;
-    let first = reader.sample(line_no, &first_line)?;
     let origin_s = reader.origin_s().expect("a sample was read");
-    let (plan, encoder_truth) = match encoders {
+    let id = Identity {
+        scenario: sc.path.clone(),
+        run_id: "bench-log".into(),
+        algorithm: "sinsbench".into(),
+    };
+    let (plan, encoder) = match a.encoders {
         Some(path) => {
             let mut text = String::new();
             std::io::Read::read_to_string(
@@ -154,7 +256,9 @@ fn run(
                 text.lines().enumerate().map(|(i, l)| (i as u64 + 1, l)),
                 plan.table.axes.len(),
             )?;
-            let (track, info) = log.track(&plan, origin_s, offset_s, knot_s)?;
+            drop(text);
+            let (track, mut info) = log.track(&plan, origin_s, offset_s, knot_s)?;
+            info.lsb_deg = lsb_deg;
             eprintln!(
                 "nav-log: encoder truth from {} samples at {:.1} Hz over plan time {:.3} to \
                  {:.3} s; spline knots every {:.2} ms; encoder rms about the spline {:?} deg; \
@@ -167,47 +271,78 @@ fn run(
                 info.fit_rms_deg,
                 info.max_residual_from_plan_deg
             );
-            (plan.with_track(Arc::new(track))?, Some(info))
+            let truth = plan.clone().with_track(Arc::new(track))?;
+            (truth, Some((log, info, plan)))
         }
         None => (plan, None),
     };
     let plan = Arc::new(plan);
-    let last = Imu::new(plan.clone(), imu.clone()).last_index_at(plan.duration_s() + sc.tail_s());
-    let mut session = NavSession::new(plan.clone(), imu, opts);
-    let mut past_end = 0u64;
-    let mut push = |s: &sinsbench_imu::ImuSample, session: &mut NavSession| {
-        if s.index > last {
-            past_end += 1;
-        } else {
-            session.push(s);
-        }
-    };
-    push(&first, &mut session);
-    while let Some(l) = next_line(&mut line_no)? {
-        let s = reader.sample(line_no, &l)?;
-        push(&s, &mut session);
-    }
-    session.count_missing_through(last);
-    if past_end > 0 {
+    let tail_s = sc.tail_s();
+    let mut pass = navigate(a.imu, plan.clone(), &imu, opts.clone(), tail_s, &id)?;
+    if pass.past_end > 0 {
         eprintln!(
-            "nav-log: {past_end} IMU samples after the plan's end and tail ({:.3} s) were not navigated",
-            plan.duration_s() + sc.tail_s()
+            "nav-log: {} IMU samples after the plan's end and tail ({:.3} s) were not navigated",
+            pass.past_end,
+            plan.duration_s() + tail_s
         );
     }
     eprintln!(
-        "nav-log: IMU time stamps within {:.3e} s of the sample clock; plan time 0 at {} s",
-        reader.max_jitter_s, origin_s
+        "nav-log: IMU time stamps within {:.3e} s of the sample clock; plan time 0 at {origin_s} s",
+        pass.jitter_s
     );
-    let id = Identity {
-        scenario: sc.path.clone(),
-        run_id: "bench-log".into(),
-        algorithm: "sinsbench".into(),
-    };
-    let mut report = session.report(&id);
-    report.encoder_truth = encoder_truth;
+    if let Some((log, mut info, commanded)) = encoder {
+        // The uncertainty the encoders add: fits against re-quantised truths.
+        let runs = if lsb_deg > 0.0 && pass.report.predicted.model_fit.is_some() {
+            a.truth_runs
+        } else {
+            0
+        };
+        let n_par = fitted(&pass.report).len();
+        let mut samples: Vec<Vec<f64>> = vec![Vec::new(); n_par];
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(0x5eed_1095);
+        let lsb_rad = lsb_deg.to_radians();
+        for k in 0..runs {
+            let shift: Vec<f64> = (0..log.angle_rad.len())
+                .map(|_| (rng.random::<f64>() - 0.5) * lsb_rad)
+                .collect();
+            let requantised = log.requantised(&plan, origin_s, offset_s, lsb_rad, &shift);
+            let (track, _) = requantised.track(&commanded, origin_s, offset_s, knot_s)?;
+            let truth = Arc::new(commanded.clone().with_track(Arc::new(track))?);
+            let r = navigate(a.imu, truth, &imu, opts.clone(), tail_s, &id)?.report;
+            // A parameter the plan does not observe has no value in any fit.
+            for (v, s) in fitted(&r).into_iter().zip(samples.iter_mut()) {
+                s.extend(v);
+            }
+            eprintln!("nav-log: re-quantised truth {} of {runs} fitted", k + 1);
+        }
+        if runs >= 2
+            && let Some(fit) = &pass.report.predicted.model_fit
+        {
+            info.truth_runs = runs;
+            for (p, s) in fit.parameters.iter().zip(&samples) {
+                let mut e = p.clone();
+                e.value = None;
+                e.sigma = None;
+                let mut t = p.clone();
+                if s.len() >= 2 && p.value.is_some() {
+                    let n = s.len() as f64;
+                    let mean = s.iter().sum::<f64>() / n;
+                    let sd = (s.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+                    e.sigma = Some(sd);
+                    t.sigma = p.sigma.map(|s0| s0.hypot(sd));
+                } else {
+                    t.sigma = None;
+                }
+                info.encoder_sigma.push(e);
+                info.total_sigma.push(t);
+            }
+        }
+        pass.report.encoder_truth = Some(info);
+    }
+    let mut report = pass.report;
     report.conclude(StreamStats::default(), &Default::default());
     let (json, csv) =
-        sinsbench_nav::report::write_report_files(report_dir, &report, session.series())
+        sinsbench_nav::report::write_report_files(a.report_dir, &report, &pass.series)
             .context("cannot write the report")?;
     let r = &report;
     eprintln!(
@@ -223,10 +358,15 @@ fn run(
                 .as_ref()
                 .map_or(String::new(), |e| format!(", {e}"))
         );
-        for p in &fit.parameters {
+        let total = r.encoder_truth.as_ref().map(|e| &e.total_sigma);
+        for (i, p) in fit.parameters.iter().enumerate() {
+            let with_enc = total
+                .and_then(|t| t.get(i))
+                .and_then(|t| t.sigma)
+                .map_or(String::new(), |s| format!(" (with the encoders ± {s:.3e})"));
             match (p.value, p.sigma) {
                 (Some(v), Some(s)) => eprintln!(
-                    "nav-log:   {} = {v:+.6e} ± {s:.3e} {}{}",
+                    "nav-log:   {} = {v:+.6e} ± {s:.3e}{with_enc} {}{}",
                     p.name,
                     p.unit,
                     if p.observable { "" } else { " (not observed)" }
@@ -295,15 +435,19 @@ fn main() -> ExitCode {
             encoders,
             knot_ms,
             table_clock_offset_s,
+            encoder_lsb_deg,
+            truth_runs,
             report_dir,
-        } => run(
+        } => run(RunArgs {
             scenario,
             imu,
-            encoders.as_deref(),
-            *knot_ms,
-            *table_clock_offset_s,
+            encoders: encoders.as_deref(),
+            knot_ms: *knot_ms,
+            offset_s: *table_clock_offset_s,
+            lsb_deg: *encoder_lsb_deg,
+            truth_runs: *truth_runs,
             report_dir,
-        ),
+        }),
         Cmd::Export {
             scenario,
             out,
