@@ -254,3 +254,54 @@ fn the_example_log_is_the_export_of_its_scenario() {
         assert_eq!(strip(&made), strip(&kept), "{f} differs from its export");
     }
 }
+
+#[test]
+fn the_same_run_through_mcap_gives_the_same_fit_as_through_csv() {
+    // `nav-log export --mcap` writes the IMU samples as a recording's imu/batch
+    // messages (time stamps in plan time) beside the CSV logs (stamped from 1000 s
+    // on). Read back from the MCAP with the encoder clock 1000 s ahead
+    // (`--table-clock-offset-s 1000`), the run is the CSV run: the CSV's decimals
+    // read back to the same bits, so the two fits are equal to the last digit, and
+    // every delay is within 1 ns (docs/physics.md#model-fit, no noise).
+    let dir = temp_dir("bench-log-mcap");
+    ok(&nav_log(&[
+        "export",
+        s(&three_roll()),
+        "--out",
+        s(&dir),
+        "--encoder-lsb-deg",
+        "0",
+        "--clock-origin-s",
+        "1000",
+        "--mcap",
+    ]));
+    let scenario = three_roll();
+    let run = |input: &[&str], rep: &str| {
+        let mut args = vec!["run", s(&scenario)];
+        args.extend_from_slice(input);
+        let enc = dir.join("encoders.csv");
+        let out = dir.join(rep);
+        args.extend_from_slice(&["--encoders", s(&enc), "--report-dir", s(&out)]);
+        ok(&nav_log(&args));
+        report(&out)
+    };
+    let csv = run(&["--imu", s(&dir.join("imu.csv"))], "csv");
+    let mcap = run(
+        &[
+            "--imu-mcap",
+            s(&dir.join("imu.mcap")),
+            "--table-clock-offset-s",
+            "1000",
+        ],
+        "mcap",
+    );
+    assert_eq!(mcap["status"]["ok"], true, "{}", mcap["status"]);
+    assert_eq!(mcap["imu"]["samples"], csv["imu"]["samples"]);
+    assert_eq!(
+        mcap["predicted"]["model_fit"]["parameters"],
+        csv["predicted"]["model_fit"]["parameters"]
+    );
+    for ((name, v, _, _), want) in delays(&mcap).iter().zip(TRUE_DELAYS_NS) {
+        assert!((v - want).abs() < 1.0, "{name}: {v} ns, emulated {want} ns");
+    }
+}

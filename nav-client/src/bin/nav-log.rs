@@ -15,7 +15,7 @@
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use rand::{Rng, SeedableRng};
-use sinsbench_imu::{Imu, ImuParams, ImuSample};
+use sinsbench_imu::{Imu, ImuParams, ImuSample, OutputForm};
 use sinsbench_motion::Plan;
 use sinsbench_nav::NavOptions;
 use sinsbench_nav::bench_log::{self, EncoderLog, ImuLogReader};
@@ -49,8 +49,16 @@ enum Cmd {
         /// Scenario: site, table, the plan the table ran, [imu] rate/form/noise, [nav].
         scenario: PathBuf,
         /// The IMU log (CSV, docs/bench-logs.md).
+        #[arg(
+            long,
+            required_unless_present = "imu_mcap",
+            conflicts_with = "imu_mcap"
+        )]
+        imu: Option<PathBuf>,
+        /// The IMU log as an MCAP recording (its imu/batch messages; `sinsbench-record`,
+        /// or `nav-log export --mcap`).
         #[arg(long)]
-        imu: PathBuf,
+        imu_mcap: Option<PathBuf>,
         /// The table's encoder log (CSV); without it the truth is the plan as commanded.
         #[arg(long)]
         encoders: Option<PathBuf>,
@@ -88,6 +96,10 @@ enum Cmd {
         /// stamps start.
         #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
         clock_origin_s: f64,
+        /// Also write imu.mcap: the IMU samples as a recording's imu/batch messages
+        /// (batches of 100 samples, time stamps in plan time).
+        #[arg(long)]
+        mcap: bool,
     },
 }
 
@@ -163,39 +175,106 @@ struct Pass {
     jitter_s: f64,
 }
 
+/// Where the IMU samples come from.
+#[derive(Clone)]
+enum ImuInput<'a> {
+    /// The CSV log (docs/bench-logs.md).
+    Csv(&'a Path),
+    /// The `imu/batch` payloads of an MCAP recording, in the recording's order.
+    Mcap(Arc<Vec<Vec<u8>>>),
+}
+
+/// The `imu/batch` payloads of a recording (ours, or any MCAP with the same topics).
+fn mcap_batches(path: &Path) -> Result<Vec<Vec<u8>>> {
+    let mut bytes = Vec::new();
+    std::io::Read::read_to_end(&mut open_bounded(path, MAX_ENCODER_LOG_BYTES)?, &mut bytes)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    let mut batches = Vec::new();
+    let stream = mcap::MessageStream::new(&bytes)
+        .with_context(|| format!("{} is not an MCAP file", path.display()))?;
+    for m in stream {
+        let m = m.with_context(|| format!("{}: a damaged record", path.display()))?;
+        if m.channel.topic == "imu/batch" {
+            batches.push((m.log_time, m.data.into_owned()));
+        }
+    }
+    // In log-time order (the order of arrival at the recorder); stable for equal times.
+    batches.sort_by_key(|b| b.0);
+    let batches: Vec<Vec<u8>> = batches.into_iter().map(|b| b.1).collect();
+    if batches.is_empty() {
+        bail!("{}: no imu/batch messages", path.display());
+    }
+    Ok(batches)
+}
+
 /// Navigates the whole IMU log against `plan`'s truth: the report (not concluded)
 /// and its series, the samples past the plan's end, the largest clock jitter.
 fn navigate(
-    imu_path: &Path,
+    input: &ImuInput,
     plan: Arc<Plan>,
     imu: &ImuParams,
     opts: NavOptions,
     tail_s: f64,
     id: &Identity,
 ) -> Result<Pass> {
-    let mut lines = ImuLines::open(imu_path)?;
-    let (mut reader, first) = lines.start(imu)?;
     let last = Imu::new(plan.clone(), imu.clone()).last_index_at(plan.duration_s() + tail_s);
     let mut session = NavSession::new(plan, imu.clone(), opts);
     let mut past_end = 0u64;
-    let mut sample = Some(first);
-    while let Some(s) = sample {
+    let mut feed = |s: &ImuSample, session: &mut NavSession| {
         if s.index > last {
             past_end += 1;
         } else {
-            session.push(&s);
+            session.push(s);
         }
-        sample = match lines.next_data()? {
-            Some(l) => Some(reader.sample(lines.line_no, &l)?),
-            None => None,
-        };
+    };
+    let mut jitter_s = 0.0;
+    match input {
+        ImuInput::Csv(path) => {
+            let mut lines = ImuLines::open(path)?;
+            let (mut reader, first) = lines.start(imu)?;
+            let mut sample = Some(first);
+            while let Some(s) = sample {
+                feed(&s, &mut session);
+                sample = match lines.next_data()? {
+                    Some(l) => Some(reader.sample(lines.line_no, &l)?),
+                    None => None,
+                };
+            }
+            jitter_s = reader.max_jitter_s;
+        }
+        ImuInput::Mcap(batches) => {
+            for (i, payload) in batches.iter().enumerate() {
+                let m: sinsbench_proto::v1::ImuBatch =
+                    sinsbench_proto::wire::decode("ImuBatch", payload)
+                        .with_context(|| format!("imu/batch message {}", i + 1))?;
+                let b = sinsbench_imu::wire::ImuBatch::try_from(&m)
+                    .with_context(|| format!("imu/batch message {}", i + 1))?;
+                let form_ok = match imu.form {
+                    OutputForm::Rates => b.header.form == OutputForm::Rates,
+                    _ => b.header.form != OutputForm::Rates,
+                };
+                if b.header.rate_hz != imu.rate_hz || !form_ok {
+                    bail!(
+                        "imu/batch message {}: {} Hz {:?}, but the scenario's IMU is {} Hz {:?}",
+                        i + 1,
+                        b.header.rate_hz,
+                        b.header.form,
+                        imu.rate_hz,
+                        imu.form
+                    );
+                }
+                for s in &b.samples {
+                    feed(s, &mut session);
+                }
+            }
+        }
     }
     session.count_missing_through(last);
     Ok(Pass {
         report: session.report(id),
         series: session.take_series(),
         past_end,
-        jitter_s: reader.max_jitter_s,
+        jitter_s,
     })
 }
 
@@ -211,7 +290,8 @@ fn fitted(r: &Report) -> Vec<Option<f64>> {
 /// What `nav-log run` was asked.
 struct RunArgs<'a> {
     scenario: &'a Path,
-    imu: &'a Path,
+    imu: Option<&'a Path>,
+    imu_mcap: Option<&'a Path>,
     encoders: Option<&'a Path>,
     knot_ms: f64,
     offset_s: f64,
@@ -231,14 +311,24 @@ fn run(a: RunArgs) -> Result<bool> {
     let opts = sc.nav_options()?;
     let imu = sc.imu_params()?;
     let plan = sc.plan()?;
-    let (reader, _) = ImuLines::open(a.imu)?.start(&imu)?;
-    if !reader.ignored_columns.is_empty() {
-        eprintln!(
-            "nav-log: IMU log columns not used: {}",
-            reader.ignored_columns.join(", ")
-        );
-    }
-    let origin_s = reader.origin_s().expect("a sample was read");
+    let (input, origin_s) = match (a.imu, a.imu_mcap) {
+        (Some(path), None) => {
+            let (reader, _) = ImuLines::open(path)?.start(&imu)?;
+            if !reader.ignored_columns.is_empty() {
+                eprintln!(
+                    "nav-log: IMU log columns not used: {}",
+                    reader.ignored_columns.join(", ")
+                );
+            }
+            (
+                ImuInput::Csv(path),
+                reader.origin_s().expect("a sample was read"),
+            )
+        }
+        // A recording's samples carry their index: its time stamps are plan times.
+        (None, Some(path)) => (ImuInput::Mcap(Arc::new(mcap_batches(path)?)), 0.0),
+        _ => bail!("give the IMU log as exactly one of --imu (CSV) and --imu-mcap"),
+    };
     let id = Identity {
         scenario: sc.path.clone(),
         run_id: "bench-log".into(),
@@ -278,7 +368,7 @@ fn run(a: RunArgs) -> Result<bool> {
     };
     let plan = Arc::new(plan);
     let tail_s = sc.tail_s();
-    let mut pass = navigate(a.imu, plan.clone(), &imu, opts.clone(), tail_s, &id)?;
+    let mut pass = navigate(&input, plan.clone(), &imu, opts.clone(), tail_s, &id)?;
     if pass.past_end > 0 {
         eprintln!(
             "nav-log: {} IMU samples after the plan's end and tail ({:.3} s) were not navigated",
@@ -308,7 +398,7 @@ fn run(a: RunArgs) -> Result<bool> {
             let requantised = log.requantised(&plan, origin_s, offset_s, lsb_rad, &shift);
             let (track, _) = requantised.track(&commanded, origin_s, offset_s, knot_s)?;
             let truth = Arc::new(commanded.clone().with_track(Arc::new(track))?);
-            let r = navigate(a.imu, truth, &imu, opts.clone(), tail_s, &id)?.report;
+            let r = navigate(&input, truth, &imu, opts.clone(), tail_s, &id)?.report;
             // A parameter the plan does not observe has no value in any fit.
             for (v, s) in fitted(&r).into_iter().zip(samples.iter_mut()) {
                 s.extend(v);
@@ -379,7 +469,14 @@ fn run(a: RunArgs) -> Result<bool> {
     Ok(r.status.ok)
 }
 
-fn export(scenario: &Path, out: &Path, rate_hz: f64, lsb_deg: f64, origin_s: f64) -> Result<bool> {
+fn export(
+    scenario: &Path,
+    out: &Path,
+    rate_hz: f64,
+    lsb_deg: f64,
+    origin_s: f64,
+    mcap: bool,
+) -> Result<bool> {
     let rate_hz = check("encoder-rate-hz", rate_hz, 1.0, 100_000.0)?;
     let lsb_deg = check("encoder-lsb-deg", lsb_deg, 0.0, 1.0)?;
     let origin_s = check("clock-origin-s", origin_s, -1e6, 1e6)?;
@@ -411,6 +508,9 @@ fn export(scenario: &Path, out: &Path, rate_hz: f64, lsb_deg: f64, origin_s: f64
         )?;
     }
     w.flush()?;
+    if mcap {
+        write_mcap(&out.join("imu.mcap"), plan.clone(), &imu, last)?;
+    }
     let enc_path = out.join("encoders.csv");
     std::fs::write(
         &enc_path,
@@ -425,6 +525,65 @@ fn export(scenario: &Path, out: &Path, rate_hz: f64, lsb_deg: f64, origin_s: f64
     Ok(true)
 }
 
+/// The emulated IMU samples 1..=`last` as an MCAP file of `imu/batch` messages, the
+/// layout of a recording (`sinsbench-record`): batches of 100, logged at their last
+/// sample's plan time.
+fn write_mcap(path: &Path, plan: Arc<Plan>, imu: &ImuParams, last: u64) -> Result<()> {
+    use std::collections::BTreeMap;
+    let file =
+        std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+    let mut w = mcap::Writer::with_options(
+        BufWriter::new(file),
+        mcap::WriteOptions::new()
+            .compression(None)
+            .profile("sinsbench"),
+    )?;
+    w.write_metadata(&mcap::records::Metadata {
+        name: "sinsbench".into(),
+        metadata: BTreeMap::from([
+            ("prefix".to_string(), "sinsbench".to_string()),
+            ("run_id".to_string(), "export".to_string()),
+            ("schema_package".to_string(), "sinsbench.v1".to_string()),
+        ]),
+    })?;
+    let schema = w.add_schema(
+        "sinsbench.v1.ImuBatch",
+        "protobuf",
+        sinsbench_proto::FILE_DESCRIPTOR_SET,
+    )?;
+    let channel = w.add_channel(schema, "imu/batch", "protobuf", &BTreeMap::new())?;
+    let mut emulator = Imu::new(plan, imu.clone());
+    let (mut seq, mut left) = (0u64, last);
+    while left > 0 {
+        let n = left.min(100);
+        let samples: Vec<ImuSample> = (0..n).map(|_| emulator.next_sample()).collect();
+        left -= n;
+        let header = sinsbench_imu::wire::BatchHeader {
+            seq,
+            first_index: samples[0].index,
+            rate_hz: imu.rate_hz,
+            form: imu.form,
+            delays: imu.delays,
+            plan_revision: 0,
+        };
+        let payload =
+            prost::Message::encode_to_vec(&sinsbench_imu::wire::batch_to_wire(&header, &samples));
+        let t = samples[samples.len() - 1].t_ns.max(0) as u64;
+        w.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence: seq as u32,
+                log_time: t,
+                publish_time: t,
+            },
+            &payload,
+        )?;
+        seq += 1;
+    }
+    w.finish()?;
+    Ok(())
+}
+
 fn main() -> ExitCode {
     sinsbench_bus::init_tracing();
     let cli = Cli::parse();
@@ -432,6 +591,7 @@ fn main() -> ExitCode {
         Cmd::Run {
             scenario,
             imu,
+            imu_mcap,
             encoders,
             knot_ms,
             table_clock_offset_s,
@@ -440,7 +600,8 @@ fn main() -> ExitCode {
             report_dir,
         } => run(RunArgs {
             scenario,
-            imu,
+            imu: imu.as_deref(),
+            imu_mcap: imu_mcap.as_deref(),
             encoders: encoders.as_deref(),
             knot_ms: *knot_ms,
             offset_s: *table_clock_offset_s,
@@ -454,12 +615,14 @@ fn main() -> ExitCode {
             encoder_rate_hz,
             encoder_lsb_deg,
             clock_origin_s,
+            mcap,
         } => export(
             scenario,
             out,
             *encoder_rate_hz,
             *encoder_lsb_deg,
             *clock_origin_s,
+            *mcap,
         ),
     };
     sinsbench_bus::exit_code("nav-log", result)
