@@ -46,7 +46,7 @@ struct Cli {
 enum Cmd {
     /// Navigate a bench log and fit its delays (report.json, series.csv).
     Run {
-        /// Scenario: site, table, the plan the table ran, [imu] rate/form/noise, [nav].
+        /// Scenario: site, table, the plan the table ran, `[imu]` rate/form/noise, `[nav]`.
         scenario: PathBuf,
         /// The IMU log (CSV, docs/bench-logs.md).
         #[arg(
