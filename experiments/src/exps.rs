@@ -1819,6 +1819,8 @@ struct LogCase {
     knot_ms: f64,
     noisy: bool,
     truth_runs: u32,
+    /// The encoders' zero, in counts off the plan's angles, per axis.
+    zero_counts: [f64; 3],
 }
 
 /// What `nav-log run` gave for a case: per delay (name, fitted, fit 1σ, total 1σ).
@@ -1858,6 +1860,10 @@ fn bench_log_case(
         c.rate_hz.to_string(),
         "--encoder-lsb-deg".into(),
         c.lsb_deg.to_string(),
+        format!(
+            "--encoder-zero-counts={},{},{}",
+            c.zero_counts[0], c.zero_counts[1], c.zero_counts[2]
+        ),
     ])?;
     run(vec![
         "run".into(),
@@ -1913,6 +1919,7 @@ async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
         knot_ms: 20.0,
         noisy: false,
         truth_runs: 0,
+        zero_counts: [0.0; 3],
     }];
     if full {
         for (name, lsb) in [("lsb_1e-6", 1e-6), ("lsb_1e-5", 1e-5)] {
@@ -1923,6 +1930,7 @@ async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
                 knot_ms: 20.0,
                 noisy: false,
                 truth_runs: boot,
+                zero_counts: [0.0; 3],
             });
         }
     }
@@ -1933,7 +1941,25 @@ async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
         knot_ms: 20.0,
         noisy: false,
         truth_runs: if full { boot } else { 0 },
+        zero_counts: [0.0; 3],
     });
+    if full {
+        // The encoders' zero off the plan's angles: holds are no longer count-aligned.
+        for (name, z) in [
+            ("lsb_1e-4_zero_a", [0.37, -0.21, 0.13]),
+            ("lsb_1e-4_zero_b", [-0.44, 0.29, 0.08]),
+        ] {
+            cases.push(LogCase {
+                name,
+                lsb_deg: 1e-4,
+                rate_hz: 500.0,
+                knot_ms: 20.0,
+                noisy: false,
+                truth_runs: boot,
+                zero_counts: z,
+            });
+        }
+    }
     if full {
         cases.push(LogCase {
             name: "lsb_1e-4_100hz",
@@ -1942,6 +1968,7 @@ async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
             knot_ms: 50.0,
             noisy: false,
             truth_runs: 0,
+            zero_counts: [0.0; 3],
         });
         cases.push(LogCase {
             name: "lsb_1e-4_2000hz",
@@ -1950,6 +1977,7 @@ async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
             knot_ms: 20.0,
             noisy: false,
             truth_runs: 0,
+            zero_counts: [0.0; 3],
         });
     }
     cases.push(LogCase {
@@ -1959,6 +1987,7 @@ async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
         knot_ms: 20.0,
         noisy: true,
         truth_runs: boot,
+        zero_counts: [0.37, -0.21, 0.13],
     });
     let out = ctx.sweep.out.join("bench_log");
     let bin = ctx.sweep.bin_dir.clone();
@@ -1998,7 +2027,7 @@ async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
     };
     let truth = |name: &str| fit_truth(name, &da, &dg, false);
     let mut table = String::from(
-        "| case | encoder count (deg) | encoder rate (Hz) | IMU noise | worst delay error (ns) | of | its encoder share 1σ (ns) | worst error / total 1σ |\n|---|---|---|---|---|---|---|---|\n",
+        "| case | encoder count (deg) | zero (counts off the plan) | encoder rate (Hz) | IMU noise | worst delay error (ns) | of | its encoder share 1σ (ns) | worst error / total 1σ |\n|---|---|---|---|---|---|---|---|---|\n",
     );
     let mut points = Vec::new();
     let mut shares = Vec::new();
@@ -2038,13 +2067,14 @@ async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
             }
         }
         table.push_str(&format!(
-            "| {} | {} | {} | {} | {:+.1} | {} | {} | {} |\n",
+            "| {} | {} | {:?} | {} | {} | {:+.1} | {} | {} | {} |\n",
             c.name,
             if c.lsb_deg > 0.0 {
                 format!("{:e}", c.lsb_deg)
             } else {
                 "exact".into()
             },
+            c.zero_counts,
             c.rate_hz,
             if c.noisy { "set D" } else { "none" },
             worst.0,
@@ -2052,7 +2082,7 @@ async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
             worst.2.map_or("–".into(), |s| format!("{s:.1}")),
             worst_ratio.map_or("–".into(), |r| format!("{r:.2}")),
         ));
-        if !c.noisy && c.rate_hz == 500.0 && c.lsb_deg > 0.0 {
+        if !c.noisy && c.rate_hz == 500.0 && c.lsb_deg > 0.0 && c.zero_counts == [0.0; 3] {
             points.push((c.lsb_deg, worst.0.abs()));
             if let Some(s) = worst.2 {
                 shares.push((c.lsb_deg, s));
@@ -2103,19 +2133,48 @@ async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
             .curve(Curve::new("|error|", pts, Style::Points)),
         )?;
     }
+    let ratio = |name: &str| -> Option<f64> {
+        let k = cases.iter().position(|c| c.name == name)?;
+        let mut worst: Option<f64> = None;
+        for (n, v, _, total) in &results[k] {
+            let t = (*total)?;
+            let r = (v - truth(n).ok()?).abs() / t;
+            worst = Some(worst.map_or(r, |w: f64| w.max(r)));
+        }
+        worst
+    };
+    let calibration = match (
+        ratio("lsb_1e-4"),
+        ratio("lsb_1e-4_zero_a"),
+        ratio("lsb_1e-4_zero_b"),
+    ) {
+        (Some(aligned), Some(a), Some(b)) => format!(
+            " How well the re-quantised truths describe the rounding depends on where the \
+             counts fall. With the encoders' zero off the plan's angles (rows zero_a and \
+             zero_b), the worst delay lies {:.2} of its total 1σ from the truth. With the \
+             plan's hold angles exactly on counts (row lsb_1e-4), it lies {aligned:.2}: the \
+             rounding there leaves a systematic part that a shifted zero does not \
+             reproduce{}.",
+            a.max(b),
+            if aligned > 3.0 {
+                ", and the share underestimates it"
+            } else {
+                ""
+            }
+        ),
+        _ => String::new(),
+    };
     o.text = format!(
-        "The three-roll plan with set E's delays, exported by `nav-log export` as the CSV logs of \
-         docs/bench-logs.md (the IMU's samples, and the encoder angles at the rate given, rounded to \
-         the count given) and navigated back by `nav-log run`. The truth is rebuilt from the encoders \
-         (docs/physics.md#encoder-truth: a cubic spline with 20 ms knots of their residual from the plan); the \
-         model fit then estimates the six delays and six biases. \"Its encoder share\" is the standard \
-         deviation of the worst delay over {boot} fits against re-quantised truths (a random sub-count \
-         shift of each axis's zero), and \"total 1σ\" adds it in quadrature to the fit's own 1σ. \
-         Without noise the fit's own 1σ is a floor, so the total is the encoder share alone.\n\n\
-         Quantisation is the limit, not the encoder rate: the error grows about linearly with the count, and \
-         100, 500 or 2000 Hz at the same count give errors of the same size. Its errors are deterministic patterns \
-         (constant over a hold; slow sawtooths in the ramps), not white noise: the re-quantised truths \
-         estimate their effect, with the spread of an estimate from {boot} samples (±25 %)."
+        "The three-roll plan with set E's delays is exported by `nav-log export` as the CSV logs of \
+         docs/bench-logs.md: the IMU's samples, and the encoder angles at the rate given, rounded to \
+         the count given, with the encoders' zero the given fraction of a count off the plan's \
+         angles. `nav-log run` navigates it back. The truth is rebuilt from the encoders \
+         (docs/physics.md#encoder-truth: a cubic spline with 20 ms knots of their residual from the \
+         plan), and the model fit estimates the six delays and six biases. \"Its encoder share\" is \
+         the standard deviation of the worst delay over {boot} fits against re-quantised truths (a \
+         random sub-count shift of each axis's zero). \"Total 1σ\" adds it in quadrature to the \
+         fit's own 1σ. Without noise the fit's own 1σ is a floor, so the total is the encoder share \
+         alone. A share estimated from {boot} fits is itself uncertain by about ±25 %.{calibration}"
     );
     Ok(o)
 }

@@ -500,8 +500,17 @@ impl EncoderLog {
 
 /// The table's log of `plan` as a real table's encoders would give it: every axis's
 /// angle at `rate_hz` from plan time 0 through `end_s`, rounded to `lsb_deg` counts,
-/// stamped on the IMU's clock (plan time + `origin_s`). The CSV text, header first.
-pub fn encoder_csv(plan: &Plan, rate_hz: f64, lsb_deg: f64, end_s: f64, origin_s: f64) -> String {
+/// stamped on the IMU's clock (plan time + `origin_s`). The encoders' zero sits
+/// `zero_counts` of a count (per axis) off the plan's: a real table's counts do not
+/// fall on the plan's angles. The CSV text, header first.
+pub fn encoder_csv(
+    plan: &Plan,
+    rate_hz: f64,
+    lsb_deg: f64,
+    zero_counts: &[f64],
+    end_s: f64,
+    origin_s: f64,
+) -> String {
     let axes = plan.table.axes.len();
     let mut out = String::from("# sinsbench encoder log: plan time + origin, angles in deg\n");
     out += "t_s";
@@ -514,10 +523,11 @@ pub fn encoder_csv(plan: &Plan, rate_hz: f64, lsb_deg: f64, end_s: f64, origin_s
         let t = i as f64 / rate_hz;
         let s = plan.axis_states(t);
         out += &format!("{}", t + origin_s);
-        for k in s.iter().take(axes) {
+        for (j, k) in s.iter().take(axes).enumerate() {
             let deg = k.angle_rad.to_degrees();
             let q = if lsb_deg > 0.0 {
-                (deg / lsb_deg).round() * lsb_deg
+                let z = zero_counts.get(j).copied().unwrap_or(0.0);
+                ((deg / lsb_deg + z).round() - z) * lsb_deg
             } else {
                 deg
             };

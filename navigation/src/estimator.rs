@@ -607,6 +607,33 @@ fn step_noise(c: &Matrix3<f64>, noise: &WhiteNoise, h: f64) -> Mat7 {
     q
 }
 
+/// What a run of `plan` would tell, before it is run (docs/physics.md#experiment-design):
+/// the fit of a record without errors from sample `start_index` through `last_index`.
+/// Its residuals are zero, so the estimate stays at zero after one pass, and its
+/// covariance is the inverse of the plan's information (with the delays' prior) for an
+/// IMU of `imu`'s rate and the noise densities of `opts` (or of `imu`): the predicted
+/// 1σ of every parameter, the rank, the condition number and what the plan cannot see.
+pub fn predict(
+    plan: &Plan,
+    imu: &ImuParams,
+    start_index: u64,
+    last_index: u64,
+    opts: &EstimatorOptions,
+) -> Result<Estimate, EstimateError> {
+    let every = (opts.epoch_s / imu.interval_s()).round().max(1.0) as u64;
+    let mut record = ErrorRecord::new(start_index, every);
+    let mut k = start_index;
+    while k < last_index && !record.overflowed() {
+        k = k.saturating_add(every).min(last_index);
+        record.offer(k, || [0.0; N_STATE]);
+    }
+    let once = EstimatorOptions {
+        max_iterations: 1,
+        ..*opts
+    };
+    fit(plan, imu, &record, &once)
+}
+
 /// Fits the parameters `opts` asks for to `record`, a run of an IMU with `imu`'s rate
 /// and noise densities on `plan`.
 pub fn fit(

@@ -4,6 +4,7 @@
 //! into [`RunConfig`]); an unknown top-level section is an error naming it. Every
 //! binary loads a scenario through [`Scenario::load`].
 
+pub mod design;
 pub mod run_config;
 
 pub use run_config::{Control, Pacing, RunConfig};

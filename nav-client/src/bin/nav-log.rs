@@ -80,6 +80,21 @@ enum Cmd {
         #[arg(long, default_value = "reports")]
         report_dir: PathBuf,
     },
+    /// Propose a plan: the scenario's plan as a skeleton, tuned (turns, rates, holds,
+    /// repeats) within a time budget and the table's limits for the smallest delay
+    /// uncertainty the model fit would give with the scenario's IMU grade.
+    Design {
+        scenario: PathBuf,
+        /// The time the plan may take (s), 1 to 86400.
+        #[arg(long)]
+        budget_s: f64,
+        /// Write the proposed scenario (the input with the plan replaced) here.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// How many of the best variants to list.
+        #[arg(long, default_value_t = 5)]
+        show: usize,
+    },
     /// Emulate the scenario and write its IMU log and encoder log.
     Export {
         scenario: PathBuf,
@@ -96,6 +111,11 @@ enum Cmd {
         /// stamps start.
         #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
         clock_origin_s: f64,
+        /// Where the encoders' zero sits, in counts off the plan's angles, per axis
+        /// (comma-separated, each within ±0.5; default 0: counts fall on the plan's
+        /// angles).
+        #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+        encoder_zero_counts: Vec<f64>,
         /// Also write imu.mcap: the IMU samples as a recording's imu/batch messages
         /// (batches of 100 samples, time stamps in plan time).
         #[arg(long)]
@@ -419,6 +439,7 @@ fn run(a: RunArgs) -> Result<bool> {
                     let mean = s.iter().sum::<f64>() / n;
                     let sd = (s.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
                     e.sigma = Some(sd);
+
                     t.sigma = p.sigma.map(|s0| s0.hypot(sd));
                 } else {
                     t.sigma = None;
@@ -474,13 +495,24 @@ fn export(
     out: &Path,
     rate_hz: f64,
     lsb_deg: f64,
+    zero_counts: &[f64],
     origin_s: f64,
     mcap: bool,
 ) -> Result<bool> {
     let rate_hz = check("encoder-rate-hz", rate_hz, 1.0, 100_000.0)?;
     let lsb_deg = check("encoder-lsb-deg", lsb_deg, 0.0, 1.0)?;
     let origin_s = check("clock-origin-s", origin_s, -1e6, 1e6)?;
+    for z in zero_counts {
+        check("encoder-zero-counts", *z, -0.5, 0.5)?;
+    }
     let sc = sinsbench_scenario::Scenario::load(scenario)?;
+    if zero_counts.len() > sc.bench.table.axis.len() {
+        bail!(
+            "--encoder-zero-counts gives {} values, the table has {} axes",
+            zero_counts.len(),
+            sc.bench.table.axis.len()
+        );
+    }
     let imu = sc.imu_params()?;
     let plan = Arc::new(sc.plan()?);
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
@@ -514,7 +546,7 @@ fn export(
     let enc_path = out.join("encoders.csv");
     std::fs::write(
         &enc_path,
-        bench_log::encoder_csv(&plan, rate_hz, lsb_deg, end_s, origin_s),
+        bench_log::encoder_csv(&plan, rate_hz, lsb_deg, zero_counts, end_s, origin_s),
     )
     .with_context(|| format!("cannot write {}", enc_path.display()))?;
     eprintln!(
@@ -584,6 +616,113 @@ fn write_mcap(path: &Path, plan: Arc<Plan>, imu: &ImuParams, last: u64) -> Resul
     Ok(())
 }
 
+fn design(scenario: &Path, budget_s: f64, out: Option<&Path>, show: usize) -> Result<bool> {
+    use sinsbench_scenario::design;
+    let budget_s = check("budget-s", budget_s, 1.0, 86_400.0)?;
+    let sc = sinsbench_scenario::Scenario::load(scenario)?;
+    let imu = sc.imu_params()?;
+    let opts =
+        sc.nav_options()?
+            .estimate
+            .unwrap_or_else(|| sinsbench_nav::estimator::EstimatorOptions {
+                noise: Some(sinsbench_nav::estimator::WhiteNoise::of(&imu.errors)),
+                ..Default::default()
+            });
+    let noise = opts
+        .noise
+        .unwrap_or_else(|| sinsbench_nav::estimator::WhiteNoise::of(&imu.errors));
+    if noise
+        .gyro_rad_sqrt_s
+        .iter()
+        .chain(&noise.accel_mps_sqrt_s)
+        .all(|&q| q == 0.0)
+    {
+        bail!(
+            "the scenario gives no IMU noise (its [imu] errors or [nav.estimate] \
+             arw_deg_sqrt_h / vrw_mps_sqrt_h): without it every plan looks perfect"
+        );
+    }
+    let variants = design::variants(&sc.bench, budget_s);
+    if variants.is_empty() {
+        bail!(
+            "no variant of the scenario's plan fits in {budget_s} s within the table's limits \
+             (its shortest form is longer, or the table refuses it)"
+        );
+    }
+    eprintln!(
+        "nav-log: assessing {} variants of the plan within {budget_s} s",
+        variants.len()
+    );
+    let jobs = std::thread::available_parallelism().map_or(2, |n| n.get());
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results = std::sync::Mutex::new(Vec::new());
+    std::thread::scope(|scope| {
+        for _ in 0..jobs {
+            scope.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some(v) = variants.get(i) else { break };
+                    let r = design::assess(&sc.bench, v, &imu, sc.tail_s(), &opts);
+                    results.lock().unwrap_or_else(|e| e.into_inner()).push(r);
+                }
+            });
+        }
+    });
+    let mut assessed = Vec::new();
+    for r in results.into_inner().unwrap_or_else(|e| e.into_inner()) {
+        assessed.push(r.map_err(|e| anyhow::anyhow!("a variant could not be assessed: {e}"))?);
+    }
+    design::rank(&mut assessed);
+    println!(
+        "| turns x | rate (of limit) | holds (s) | repeats | duration (s) | delays observed | largest delay 1σ (ns) |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    for a in assessed.iter().take(show.max(1)) {
+        let v = &a.variant;
+        println!(
+            "| {} | {} | {} | {} | {:.1} | {} | {:.1} |",
+            v.turns_times,
+            v.rate_fraction,
+            v.hold_s,
+            v.repeats,
+            v.duration_s,
+            a.observed_delays,
+            a.worst_delay_sigma_s * 1e9
+        );
+    }
+    let best = &assessed[0];
+    println!("\nPredicted 1σ of the best variant (docs/physics.md#experiment-design):");
+    for (name, unit, s) in &best.sigmas {
+        match s {
+            Some(s) => println!("  {name}: {s:.3e} {unit}"),
+            None => println!("  {name}: not observed"),
+        }
+    }
+    if let Some(out) = out {
+        let text = std::fs::read_to_string(scenario)
+            .with_context(|| format!("cannot read {}", scenario.display()))?;
+        let header = format!(
+            "# Proposed by `nav-log design --budget-s {budget_s}` from {}: rolls x{} turns at \
+             {} of the axis limits, holds of {} s, the plan {} times; predicted largest delay \
+             1σ {:.1} ns.\n",
+            scenario.display(),
+            best.variant.turns_times,
+            best.variant.rate_fraction,
+            best.variant.hold_s,
+            best.variant.repeats,
+            best.worst_delay_sigma_s * 1e9
+        );
+        let proposed = header + &design::with_segments(&text, &best.variant.segments);
+        // What is written must load as a scenario.
+        sinsbench_scenario::Scenario::parse(&out.display().to_string(), &proposed)
+            .and_then(|s| s.plan().map(|_| ()))
+            .context("the proposed scenario does not load (a bug)")?;
+        std::fs::write(out, proposed).with_context(|| format!("cannot write {}", out.display()))?;
+        eprintln!("nav-log: wrote {}", out.display());
+    }
+    Ok(true)
+}
+
 fn main() -> ExitCode {
     sinsbench_bus::init_tracing();
     let cli = Cli::parse();
@@ -609,18 +748,26 @@ fn main() -> ExitCode {
             truth_runs: *truth_runs,
             report_dir,
         }),
+        Cmd::Design {
+            scenario,
+            budget_s,
+            out,
+            show,
+        } => design(scenario, *budget_s, out.as_deref(), *show),
         Cmd::Export {
             scenario,
             out,
             encoder_rate_hz,
             encoder_lsb_deg,
             clock_origin_s,
+            encoder_zero_counts,
             mcap,
         } => export(
             scenario,
             out,
             *encoder_rate_hz,
             *encoder_lsb_deg,
+            encoder_zero_counts,
             *clock_origin_s,
             *mcap,
         ),

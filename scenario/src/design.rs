@@ -1,0 +1,337 @@
+//! Experiment design (docs/physics.md#experiment-design): from a plan's skeleton (its
+//! orientations and rolls), the variants within a time budget and the table's limits,
+//! each with the 1σ the model fit would give for an IMU of the scenario's grade, before
+//! anything is run. No IO.
+//!
+//! The knobs: every roll's turns times `m`, every roll's rate (and acceleration) at a
+//! fraction of its axis's limits, every hold's length, and the whole skeleton repeated
+//! as often as the budget allows. A variant's information is the model fit's over a
+//! record without errors ([`sinsbench_nav::estimator::predict`]); the variants are
+//! ranked by the delays they observe, then by the largest delay 1σ.
+
+use sinsbench_imu::ImuParams;
+use sinsbench_motion::config::{BenchConfig, SegmentConfig};
+use sinsbench_nav::estimator::{self, EstimatorOptions, ParamKind};
+use sinsbench_nav::session::Scorer;
+
+/// Multipliers of every roll's turns tried.
+pub const TURNS: [i32; 3] = [1, 2, 4];
+/// Fractions of each axis's rate and acceleration limits tried for the rolls.
+pub const RATE_FRACTIONS: [f64; 2] = [0.5, 1.0];
+/// Hold lengths tried (s).
+pub const HOLDS_S: [f64; 3] = [1.0, 2.0, 5.0];
+/// At most this many repetitions of the skeleton.
+pub const MAX_REPEATS: usize = 1000;
+
+/// One variant of the skeleton.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Variant {
+    pub turns_times: i32,
+    /// Fraction of the axis limits (an axis without limits keeps the skeleton's rate).
+    pub rate_fraction: f64,
+    pub hold_s: f64,
+    pub repeats: usize,
+    pub segments: Vec<SegmentConfig>,
+    pub duration_s: f64,
+}
+
+/// A variant with what the fit would give.
+#[derive(Clone, Debug)]
+pub struct Assessed {
+    pub variant: Variant,
+    /// Observed delays (of those fitted) and the largest of their 1σ (s).
+    pub observed_delays: usize,
+    pub worst_delay_sigma_s: f64,
+    /// Every parameter: name, unit, 1σ in the report's unit (`None`: not observed).
+    pub sigmas: Vec<(String, String, Option<f64>)>,
+    pub rank: usize,
+}
+
+/// The variants of `bench`'s plan within `budget_s` that its table can run (each
+/// validated as a plan), from the skeleton repeated as often as fits.
+pub fn variants(bench: &BenchConfig, budget_s: f64) -> Vec<Variant> {
+    let mut out = Vec::new();
+    for &m in &TURNS {
+        for &f in &RATE_FRACTIONS {
+            for &hold in &HOLDS_S {
+                let one: Vec<SegmentConfig> = bench
+                    .plan
+                    .segment
+                    .iter()
+                    .map(|s| tuned(bench, s, m, f, hold))
+                    .collect();
+                let mut b = bench.clone();
+                b.plan.segment = one.clone();
+                let Ok(plan) = b.to_plan() else { continue };
+                let d = plan.duration_s();
+                if !(d > 0.0 && d <= budget_s) {
+                    continue;
+                }
+                // A repetition can take longer than the first (its moves start from
+                // where the one before ended): fewer repeats until the plan fits.
+                let mut repeats = ((budget_s / d).floor() as usize).clamp(1, MAX_REPEATS);
+                let fitted = loop {
+                    let segments: Vec<SegmentConfig> =
+                        (0..repeats).flat_map(|_| one.iter().cloned()).collect();
+                    b.plan.segment = segments.clone();
+                    match b.to_plan() {
+                        Ok(plan) if plan.duration_s() <= budget_s => {
+                            break Some((segments, plan.duration_s()));
+                        }
+                        _ if repeats > 1 => repeats -= 1,
+                        _ => break None,
+                    }
+                };
+                let Some((segments, duration_s)) = fitted else {
+                    continue;
+                };
+                out.push(Variant {
+                    turns_times: m,
+                    rate_fraction: f,
+                    hold_s: hold,
+                    repeats,
+                    segments,
+                    duration_s,
+                });
+            }
+        }
+    }
+    out
+}
+
+fn tuned(bench: &BenchConfig, s: &SegmentConfig, m: i32, f: f64, hold: f64) -> SegmentConfig {
+    let limits = |axis: usize| {
+        bench
+            .table
+            .axis
+            .get(axis.wrapping_sub(1))
+            .map(|a| (a.max_rate_deg_s, a.max_accel_deg_s2))
+            .unwrap_or((None, None))
+    };
+    match s.clone() {
+        SegmentConfig::Hold { label, .. } => SegmentConfig::Hold {
+            label,
+            duration_s: hold,
+        },
+        SegmentConfig::Roll {
+            label,
+            axis,
+            turns,
+            rate_deg_s,
+            accel_deg_s2,
+        } => {
+            let (r, a) = limits(axis);
+            SegmentConfig::Roll {
+                label,
+                axis,
+                turns: turns.saturating_mul(m),
+                rate_deg_s: r.map(|r| r * f).or(rate_deg_s),
+                accel_deg_s2: a.map(|a| a * f).or(accel_deg_s2),
+            }
+        }
+        other => other,
+    }
+}
+
+/// What the model fit would give for `v` with an IMU of `imu`'s rate and `opts`'
+/// noise (docs/physics.md#experiment-design).
+pub fn assess(
+    bench: &BenchConfig,
+    v: &Variant,
+    imu: &ImuParams,
+    tail_s: f64,
+    opts: &EstimatorOptions,
+) -> Result<Assessed, String> {
+    let mut b = bench.clone();
+    b.plan.segment = v.segments.clone();
+    let plan = b.to_plan().map_err(|e| e.to_string())?;
+    let start = Scorer::start_index_of(imu);
+    let last = imu.clock().last_index_at(plan.duration_s() + tail_s);
+    let e = estimator::predict(&plan, imu, start, last, opts).map_err(|e| e.to_string())?;
+    let mut observed = 0;
+    let mut worst: f64 = 0.0;
+    let mut sigmas = Vec::new();
+    for p in &e.params {
+        if p.param.kind == ParamKind::Delay
+            && let Some(s) = p.sigma
+        {
+            observed += 1;
+            worst = worst.max(s);
+        }
+        sigmas.push((
+            p.param.name(),
+            p.param.unit().to_string(),
+            p.sigma.map(|s| p.param.in_unit(s)),
+        ));
+    }
+    Ok(Assessed {
+        variant: v.clone(),
+        observed_delays: observed,
+        worst_delay_sigma_s: if observed > 0 { worst } else { f64::INFINITY },
+        sigmas,
+        rank: e.rank,
+    })
+}
+
+/// Ranks assessed variants: more observed delays first, then the smaller largest
+/// delay 1σ, then the shorter plan.
+pub fn rank(v: &mut [Assessed]) {
+    v.sort_by(|a, b| {
+        b.observed_delays
+            .cmp(&a.observed_delays)
+            .then(a.worst_delay_sigma_s.total_cmp(&b.worst_delay_sigma_s))
+            .then(a.variant.duration_s.total_cmp(&b.variant.duration_s))
+    });
+}
+
+/// The `[[plan.segment]]` tables of `segments`, as scenario TOML.
+pub fn segments_toml(segments: &[SegmentConfig]) -> String {
+    let mut out = String::new();
+    let opt = |out: &mut String, k: &str, v: Option<f64>| {
+        if let Some(v) = v {
+            out.push_str(&format!("{k} = {v:?}\n"));
+        }
+    };
+    for s in segments {
+        out.push_str("[[plan.segment]]\n");
+        let label = |out: &mut String, l: &Option<String>| {
+            if let Some(l) = l {
+                out.push_str(&format!("label = {l:?}\n"));
+            }
+        };
+        match s {
+            SegmentConfig::Hold {
+                label: l,
+                duration_s,
+            } => {
+                label(&mut out, l);
+                out.push_str(&format!("kind = \"hold\"\nduration_s = {duration_s:?}\n"));
+            }
+            SegmentConfig::Roll {
+                label: l,
+                axis,
+                turns,
+                rate_deg_s,
+                accel_deg_s2,
+            } => {
+                label(&mut out, l);
+                out.push_str(&format!(
+                    "kind = \"roll\"\naxis = {axis}\nturns = {turns}\n"
+                ));
+                opt(&mut out, "rate_deg_s", *rate_deg_s);
+                opt(&mut out, "accel_deg_s2", *accel_deg_s2);
+            }
+            SegmentConfig::Rotate {
+                label: l,
+                axis,
+                angle_deg,
+                rate_deg_s,
+                accel_deg_s2,
+            }
+            | SegmentConfig::MoveTo {
+                label: l,
+                axis,
+                angle_deg,
+                rate_deg_s,
+                accel_deg_s2,
+            } => {
+                label(&mut out, l);
+                let kind = if matches!(s, SegmentConfig::Rotate { .. }) {
+                    "rotate"
+                } else {
+                    "move_to"
+                };
+                out.push_str(&format!(
+                    "kind = \"{kind}\"\naxis = {axis}\nangle_deg = {angle_deg:?}\n"
+                ));
+                opt(&mut out, "rate_deg_s", *rate_deg_s);
+                opt(&mut out, "accel_deg_s2", *accel_deg_s2);
+            }
+            SegmentConfig::ConstantRate {
+                label: l,
+                axis,
+                rate_deg_s,
+                duration_s,
+                accel_deg_s2,
+            } => {
+                label(&mut out, l);
+                out.push_str(&format!(
+                    "kind = \"constant_rate\"\naxis = {axis}\nrate_deg_s = {rate_deg_s:?}\nduration_s = {duration_s:?}\n"
+                ));
+                opt(&mut out, "accel_deg_s2", *accel_deg_s2);
+            }
+            SegmentConfig::Rocking {
+                label: l,
+                axis,
+                amplitude_deg,
+                frequency_hz,
+                duration_s,
+                ramp_s,
+                phase_deg,
+            } => {
+                label(&mut out, l);
+                out.push_str(&format!(
+                    "kind = \"rocking\"\naxis = {axis}\namplitude_deg = {amplitude_deg:?}\nfrequency_hz = {frequency_hz:?}\nduration_s = {duration_s:?}\n"
+                ));
+                opt(&mut out, "ramp_s", *ramp_s);
+                opt(&mut out, "phase_deg", *phase_deg);
+            }
+            SegmentConfig::Precession {
+                label: l,
+                outer_rate_deg_s,
+                inner_rate_deg_s,
+                preset,
+                detuning,
+                cone_angle_deg,
+                duration_s,
+                accel_deg_s2,
+            } => {
+                label(&mut out, l);
+                out.push_str(&format!(
+                    "kind = \"precession\"\nouter_rate_deg_s = {outer_rate_deg_s:?}\ncone_angle_deg = {cone_angle_deg:?}\nduration_s = {duration_s:?}\n"
+                ));
+                opt(&mut out, "inner_rate_deg_s", *inner_rate_deg_s);
+                if let Some(p) = preset {
+                    let name = match p {
+                        sinsbench_motion::config::PrecessionPreset::OneToTwo => "one_to_two",
+                        sinsbench_motion::config::PrecessionPreset::Detuned => "detuned",
+                    };
+                    out.push_str(&format!("preset = \"{name}\"\n"));
+                }
+                opt(&mut out, "detuning", *detuning);
+                opt(&mut out, "accel_deg_s2", *accel_deg_s2);
+            }
+        }
+    }
+    out
+}
+
+/// `text` (a scenario file) with its `[[plan.segment]]` tables replaced by
+/// `segments`, placed where the first of them stood.
+pub fn with_segments(text: &str, segments: &[SegmentConfig]) -> String {
+    let mut out = String::new();
+    let mut in_segment = false;
+    let mut placed = false;
+    for line in text.lines() {
+        let t = line.trim_start();
+        if t.starts_with("[[plan.segment]]") {
+            in_segment = true;
+            if !placed {
+                out.push_str(&segments_toml(segments));
+                placed = true;
+            }
+            continue;
+        }
+        if in_segment && t.starts_with('[') {
+            in_segment = false;
+        }
+        if !in_segment {
+            out.push_str(line);
+            out.push('\n');
+        }
+    }
+    if !placed {
+        out.push_str(&segments_toml(segments));
+    }
+    out
+}

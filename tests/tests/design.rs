@@ -1,0 +1,147 @@
+//! Experiment design (docs/physics.md#experiment-design): the covariance a plan will
+//! give, predicted from a record without errors, is the covariance the model fit
+//! reports for a real (emulated) run of it; and `nav-log design` proposes a plan within
+//! its budget that the table can run and that beats its skeleton.
+
+use sinsbench_nav::estimator;
+use sinsbench_nav::session::Scorer;
+use sinsbench_scenario::{Scenario, design};
+use sinsbench_tests::{bin_dir, root, temp_dir};
+use std::sync::Arc;
+
+/// The three-roll scenario with its commented navigation-grade errors switched on.
+fn noisy_three_roll() -> String {
+    let text = std::fs::read_to_string(root().join("scenarios/model_fit_three_roll.toml")).unwrap();
+    let noisy = text
+        .replace("# seed = 1\n", "seed = 1\n")
+        .replace("# [imu.", "[imu.")
+        .replace("# bias_mps2", "bias_mps2")
+        .replace("# vrw_mps_sqrt_h = [0.003", "vrw_mps_sqrt_h = [0.003")
+        .replace("# bias_deg_h", "bias_deg_h")
+        .replace(
+            "# arw_deg_sqrt_h = [0.002, 0.002, 0.002]\n\n",
+            "arw_deg_sqrt_h = [0.002, 0.002, 0.002]\n\n",
+        );
+    assert!(noisy.contains("\nseed = 1\n") && noisy.contains("\narw_deg_sqrt_h"));
+    noisy
+}
+
+/// The model fit's 1σ per parameter of an in-process run of `sc`.
+fn fitted_sigmas(sc: &Scenario) -> Vec<(String, Option<f64>)> {
+    let id = sinsbench_nav::report::Identity {
+        scenario: sc.path.clone(),
+        run_id: "in-process".into(),
+        algorithm: "sinsbench".into(),
+    };
+    let (r, _) = sinsbench_nav::run_in_process(
+        Arc::new(sc.plan().unwrap()),
+        sc.imu_params().unwrap(),
+        sc.nav_options().unwrap(),
+        sc.tail_s(),
+        &id,
+    );
+    let fit = r.predicted.model_fit.expect("a model fit");
+    assert!(fit.converged, "{fit:?}");
+    fit.parameters
+        .into_iter()
+        .map(|p| (p.name, p.sigma))
+        .collect()
+}
+
+#[test]
+fn the_predicted_sigma_is_the_sigma_the_fit_of_a_run_reports() {
+    // docs/physics.md#experiment-design: N does not depend on the record's values, and
+    // the Jacobians depend on the delays only through tau w (1e-4 relative here: 1.4 ms
+    // at 30 deg/s). So the prediction must match the run's reported 1σ to well within
+    // 1 % (the bound checked) for every parameter.
+    let sc = Scenario::parse("noisy.toml", &noisy_three_roll()).unwrap();
+    let plan = sc.plan().unwrap();
+    let imu = sc.imu_params().unwrap();
+    let opts = sc.nav_options().unwrap().estimate.unwrap();
+    let last = imu.clock().last_index_at(plan.duration_s() + sc.tail_s());
+    let e = estimator::predict(&plan, &imu, Scorer::start_index_of(&imu), last, &opts).unwrap();
+    let run = fitted_sigmas(&sc);
+    assert_eq!(e.rank, 12);
+    for (p, (name, sigma)) in e.params.iter().zip(&run) {
+        assert_eq!(&p.param.name(), name);
+        let predicted = p.param.in_unit(p.sigma.unwrap());
+        let reported = sigma.unwrap();
+        assert!(
+            (predicted / reported - 1.0).abs() < 0.01,
+            "{name}: predicted {predicted:e}, reported {reported:e}"
+        );
+    }
+}
+
+#[test]
+fn design_proposes_a_runnable_plan_within_its_budget_that_beats_its_skeleton() {
+    let dir = temp_dir("design");
+    let input = dir.join("noisy.toml");
+    std::fs::write(&input, noisy_three_roll()).unwrap();
+    let out = dir.join("proposed.toml");
+    let budget_s = 160.0;
+    let o = std::process::Command::new(bin_dir().join("nav-log"))
+        .args([
+            "design",
+            input.to_str().unwrap(),
+            "--budget-s",
+            "160",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        stdout.contains("Predicted 1σ of the best variant"),
+        "{stdout}"
+    );
+    // The proposal loads, fits the budget and the table (Plan::new checked its limits).
+    let proposed = Scenario::load(&out).unwrap();
+    let plan = proposed.plan().unwrap();
+    assert!(plan.duration_s() <= budget_s, "{} s", plan.duration_s());
+    // Every variant considered fits the budget (repeats start where the last ended).
+    let sc0 = Scenario::parse("noisy.toml", &noisy_three_roll()).unwrap();
+    let all = design::variants(&sc0.bench, budget_s);
+    assert!(all.len() >= 10, "{} variants", all.len());
+    for v in &all {
+        assert!(v.duration_s <= budget_s, "{v:?}");
+    }
+    // It beats the skeleton as given (its predicted largest delay 1σ is smaller).
+    let sc = Scenario::parse("noisy.toml", &noisy_three_roll()).unwrap();
+    let imu = sc.imu_params().unwrap();
+    let opts = sc.nav_options().unwrap().estimate.unwrap();
+    let skeleton = design::Variant {
+        turns_times: 1,
+        rate_fraction: 0.5,
+        hold_s: 2.0,
+        repeats: 1,
+        segments: sc.bench.plan.segment.clone(),
+        duration_s: sc.plan().unwrap().duration_s(),
+    };
+    let base = design::assess(&sc.bench, &skeleton, &imu, sc.tail_s(), &opts).unwrap();
+    let proposed_variant = design::Variant {
+        turns_times: 1,
+        rate_fraction: 1.0,
+        hold_s: 0.0,
+        repeats: 1,
+        segments: proposed.bench.plan.segment.clone(),
+        duration_s: plan.duration_s(),
+    };
+    let p = design::assess(
+        &proposed.bench,
+        &proposed_variant,
+        &imu,
+        proposed.tail_s(),
+        &opts,
+    )
+    .unwrap();
+    assert_eq!(p.observed_delays, 6);
+    assert!(
+        p.worst_delay_sigma_s < base.worst_delay_sigma_s,
+        "proposed {:e} s, skeleton {:e} s",
+        p.worst_delay_sigma_s,
+        base.worst_delay_sigma_s
+    );
+}
