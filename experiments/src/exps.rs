@@ -2151,13 +2151,13 @@ async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
         (Some(aligned), Some(a), Some(b)) => format!(
             " How well the re-quantised truths describe the rounding depends on where the \
              counts fall. With the encoders' zero off the plan's angles (rows zero_a and \
-             zero_b), the worst delay lies {:.2} of its total 1σ from the truth. With the \
-             plan's hold angles exactly on counts (row lsb_1e-4), it lies {aligned:.2}: the \
-             rounding there leaves a systematic part that a shifted zero does not \
-             reproduce{}.",
+             zero_b), the worst delay lies {:.2} of its total 1σ from the truth. With every \
+             count on the plan's angles (row lsb_1e-4), the worst lies {aligned:.2} of its \
+             total 1σ away{}.",
             a.max(b),
             if aligned > 3.0 {
-                ", and the share underestimates it"
+                ": there the share underestimates the error, for a reason not yet found \
+                 (the error is small, but its share smaller still)"
             } else {
                 ""
             }
