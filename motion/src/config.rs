@@ -7,7 +7,7 @@ use crate::plan::{Plan, SegmentKind, SegmentSpec};
 use crate::profile::{Profile, slew_for_angle, slew_for_rate};
 use crate::table::{AxisLimits, GimbalAxis, Site, Table};
 use nalgebra::{Matrix3, Vector3};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use sins_core::rotation::{from_euler_zyx, orthonormality_error};
 use sins_core::units::deg_to_rad;
 use std::f64::consts::TAU;
@@ -65,7 +65,7 @@ pub struct TableConfig {
 }
 
 /// How the inner rate of a precession is set.
-#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
 #[serde(rename_all = "snake_case")]
 pub enum PrecessionPreset {
     /// Inner rate (relative to the middle gimbal) = -outer/2: the resonance at which
@@ -77,7 +77,8 @@ pub enum PrecessionPreset {
 
 /// One `[[plan.segment]]`, tagged by `kind`. Axes are numbered from 1 (outer).
 /// Rates and accelerations default to the axis' limits where it has them.
-#[derive(Clone, Debug, Deserialize, PartialEq)]
+/// Serialised, it is the same TOML table (absent options are left out).
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum SegmentConfig {
     /// All axes rest for `duration_s`.
@@ -148,7 +149,7 @@ pub enum SegmentConfig {
 }
 
 /// `[plan]`.
-#[derive(Clone, Debug, Default, Deserialize, PartialEq)]
+#[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct PlanConfig {
     /// May be empty only when the table runs in command mode (`[run] control =

@@ -93,7 +93,8 @@ impl Track {
             return bad(format!("knot spacing {knot_s} s: must be positive"));
         }
         for (i, w) in t_s.windows(2).enumerate() {
-            if w[1] <= w[0] || w[1].is_nan() || !w[1].is_finite() || !w[0].is_finite() {
+            // Also refuses NaN and infinities (no finite order).
+            if !(w[0].is_finite() && w[1].is_finite()) || w[1] <= w[0] {
                 return bad(format!(
                     "encoder time stamps must increase: sample {} at {} s follows {} s",
                     i + 2,

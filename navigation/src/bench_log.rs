@@ -64,6 +64,25 @@ pub fn is_data(line: &str) -> bool {
     !t.is_empty() && !t.starts_with('#')
 }
 
+/// The refusal of line `line` of `file`.
+fn line_error(file: &'static str, line: u64) -> impl Fn(String) -> LogError {
+    move |message| LogError::Line {
+        file,
+        line,
+        message,
+    }
+}
+
+/// A data line's fields, once its length is within [`MAX_LINE_BYTES`].
+fn fields<'a>(file: &'static str, line_no: u64, line: &'a str) -> Result<Vec<&'a str>, LogError> {
+    if line.len() > MAX_LINE_BYTES {
+        return Err(line_error(file, line_no)(format!(
+            "longer than {MAX_LINE_BYTES} bytes"
+        )));
+    }
+    Ok(split(line))
+}
+
 fn split(line: &str) -> Vec<&str> {
     line.trim().split(',').map(str::trim).collect()
 }
@@ -181,15 +200,8 @@ impl ImuLogReader {
     /// messages): its index from its time stamp on the sample clock.
     pub fn sample(&mut self, line_no: u64, line: &str) -> Result<ImuSample, LogError> {
         let file = "IMU log";
-        let err = |message: String| LogError::Line {
-            file,
-            line: line_no,
-            message,
-        };
-        if line.len() > MAX_LINE_BYTES {
-            return Err(err(format!("longer than {MAX_LINE_BYTES} bytes")));
-        }
-        let f = split(line);
+        let err = line_error(file, line_no);
+        let f = fields(file, line_no, line)?;
         if f.len() != self.n_cols {
             return Err(err(format!(
                 "{} columns, the header names {}",
@@ -261,18 +273,19 @@ pub fn imu_csv_header(form: OutputForm) -> String {
 }
 
 /// One IMU log line for sample `s` stamped `t_s` (shortest round-trip decimals: the
-/// values read back are the same bits).
-pub fn imu_csv_line(t_s: f64, s: &ImuSample, form: OutputForm) -> String {
+/// values read back are the same bits); `None` when the sample lacks `form`'s values.
+pub fn imu_csv_line(t_s: f64, s: &ImuSample, form: OutputForm) -> Option<String> {
     let (a, b) = match (form, s.increments, s.rates) {
         (OutputForm::Rates, _, Some(r)) => (r.omega_body_rad_s, r.f_body_mps2),
-        (_, Some(x), _) => (x.dtheta_body_rad, x.dv_body_mps),
-        (_, None, Some(r)) => (r.omega_body_rad_s, r.f_body_mps2),
-        _ => Default::default(),
+        (OutputForm::Increments | OutputForm::Both, Some(x), _) => {
+            (x.dtheta_body_rad, x.dv_body_mps)
+        }
+        _ => return None,
     };
-    format!(
+    Some(format!(
         "{t_s},{},{},{},{},{},{}",
         a[0], a[1], a[2], b[0], b[1], b[2]
-    )
+    ))
 }
 
 /// The table's log: time stamps and the angle of every axis.
@@ -341,15 +354,8 @@ impl EncoderLog {
             if !is_data(line) {
                 continue;
             }
-            let err = |message: String| LogError::Line {
-                file,
-                line: no,
-                message,
-            };
-            if line.len() > MAX_LINE_BYTES {
-                return Err(err(format!("longer than {MAX_LINE_BYTES} bytes")));
-            }
-            let f = split(line);
+            let err = line_error(file, no);
+            let f = fields(file, no, line)?;
             let Some((cols, t_col, n)) = &header else {
                 let t_col = f
                     .iter()
@@ -448,7 +454,6 @@ impl EncoderLog {
             }
             max_res.push(r.iter().fold(0.0f64, |m, x| m.max(x.abs())).to_degrees());
             residual.push(r);
-            let _ = j;
         }
         let track = Track::fit(&t, &residual, knot_s).map_err(|e| LogError::File {
             file,
@@ -558,10 +563,10 @@ mod tests {
             rates: None,
         };
         let mut r = ImuLogReader::new(&imu_csv_header(OutputForm::Increments), &imu()).unwrap();
-        let first = r.sample(2, &imu_csv_line(0.001, &s, OutputForm::Increments));
+        let first = r.sample(2, &imu_csv_line(0.001, &s, OutputForm::Increments).unwrap());
         assert_eq!(first.unwrap().index, 1);
         let back = r
-            .sample(3, &imu_csv_line(0.007, &s, OutputForm::Increments))
+            .sample(3, &imu_csv_line(0.007, &s, OutputForm::Increments).unwrap())
             .unwrap();
         assert_eq!(back.index, 7);
         assert_eq!(back.increments, s.increments);

@@ -10,7 +10,7 @@
 //! ranked by the delays they observe, then by the largest delay 1σ.
 
 use sinsbench_imu::ImuParams;
-use sinsbench_motion::config::{BenchConfig, SegmentConfig};
+use sinsbench_motion::config::{BenchConfig, PlanConfig, SegmentConfig};
 use sinsbench_nav::estimator::{self, EstimatorOptions, ParamKind};
 use sinsbench_nav::session::Scorer;
 
@@ -186,124 +186,15 @@ pub fn rank(v: &mut [Assessed]) {
 
 /// The `[[plan.segment]]` tables of `segments`, as scenario TOML.
 pub fn segments_toml(segments: &[SegmentConfig]) -> String {
-    let mut out = String::new();
-    let opt = |out: &mut String, k: &str, v: Option<f64>| {
-        if let Some(v) = v {
-            out.push_str(&format!("{k} = {v:?}\n"));
-        }
-    };
-    for s in segments {
-        out.push_str("[[plan.segment]]\n");
-        let label = |out: &mut String, l: &Option<String>| {
-            if let Some(l) = l {
-                out.push_str(&format!("label = {l:?}\n"));
-            }
-        };
-        match s {
-            SegmentConfig::Hold {
-                label: l,
-                duration_s,
-            } => {
-                label(&mut out, l);
-                out.push_str(&format!("kind = \"hold\"\nduration_s = {duration_s:?}\n"));
-            }
-            SegmentConfig::Roll {
-                label: l,
-                axis,
-                turns,
-                rate_deg_s,
-                accel_deg_s2,
-            } => {
-                label(&mut out, l);
-                out.push_str(&format!(
-                    "kind = \"roll\"\naxis = {axis}\nturns = {turns}\n"
-                ));
-                opt(&mut out, "rate_deg_s", *rate_deg_s);
-                opt(&mut out, "accel_deg_s2", *accel_deg_s2);
-            }
-            SegmentConfig::Rotate {
-                label: l,
-                axis,
-                angle_deg,
-                rate_deg_s,
-                accel_deg_s2,
-            }
-            | SegmentConfig::MoveTo {
-                label: l,
-                axis,
-                angle_deg,
-                rate_deg_s,
-                accel_deg_s2,
-            } => {
-                label(&mut out, l);
-                let kind = if matches!(s, SegmentConfig::Rotate { .. }) {
-                    "rotate"
-                } else {
-                    "move_to"
-                };
-                out.push_str(&format!(
-                    "kind = \"{kind}\"\naxis = {axis}\nangle_deg = {angle_deg:?}\n"
-                ));
-                opt(&mut out, "rate_deg_s", *rate_deg_s);
-                opt(&mut out, "accel_deg_s2", *accel_deg_s2);
-            }
-            SegmentConfig::ConstantRate {
-                label: l,
-                axis,
-                rate_deg_s,
-                duration_s,
-                accel_deg_s2,
-            } => {
-                label(&mut out, l);
-                out.push_str(&format!(
-                    "kind = \"constant_rate\"\naxis = {axis}\nrate_deg_s = {rate_deg_s:?}\nduration_s = {duration_s:?}\n"
-                ));
-                opt(&mut out, "accel_deg_s2", *accel_deg_s2);
-            }
-            SegmentConfig::Rocking {
-                label: l,
-                axis,
-                amplitude_deg,
-                frequency_hz,
-                duration_s,
-                ramp_s,
-                phase_deg,
-            } => {
-                label(&mut out, l);
-                out.push_str(&format!(
-                    "kind = \"rocking\"\naxis = {axis}\namplitude_deg = {amplitude_deg:?}\nfrequency_hz = {frequency_hz:?}\nduration_s = {duration_s:?}\n"
-                ));
-                opt(&mut out, "ramp_s", *ramp_s);
-                opt(&mut out, "phase_deg", *phase_deg);
-            }
-            SegmentConfig::Precession {
-                label: l,
-                outer_rate_deg_s,
-                inner_rate_deg_s,
-                preset,
-                detuning,
-                cone_angle_deg,
-                duration_s,
-                accel_deg_s2,
-            } => {
-                label(&mut out, l);
-                out.push_str(&format!(
-                    "kind = \"precession\"\nouter_rate_deg_s = {outer_rate_deg_s:?}\ncone_angle_deg = {cone_angle_deg:?}\nduration_s = {duration_s:?}\n"
-                ));
-                opt(&mut out, "inner_rate_deg_s", *inner_rate_deg_s);
-                if let Some(p) = preset {
-                    let name = match p {
-                        sinsbench_motion::config::PrecessionPreset::OneToTwo => "one_to_two",
-                        sinsbench_motion::config::PrecessionPreset::Detuned => "detuned",
-                    };
-                    out.push_str(&format!("preset = \"{name}\"\n"));
-                }
-                opt(&mut out, "detuning", *detuning);
-                opt(&mut out, "accel_deg_s2", *accel_deg_s2);
-            }
-        }
+    #[derive(serde::Serialize)]
+    struct Wrapper<'a> {
+        plan: &'a PlanConfig,
     }
-    out
+    let plan = PlanConfig {
+        segment: segments.to_vec(),
+    };
+    // Segments hold only numbers, strings and options: always representable.
+    toml::to_string(&Wrapper { plan: &plan }).expect("a plan serialises as TOML")
 }
 
 /// `text` (a scenario file) with its `[[plan.segment]]` tables replaced by
@@ -334,4 +225,24 @@ pub fn with_segments(text: &str, segments: &[SegmentConfig]) -> String {
         out.push_str(&segments_toml(segments));
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn segments_written_as_toml_read_back_the_same() {
+        let text = "[[plan.segment]]\nkind = \"hold\"\nduration_s = 2.0\n\
+                    [[plan.segment]]\nlabel = \"r\"\nkind = \"roll\"\naxis = 2\nturns = -3\nrate_deg_s = 30.0\n\
+                    [[plan.segment]]\nkind = \"precession\"\nouter_rate_deg_s = 10.0\npreset = \"one_to_two\"\n\
+                    cone_angle_deg = 30.0\nduration_s = 5.0\n";
+        #[derive(serde::Deserialize)]
+        struct W {
+            plan: PlanConfig,
+        }
+        let first: W = toml::from_str(text).unwrap();
+        let again: W = toml::from_str(&segments_toml(&first.plan.segment)).unwrap();
+        assert_eq!(first.plan, again.plan);
+    }
 }

@@ -237,7 +237,7 @@ fn navigate(
     tail_s: f64,
     id: &Identity,
 ) -> Result<Pass> {
-    let last = Imu::new(plan.clone(), imu.clone()).last_index_at(plan.duration_s() + tail_s);
+    let last = imu.clock().last_index_at(plan.duration_s() + tail_s);
     let mut session = NavSession::new(plan, imu.clone(), opts);
     let mut past_end = 0u64;
     let mut feed = |s: &ImuSample, session: &mut NavSession| {
@@ -533,11 +533,9 @@ fn export(
     writeln!(w, "{}", bench_log::imu_csv_header(imu.form))?;
     for _ in 0..last {
         let s = emulator.next_sample();
-        writeln!(
-            w,
-            "{}",
-            bench_log::imu_csv_line(s.index as f64 * h + origin_s, &s, imu.form)
-        )?;
+        let line = bench_log::imu_csv_line(s.index as f64 * h + origin_s, &s, imu.form)
+            .with_context(|| format!("sample {} has no {:?} values", s.index, imu.form))?;
+        writeln!(w, "{line}")?;
     }
     w.flush()?;
     if mcap {
