@@ -24,7 +24,7 @@ pub struct Ctx {
 }
 
 /// The experiments, in the order of the page docs/experiments.md.
-pub const ALL: [&str; 8] = [
+pub const ALL: [&str; 9] = [
     "roll_staircase",
     "unequal_delays",
     "gyro_vs_accel",
@@ -33,6 +33,7 @@ pub const ALL: [&str; 8] = [
     "rocking",
     "precession",
     "bench_log",
+    "designed_plan",
 ];
 
 /// Runs experiment `id`.
@@ -47,6 +48,7 @@ pub async fn run(ctx: &Ctx, id: &str) -> Result<Outcome> {
         "rocking" => rocking(ctx).await,
         "precession" => precession(ctx).await,
         "bench_log" => bench_log(ctx).await,
+        "designed_plan" => designed_plan(ctx).await,
         other => anyhow::bail!("unknown experiment {other:?}; known: {ALL:?}"),
     }
     .with_context(|| format!("experiment {id}"))?;
@@ -814,7 +816,7 @@ async fn model_fit(ctx: &Ctx) -> Result<Outcome> {
         ),
     ];
     let (da, dg) = (clean[0].1, clean[0].2);
-    let seeds: u64 = if ctx.reduced { 4 } else { 100 };
+    let seeds: u64 = if ctx.reduced { 4 } else { 200 };
     let compensated_seeds: u64 = if ctx.reduced { 1 } else { 50 };
     let mut specs = Vec::new();
     for (name, a, g) in &clean {
@@ -946,7 +948,7 @@ async fn model_fit(ctx: &Ctx) -> Result<Outcome> {
                 1.0,
                 0.2,
                 "docs/physics.md#model-fit: the covariance from the noise model. 20% is the target; the \
-                 spread of 100 seeds is itself uncertain by 1/sqrt(2 x 99) = 7%",
+                 spread of 200 seeds is itself uncertain by 1/sqrt(2 x 199) = 5%",
             ));
         }
     }
@@ -2175,6 +2177,238 @@ async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
          random sub-count shift of each axis's zero). \"Total 1σ\" adds it in quadrature to the \
          fit's own 1σ. Without noise the fit's own 1σ is a floor, so the total is the encoder share \
          alone. A share estimated from {boot} fits is itself uncertain by about ±25 %.{calibration}"
+    );
+    Ok(o)
+}
+
+// ------------------------------------------------------------ 9. the designed plan
+
+/// The three-roll plan with set E's delays and set D's noise (seed `seed`), as the
+/// model fit runs it.
+fn set_d_three_roll(title: &str, seed: u64, fit: bool) -> Scenario {
+    let mut s = three_roll_plan(title);
+    s.accel_delay_ns = SET_E_ACCEL_NS;
+    s.gyro_delay_ns = SET_E_GYRO_NS;
+    s.imu_errors = format!("seed = {seed}\n{NAV_GRADE_ERRORS}");
+    if fit {
+        s.nav_tables = FIT_TABLES.into();
+    }
+    s
+}
+
+const SET_E_ACCEL_NS: [i64; 3] = [730_000, -260_000, 1_410_000];
+const SET_E_GYRO_NS: [i64; 3] = [-120_000, 340_000, 55_000];
+
+async fn designed_plan(ctx: &Ctx) -> Result<Outcome> {
+    use sinsbench_scenario::design;
+    // The budget of the plan that is run, and the others shown beside it.
+    let budget_s = if ctx.reduced { 80.0 } else { 480.0 };
+    let budgets: Vec<f64> = if ctx.reduced {
+        vec![budget_s]
+    } else {
+        vec![80.0, 160.0, 320.0, budget_s, 960.0, 1920.0]
+    };
+    let seeds: u64 = if ctx.reduced { 2 } else { 50 };
+    let skeleton = set_d_three_roll("designed plan: the three-roll skeleton", 1, true).toml();
+    let sc = sinsbench_scenario::Scenario::parse("three-roll skeleton", &skeleton)?;
+    let mut o = Outcome {
+        id: "designed_plan",
+        title: "9. A designed plan: per-seed compensation under set D's noise".into(),
+        ..Default::default()
+    };
+    let mut table = String::from(
+        "| budget (s) | rolls' turns × | rate (of limit) | holds (s) | repeats | duration (s) | predicted 1σ (ns): τ_a1, τ_a2, τ_a3, τ_g1, τ_g2, τ_g3 |\n|---|---|---|---|---|---|---|\n",
+    );
+    let mut chosen = None;
+    for &b in &budgets {
+        let best = design::search(&sc, b, ctx.sweep.jobs)?
+            .into_iter()
+            .next()
+            .context("the search returned no variant")?;
+        let v = &best.variant;
+        let sig: Vec<String> = best
+            .sigmas
+            .iter()
+            .filter(|(n, _, _)| n.starts_with("tau"))
+            .map(|(_, _, s)| s.map_or("not observed".into(), |s| format!("{s:.0}")))
+            .collect();
+        table.push_str(&format!(
+            "| {b} | {} | {} | {} | {} | {:.1} | {} |\n",
+            v.turns_times,
+            v.rate_fraction,
+            v.hold_s,
+            v.repeats,
+            v.duration_s,
+            sig.join(", ")
+        ));
+        if b == budget_s {
+            chosen = Some(best);
+        }
+    }
+    o.tables.push(table);
+    let chosen = chosen.context("the run budget was not searched")?;
+    let predicted: Vec<(String, Option<f64>)> = chosen
+        .sigmas
+        .iter()
+        .map(|(n, _, s)| (n.clone(), *s))
+        .collect();
+    // The Monte Carlo on the designed plan: each seed's fit.
+    let mut specs = Vec::new();
+    for seed in 1..=seeds {
+        let s = set_d_three_roll(
+            &format!("designed plan ({budget_s} s budget), set D noise, seed {seed}"),
+            seed,
+            true,
+        );
+        specs.push(RunSpec {
+            name: format!("designed_seed{seed:03}"),
+            toml: design::with_segments(&s.toml(), &chosen.variant.segments),
+        });
+    }
+    let runs = sweep(ctx, "designed_plan", specs).await?;
+    o.runs = runs.len();
+    let fits: Vec<_> = runs.iter().map(fit_of).collect::<Result<_>>()?;
+    let n = fits.len() as f64;
+    let mut mc = format!(
+        "| parameter | truth | mean of {} | (mean − truth) / s.e. | spread (s.d.) | 1σ predicted by the design | 1σ reported by the runs | spread / reported 1σ |\n|---|---|---|---|---|---|---|---|\n",
+        fits.len()
+    );
+    for (k, (name, pred)) in predicted.iter().enumerate() {
+        let vals: Vec<(f64, f64)> = fits
+            .iter()
+            .map(|f| {
+                let p = &f.parameters[k];
+                anyhow::ensure!(
+                    &p.name == name,
+                    "parameter {} where {name} was designed",
+                    p.name
+                );
+                p.value
+                    .zip(p.sigma)
+                    .with_context(|| format!("{name} not observed"))
+            })
+            .collect::<Result<_>>()?;
+        let truth = fit_truth(name, &SET_E_ACCEL_NS, &SET_E_GYRO_NS, true)?;
+        let mean = vals.iter().map(|v| v.0).sum::<f64>() / n;
+        let sd =
+            (vals.iter().map(|v| (v.0 - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
+        let sigma = vals.iter().map(|v| v.1).sum::<f64>() / n;
+        let pred = pred.with_context(|| format!("the design did not observe {name}"))?;
+        mc.push_str(&format!(
+            "| {name} | {truth:.6e} | {mean:.6e} | {:+.2} | {sd:.3e} | {pred:.3e} | {sigma:.3e} | {:.3} |\n",
+            (mean - truth) / (sd / n.sqrt()),
+            sd / sigma
+        ));
+        o.checks.push(Check::relative(
+            format!("designed plan: {name}'s 1σ as the design predicted it"),
+            sigma,
+            pred,
+            0.01,
+            "docs/physics.md#experiment-design: the prediction is the fit's covariance for a record \
+             without errors; a run's own differs only through the iteration point, 1% bounds it",
+        ));
+        if !ctx.reduced {
+            let se = 1.0 / (2.0 * (n - 1.0)).sqrt();
+            o.checks.push(Check::relative(
+                format!("designed plan: spread of {name} against its 1σ"),
+                sd / sigma,
+                1.0,
+                3.0 * se,
+                "docs/physics.md#model-fit: a second plan for the covariance (section 5 holds it to \
+                 20% over 200 seeds). Here 3 times the spread's own uncertainty over these seeds, \
+                 1/sqrt(2 (n - 1)), since twelve parameters are checked at once",
+            ));
+        }
+    }
+    o.tables.push(mc);
+    // Compensation, checked on the three-roll plan with the same seed's noise: the
+    // delays' step is the run with delays less the run without, and what the
+    // compensation with this seed's fitted delays leaves of it.
+    let mut comp = Vec::new();
+    for (i, f) in fits.iter().enumerate() {
+        let seed = i as u64 + 1;
+        let get = |name: &str| {
+            f.parameters
+                .iter()
+                .find(|p| p.name == name)
+                .and_then(|p| p.value)
+                .map(|v| v.round() as i64)
+                .with_context(|| format!("{name} not fitted"))
+        };
+        let mut c = set_d_three_roll(
+            &format!("set D seed {seed}, delays fitted on the designed plan compensated"),
+            seed,
+            false,
+        );
+        c.compensate_accel_delay_ns = Some([get("tau_a1")?, get("tau_a2")?, get("tau_a3")?]);
+        c.compensate_gyro_delay_ns = Some([get("tau_g1")?, get("tau_g2")?, get("tau_g3")?]);
+        comp.push(spec(&format!("seed{seed:03}_compensated"), &c));
+        let u = set_d_three_roll(&format!("set D seed {seed}, delays"), seed, false);
+        comp.push(spec(&format!("seed{seed:03}_delays"), &u));
+        let mut r = set_d_three_roll(&format!("set D seed {seed}, no delays"), seed, false);
+        r.accel_delay_ns = [0; 3];
+        r.gyro_delay_ns = [0; 3];
+        comp.push(spec(&format!("seed{seed:03}_no_delay"), &r));
+    }
+    let rc = sweep(ctx, "designed_plan_compensated", comp).await?;
+    o.runs += rc.len();
+    let mut factors = Vec::new();
+    for (i, t) in rc.chunks(3).enumerate() {
+        let (c, u, r0) = (&t[0].report, &t[1].report, &t[2].report);
+        let (du, dc) = (
+            largest_roll_step(u, Some(r0)),
+            largest_roll_step(c, Some(r0)),
+        );
+        factors.push(du / dc);
+        if i < 3 {
+            o.compensation.push(Compensation {
+                quantity: format!(
+                    "set D seed {}: largest roll step less the noise's own",
+                    i + 1
+                ),
+                unit: "m/s",
+                fed_back: "the six delays fitted on the designed plan".into(),
+                uncompensated: du,
+                compensated: dc,
+            });
+        }
+        o.checks.push(Check::absolute(
+            format!(
+                "set D seed {}: the delays' roll step compensated 1000×",
+                i + 1
+            ),
+            dc / du,
+            0.0,
+            1e-3,
+            "docs/physics.md#compensation with the delays fitted on the designed plan; 1000× per \
+             seed is the target. Taken against the same seed's run without delays, whose steps are \
+             the noise's and the biases' own",
+        ));
+    }
+    let mut sorted = factors.clone();
+    sorted.sort_by(f64::total_cmp);
+    let worst = sorted.first().copied().unwrap_or(f64::NAN);
+    let median = sorted.get(sorted.len() / 2).copied().unwrap_or(f64::NAN);
+    let met = factors.iter().filter(|&&f| f >= 1000.0).count();
+    let v = &chosen.variant;
+    o.text = format!(
+        "`nav-log design` (docs/physics.md#experiment-design) takes the three-roll plan of section 5 \
+         as its skeleton and, for set D's IMU, proposes the variant with the smallest predicted delay \
+         1σ within each budget (first table: the best variant per budget). The {budget_s} s proposal \
+         (every roll's turns ×{}, at {} of the axis limits, holds of {} s, the plan {} times, \
+         {:.1} s) is run for {} seeds with set E's delays and set D's noise and biases, and fitted \
+         (second table: the 1σ the design predicted before any run, the runs' own, and the spread). \
+         Each seed's fitted delays are then fed back on the three-roll plan with the same seed's \
+         noise: the delays' share of the largest roll step falls {median:.0}× for the median seed, \
+         {worst:.0}× for the worst; {met} of {} seeds reach 1000×. Section 5's 77 s plan gives 140× \
+         for its worst seed.",
+        v.turns_times,
+        v.rate_fraction,
+        v.hold_s,
+        v.repeats,
+        v.duration_s,
+        fits.len(),
+        factors.len()
     );
     Ok(o)
 }

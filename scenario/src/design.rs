@@ -184,6 +184,86 @@ pub fn rank(v: &mut [Assessed]) {
     });
 }
 
+/// Why a design search could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum DesignError {
+    #[error("{0}")]
+    Scenario(#[from] crate::ScenarioError),
+    #[error(
+        "the scenario gives no IMU noise (its [imu] errors or [nav.estimate] \
+         arw_deg_sqrt_h / vrw_mps_sqrt_h): without it every plan looks perfect"
+    )]
+    NoNoise,
+    #[error(
+        "no variant of the scenario's plan fits in {0} s within the table's limits \
+         (its shortest form is longer, or the table refuses it)"
+    )]
+    NothingFits(f64),
+    #[error("a variant could not be assessed: {0}")]
+    Assess(String),
+}
+
+/// The estimator options a design assesses with: the scenario's `[nav.estimate]`, and
+/// its IMU's noise where that gives none.
+pub fn options_of(sc: &crate::Scenario) -> Result<EstimatorOptions, DesignError> {
+    let imu = sc.imu_params()?;
+    let mut opts = sc.nav_options()?.estimate.unwrap_or_default();
+    let noise = opts
+        .noise
+        .unwrap_or_else(|| estimator::WhiteNoise::of(&imu.errors));
+    if noise
+        .gyro_rad_sqrt_s
+        .iter()
+        .chain(&noise.accel_mps_sqrt_s)
+        .all(|&q| q == 0.0)
+    {
+        return Err(DesignError::NoNoise);
+    }
+    opts.noise = Some(noise);
+    Ok(opts)
+}
+
+/// Every variant of `sc`'s plan within `budget_s`, assessed on `jobs` threads and
+/// ranked best first ([`rank`]).
+pub fn search(
+    sc: &crate::Scenario,
+    budget_s: f64,
+    jobs: usize,
+) -> Result<Vec<Assessed>, DesignError> {
+    let imu = sc.imu_params()?;
+    let opts = options_of(sc)?;
+    let variants = variants(&sc.bench, budget_s);
+    if variants.is_empty() {
+        return Err(DesignError::NothingFits(budget_s));
+    }
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results = std::sync::Mutex::new(Vec::new());
+    std::thread::scope(|scope| {
+        for _ in 0..jobs.max(1) {
+            scope.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some(v) = variants.get(i) else { break };
+                    let r = assess(&sc.bench, v, &imu, sc.tail_s(), &opts);
+                    results
+                        .lock()
+                        .unwrap_or_else(|e| e.into_inner())
+                        .push((i, r));
+                }
+            });
+        }
+    });
+    let mut results = results.into_inner().unwrap_or_else(|e| e.into_inner());
+    // The order the threads finished in must not decide ties.
+    results.sort_by_key(|(i, _)| *i);
+    let mut assessed = Vec::with_capacity(results.len());
+    for (_, r) in results {
+        assessed.push(r.map_err(DesignError::Assess)?);
+    }
+    rank(&mut assessed);
+    Ok(assessed)
+}
+
 /// The `[[plan.segment]]` tables of `segments`, as scenario TOML.
 pub fn segments_toml(segments: &[SegmentConfig]) -> String {
     #[derive(serde::Serialize)]

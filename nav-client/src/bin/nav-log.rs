@@ -618,59 +618,9 @@ fn design(scenario: &Path, budget_s: f64, out: Option<&Path>, show: usize) -> Re
     use sinsbench_scenario::design;
     let budget_s = check("budget-s", budget_s, 1.0, 86_400.0)?;
     let sc = sinsbench_scenario::Scenario::load(scenario)?;
-    let imu = sc.imu_params()?;
-    let opts =
-        sc.nav_options()?
-            .estimate
-            .unwrap_or_else(|| sinsbench_nav::estimator::EstimatorOptions {
-                noise: Some(sinsbench_nav::estimator::WhiteNoise::of(&imu.errors)),
-                ..Default::default()
-            });
-    let noise = opts
-        .noise
-        .unwrap_or_else(|| sinsbench_nav::estimator::WhiteNoise::of(&imu.errors));
-    if noise
-        .gyro_rad_sqrt_s
-        .iter()
-        .chain(&noise.accel_mps_sqrt_s)
-        .all(|&q| q == 0.0)
-    {
-        bail!(
-            "the scenario gives no IMU noise (its [imu] errors or [nav.estimate] \
-             arw_deg_sqrt_h / vrw_mps_sqrt_h): without it every plan looks perfect"
-        );
-    }
-    let variants = design::variants(&sc.bench, budget_s);
-    if variants.is_empty() {
-        bail!(
-            "no variant of the scenario's plan fits in {budget_s} s within the table's limits \
-             (its shortest form is longer, or the table refuses it)"
-        );
-    }
-    eprintln!(
-        "nav-log: assessing {} variants of the plan within {budget_s} s",
-        variants.len()
-    );
     let jobs = std::thread::available_parallelism().map_or(2, |n| n.get());
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    let results = std::sync::Mutex::new(Vec::new());
-    std::thread::scope(|scope| {
-        for _ in 0..jobs {
-            scope.spawn(|| {
-                loop {
-                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                    let Some(v) = variants.get(i) else { break };
-                    let r = design::assess(&sc.bench, v, &imu, sc.tail_s(), &opts);
-                    results.lock().unwrap_or_else(|e| e.into_inner()).push(r);
-                }
-            });
-        }
-    });
-    let mut assessed = Vec::new();
-    for r in results.into_inner().unwrap_or_else(|e| e.into_inner()) {
-        assessed.push(r.map_err(|e| anyhow::anyhow!("a variant could not be assessed: {e}"))?);
-    }
-    design::rank(&mut assessed);
+    eprintln!("nav-log: assessing the variants of the plan within {budget_s} s");
+    let assessed = design::search(&sc, budget_s, jobs)?;
     println!(
         "| turns x | rate (of limit) | holds (s) | repeats | duration (s) | delays observed | largest delay 1σ (ns) |"
     );
