@@ -124,6 +124,19 @@ impl Plan {
         }
     }
 
+    /// The direction of every gimbal axis in ENU at plan time `t_s`, outer first: the
+    /// axis about which an error in that axis's angle turns the IMU.
+    pub fn axis_directions_enu(&self, t_s: f64) -> Vec<Vector3<f64>> {
+        let axis = self.axis_states(t_s);
+        let mut nav_from_gimbal = Matrix3::identity();
+        let mut out = Vec::with_capacity(self.table.axes.len());
+        for (a, k) in self.table.axes.iter().zip(axis.iter()) {
+            out.push(nav_from_gimbal * a.direction_parent);
+            nav_from_gimbal *= about_axis(&a.direction_parent, k.angle_rad);
+        }
+        out
+    }
+
     /// Rotation kinematics at plan time `t_s` (any `t`, also before the start and after
     /// the end, where the table rests).
     pub fn kinematics(&self, t_s: f64) -> Kinematics {

@@ -63,6 +63,9 @@ pub struct EstimateConfig {
     pub biases: Option<bool>,
     /// The six scale factors (default false).
     pub scale_factors: Option<bool>,
+    /// The IMU's mount on the table and the gimbal zeros (default false;
+    /// docs/physics.md#alignment).
+    pub alignment: Option<bool>,
     /// Epoch of the fit (s, default 0.1).
     pub epoch_s: Option<f64>,
     /// Gauss–Newton iterations at most (default 8).
@@ -99,6 +102,7 @@ impl EstimateConfig {
             delays: self.delays.unwrap_or(d.delays),
             biases: self.biases.unwrap_or(d.biases),
             scale_factors: self.scale_factors.unwrap_or(d.scale_factors),
+            alignment: self.alignment.unwrap_or(d.alignment),
             epoch_s: self.epoch_s.unwrap_or(d.epoch_s),
             max_iterations: self.max_iterations.unwrap_or(d.max_iterations),
             noise: (arw.is_some() || vrw.is_some()).then(|| WhiteNoise {
@@ -119,10 +123,10 @@ impl EstimateConfig {
                 format!("must be in [1, {MAX_ITERATIONS}], got {}", o.max_iterations),
             ));
         }
-        if !(o.delays || o.biases || o.scale_factors) {
+        if !(o.delays || o.biases || o.scale_factors || o.alignment) {
             return Err(field(
                 "nav.estimate",
-                "asks for nothing: set delays, biases or scale_factors".into(),
+                "asks for nothing: set delays, biases, scale_factors or alignment".into(),
             ));
         }
         Ok(o)

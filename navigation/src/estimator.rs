@@ -65,6 +65,11 @@ pub struct EstimatorOptions {
     pub biases: bool,
     /// The six scale factors.
     pub scale_factors: bool,
+    /// The IMU's alignment against the truth: its mount on the inner gimbal (three
+    /// small rotations about the instrument axes) and the zero of every gimbal axis but
+    /// the innermost (whose zero is a mount rotation). A real bench knows neither
+    /// exactly, and each shows in the record like a delay (docs/physics.md#alignment).
+    pub alignment: bool,
     /// Length of an epoch (s).
     pub epoch_s: f64,
     /// At most this many Gauss–Newton iterations.
@@ -100,6 +105,7 @@ impl Default for EstimatorOptions {
             delays: true,
             biases: true,
             scale_factors: false,
+            alignment: false,
             epoch_s: 0.1,
             max_iterations: 8,
             noise: None,
@@ -120,9 +126,16 @@ pub enum ParamKind {
     Delay,
     Bias,
     ScaleFactor,
+    /// A small rotation of the IMU's mount about instrument axis `axis` (rad): the
+    /// truth's attitude turned by it about the body axis.
+    Mount,
+    /// An error in the zero of gimbal axis `axis`, outer first (rad): the truth's
+    /// attitude turned by it about that axis.
+    AxisZero,
 }
 
-/// One estimated parameter: a delay, bias or scale factor of one instrument axis.
+/// One estimated parameter: a delay, bias or scale factor of one instrument axis, or
+/// an alignment angle (whose `triad` means nothing: always `Gyro`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Param {
     pub kind: ParamKind,
@@ -138,6 +151,8 @@ impl Param {
             ParamKind::Delay => "tau",
             ParamKind::Bias => "b",
             ParamKind::ScaleFactor => "k",
+            ParamKind::Mount => return format!("mount_{}", self.axis + 1),
+            ParamKind::AxisZero => return format!("zero_axis{}", self.axis + 1),
         };
         let t = match self.triad {
             Triad::Gyro => "g",
@@ -153,6 +168,7 @@ impl Param {
             (ParamKind::Bias, Triad::Gyro) => "deg/h",
             (ParamKind::Bias, Triad::Accel) => "m/s2",
             (ParamKind::ScaleFactor, _) => "ppm",
+            (ParamKind::Mount | ParamKind::AxisZero, _) => "urad",
         }
     }
 
@@ -163,6 +179,7 @@ impl Param {
             (ParamKind::Bias, Triad::Gyro) => rad_s_to_deg_h(si),
             (ParamKind::Bias, Triad::Accel) => si,
             (ParamKind::ScaleFactor, _) => si * 1e6,
+            (ParamKind::Mount | ParamKind::AxisZero, _) => si * 1e6,
         }
     }
 
@@ -174,8 +191,9 @@ impl Param {
         }
     }
 
-    /// The parameters `opts` asks for, in report order.
-    pub fn list(opts: &EstimatorOptions) -> Vec<Param> {
+    /// The parameters `opts` asks for, in report order, on a table of `table_axes`
+    /// gimbal axes.
+    pub fn list(opts: &EstimatorOptions, table_axes: usize) -> Vec<Param> {
         let mut out = Vec::new();
         for (on, kind) in [
             (opts.delays, ParamKind::Delay),
@@ -190,9 +208,29 @@ impl Param {
                 }
             }
         }
+        if opts.alignment {
+            let triad = Triad::Gyro;
+            for axis in 0..3 {
+                out.push(Param {
+                    kind: ParamKind::Mount,
+                    triad,
+                    axis,
+                });
+            }
+            for axis in 0..table_axes.saturating_sub(1).min(MAX_ZEROS) {
+                out.push(Param {
+                    kind: ParamKind::AxisZero,
+                    triad,
+                    axis,
+                });
+            }
+        }
         out
     }
 }
+
+/// Gimbal zeros fitted at most (a 3-axis table's outer and middle axes).
+const MAX_ZEROS: usize = 2;
 
 /// The measured error states at the epochs, kept while the run goes on.
 #[derive(Clone, Debug, PartialEq)]
@@ -369,6 +407,8 @@ struct Model<'a> {
     plan: &'a Plan,
     params: &'a [Param],
     delays: bool,
+    /// Whether any parameter is an alignment angle.
+    aligned: bool,
 }
 
 impl Model<'_> {
@@ -422,14 +462,37 @@ impl Model<'_> {
         });
         let nu_b = Vector3::new(err[0], err[1], err[2]);
         let df_b = Vector3::new(err[3], err[4], err[5]);
+        // docs/physics.md#alignment: the IMU's actual attitude is the truth's turned by
+        // the misalignment `alpha`; its sensor errors reach ENU through that attitude.
+        let (c_true, turns) = if self.aligned {
+            let turns = self.turns(t, &c);
+            let alpha = self
+                .params
+                .iter()
+                .zip(&turns)
+                .fold(Vector3::zeros(), |a, (p, d)| a + d * theta.get(p));
+            (alpha.cross_matrix() * c + c, Some(turns))
+        } else {
+            (c, None)
+        };
+        let c_plain = c;
+        let c = c_true;
         let df = c * df_b;
-        put(u, 0, &df, &(c * nu_b));
+        let nu = c * nu_b;
+        put(u, 0, &df, &nu);
         for (j, p) in self.params.iter().enumerate() {
             let ch = p.channel();
             let d = match p.kind {
                 ParamKind::Delay => -(1.0 + theta.scale[ch]) * rate[ch],
                 ParamKind::Bias => 1.0,
                 ParamKind::ScaleFactor => delayed[ch],
+                ParamKind::Mount | ParamKind::AxisZero => {
+                    // The derivative of the turned errors; the turn of the truth
+                    // itself is applied at the epochs' ends (`turn`).
+                    let a = turns.as_ref().map_or_else(Vector3::zeros, |t| t[j]);
+                    put(u, 1 + j, &a.cross(&(c_plain * df_b)), &a.cross(&(c_plain * nu_b)));
+                    continue;
+                }
             };
             let col = c.column(p.axis) * d;
             let zero = Vector3::zeros();
@@ -440,6 +503,46 @@ impl Model<'_> {
         }
         out.c = c;
         out.df_up = df.z;
+    }
+}
+
+impl Model<'_> {
+    /// Adds `sign` times the truth's misalignment at `t` to the attitude rows of `x`:
+    /// column 0 at the current parameters, then its derivative per alignment parameter.
+    fn turn(&self, t: f64, theta: &Theta, x: &mut DMatrix<f64>, sign: f64) {
+        let c = self.plan.kinematics(t).nav_from_body;
+        for (j, (p, d)) in self.params.iter().zip(self.turns(t, &c)).enumerate() {
+            if !p.is_alignment() {
+                continue;
+            }
+            let v = theta.get(p);
+            for r in 0..3 {
+                x[(4 + r, 0)] += sign * v * d[r];
+                x[(4 + r, 1 + j)] += sign * d[r];
+            }
+        }
+    }
+
+    /// Per parameter, the ENU axis about which a unit alignment angle turns the IMU at
+    /// `t` (the body axis for a mount angle, the gimbal axis for a zero; zero for the
+    /// other parameters), `c` the truth's `nav_from_body` then.
+    fn turns(&self, t: f64, c: &Matrix3<f64>) -> Vec<Vector3<f64>> {
+        let zeros = self.plan.axis_directions_enu(t);
+        self.params
+            .iter()
+            .map(|p| match p.kind {
+                ParamKind::Mount => c.column(p.axis).into_owned(),
+                ParamKind::AxisZero => zeros[p.axis],
+                _ => Vector3::zeros(),
+            })
+            .collect()
+    }
+}
+
+impl Param {
+    /// Whether this is an alignment angle (it turns the truth, not the sensed values).
+    pub fn is_alignment(&self) -> bool {
+        matches!(self.kind, ParamKind::Mount | ParamKind::AxisZero)
     }
 }
 
@@ -464,6 +567,9 @@ struct Theta {
     bias_si: [f64; 6],
     /// Dimensionless.
     scale: [f64; 6],
+    /// Mount rotations about the instrument axes and gimbal zeros (rad).
+    mount: [f64; 3],
+    zero: [f64; MAX_ZEROS],
 }
 
 impl Theta {
@@ -474,6 +580,8 @@ impl Theta {
                 ParamKind::Delay => self.delay_s[ch] += d,
                 ParamKind::Bias => self.bias_si[ch] += d,
                 ParamKind::ScaleFactor => self.scale[ch] += d,
+                ParamKind::Mount => self.mount[p.axis] += d,
+                ParamKind::AxisZero => self.zero[p.axis] += d,
             }
         }
     }
@@ -484,6 +592,8 @@ impl Theta {
             ParamKind::Delay => self.delay_s[ch],
             ParamKind::Bias => self.bias_si[ch],
             ParamKind::ScaleFactor => self.scale[ch],
+            ParamKind::Mount => self.mount[p.axis],
+            ParamKind::AxisZero => self.zero[p.axis],
         }
     }
 }
@@ -524,10 +634,17 @@ fn pass(
     if let Some((k, _)) = points.first() {
         model.inputs_into(*k as f64 * h, theta, &mut u0);
     }
+    let aligned = model.aligned;
     for pair in points.windows(2) {
         let ((k0, x0), (k1, x1)) = (pair[0], pair[1]);
         x.fill(0.0);
         x.set_column(0, &DVector::from_column_slice(x0.as_slice()));
+        // docs/physics.md#alignment: the IMU's actual attitude error is the measured
+        // one plus the truth's misalignment at the epoch's start, and the measured one
+        // at its end is the actual less the misalignment there.
+        if aligned {
+            model.turn(k0 as f64 * h, theta, &mut x, 1.0);
+        }
         let mut p = Mat7::zeros();
         for j in k0 + 1..=k1 {
             let t1 = j as f64 * h;
@@ -546,9 +663,28 @@ fn pass(
             for r in 0..N_STATE {
                 next[(r, 0)] += extra[r];
             }
+            // An alignment angle moves the attitude error itself (`turn`): the
+            // second-order terms' derivative along it keeps Gauss–Newton's steps exact.
+            if aligned {
+                for (j, p) in model.params.iter().enumerate() {
+                    if !p.is_alignment() {
+                        continue;
+                    }
+                    let dpsi = Vector3::new(x[(4, 1 + j)], x[(5, 1 + j)], x[(6, 1 + j)]);
+                    let d = lti.b0 * second_order_along(&u0, &psi, &dpsi, g)
+                        + lti.bm * second_order_along(&um, &psi, &dpsi, g)
+                        + lti.b1 * second_order_along(&u1, &psi, &dpsi, g);
+                    for r in 0..N_STATE {
+                        next[(r, 1 + j)] += d[r];
+                    }
+                }
+            }
             std::mem::swap(&mut x, &mut next);
             p = lti.a * p * lti.a.transpose() + step_noise(&u1.c, noise, h);
             std::mem::swap(&mut u0, &mut u1);
+        }
+        if aligned {
+            model.turn(k1 as f64 * h, theta, &mut x, -1.0);
         }
         let r = x1 - ErrorState::from_iterator(x.column(0).iter().copied());
         let w = match (p + floor).try_inverse() {
@@ -576,6 +712,23 @@ fn second_order(i: &Inputs, psi: &Vector3<f64>, g: f64) -> SVector<f64, N_INPUT>
     let g_up = Vector3::new(0.0, 0.0, g);
     let ddf = -psi.cross(&df) + 0.5 * psi.cross(&psi.cross(&g_up));
     let dnu = -0.5 * psi.cross(&nu);
+    SVector::<f64, N_INPUT>::from([ddf.x, ddf.y, dnu.x, dnu.y, dnu.z])
+}
+
+/// The derivative of [`second_order`] along `dpsi`.
+fn second_order_along(
+    i: &Inputs,
+    psi: &Vector3<f64>,
+    dpsi: &Vector3<f64>,
+    g: f64,
+) -> SVector<f64, N_INPUT> {
+    let u = &i.u;
+    let df = Vector3::new(u[(0, 0)], u[(1, 0)], i.df_up);
+    let nu = Vector3::new(u[(2, 0)], u[(3, 0)], u[(4, 0)]);
+    let g_up = Vector3::new(0.0, 0.0, g);
+    let ddf = -dpsi.cross(&df)
+        + 0.5 * (dpsi.cross(&psi.cross(&g_up)) + psi.cross(&dpsi.cross(&g_up)));
+    let dnu = -0.5 * dpsi.cross(&nu);
     SVector::<f64, N_INPUT>::from([ddf.x, ddf.y, dnu.x, dnu.y, dnu.z])
 }
 
@@ -649,7 +802,7 @@ pub fn fit(
     if points.len() < 2 {
         return Err(EstimateError::TooFewEpochs(points.len()));
     }
-    let params = Param::list(opts);
+    let params = Param::list(opts, plan.table.axes.len());
     let np = params.len();
     if np == 0 {
         return Err(EstimateError::NoParameters);
@@ -661,6 +814,7 @@ pub fn fit(
         plan,
         params: &params,
         delays: opts.delays,
+        aligned: params.iter().any(Param::is_alignment),
     };
     let mut theta = Theta::default();
     let mut iterations = 0;
@@ -703,7 +857,7 @@ pub fn fit(
             let tol: f64 = match p.kind {
                 ParamKind::Delay => 1e-12,
                 ParamKind::Bias => 1e-14,
-                ParamKind::ScaleFactor => 1e-12,
+                ParamKind::ScaleFactor | ParamKind::Mount | ParamKind::AxisZero => 1e-12,
             };
             dx[i].abs() <= tol.max(1e-3 * cov[(i, i)].max(0.0).sqrt())
         });

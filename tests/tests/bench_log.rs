@@ -305,3 +305,77 @@ fn the_same_run_through_mcap_gives_the_same_fit_as_through_csv() {
         assert!((v - want).abs() < 1.0, "{name}: {v} ns, emulated {want} ns");
     }
 }
+
+/// The fitted parameter `name`'s value.
+fn param(r: &serde_json::Value, name: &str) -> f64 {
+    r["predicted"]["model_fit"]["parameters"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["name"] == name)
+        .unwrap_or_else(|| panic!("no {name} in the fit"))["value"]
+        .as_f64()
+        .unwrap_or_else(|| panic!("{name} not observed"))
+}
+
+#[test]
+fn a_mount_known_only_to_arcseconds_is_fitted_with_the_delays() {
+    // The log of an IMU mounted as the scenario says, navigated against a scenario
+    // whose mount is off by (2e-3, -1e-3, 5e-4) deg (zyx Euler: 7, -3.6, 1.8 arcsec).
+    // docs/physics.md#alignment: the truth is then turned against the IMU by the
+    // small rotation -(x, y, z) about the instrument axes (-8.7, +17.5, -34.9 µrad).
+    // Without the alignment in the fit that rotation biases the accelerometer delays
+    // by microseconds; with it, the delays come back within 1 ns (the target of
+    // docs/physics.md#model-fit without noise) and the mount to 0.01 µrad (its
+    // second-order terms are (35 µrad)^2 = 1e-3 µrad).
+    let dir = temp_dir("bench-log-mount");
+    export(&three_roll(), &dir, "0");
+    let text = std::fs::read_to_string(three_roll()).unwrap();
+    let off = text.replacen(
+        "[table]\n",
+        "[table]\n[table.mount]\neuler_zyx_deg = [2e-3, -1e-3, 5e-4]\n",
+        1,
+    );
+    assert_ne!(off, text);
+    let run = |name: &str, scenario: String| {
+        let path = dir.join(format!("{name}.toml"));
+        std::fs::write(&path, scenario).unwrap();
+        let rep = dir.join(name);
+        ok(&nav_log(&[
+            "run",
+            s(&path),
+            "--imu",
+            s(&dir.join("imu.csv")),
+            "--report-dir",
+            s(&rep),
+        ]));
+        report(&rep)
+    };
+    let blind = run("blind", off.clone());
+    let worst = delays(&blind)
+        .iter()
+        .zip(TRUE_DELAYS_NS)
+        .map(|((_, v, _, _), want)| (v - want).abs())
+        .fold(0.0, f64::max);
+    assert!(worst > 500.0, "the misalignment should show: worst {worst} ns");
+    let aligned = off.replacen(
+        "scale_factors = false",
+        "scale_factors = false\nalignment = true",
+        1,
+    );
+    assert_ne!(aligned, off);
+    let r = run("aligned", aligned);
+    assert_eq!(r["predicted"]["model_fit"]["converged"], true);
+    for ((name, v, _, _), want) in delays(&r).iter().zip(TRUE_DELAYS_NS) {
+        assert!((v - want).abs() < 1.0, "{name}: {v} ns, emulated {want} ns");
+    }
+    let deg = std::f64::consts::PI / 180.0 * 1e6;
+    for (name, want) in [
+        ("mount_1", -5e-4 * deg),
+        ("mount_2", 1e-3 * deg),
+        ("mount_3", -2e-3 * deg),
+    ] {
+        let v = param(&r, name);
+        assert!((v - want).abs() < 0.01, "{name}: {v} µrad, want {want}");
+    }
+}
