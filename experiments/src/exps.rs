@@ -1823,7 +1823,48 @@ struct LogCase {
     truth_runs: u32,
     /// The encoders' zero, in counts off the plan's angles, per axis.
     zero_counts: [f64; 3],
+    /// The table's servo error (deg RMS per axis; `nav-log export --servo-error-deg`).
+    servo_deg: f64,
+    /// The mount the navigation takes, where it is not the IMU's (zyx Euler, deg).
+    mount_taken_deg: Option<[f64; 3]>,
+    /// Whether the fit estimates the alignment (docs/physics.md#alignment).
+    alignment: bool,
 }
+
+impl LogCase {
+    /// A case on the plan's own motion, mount known, no alignment fitted.
+    fn plain(name: &'static str, lsb_deg: f64, rate_hz: f64, knot_ms: f64) -> Self {
+        Self {
+            name,
+            lsb_deg,
+            rate_hz,
+            knot_ms,
+            noisy: false,
+            truth_runs: 0,
+            zero_counts: [0.0; 3],
+            servo_deg: 0.0,
+            mount_taken_deg: None,
+            alignment: false,
+        }
+    }
+
+    /// A real table: a servo error of 1e-3 deg RMS, encoders of 1e-4 deg counts at
+    /// 500 Hz with their zero off the plan's, the mount known to 7 arcsec.
+    fn real_table(name: &'static str, truth_runs: u32, noisy: bool, alignment: bool) -> Self {
+        Self {
+            noisy,
+            truth_runs,
+            zero_counts: [0.37, -0.21, 0.13],
+            servo_deg: 1e-3,
+            mount_taken_deg: Some(REAL_TABLE_MOUNT_OFF_DEG),
+            alignment,
+            ..Self::plain(name, 1e-4, 500.0, 20.0)
+        }
+    }
+}
+
+/// How far the mount a real-table case navigates with is off the IMU's (zyx, deg).
+const REAL_TABLE_MOUNT_OFF_DEG: [f64; 3] = [2e-3, -1e-3, 5e-4];
 
 /// What `nav-log run` gave for a case: per delay (name, fitted, fit 1σ, total 1σ).
 type LogFit = Vec<(String, f64, f64, Option<f64>)>;
@@ -1866,10 +1907,22 @@ fn bench_log_case(
             "--encoder-zero-counts={},{},{}",
             c.zero_counts[0], c.zero_counts[1], c.zero_counts[2]
         ),
+        "--servo-error-deg".into(),
+        c.servo_deg.to_string(),
     ])?;
+    // What the navigation takes: the mount it believes, the alignment fitted or not.
+    let mut taken = sc.clone();
+    if let Some(m) = c.mount_taken_deg {
+        taken.mount_euler_zyx_deg = Some(m);
+    }
+    if c.alignment {
+        taken.nav_tables = format!("{FIT_TABLES}alignment = true\n");
+    }
+    let navigated = dir.join("navigated.toml");
+    std::fs::write(&navigated, taken.toml())?;
     run(vec![
         "run".into(),
-        p(&scenario),
+        p(&navigated),
         "--imu".into(),
         p(&dir.join("imu.csv")),
         "--encoders".into(),
@@ -1914,36 +1967,18 @@ async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
     );
     let full = !ctx.reduced;
     let boot = if full { 8 } else { 4 };
-    let mut cases = vec![LogCase {
-        name: "exact",
-        lsb_deg: 0.0,
-        rate_hz: 500.0,
-        knot_ms: 20.0,
-        noisy: false,
-        truth_runs: 0,
-        zero_counts: [0.0; 3],
-    }];
+    let mut cases = vec![LogCase::plain("exact", 0.0, 500.0, 20.0)];
     if full {
         for (name, lsb) in [("lsb_1e-6", 1e-6), ("lsb_1e-5", 1e-5)] {
             cases.push(LogCase {
-                name,
-                lsb_deg: lsb,
-                rate_hz: 500.0,
-                knot_ms: 20.0,
-                noisy: false,
                 truth_runs: boot,
-                zero_counts: [0.0; 3],
+                ..LogCase::plain(name, lsb, 500.0, 20.0)
             });
         }
     }
     cases.push(LogCase {
-        name: "lsb_1e-4",
-        lsb_deg: 1e-4,
-        rate_hz: 500.0,
-        knot_ms: 20.0,
-        noisy: false,
         truth_runs: if full { boot } else { 0 },
-        zero_counts: [0.0; 3],
+        ..LogCase::plain("lsb_1e-4", 1e-4, 500.0, 20.0)
     });
     if full {
         // The encoders' zero off the plan's angles: holds are no longer count-aligned.
@@ -1952,45 +1987,37 @@ async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
             ("lsb_1e-4_zero_b", [-0.44, 0.29, 0.08]),
         ] {
             cases.push(LogCase {
-                name,
-                lsb_deg: 1e-4,
-                rate_hz: 500.0,
-                knot_ms: 20.0,
-                noisy: false,
                 truth_runs: boot,
                 zero_counts: z,
+                ..LogCase::plain(name, 1e-4, 500.0, 20.0)
             });
         }
-    }
-    if full {
-        cases.push(LogCase {
-            name: "lsb_1e-4_100hz",
-            lsb_deg: 1e-4,
-            rate_hz: 100.0,
-            knot_ms: 50.0,
-            noisy: false,
-            truth_runs: 0,
-            zero_counts: [0.0; 3],
-        });
-        cases.push(LogCase {
-            name: "lsb_1e-4_2000hz",
-            lsb_deg: 1e-4,
-            rate_hz: 2000.0,
-            knot_ms: 20.0,
-            noisy: false,
-            truth_runs: 0,
-            zero_counts: [0.0; 3],
-        });
+        cases.push(LogCase::plain("lsb_1e-4_100hz", 1e-4, 100.0, 50.0));
+        cases.push(LogCase::plain("lsb_1e-4_2000hz", 1e-4, 2000.0, 20.0));
     }
     cases.push(LogCase {
-        name: "noisy_lsb_1e-4",
-        lsb_deg: 1e-4,
-        rate_hz: 500.0,
-        knot_ms: 20.0,
         noisy: true,
         truth_runs: boot,
         zero_counts: [0.37, -0.21, 0.13],
+        ..LogCase::plain("noisy_lsb_1e-4", 1e-4, 500.0, 20.0)
     });
+    // A real table: it follows the plan with a servo error, and the IMU's mount is
+    // known to arcseconds only (docs/physics.md#alignment).
+    cases.push(LogCase::real_table("real_table", boot, true, true));
+    if full {
+        cases.push(LogCase::real_table(
+            "real_table_no_imu_noise",
+            boot,
+            false,
+            true,
+        ));
+        cases.push(LogCase::real_table(
+            "real_table_alignment_not_fitted",
+            0,
+            false,
+            false,
+        ));
+    }
     let out = ctx.sweep.out.join("bench_log");
     let bin = ctx.sweep.bin_dir.clone();
     let jobs = ctx.sweep.jobs.max(1);
@@ -2029,7 +2056,7 @@ async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
     };
     let truth = |name: &str| fit_truth(name, &da, &dg, false);
     let mut table = String::from(
-        "| case | encoder count (deg) | zero (counts off the plan) | encoder rate (Hz) | IMU noise | worst delay error (ns) | of | its encoder share 1σ (ns) | worst error / total 1σ |\n|---|---|---|---|---|---|---|---|---|\n",
+        "| case | encoder count (deg) | zero (counts off the plan) | encoder rate (Hz) | servo error (deg RMS) | mount taken | alignment fitted | IMU noise | worst delay error (ns) | of | its encoder share 1σ (ns) | worst error / total 1σ |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     let mut points = Vec::new();
     let mut shares = Vec::new();
@@ -2056,10 +2083,10 @@ async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
                      so the model fit's 1 ns target of docs/physics.md#model-fit holds through the CSV logs",
                 ));
             }
-            if c.noisy {
-                let t = total.context("a total 1σ for the noisy case")?;
+            if c.noisy || (c.alignment && c.truth_runs > 0) {
+                let t = total.context("a total 1σ for the case")?;
                 o.checks.push(Check::absolute(
-                    format!("navigation-grade IMU, 1e-4 deg encoders: {name} within 3 total 1σ"),
+                    format!("{}: {name} within 3 total 1σ", c.name),
                     *v,
                     truth(name)?,
                     3.0 * t,
@@ -2069,7 +2096,7 @@ async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
             }
         }
         table.push_str(&format!(
-            "| {} | {} | {:?} | {} | {} | {:+.1} | {} | {} | {} |\n",
+            "| {} | {} | {:?} | {} | {} | {} | {} | {} | {:+.1} | {} | {} | {} |\n",
             c.name,
             if c.lsb_deg > 0.0 {
                 format!("{:e}", c.lsb_deg)
@@ -2078,13 +2105,22 @@ async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
             },
             c.zero_counts,
             c.rate_hz,
+            c.servo_deg,
+            c.mount_taken_deg
+                .map_or("the IMU's".into(), |m| format!("off by {m:?} deg")),
+            if c.alignment { "yes" } else { "no" },
             if c.noisy { "set D" } else { "none" },
             worst.0,
             worst.1,
             worst.2.map_or("–".into(), |s| format!("{s:.1}")),
             worst_ratio.map_or("–".into(), |r| format!("{r:.2}")),
         ));
-        if !c.noisy && c.rate_hz == 500.0 && c.lsb_deg > 0.0 && c.zero_counts == [0.0; 3] {
+        if !c.noisy
+            && c.rate_hz == 500.0
+            && c.lsb_deg > 0.0
+            && c.zero_counts == [0.0; 3]
+            && c.servo_deg == 0.0
+        {
             points.push((c.lsb_deg, worst.0.abs()));
             if let Some(s) = worst.2 {
                 shares.push((c.lsb_deg, s));
@@ -2158,8 +2194,11 @@ async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
              total 1σ away{}.",
             a.max(b),
             if aligned > 3.0 {
-                ": there the share underestimates the error, for a reason not yet found \
-                 (the error is small, but its share smaller still)"
+                ": there the share underestimates the error. The emulated table follows its \
+                 plan exactly, and 60 deg/s² ramps and 60 deg/s rolls sampled at 500 Hz put \
+                 the counts in patterns that repeat every 5 samples, which the spline follows \
+                 coherently; the re-quantised truths, rebuilt from the spline, do not repeat \
+                 them. A real table's servo error breaks the patterns (rows real_table...)"
             } else {
                 ""
             }
@@ -2176,7 +2215,13 @@ async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
          the standard deviation of the worst delay over {boot} fits against re-quantised truths (a \
          random sub-count shift of each axis's zero). \"Total 1σ\" adds it in quadrature to the \
          fit's own 1σ. Without noise the fit's own 1σ is a floor, so the total is the encoder share \
-         alone. A share estimated from {boot} fits is itself uncertain by about ±25 %.{calibration}"
+         alone. A share estimated from {boot} fits is itself uncertain by about ±25 %.{calibration} \
+         The rows real_table are a real table's conditions: it follows the plan off by a servo error \
+         of 1e-3 deg RMS (`export --servo-error-deg`), which the IMU and the encoders both see; the \
+         encoders' zeros lie off the plan's; and the scenario's mount is off the IMU's by \
+         {REAL_TABLE_MOUNT_OFF_DEG:?} deg (zyx, 7 arcsec at most). With the alignment fitted \
+         (docs/physics.md#alignment) the delays come back within the total 1σ; without it, the \
+         misalignment alone moves them by microseconds."
     );
     Ok(o)
 }
@@ -2273,6 +2318,7 @@ async fn designed_plan(ctx: &Ctx) -> Result<Outcome> {
         "| parameter | truth | mean of {} | (mean − truth) / s.e. | spread (s.d.) | 1σ predicted by the design | 1σ reported by the runs | spread / reported 1σ |\n|---|---|---|---|---|---|---|---|\n",
         fits.len()
     );
+    let mut biased = Vec::new();
     for (k, (name, pred)) in predicted.iter().enumerate() {
         let vals: Vec<(f64, f64)> = fits
             .iter()
@@ -2308,6 +2354,18 @@ async fn designed_plan(ctx: &Ctx) -> Result<Outcome> {
              without errors; a run's own differs only through the iteration point, 1% bounds it",
         ));
         if !ctx.reduced {
+            let z = (mean - truth) / (sd / n.sqrt());
+            if z.abs() > 3.0 {
+                biased.push(format!("{name} ({z:+.1} s.e.)"));
+            }
+            o.checks.push(Check::absolute(
+                format!("designed plan: mean of {name} within 3 standard errors of the truth"),
+                mean,
+                truth,
+                3.0 * sd / n.sqrt(),
+                "docs/physics.md#model-fit: an unbiased estimate, as section 5 checks on its plan; \
+                 3 s.e. because twelve parameters are checked at once",
+            ));
             let se = 1.0 / (2.0 * (n - 1.0)).sqrt();
             o.checks.push(Check::relative(
                 format!("designed plan: spread of {name} against its 1σ"),
@@ -2372,19 +2430,59 @@ async fn designed_plan(ctx: &Ctx) -> Result<Outcome> {
                 compensated: dc,
             });
         }
-        o.checks.push(Check::absolute(
-            format!(
-                "set D seed {}: the delays' roll step compensated 1000×",
-                i + 1
-            ),
-            dc / du,
-            0.0,
-            1e-3,
-            "docs/physics.md#compensation with the delays fitted on the designed plan; 1000× per \
-             seed is the target. Taken against the same seed's run without delays, whose steps are \
-             the noise's and the biases' own",
-        ));
+        if ctx.reduced {
+            // Few seeds, a short plan: what is left must be the fit's own error.
+            let g = site_gravity_mps2();
+            let sigma_s = fits[i]
+                .parameters
+                .iter()
+                .filter(|p| p.name.starts_with("tau"))
+                .map(|p| (p.sigma.unwrap_or(f64::INFINITY) * 1e-9).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            o.checks.push(Check::absolute(
+                format!("set D seed {}: the delays' roll step left by the compensation", i + 1),
+                dc,
+                0.0,
+                5.0 * TAU * g * sigma_s,
+                "docs/physics.md#roll-step and #model-fit: a delay error d leaves a step 2 pi g d; 5σ \
+                 of the fitted delays together (root sum of squares of their 1σ) bounds it",
+            ));
+        } else {
+            o.checks.push(Check::absolute(
+                format!("set D seed {}: the delays' roll step compensated 1000×", i + 1),
+                dc / du,
+                0.0,
+                1e-3,
+                "docs/physics.md#compensation with the delays fitted on the designed plan; 1000× per \
+                 seed is the target. Taken against the same seed's run without delays, whose steps \
+                 are the noise's and the biases' own",
+            ));
+        }
     }
+    let pts: Vec<(f64, f64)> = factors
+        .iter()
+        .enumerate()
+        .map(|(i, f)| (i as f64 + 1.0, *f))
+        .collect();
+    let n_pts = pts.len() as f64;
+    fig(
+        ctx,
+        &mut o,
+        "designed_plan_compensation",
+        "Per seed: how far the delays fitted on the designed plan take the three-roll plan's largest roll step down",
+        &Chart::new(
+            "Designed plan, set D: compensation factor of the largest roll step per seed",
+            "seed",
+            "uncompensated / compensated step",
+        )
+        .curve(Curve::new("seeds", pts, Style::Points))
+        .curve(Curve::new(
+            "1000x (the target)",
+            vec![(1.0, 1000.0), (n_pts.max(2.0), 1000.0)],
+            Style::Dashed,
+        )),
+    )?;
     let mut sorted = factors.clone();
     sorted.sort_by(f64::total_cmp);
     let worst = sorted.first().copied().unwrap_or(f64::NAN);
@@ -2401,14 +2499,27 @@ async fn designed_plan(ctx: &Ctx) -> Result<Outcome> {
          Each seed's fitted delays are then fed back on the three-roll plan with the same seed's \
          noise: the delays' share of the largest roll step falls {median:.0}× for the median seed, \
          {worst:.0}× for the worst; {met} of {} seeds reach 1000×. Section 5's 77 s plan gives 140× \
-         for its worst seed.",
+         for its worst seed. Per seed, 1000× needs every delay's error below about 1.4 µs \
+         (2 pi g times the error against the roll step), so the worst of 50 seeds needs a largest \
+         delay 1σ near 0.5 µs: the budgets above put that beyond 1920 s for this IMU.{}",
         v.turns_times,
         v.rate_fraction,
         v.hold_s,
         v.repeats,
         v.duration_s,
         fits.len(),
-        factors.len()
+        factors.len(),
+        if biased.is_empty() {
+            String::new()
+        } else {
+            format!(
+                " Over this longer plan the means of {} lie more than 3 standard errors from the \
+                 truth. The same plan without noise gives every delay within 9 ns, and with the \
+                 biases alone too: the offset comes with the noise over the longer record, and \
+                 its cause is not yet found.",
+                biased.join(", ")
+            )
+        }
     );
     Ok(o)
 }

@@ -490,7 +490,12 @@ impl Model<'_> {
                     // The derivative of the turned errors; the turn of the truth
                     // itself is applied at the epochs' ends (`turn`).
                     let a = turns.as_ref().map_or_else(Vector3::zeros, |t| t[j]);
-                    put(u, 1 + j, &a.cross(&(c_plain * df_b)), &a.cross(&(c_plain * nu_b)));
+                    put(
+                        u,
+                        1 + j,
+                        &a.cross(&(c_plain * df_b)),
+                        &a.cross(&(c_plain * nu_b)),
+                    );
                     continue;
                 }
             };
@@ -726,8 +731,8 @@ fn second_order_along(
     let df = Vector3::new(u[(0, 0)], u[(1, 0)], i.df_up);
     let nu = Vector3::new(u[(2, 0)], u[(3, 0)], u[(4, 0)]);
     let g_up = Vector3::new(0.0, 0.0, g);
-    let ddf = -dpsi.cross(&df)
-        + 0.5 * (dpsi.cross(&psi.cross(&g_up)) + psi.cross(&dpsi.cross(&g_up)));
+    let ddf =
+        -dpsi.cross(&df) + 0.5 * (dpsi.cross(&psi.cross(&g_up)) + psi.cross(&dpsi.cross(&g_up)));
     let dnu = -0.5 * dpsi.cross(&nu);
     SVector::<f64, N_INPUT>::from([ddf.x, ddf.y, dnu.x, dnu.y, dnu.z])
 }

@@ -357,7 +357,10 @@ fn a_mount_known_only_to_arcseconds_is_fitted_with_the_delays() {
         .zip(TRUE_DELAYS_NS)
         .map(|((_, v, _, _), want)| (v - want).abs())
         .fold(0.0, f64::max);
-    assert!(worst > 500.0, "the misalignment should show: worst {worst} ns");
+    assert!(
+        worst > 500.0,
+        "the misalignment should show: worst {worst} ns"
+    );
     let aligned = off.replacen(
         "scale_factors = false",
         "scale_factors = false\nalignment = true",

@@ -95,7 +95,16 @@ fn the_precession_drift_is_constant_only_at_the_1_to_2_ratio() {
 #[test]
 fn bench_logs_give_the_delays_back_through_the_csv_files() {
     let o = experiment("bench_log");
-    // Exact encoders: six delays within 1 ns; a noisy IMU behind 1e-4 deg encoders:
-    // six delays within 3 total 1σ.
-    assert_eq!(o.checks.len(), 6 + 6);
+    // Exact encoders: six delays within 1 ns; a noisy IMU behind 1e-4 deg encoders, and
+    // the same on a real table (servo error, mount off, alignment fitted): six delays
+    // within 3 total 1σ each.
+    assert_eq!(o.checks.len(), 6 + 6 + 6);
+}
+
+#[test]
+fn a_designed_plan_gives_the_predicted_sigma_and_its_delays_compensate() {
+    let o = experiment("designed_plan");
+    // Two seeds on the 80 s design: twelve 1σ as predicted, and per seed the step the
+    // compensation leaves within 5σ of the fit's error.
+    assert_eq!(o.checks.len(), 12 + 2);
 }

@@ -120,7 +120,51 @@ enum Cmd {
         /// (batches of 100 samples, time stamps in plan time).
         #[arg(long)]
         mcap: bool,
+        /// The table's servo error (deg RMS per axis, 0 to 0.1): it follows the plan
+        /// off by Gaussian values every 100 ms joined by a cubic spline, and both the
+        /// IMU and the encoders see that motion, as on a real table.
+        #[arg(long, default_value_t = 0.0)]
+        servo_error_deg: f64,
+        /// Seed of the servo error.
+        #[arg(long, default_value_t = 1)]
+        servo_seed: u64,
     },
+}
+
+/// Knot spacing of the emulated servo error (s): a band of a few hertz.
+const SERVO_KNOT_S: f64 = 0.1;
+
+/// `plan` followed with a servo error of `rms_rad` per axis: Gaussian values every
+/// [`SERVO_KNOT_S`], midpoints between them interpolated, fitted by a cubic spline.
+fn with_servo_error(plan: Plan, end_s: f64, rms_rad: f64, seed: u64) -> Result<Plan> {
+    use rand_distr::Distribution;
+    let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(seed);
+    let n = (end_s / SERVO_KNOT_S).ceil() as usize + 1;
+    let axes = plan.table.axes.len();
+    let mut t_s = Vec::with_capacity(2 * n);
+    for i in 0..2 * n - 1 {
+        t_s.push(i as f64 * 0.5 * SERVO_KNOT_S);
+    }
+    let mut residual = Vec::with_capacity(axes);
+    for _ in 0..axes {
+        let v: Vec<f64> = (0..n)
+            .map(|_| {
+                let z: f64 = rand_distr::StandardNormal.sample(&mut rng);
+                rms_rad * z
+            })
+            .collect();
+        let mut r = Vec::with_capacity(t_s.len());
+        for i in 0..n {
+            r.push(v[i]);
+            if i + 1 < n {
+                r.push(0.5 * (v[i] + v[i + 1]));
+            }
+        }
+        residual.push(r);
+    }
+    let track = sinsbench_motion::track::Track::fit(&t_s, &residual, SERVO_KNOT_S)
+        .map_err(|e| anyhow::anyhow!("the servo error: {e}"))?;
+    Ok(plan.with_track(Arc::new(track))?)
 }
 
 fn check(name: &str, v: f64, lo: f64, hi: f64) -> Result<f64> {
@@ -367,6 +411,13 @@ fn run(a: RunArgs) -> Result<bool> {
                 plan.table.axes.len(),
             )?;
             drop(text);
+            if opts.estimate.as_ref().is_some_and(|e| !e.alignment) {
+                eprintln!(
+                    "nav-log: warning: the fit takes the IMU's mount and the encoders' zeros \
+                     as exact; on a real table set [nav.estimate] alignment = true \
+                     (docs/physics.md#alignment)"
+                );
+            }
             let (track, mut info) = log.track(&plan, origin_s, offset_s, knot_s)?;
             info.lsb_deg = lsb_deg;
             eprintln!(
@@ -490,15 +541,31 @@ fn run(a: RunArgs) -> Result<bool> {
     Ok(r.status.ok)
 }
 
-fn export(
-    scenario: &Path,
-    out: &Path,
+/// What `nav-log export` is asked for.
+struct ExportArgs<'a> {
+    scenario: &'a Path,
+    out: &'a Path,
     rate_hz: f64,
     lsb_deg: f64,
-    zero_counts: &[f64],
+    zero_counts: &'a [f64],
     origin_s: f64,
     mcap: bool,
-) -> Result<bool> {
+    servo_deg: f64,
+    servo_seed: u64,
+}
+
+fn export(a: ExportArgs<'_>) -> Result<bool> {
+    let ExportArgs {
+        scenario,
+        out,
+        rate_hz,
+        lsb_deg,
+        zero_counts,
+        origin_s,
+        mcap,
+        servo_deg,
+        servo_seed,
+    } = a;
     let rate_hz = check("encoder-rate-hz", rate_hz, 1.0, 100_000.0)?;
     let lsb_deg = check("encoder-lsb-deg", lsb_deg, 0.0, 1.0)?;
     let origin_s = check("clock-origin-s", origin_s, -1e6, 1e6)?;
@@ -513,10 +580,16 @@ fn export(
             sc.bench.table.axis.len()
         );
     }
+    let servo_deg = check("servo-error-deg", servo_deg, 0.0, 0.1)?;
     let imu = sc.imu_params()?;
-    let plan = Arc::new(sc.plan()?);
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let plan = sc.plan()?;
     let end_s = plan.duration_s() + sc.tail_s();
+    let plan = Arc::new(if servo_deg > 0.0 {
+        with_servo_error(plan, end_s, servo_deg.to_radians(), servo_seed)?
+    } else {
+        plan
+    });
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let mut emulator = Imu::new(plan.clone(), imu.clone());
     let last = emulator.last_index_at(end_s);
     let h = imu.interval_s();
@@ -710,15 +783,19 @@ fn main() -> ExitCode {
             clock_origin_s,
             encoder_zero_counts,
             mcap,
-        } => export(
+            servo_error_deg,
+            servo_seed,
+        } => export(ExportArgs {
             scenario,
             out,
-            *encoder_rate_hz,
-            *encoder_lsb_deg,
-            encoder_zero_counts,
-            *clock_origin_s,
-            *mcap,
-        ),
+            rate_hz: *encoder_rate_hz,
+            lsb_deg: *encoder_lsb_deg,
+            zero_counts: encoder_zero_counts,
+            origin_s: *clock_origin_s,
+            mcap: *mcap,
+            servo_deg: *servo_error_deg,
+            servo_seed: *servo_seed,
+        }),
     };
     sinsbench_bus::exit_code("nav-log", result)
 }
