@@ -631,6 +631,7 @@ fn pass(
     let b = [lti.b0, lti.bm, lti.b1]
         .map(|m| DMatrix::from_column_slice(N_STATE, N_INPUT, m.as_slice()));
     let floor = Mat7::from_diagonal(&ErrorState::from(FLOOR_SIGMA.map(|s| s * s)));
+    let kin = PositionKinematics::at(model.plan);
     let mut x = DMatrix::zeros(N_STATE, 1 + np);
     let mut next = DMatrix::zeros(N_STATE, 1 + np);
     // The inputs at the start, middle and end of an interval; the end's are the next
@@ -668,6 +669,21 @@ fn pass(
             for r in 0..N_STATE {
                 next[(r, 0)] += extra[r];
             }
+            // The position error's own second-order kinematics (docs/physics.md#model-fit):
+            // the navigation moves in longitude at its own latitude's radius.
+            let (dve, dvn, drn) = (x[(2, 0)], x[(3, 0)], x[(1, 0)]);
+            for col in 0..=model.params.len() {
+                let d = if col == 0 {
+                    (dve * drn, dvn * drn)
+                } else {
+                    (
+                        dve * x[(1, col)] + drn * x[(2, col)],
+                        dvn * x[(1, col)] + drn * x[(3, col)],
+                    )
+                };
+                next[(0, col)] += h * kin.east * d.0;
+                next[(1, col)] += h * kin.north * d.1;
+            }
             // An alignment angle moves the attitude error itself (`turn`): the
             // second-order terms' derivative along it keeps Gauss–Newton's steps exact.
             if aligned {
@@ -704,6 +720,38 @@ fn pass(
         normal.chi2 += r.dot(&wr);
     }
     normal
+}
+
+/// The second-order terms of the position error's kinematics. The errors are measured
+/// as `dr_E = dlon (R_E + h) cos(lat)` and `dr_N = dlat (R_N + h)` at the true latitude,
+/// while the navigation moves by its velocity over its own latitude's radii: so
+/// `dr_E' = dv_E (1 + east dr_N)` and `dr_N' = dv_N (1 + north dr_N)`, with `east` and
+/// `north` the relative derivatives of `1 / ((R_E + h) cos(lat))` and `1 / (R_N + h)`
+/// per metre north. A velocity error of 1 m/s and a position error of 200 m make the
+/// first 5e-5 m/s, far above an epoch's position noise (1e-6 m over 0.1 s).
+struct PositionKinematics {
+    east: f64,
+    north: f64,
+}
+
+impl PositionKinematics {
+    fn at(plan: &Plan) -> Self {
+        let site = &plan.table.site;
+        let (lat, h) = (site.latitude_rad, site.height_m);
+        let e2 = sins_core::earth::WGS84_E2;
+        let (s, c) = lat.sin_cos();
+        let w = 1.0 - e2 * s * s;
+        let r_n = sins_core::earth::meridian_radius_m(lat);
+        let r_e = sins_core::earth::prime_vertical_radius_m(lat);
+        // d/dlat of ln(R_E + h), ln(R_N + h) and ln(cos lat).
+        let dln_re = r_e * e2 * s * c / w / (r_e + h);
+        let dln_rn = 3.0 * r_n * e2 * s * c / w / (r_n + h);
+        let per_m_north = 1.0 / (r_n + h);
+        Self {
+            east: (lat.tan() - dln_re) * per_m_north,
+            north: -dln_rn * per_m_north,
+        }
+    }
 }
 
 /// The second-order part of the sensor errors' effect (docs/physics.md#model-fit): the
