@@ -30,6 +30,12 @@ pub const MAX_HELD_BATCHES: usize = 4096;
 /// Samples held back for a plan revision, at most (about 40 MiB).
 pub const MAX_HELD_SAMPLES: usize = 1 << 18;
 
+/// A passive consumer's IMU batches that came before the plan, kept until it comes, at
+/// most (messages, and their bytes). Messages of different publishers are not ordered:
+/// a recorder can see the IMU's first batches before the table's plan.
+pub const MAX_EARLY_BATCHES: usize = 1024;
+pub const MAX_EARLY_BYTES: usize = 64 << 20;
+
 /// The most samples one batch may carry (a scenario's `[run] batch_samples` limit).
 pub const MAX_BATCH_SAMPLES: u32 = sinsbench_imu::wire::MAX_BATCH_SAMPLES;
 
@@ -158,6 +164,9 @@ pub struct Pipeline {
     pub tail_s: f64,
     held_batches: VecDeque<ImuBatch>,
     held_samples: usize,
+    /// Batch messages (payload, source) that came before the plan, and their bytes.
+    early: Vec<(Vec<u8>, Option<Vec<u8>>)>,
+    early_bytes: usize,
     /// The next sample index expected (the sample after the last batch accepted).
     next_index: u64,
     held_truth: Vec<v1::TruthState>,
@@ -198,6 +207,8 @@ impl Pipeline {
             tail_s: 0.0,
             held_batches: VecDeque::new(),
             held_samples: 0,
+            early: Vec::new(),
+            early_bytes: 0,
             next_index: 1,
             held_truth: Vec::new(),
             truth_check: TruthCheck::default(),
@@ -230,7 +241,18 @@ impl Pipeline {
         let k = &self.keys;
         if msg.key == k.plan() {
             if self.plan.is_none() {
-                self.on_first_plan(msg);
+                if self.on_first_plan(msg) {
+                    // The batches that came before it, in the order they came.
+                    let key = self.keys.imu_batch();
+                    for (payload, source) in std::mem::take(&mut self.early) {
+                        self.on_batch(&Msg {
+                            key: &key,
+                            payload: &payload,
+                            source: source.as_deref(),
+                        });
+                    }
+                    self.early_bytes = 0;
+                }
             } else {
                 let before = self.plan().clone();
                 self.on_plan(msg, |p| {
@@ -242,9 +264,21 @@ impl Pipeline {
         } else if msg.key == k.imu_batch() {
             if self.plan.is_some() {
                 self.on_batch(msg);
+            } else if self.early.len() < MAX_EARLY_BATCHES
+                && self.early_bytes.saturating_add(msg.payload.len()) <= MAX_EARLY_BYTES
+            {
+                // Before any plan: kept until it comes (then checked against it).
+                self.early_bytes += msg.payload.len();
+                self.early
+                    .push((msg.payload.to_vec(), msg.source.map(<[u8]>::to_vec)));
             } else {
-                // Before any plan: it measures a plan this consumer never saw.
-                self.malformed(msg.key, &"an IMU batch before the plan");
+                self.malformed(
+                    msg.key,
+                    &format!(
+                        "an IMU batch before the plan, beyond the {MAX_EARLY_BATCHES} batches \
+                         ({MAX_EARLY_BYTES} bytes) kept until it comes"
+                    ),
+                );
             }
         } else if msg.key == k.end_of_run(keys::IMU) {
             self.on_imu_end(msg);
@@ -699,6 +733,12 @@ impl Pipeline {
         self.on_tick();
         self.stream.malformed_messages += self.truth.bad.load(Ordering::Relaxed);
         self.stream.truth_dropped = self.truth.overflow.load(Ordering::Relaxed);
+        // Batches whose plan never came are not silently forgotten.
+        for _ in std::mem::take(&mut self.early) {
+            let key = self.keys.imu_batch();
+            self.malformed(&key, &"an IMU batch, and no plan came");
+        }
+        self.early_bytes = 0;
         let Some(plan) = self.plan.clone() else {
             // No plan ever came (a passive consumer of a run that never started).
             return Closing {
@@ -811,6 +851,7 @@ mod tests {
         p: Pipeline,
         keys: Keys,
         batches: Vec<v1::ImuBatch>,
+        plan_msg: Vec<u8>,
     }
 
     /// A pipeline that took a 2 s plan from the announced table, and the real batches
@@ -858,7 +899,12 @@ mod tests {
                 batch_to_wire(&h, &s)
             })
             .collect();
-        Fixture { p, keys, batches }
+        Fixture {
+            p,
+            keys,
+            batches,
+            plan_msg: msg,
+        }
     }
 
     impl Fixture {
@@ -872,6 +918,60 @@ mod tests {
                 })
                 .is_some()
         }
+    }
+
+    #[test]
+    fn a_passive_consumer_keeps_the_batches_that_come_before_the_plan() {
+        // A recorder sees the IMU's first batches before the table's plan (messages of
+        // two publishers are not ordered): they are checked once the plan comes, and
+        // nothing is lost.
+        let f = fixture();
+        let mut p = Pipeline::new(&f.keys, "recorder", false);
+        let batch = |p: &mut Pipeline, b: &v1::ImuBatch| {
+            p.on_message(&Msg {
+                key: &f.keys.imu_batch(),
+                payload: &b.encode_to_vec(),
+                source: None,
+            })
+        };
+        for b in &f.batches[..5] {
+            batch(&mut p, b);
+        }
+        assert_eq!(p.samples_received, 0);
+        p.on_message(&Msg {
+            key: &f.keys.plan(),
+            payload: &f.plan_msg,
+            source: None,
+        });
+        for b in &f.batches[5..] {
+            batch(&mut p, b);
+        }
+        assert_eq!(p.samples_received, 200);
+        assert_eq!(p.stream.lost_batches, 0);
+        assert_eq!(p.stream.malformed_messages, 0);
+    }
+
+    #[test]
+    fn batches_whose_plan_never_comes_are_counted_not_forgotten() {
+        let f = fixture();
+        let mut p = Pipeline::new(&f.keys, "recorder", false);
+        for b in &f.batches[..3] {
+            p.on_message(&Msg {
+                key: &f.keys.imu_batch(),
+                payload: &b.encode_to_vec(),
+                source: None,
+            });
+        }
+        p.close(false);
+        assert_eq!(p.stream.malformed_messages, 3);
+        assert!(
+            p.stream
+                .first_refusal
+                .as_deref()
+                .is_some_and(|r| r.contains("no plan came")),
+            "{:?}",
+            p.stream.first_refusal
+        );
     }
 
     #[test]
