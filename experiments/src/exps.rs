@@ -744,6 +744,9 @@ async fn three_roll(ctx: &Ctx) -> Result<Outcome> {
 
 /// `[nav.estimate]` of the model-fit runs (delays and biases, 0.1 s epochs).
 const FIT_TABLES: &str = "\n[nav.estimate]\nepoch_s = 0.1\n";
+/// Set E's delays (ns): accelerometers, gyros; away from every test's.
+const SET_E_ACCEL_NS: [i64; 3] = [730_000, -260_000, 1_410_000];
+const SET_E_GYRO_NS: [i64; 3] = [-120_000, 340_000, 55_000];
 /// Set D's biases (NAV_GRADE_ERRORS), as the fit reports them (m/s², deg/h).
 const D_ACCEL_BIAS_MPS2: [f64; 3] = [1e-4, -1e-4, 5e-5];
 const D_GYRO_BIAS_DEG_H: [f64; 3] = [0.01, -0.01, 0.005];
@@ -766,6 +769,36 @@ fn fit_of(r: &RunOutput) -> Result<&sinsbench_nav::report::ModelFit> {
         f.iterations
     );
     Ok(f)
+}
+
+/// A fit's six delays (ns, rounded) as a scenario's compensation: (accelerometers,
+/// gyros).
+fn fitted_delays_ns(f: &sinsbench_nav::report::ModelFit) -> Result<([i64; 3], [i64; 3])> {
+    let get = |name: String| {
+        f.parameters
+            .iter()
+            .find(|p| p.name == name)
+            .and_then(|p| p.value)
+            .map(|v| v.round() as i64)
+            .with_context(|| format!("{name} not fitted"))
+    };
+    let mut out = ([0; 3], [0; 3]);
+    for i in 0..3 {
+        out.0[i] = get(format!("tau_a{}", i + 1))?;
+        out.1[i] = get(format!("tau_g{}", i + 1))?;
+    }
+    Ok(out)
+}
+
+/// The root sum of squares of a fit's delay 1σ (s): what the delays' errors together
+/// leave of a roll step, `2 pi g` times it (docs/physics.md#roll-step).
+fn delays_rss_s(f: &sinsbench_nav::report::ModelFit) -> f64 {
+    f.parameters
+        .iter()
+        .filter(|p| p.name.starts_with("tau"))
+        .map(|p| (p.sigma.unwrap_or(f64::INFINITY) * 1e-9).powi(2))
+        .sum::<f64>()
+        .sqrt()
 }
 
 /// The true value of fitted parameter `name` in its report unit.
@@ -804,11 +837,7 @@ fn largest_roll_step(
 async fn model_fit(ctx: &Ctx) -> Result<Outcome> {
     // Delay sets chosen away from every test's and from the other experiments'.
     let clean: [(&str, [i64; 3], [i64; 3]); 2] = [
-        (
-            "E",
-            [730_000, -260_000, 1_410_000],
-            [-120_000, 340_000, 55_000],
-        ),
+        ("E", SET_E_ACCEL_NS, SET_E_GYRO_NS),
         (
             "F",
             [-415_000, 1_180_000, 260_000],
@@ -969,20 +998,13 @@ async fn model_fit(ctx: &Ctx) -> Result<Outcome> {
     let mut comp_specs = Vec::new();
     for seed in 1..=compensated_seeds {
         let f = fits[seed as usize - 1];
-        let get = |name: &str| {
-            f.parameters
-                .iter()
-                .find(|p| p.name == name)
-                .and_then(|p| p.value)
-                .map(|v| v.round() as i64)
-                .with_context(|| format!("{name} not fitted"))
-        };
         let mut s = three_roll_plan(&format!("set D seed {seed}, fitted delays compensated"));
         s.accel_delay_ns = da;
         s.gyro_delay_ns = dg;
         s.imu_errors = format!("seed = {seed}\n{NAV_GRADE_ERRORS}");
-        s.compensate_accel_delay_ns = Some([get("tau_a1")?, get("tau_a2")?, get("tau_a3")?]);
-        s.compensate_gyro_delay_ns = Some([get("tau_g1")?, get("tau_g2")?, get("tau_g3")?]);
+        let (a, g) = fitted_delays_ns(f)?;
+        s.compensate_accel_delay_ns = Some(a);
+        s.compensate_gyro_delay_ns = Some(g);
         comp_specs.push(spec(&format!("D_seed{seed:03}_compensated"), &s));
         let mut r = three_roll_plan(&format!(
             "set D seed {seed}, no delays (the noise's own steps)"
@@ -1051,13 +1073,7 @@ async fn model_fit(ctx: &Ctx) -> Result<Outcome> {
     if ctx.reduced {
         // One seed: its residual is its own fit error (the mean needs many seeds).
         let g = site_gravity_mps2();
-        let sigma_s = fits[0]
-            .parameters
-            .iter()
-            .filter(|p| p.name.starts_with("tau"))
-            .map(|p| (p.sigma.unwrap_or(f64::INFINITY) * 1e-9).powi(2))
-            .sum::<f64>()
-            .sqrt();
+        let sigma_s = delays_rss_s(fits[0]);
         o.checks.push(Check::absolute(
             "set D seed 1: the delays' roll step left by the compensation",
             mean_after,
@@ -1961,10 +1977,7 @@ fn bench_log_case(
 
 async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
     // Set E's delays (model_fit), away from the tests' scenario.
-    let (da, dg) = (
-        [730_000i64, -260_000, 1_410_000],
-        [-120_000i64, 340_000, 55_000],
-    );
+    let (da, dg) = (SET_E_ACCEL_NS, SET_E_GYRO_NS);
     let full = !ctx.reduced;
     let boot = if full { 8 } else { 4 };
     let mut cases = vec![LogCase::plain("exact", 0.0, 500.0, 20.0)];
@@ -2241,9 +2254,6 @@ fn set_d_three_roll(title: &str, seed: u64, fit: bool) -> Scenario {
     s
 }
 
-const SET_E_ACCEL_NS: [i64; 3] = [730_000, -260_000, 1_410_000];
-const SET_E_GYRO_NS: [i64; 3] = [-120_000, 340_000, 55_000];
-
 async fn designed_plan(ctx: &Ctx) -> Result<Outcome> {
     use sinsbench_scenario::design;
     // The budget of the plan that is run, and the others shown beside it.
@@ -2385,21 +2395,14 @@ async fn designed_plan(ctx: &Ctx) -> Result<Outcome> {
     let mut comp = Vec::new();
     for (i, f) in fits.iter().enumerate() {
         let seed = i as u64 + 1;
-        let get = |name: &str| {
-            f.parameters
-                .iter()
-                .find(|p| p.name == name)
-                .and_then(|p| p.value)
-                .map(|v| v.round() as i64)
-                .with_context(|| format!("{name} not fitted"))
-        };
         let mut c = set_d_three_roll(
             &format!("set D seed {seed}, delays fitted on the designed plan compensated"),
             seed,
             false,
         );
-        c.compensate_accel_delay_ns = Some([get("tau_a1")?, get("tau_a2")?, get("tau_a3")?]);
-        c.compensate_gyro_delay_ns = Some([get("tau_g1")?, get("tau_g2")?, get("tau_g3")?]);
+        let (a, g) = fitted_delays_ns(f)?;
+        c.compensate_accel_delay_ns = Some(a);
+        c.compensate_gyro_delay_ns = Some(g);
         comp.push(spec(&format!("seed{seed:03}_compensated"), &c));
         let u = set_d_three_roll(&format!("set D seed {seed}, delays"), seed, false);
         comp.push(spec(&format!("seed{seed:03}_delays"), &u));
@@ -2433,13 +2436,7 @@ async fn designed_plan(ctx: &Ctx) -> Result<Outcome> {
         if ctx.reduced {
             // Few seeds, a short plan: what is left must be the fit's own error.
             let g = site_gravity_mps2();
-            let sigma_s = fits[i]
-                .parameters
-                .iter()
-                .filter(|p| p.name.starts_with("tau"))
-                .map(|p| (p.sigma.unwrap_or(f64::INFINITY) * 1e-9).powi(2))
-                .sum::<f64>()
-                .sqrt();
+            let sigma_s = delays_rss_s(fits[i]);
             o.checks.push(Check::absolute(
                 format!("set D seed {}: the delays' roll step left by the compensation", i + 1),
                 dc,

@@ -124,14 +124,14 @@ impl Plan {
         }
     }
 
-    /// The direction of every gimbal axis in ENU at plan time `t_s`, outer first: the
-    /// axis about which an error in that axis's angle turns the IMU.
-    pub fn axis_directions_enu(&self, t_s: f64) -> Vec<Vector3<f64>> {
-        let axis = self.axis_states(t_s);
+    /// The direction of every gimbal axis in ENU for the gimbal states of `kin`, outer
+    /// first (zero past the table's axes): the axis about which an error in that
+    /// axis's angle turns the IMU.
+    pub fn axis_directions_enu(&self, kin: &Kinematics) -> [Vector3<f64>; MAX_AXES] {
         let mut nav_from_gimbal = Matrix3::identity();
-        let mut out = Vec::with_capacity(self.table.axes.len());
-        for (a, k) in self.table.axes.iter().zip(axis.iter()) {
-            out.push(nav_from_gimbal * a.direction_parent);
+        let mut out = [Vector3::zeros(); MAX_AXES];
+        for ((a, k), d) in self.table.axes.iter().zip(&kin.axis).zip(&mut out) {
+            *d = nav_from_gimbal * a.direction_parent;
             nav_from_gimbal *= about_axis(&a.direction_parent, k.angle_rad);
         }
         out

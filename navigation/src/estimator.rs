@@ -17,7 +17,7 @@ use nalgebra::{DMatrix, DVector, Matrix3, SMatrix, SVector, Vector3};
 use sins_core::units::rad_s_to_deg_h;
 use sinsbench_imu::ImuParams;
 use sinsbench_motion::Plan;
-use sinsbench_motion::truth::Sensed;
+use sinsbench_motion::truth::{Kinematics, Sensed};
 
 /// States of the linear model `[dr_E, dr_N, dv_E, dv_N, psi_E, psi_N, psi_U]`.
 pub const N_STATE: usize = 7;
@@ -391,6 +391,8 @@ struct Inputs {
     /// The Up component of column 0's `df` (the model has no vertical channel, the
     /// second-order terms need it).
     df_up: f64,
+    /// The alignment parameters' turn axes at that time (`Model::turns_into`).
+    turns: Vec<Vector3<f64>>,
 }
 
 impl Inputs {
@@ -399,6 +401,7 @@ impl Inputs {
             u: DMatrix::zeros(N_INPUT, 1 + params),
             c: Matrix3::identity(),
             df_up: 0.0,
+            turns: Vec::with_capacity(params),
         }
     }
 }
@@ -464,19 +467,19 @@ impl Model<'_> {
         let df_b = Vector3::new(err[3], err[4], err[5]);
         // docs/physics.md#alignment: the IMU's actual attitude is the truth's turned by
         // the misalignment `alpha`; its sensor errors reach ENU through that attitude.
-        let (c_true, turns) = if self.aligned {
-            let turns = self.turns(t, &c);
+        let nav_from_body_truth = c;
+        let c = if self.aligned {
+            self.turns_into(&truth.kin, &mut out.turns);
             let alpha = self
                 .params
                 .iter()
-                .zip(&turns)
+                .zip(&out.turns)
                 .fold(Vector3::zeros(), |a, (p, d)| a + d * theta.get(p));
-            (alpha.cross_matrix() * c + c, Some(turns))
+            // The IMU's own nav_from_body.
+            alpha.cross_matrix() * c + c
         } else {
-            (c, None)
+            c
         };
-        let c_plain = c;
-        let c = c_true;
         let df = c * df_b;
         let nu = c * nu_b;
         put(u, 0, &df, &nu);
@@ -489,12 +492,12 @@ impl Model<'_> {
                 ParamKind::Mount | ParamKind::AxisZero => {
                     // The derivative of the turned errors; the turn of the truth
                     // itself is applied at the epochs' ends (`turn`).
-                    let a = turns.as_ref().map_or_else(Vector3::zeros, |t| t[j]);
+                    let a = out.turns[j];
                     put(
                         u,
                         1 + j,
-                        &a.cross(&(c_plain * df_b)),
-                        &a.cross(&(c_plain * nu_b)),
+                        &a.cross(&(nav_from_body_truth * df_b)),
+                        &a.cross(&(nav_from_body_truth * nu_b)),
                     );
                     continue;
                 }
@@ -514,9 +517,16 @@ impl Model<'_> {
 impl Model<'_> {
     /// Adds `sign` times the truth's misalignment at `t` to the attitude rows of `x`:
     /// column 0 at the current parameters, then its derivative per alignment parameter.
-    fn turn(&self, t: f64, theta: &Theta, x: &mut DMatrix<f64>, sign: f64) {
-        let c = self.plan.kinematics(t).nav_from_body;
-        for (j, (p, d)) in self.params.iter().zip(self.turns(t, &c)).enumerate() {
+    fn turn(
+        &self,
+        t: f64,
+        theta: &Theta,
+        x: &mut DMatrix<f64>,
+        sign: f64,
+        turns: &mut Vec<Vector3<f64>>,
+    ) {
+        self.turns_into(&self.plan.kinematics(t), turns);
+        for (j, (p, d)) in self.params.iter().zip(turns.iter()).enumerate() {
             if !p.is_alignment() {
                 continue;
             }
@@ -528,19 +538,18 @@ impl Model<'_> {
         }
     }
 
-    /// Per parameter, the ENU axis about which a unit alignment angle turns the IMU at
-    /// `t` (the body axis for a mount angle, the gimbal axis for a zero; zero for the
-    /// other parameters), `c` the truth's `nav_from_body` then.
-    fn turns(&self, t: f64, c: &Matrix3<f64>) -> Vec<Vector3<f64>> {
-        let zeros = self.plan.axis_directions_enu(t);
-        self.params
-            .iter()
-            .map(|p| match p.kind {
-                ParamKind::Mount => c.column(p.axis).into_owned(),
-                ParamKind::AxisZero => zeros[p.axis],
-                _ => Vector3::zeros(),
-            })
-            .collect()
+    /// Per parameter, into `out`, the ENU axis about which a unit alignment angle turns
+    /// the IMU in the truth's state `kin` (the body axis for a mount angle, the gimbal
+    /// axis for a zero; zero for the other parameters). `out` is reused: this runs
+    /// three times per IMU interval.
+    fn turns_into(&self, kin: &Kinematics, out: &mut Vec<Vector3<f64>>) {
+        let zeros = self.plan.axis_directions_enu(kin);
+        out.clear();
+        out.extend(self.params.iter().map(|p| match p.kind {
+            ParamKind::Mount => kin.nav_from_body.column(p.axis).into_owned(),
+            ParamKind::AxisZero => zeros[p.axis],
+            _ => Vector3::zeros(),
+        }));
     }
 }
 
@@ -641,6 +650,7 @@ fn pass(
         model.inputs_into(*k as f64 * h, theta, &mut u0);
     }
     let aligned = model.aligned;
+    let mut turns = Vec::with_capacity(np);
     for pair in points.windows(2) {
         let ((k0, x0), (k1, x1)) = (pair[0], pair[1]);
         x.fill(0.0);
@@ -649,7 +659,7 @@ fn pass(
         // one plus the truth's misalignment at the epoch's start, and the measured one
         // at its end is the actual less the misalignment there.
         if aligned {
-            model.turn(k0 as f64 * h, theta, &mut x, 1.0);
+            model.turn(k0 as f64 * h, theta, &mut x, 1.0, &mut turns);
         }
         let mut p = Mat7::zeros();
         for j in k0 + 1..=k1 {
@@ -705,7 +715,7 @@ fn pass(
             std::mem::swap(&mut u0, &mut u1);
         }
         if aligned {
-            model.turn(k1 as f64 * h, theta, &mut x, -1.0);
+            model.turn(k1 as f64 * h, theta, &mut x, -1.0, &mut turns);
         }
         let r = x1 - ErrorState::from_iterator(x.column(0).iter().copied());
         let w = match (p + floor).try_inverse() {

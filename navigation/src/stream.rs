@@ -734,8 +734,8 @@ impl Pipeline {
         self.stream.malformed_messages += self.truth.bad.load(Ordering::Relaxed);
         self.stream.truth_dropped = self.truth.overflow.load(Ordering::Relaxed);
         // Batches whose plan never came are not silently forgotten.
+        let key = self.keys.imu_batch();
         for _ in std::mem::take(&mut self.early) {
-            let key = self.keys.imu_batch();
             self.malformed(&key, &"an IMU batch, and no plan came");
         }
         self.early_bytes = 0;
