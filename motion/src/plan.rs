@@ -108,6 +108,8 @@ pub struct Plan {
     /// The table's motion as its encoders logged it, as a residual from the segments
     /// (`with_track`); `None` for a plan as commanded.
     track: Option<Arc<Track>>,
+    /// Constant offsets of the axes' angles from the plan's (`aligned`); `None`: none.
+    zero_offset_rad: Option<[f64; MAX_AXES]>,
 }
 
 /// Names a still piece of a plan: its segment (`None`: the rest), and for the rest
@@ -310,6 +312,7 @@ impl Plan {
             final_angle_rad: angles,
             rest: Piece::REST,
             track: None,
+            zero_offset_rad: None,
         })
     }
 
@@ -337,6 +340,32 @@ impl Plan {
         };
         self.track = Some(track);
         Ok(self)
+    }
+
+    /// The plan as an IMU mounted off it runs it (docs/physics.md#alignment): the IMU's
+    /// body turned against the plan's by `body_from_imu` (its lever arms turned with
+    /// it), and every gimbal axis `j` at the plan's angle plus `zero_offset_rad[j]`
+    /// (missing entries: 0). Its truth is that IMU's own, exactly.
+    pub fn aligned(&self, body_from_imu: &nalgebra::Matrix3<f64>, zero_offset_rad: &[f64]) -> Plan {
+        let t = &self.table;
+        let imu_from_body = body_from_imu.transpose();
+        let table = Table::new(
+            t.site.clone(),
+            t.axes.clone(),
+            t.inner_from_body * body_from_imu,
+            imu_from_body * t.lever_arm_body_m,
+            t.accel_axis_offset_body_m
+                .map(|o| o.map(|v| imu_from_body * v)),
+        );
+        let mut zeros = [0.0; MAX_AXES];
+        for (z, v) in zeros.iter_mut().zip(zero_offset_rad) {
+            *z = *v;
+        }
+        Plan {
+            table,
+            zero_offset_rad: zeros.iter().any(|z| *z != 0.0).then_some(zeros),
+            ..self.clone()
+        }
     }
 
     /// The encoder track the plan carries, if any.
@@ -519,9 +548,15 @@ impl Plan {
         out
     }
 
-    /// Adds the encoder track's residual (if any) to the axis states at `t_s`.
+    /// Adds the zero offsets and the encoder track's residual (if any) to the axis
+    /// states at `t_s`.
     #[inline]
     fn add_track(&self, out: &mut [AxisKin; MAX_AXES], t_s: f64) {
+        if let Some(z) = &self.zero_offset_rad {
+            for (o, z) in out.iter_mut().zip(z) {
+                o.angle_rad += z;
+            }
+        }
         if let Some(tr) = &self.track {
             for (j, o) in out.iter_mut().enumerate().take(tr.axes()) {
                 let r = tr.eval(j, t_s);

@@ -88,15 +88,20 @@ impl Plan {
     /// for less work (no derivatives, no lever-arm motion, no segment search).
     #[inline]
     pub fn sensed(&self, t_s: f64, gyro: bool, accel: bool) -> Sensed {
-        let kin = self.kinematics(t_s);
+        self.sensed_of(&self.kinematics(t_s), gyro, accel)
+    }
+
+    /// [`Plan::sensed`] for the rotation kinematics `kin` already evaluated.
+    #[inline]
+    pub fn sensed_of(&self, kin: &Kinematics, gyro: bool, accel: bool) -> Sensed {
         let mut out = Sensed::default();
         if gyro {
-            let (omega_eb_body, u_body) = self.body_rates(&kin);
+            let (omega_eb_body, u_body) = self.body_rates(kin);
             out.omega_ib_body_rad_s = omega_eb_body + u_body;
         }
         if accel {
-            let f_body = self.specific_force_body(&kin, &self.table.lever_arm_body_m);
-            out.f_axis_mps2 = self.f_axis(&kin, f_body);
+            let f_body = self.specific_force_body(kin, &self.table.lever_arm_body_m);
+            out.f_axis_mps2 = self.f_axis(kin, f_body);
         }
         out
     }

@@ -63,6 +63,8 @@ pub struct EstimateConfig {
     pub biases: Option<bool>,
     /// The six scale factors (default false).
     pub scale_factors: Option<bool>,
+    /// The instruments' misalignments (default false; docs/physics.md#misalignment).
+    pub misalignments: Option<bool>,
     /// The IMU's mount on the table and the gimbal zeros (default false;
     /// docs/physics.md#alignment).
     pub alignment: Option<bool>,
@@ -102,6 +104,7 @@ impl EstimateConfig {
             delays: self.delays.unwrap_or(d.delays),
             biases: self.biases.unwrap_or(d.biases),
             scale_factors: self.scale_factors.unwrap_or(d.scale_factors),
+            misalignments: self.misalignments.unwrap_or(d.misalignments),
             alignment: self.alignment.unwrap_or(d.alignment),
             epoch_s: self.epoch_s.unwrap_or(d.epoch_s),
             max_iterations: self.max_iterations.unwrap_or(d.max_iterations),
@@ -123,10 +126,12 @@ impl EstimateConfig {
                 format!("must be in [1, {MAX_ITERATIONS}], got {}", o.max_iterations),
             ));
         }
-        if !(o.delays || o.biases || o.scale_factors || o.alignment) {
+        if !(o.delays || o.biases || o.scale_factors || o.misalignments || o.alignment) {
             return Err(field(
                 "nav.estimate",
-                "asks for nothing: set delays, biases, scale_factors or alignment".into(),
+                "asks for nothing: set delays, biases, scale_factors, misalignments or \
+                 alignment"
+                    .into(),
             ));
         }
         Ok(o)

@@ -13,7 +13,8 @@
 //! fit converges to the delays themselves, not to a linearisation.
 
 use crate::linear_model::{Forcing, LinearErrorModel};
-use nalgebra::{DMatrix, DVector, Matrix3, SMatrix, SVector, Vector3};
+use nalgebra::{DMatrix, DVector, Matrix3, Rotation3, SMatrix, SVector, Vector3};
+use sins_core::rotation::rotation_vector;
 use sins_core::units::rad_s_to_deg_h;
 use sinsbench_imu::ImuParams;
 use sinsbench_motion::Plan;
@@ -65,6 +66,14 @@ pub struct EstimatorOptions {
     pub biases: bool,
     /// The six scale factors.
     pub scale_factors: bool,
+    /// The instruments' misalignments: the off-diagonal terms of each triad's sensor
+    /// matrix, `m_ij` (row `i` the measuring axis, column `j` the sensed body axis, as
+    /// the `[imu]` section gives them). Twelve when the mount is known; with the
+    /// alignment fitted the accelerometers define the body axes (axis 1 along
+    /// accelerometer 1, axis 2 in the plane of accelerometers 1 and 2), so the
+    /// accelerometers keep only `m_a21, m_a31, m_a32` and the gyros all six
+    /// (docs/physics.md#misalignment).
+    pub misalignments: bool,
     /// The IMU's alignment against the truth: its mount on the inner gimbal (three
     /// small rotations about the instrument axes) and the zero of every gimbal axis but
     /// the innermost (whose zero is a mount rotation). A real bench knows neither
@@ -105,6 +114,7 @@ impl Default for EstimatorOptions {
             delays: true,
             biases: true,
             scale_factors: false,
+            misalignments: false,
             alignment: false,
             epoch_s: 0.1,
             max_iterations: 8,
@@ -126,6 +136,9 @@ pub enum ParamKind {
     Delay,
     Bias,
     ScaleFactor,
+    /// The misalignment `m_ij` of measuring axis `axis` (`i`) towards the sensed body
+    /// axis held here (`j != i`), dimensionless (rad).
+    Misalignment(usize),
     /// A small rotation of the IMU's mount about instrument axis `axis` (rad): the
     /// truth's attitude turned by it about the body axis.
     Mount,
@@ -151,6 +164,13 @@ impl Param {
             ParamKind::Delay => "tau",
             ParamKind::Bias => "b",
             ParamKind::ScaleFactor => "k",
+            ParamKind::Misalignment(j) => {
+                let t = match self.triad {
+                    Triad::Gyro => "g",
+                    Triad::Accel => "a",
+                };
+                return format!("m_{t}{}{}", self.axis + 1, j + 1);
+            }
             ParamKind::Mount => return format!("mount_{}", self.axis + 1),
             ParamKind::AxisZero => return format!("zero_axis{}", self.axis + 1),
         };
@@ -168,7 +188,7 @@ impl Param {
             (ParamKind::Bias, Triad::Gyro) => "deg/h",
             (ParamKind::Bias, Triad::Accel) => "m/s2",
             (ParamKind::ScaleFactor, _) => "ppm",
-            (ParamKind::Mount | ParamKind::AxisZero, _) => "urad",
+            (ParamKind::Misalignment(_) | ParamKind::Mount | ParamKind::AxisZero, _) => "urad",
         }
     }
 
@@ -179,7 +199,7 @@ impl Param {
             (ParamKind::Bias, Triad::Gyro) => rad_s_to_deg_h(si),
             (ParamKind::Bias, Triad::Accel) => si,
             (ParamKind::ScaleFactor, _) => si * 1e6,
-            (ParamKind::Mount | ParamKind::AxisZero, _) => si * 1e6,
+            (ParamKind::Misalignment(_) | ParamKind::Mount | ParamKind::AxisZero, _) => si * 1e6,
         }
     }
 
@@ -204,6 +224,24 @@ impl Param {
                 for triad in [Triad::Accel, Triad::Gyro] {
                     for axis in 0..3 {
                         out.push(Param { kind, triad, axis });
+                    }
+                }
+            }
+        }
+        if opts.misalignments {
+            for triad in [Triad::Accel, Triad::Gyro] {
+                for axis in 0..3 {
+                    for sensed in 0..3 {
+                        // With the alignment fitted, the accelerometers define the
+                        // body axes: their upper terms are the mount's.
+                        let reference = opts.alignment && triad == Triad::Accel && sensed > axis;
+                        if sensed != axis && !reference {
+                            out.push(Param {
+                                kind: ParamKind::Misalignment(sensed),
+                                triad,
+                                axis,
+                            });
+                        }
                     }
                 }
             }
@@ -393,6 +431,12 @@ struct Inputs {
     df_up: f64,
     /// The alignment parameters' turn axes at that time (`Model::turns_into`).
     turns: Vec<Vector3<f64>>,
+    /// Per parameter, the derivative of the IMU's own sensed values along its
+    /// alignment angle (`Model::sensed_turn_into`; zero for the others): at that time,
+    /// at each channel's delayed time, and a buffer.
+    sens_now: Vec<[f64; 6]>,
+    sens_delayed: Vec<[f64; 6]>,
+    sens_tmp: Vec<[f64; 6]>,
 }
 
 impl Inputs {
@@ -402,23 +446,34 @@ impl Inputs {
             c: Matrix3::identity(),
             df_up: 0.0,
             turns: Vec::with_capacity(params),
+            sens_now: Vec::with_capacity(params),
+            sens_delayed: vec![[0.0; 6]; params],
+            sens_tmp: Vec::with_capacity(params),
         }
     }
 }
 
 struct Model<'a> {
     plan: &'a Plan,
+    /// With the alignment fitted, the plan as the IMU runs it at the current angles
+    /// (`Plan::aligned`): the sensed values, and the IMU's attitude, are its own.
+    imu: Option<Plan>,
     params: &'a [Param],
     delays: bool,
     /// Whether any parameter is an alignment angle.
     aligned: bool,
+    /// Whether any parameter is a misalignment.
+    misaligned: bool,
 }
 
 impl Model<'_> {
     /// Sensor errors and their sensitivities at `t` for parameters `theta` (SI), into
     /// `out` (the buffers are reused: this runs three times per IMU interval).
     fn inputs_into(&self, t: f64, theta: &Theta, out: &mut Inputs) {
-        let truth = self.plan.truth(t);
+        // docs/physics.md#alignment: the sensor errors are the IMU's own, from its own
+        // motion, and reach ENU through its own attitude.
+        let plan = self.imu.as_ref().unwrap_or(self.plan);
+        let truth = plan.truth(t);
         let c = truth.kin.nav_from_body;
         let now = six(&Sensed {
             omega_ib_body_rad_s: truth.omega_ib_body_rad_s,
@@ -437,17 +492,28 @@ impl Model<'_> {
             let gyro = same[..3].contains(&true);
             let accel = same[3..].contains(&true);
             let d = if tau == 0.0 {
+                if self.aligned {
+                    self.sensed_turn_into(plan, &truth.kin, &now, &mut out.sens_tmp);
+                }
                 now
+            } else if self.aligned {
+                let kin = plan.kinematics(t - tau);
+                let d = six(&plan.sensed_of(&kin, gyro, accel));
+                self.sensed_turn_into(plan, &kin, &d, &mut out.sens_tmp);
+                d
             } else {
-                six(&self.plan.sensed(t - tau, gyro, accel))
+                six(&plan.sensed(t - tau, gyro, accel))
             };
+            if self.aligned {
+                for (dst, src) in out.sens_delayed.iter_mut().zip(&out.sens_tmp) {
+                    for k in (0..6).filter(|&k| same[k]) {
+                        dst[k] = src[k];
+                    }
+                }
+            }
             let r = if self.delays {
-                let hi = six(&self
-                    .plan
-                    .sensed(t - tau + 0.5 * DERIVATIVE_STEP_S, gyro, accel));
-                let lo = six(&self
-                    .plan
-                    .sensed(t - tau - 0.5 * DERIVATIVE_STEP_S, gyro, accel));
+                let hi = six(&plan.sensed(t - tau + 0.5 * DERIVATIVE_STEP_S, gyro, accel));
+                let lo = six(&plan.sensed(t - tau - 0.5 * DERIVATIVE_STEP_S, gyro, accel));
                 std::array::from_fn(|k| (hi[k] - lo[k]) / DERIVATIVE_STEP_S)
             } else {
                 [0.0; 6]
@@ -459,46 +525,76 @@ impl Model<'_> {
             }
         }
         let u = &mut out.u;
-        // The errors in body axes: gyro 0..3, accelerometer 3..6.
+        // The errors in body axes: gyro 0..3, accelerometer 3..6; the sensor matrix
+        // `M = I + diag(scale) + m` acts on the delayed values (docs/physics.md#misalignment).
         let err: [f64; 6] = std::array::from_fn(|k| {
-            (delayed[k] - now[k]) + theta.scale[k] * delayed[k] + theta.bias_si[k]
+            (delayed[k] - now[k])
+                + theta.scale[k] * delayed[k]
+                + theta.cross_of(k, &delayed)
+                + theta.bias_si[k]
         });
         let nu_b = Vector3::new(err[0], err[1], err[2]);
         let df_b = Vector3::new(err[3], err[4], err[5]);
-        // docs/physics.md#alignment: the IMU's actual attitude is the truth's turned by
-        // the misalignment `alpha`; its sensor errors reach ENU through that attitude.
-        let nav_from_body_truth = c;
-        let c = if self.aligned {
+        if self.aligned {
             self.turns_into(&truth.kin, &mut out.turns);
-            let alpha = self
-                .params
-                .iter()
-                .zip(&out.turns)
-                .fold(Vector3::zeros(), |a, (p, d)| a + d * theta.get(p));
-            // The IMU's own nav_from_body.
-            alpha.cross_matrix() * c + c
-        } else {
-            c
-        };
+            self.sensed_turn_into(plan, &truth.kin, &now, &mut out.sens_now);
+        }
         let df = c * df_b;
         let nu = c * nu_b;
         put(u, 0, &df, &nu);
         for (j, p) in self.params.iter().enumerate() {
             let ch = p.channel();
             let d = match p.kind {
+                ParamKind::Delay if self.misaligned => {
+                    // A delayed channel reaches every axis of its triad through `M`'s
+                    // column: `d err_i / d tau_j = -M_ij rate_j`.
+                    let base = if p.triad == Triad::Gyro { 0 } else { 3 };
+                    let col = (0..3).fold(Vector3::zeros(), |acc, i| {
+                        let m = if i == p.axis {
+                            1.0 + theta.scale[ch]
+                        } else {
+                            theta.mis[base + i][p.axis]
+                        };
+                        acc + c.column(i) * (-m * rate[ch])
+                    });
+                    let zero = Vector3::zeros();
+                    match p.triad {
+                        Triad::Gyro => put(u, 1 + j, &zero, &col),
+                        Triad::Accel => put(u, 1 + j, &col, &zero),
+                    }
+                    continue;
+                }
                 ParamKind::Delay => -(1.0 + theta.scale[ch]) * rate[ch],
                 ParamKind::Bias => 1.0,
                 ParamKind::ScaleFactor => delayed[ch],
+                ParamKind::Misalignment(sensed) => {
+                    let base = if p.triad == Triad::Gyro { 0 } else { 3 };
+                    delayed[base + sensed]
+                }
                 ParamKind::Mount | ParamKind::AxisZero => {
-                    // The derivative of the turned errors; the turn of the truth
-                    // itself is applied at the epochs' ends (`turn`).
+                    // The derivative of the IMU's own errors in ENU: turned with the
+                    // IMU, and changed with its sensed values (`M` on the delayed
+                    // ones, less the current ones). The turn of the truth itself is
+                    // applied at the epochs' ends (`turn`).
+                    let (g_d, g_n) = (&out.sens_delayed[j], &out.sens_now[j]);
+                    let de: [f64; 6] = std::array::from_fn(|k| {
+                        let base = if k < 3 { 0 } else { 3 };
+                        let m_g: f64 = (0..3)
+                            .map(|n| {
+                                let m = if base + n == k {
+                                    1.0 + theta.scale[k]
+                                } else {
+                                    theta.mis[k][n]
+                                };
+                                m * g_d[base + n]
+                            })
+                            .sum();
+                        m_g - g_n[k]
+                    });
                     let a = out.turns[j];
-                    put(
-                        u,
-                        1 + j,
-                        &a.cross(&(nav_from_body_truth * df_b)),
-                        &a.cross(&(nav_from_body_truth * nu_b)),
-                    );
+                    let dnu = a.cross(&nu) + c * Vector3::new(de[0], de[1], de[2]);
+                    let ddf = a.cross(&df) + c * Vector3::new(de[3], de[4], de[5]);
+                    put(u, 1 + j, &ddf, &dnu);
                     continue;
                 }
             };
@@ -515,27 +611,87 @@ impl Model<'_> {
 }
 
 impl Model<'_> {
-    /// Adds `sign` times the truth's misalignment at `t` to the attitude rows of `x`:
-    /// column 0 at the current parameters, then its derivative per alignment parameter.
-    fn turn(
-        &self,
-        t: f64,
-        theta: &Theta,
-        x: &mut DMatrix<f64>,
-        sign: f64,
-        turns: &mut Vec<Vector3<f64>>,
-    ) {
-        self.turns_into(&self.plan.kinematics(t), turns);
-        for (j, (p, d)) in self.params.iter().zip(turns.iter()).enumerate() {
-            if !p.is_alignment() {
-                continue;
-            }
-            let v = theta.get(p);
+    /// Turns the attitude error in `x` between the truth's and the IMU's own at `t`
+    /// (docs/physics.md#alignment): `sign > 0` from the measured error to the IMU's,
+    /// else back. Column 0 exactly: `exp([psi x]) = E exp([phi x])`, `E` the IMU's
+    /// attitude times the truth's transposed. The derivative columns follow the same
+    /// map to first order in the errors (`J` the left Jacobian of the rotations,
+    /// `J(v) = I + [v x] / 2`), and an alignment angle that turns the IMU about `a`
+    /// adds `J^-1(psi) a` at the start and `-J^-1(phi) E^T a` at the end.
+    fn turn(&self, t: f64, x: &mut DMatrix<f64>, sign: f64, turns: &mut Vec<Vector3<f64>>) {
+        let Some(imu) = &self.imu else { return };
+        let own = imu.kinematics(t);
+        let e = own.nav_from_body * self.plan.kinematics(t).nav_from_body.transpose();
+        let e = if sign > 0.0 { e } else { e.transpose() };
+        let before = Vector3::new(x[(4, 0)], x[(5, 0)], x[(6, 0)]);
+        // The log from the skew part with atan2: exact to rounding at the 1e-10 rad the
+        // record resolves (an acos of the trace is not).
+        let after = rotation_vector(&(e * Rotation3::new(before).matrix()));
+        let j_inv_after = Matrix3::identity() - 0.5 * after.cross_matrix();
+        let map = j_inv_after * e * (Matrix3::identity() + 0.5 * before.cross_matrix());
+        for r in 0..3 {
+            x[(4 + r, 0)] = after[r];
+        }
+        for col in 1..x.ncols() {
+            let d = map * Vector3::new(x[(4, col)], x[(5, col)], x[(6, col)]);
             for r in 0..3 {
-                x[(4 + r, 0)] += sign * v * d[r];
-                x[(4 + r, 1 + j)] += sign * d[r];
+                x[(4 + r, col)] = d[r];
             }
         }
+        self.turns_into(&own, turns);
+        for (j, (p, a)) in self.params.iter().zip(turns.iter()).enumerate() {
+            if p.is_alignment() {
+                let d = if sign > 0.0 {
+                    j_inv_after * a
+                } else {
+                    -(j_inv_after * e * a)
+                };
+                for r in 0..3 {
+                    x[(4 + r, 1 + j)] += d[r];
+                }
+            }
+        }
+    }
+
+    /// Per parameter, into `out`, the derivative of the IMU's own sensed values (body
+    /// axes: gyro 0..3, accelerometer 3..6) along its alignment angle, at the state
+    /// `kin` of `plan` (the IMU's own) where it senses `s` (zero for the other
+    /// parameters). Turning the IMU by `theta` about an ENU axis `a(t)` gives it the
+    /// rate `omega + theta da/dt` against the Earth and turns every vector by
+    /// `-theta a x` in its axes: `d omega_ib = -b x u_body + w x b` and `d f = -b x f`,
+    /// with `b = C^T a` and `w` the rate (body axes) of the frame that carries `a`: the
+    /// body's own for a mount angle, the parent gimbals' for a zero. (Only the Jacobian
+    /// uses it; a lever arm's share is left out.)
+    fn sensed_turn_into(
+        &self,
+        plan: &Plan,
+        kin: &Kinematics,
+        s: &[f64; 6],
+        out: &mut Vec<[f64; 6]>,
+    ) {
+        let body_from_nav = kin.nav_from_body.transpose();
+        let dirs = plan.axis_directions_enu(kin);
+        let earth_body = body_from_nav * plan.table.earth_rate_enu_rad_s;
+        let f = Vector3::new(s[3], s[4], s[5]);
+        out.clear();
+        out.extend(self.params.iter().map(|p| {
+            let (b, w) = match p.kind {
+                ParamKind::Mount => (
+                    Vector3::ith(p.axis, 1.0),
+                    body_from_nav * kin.omega_eb_enu_rad_s,
+                ),
+                ParamKind::AxisZero => {
+                    let parents = (0..p.axis).fold(Vector3::zeros(), |acc, k| {
+                        acc + dirs[k] * kin.axis[k].rate_rad_s
+                    });
+                    (body_from_nav * dirs[p.axis], body_from_nav * parents)
+                }
+                _ => return [0.0; 6],
+            };
+            let dw = -b.cross(&earth_body) + w.cross(&b);
+            let df = -b.cross(&f);
+            [dw.x, dw.y, dw.z, df.x, df.y, df.z]
+        }));
     }
 
     /// Per parameter, into `out`, the ENU axis about which a unit alignment angle turns
@@ -581,6 +737,9 @@ struct Theta {
     bias_si: [f64; 6],
     /// Dimensionless.
     scale: [f64; 6],
+    /// Misalignments per channel (row, gyro 0..3 then accelerometer 3..6) and sensed
+    /// axis of its triad (column); the diagonal stays zero.
+    mis: [[f64; 3]; 6],
     /// Mount rotations about the instrument axes and gimbal zeros (rad).
     mount: [f64; 3],
     zero: [f64; MAX_ZEROS],
@@ -594,10 +753,23 @@ impl Theta {
                 ParamKind::Delay => self.delay_s[ch] += d,
                 ParamKind::Bias => self.bias_si[ch] += d,
                 ParamKind::ScaleFactor => self.scale[ch] += d,
+                ParamKind::Misalignment(j) => self.mis[ch][j] += d,
                 ParamKind::Mount => self.mount[p.axis] += d,
                 ParamKind::AxisZero => self.zero[p.axis] += d,
             }
         }
+    }
+
+    /// The plan as the IMU runs it at these alignment angles (docs/physics.md#alignment).
+    fn imu_plan(&self, plan: &Plan) -> Plan {
+        let body_from_imu = Rotation3::new(Vector3::from(self.mount));
+        plan.aligned(body_from_imu.matrix(), &self.zero)
+    }
+
+    /// Channel `ch`'s misalignment terms applied to its triad's `values`.
+    fn cross_of(&self, ch: usize, values: &[f64; 6]) -> f64 {
+        let base = if ch < 3 { 0 } else { 3 };
+        (0..3).map(|j| self.mis[ch][j] * values[base + j]).sum()
     }
 
     fn get(&self, p: &Param) -> f64 {
@@ -606,6 +778,7 @@ impl Theta {
             ParamKind::Delay => self.delay_s[ch],
             ParamKind::Bias => self.bias_si[ch],
             ParamKind::ScaleFactor => self.scale[ch],
+            ParamKind::Misalignment(j) => self.mis[ch][j],
             ParamKind::Mount => self.mount[p.axis],
             ParamKind::AxisZero => self.zero[p.axis],
         }
@@ -659,7 +832,7 @@ fn pass(
         // one plus the truth's misalignment at the epoch's start, and the measured one
         // at its end is the actual less the misalignment there.
         if aligned {
-            model.turn(k0 as f64 * h, theta, &mut x, 1.0, &mut turns);
+            model.turn(k0 as f64 * h, &mut x, 1.0, &mut turns);
         }
         let mut p = Mat7::zeros();
         for j in k0 + 1..=k1 {
@@ -715,7 +888,7 @@ fn pass(
             std::mem::swap(&mut u0, &mut u1);
         }
         if aligned {
-            model.turn(k1 as f64 * h, theta, &mut x, -1.0, &mut turns);
+            model.turn(k1 as f64 * h, &mut x, -1.0, &mut turns);
         }
         let r = x1 - ErrorState::from_iterator(x.column(0).iter().copied());
         let w = match (p + floor).try_inverse() {
@@ -873,11 +1046,15 @@ pub fn fit(
     let h = imu.interval_s();
     let lti = Lti::new(&LinearErrorModel::new(plan), h);
     let noise = opts.noise.unwrap_or_else(|| WhiteNoise::of(&imu.errors));
-    let model = Model {
+    let mut model = Model {
         plan,
+        imu: None,
         params: &params,
         delays: opts.delays,
         aligned: params.iter().any(Param::is_alignment),
+        misaligned: params
+            .iter()
+            .any(|p| matches!(p.kind, ParamKind::Misalignment(_))),
     };
     let mut theta = Theta::default();
     let mut iterations = 0;
@@ -891,6 +1068,9 @@ pub fn fit(
         0.0,
     );
     while iterations < opts.max_iterations.max(1) {
+        if model.aligned {
+            model.imu = Some(theta.imu_plan(plan));
+        }
         let normal = pass(&model, &lti, h, &noise, points, &theta);
         iterations += 1;
         if !(normal.n.iter().all(|v| v.is_finite()) && normal.y.iter().all(|v| v.is_finite())) {
@@ -920,7 +1100,10 @@ pub fn fit(
             let tol: f64 = match p.kind {
                 ParamKind::Delay => 1e-12,
                 ParamKind::Bias => 1e-14,
-                ParamKind::ScaleFactor | ParamKind::Mount | ParamKind::AxisZero => 1e-12,
+                ParamKind::ScaleFactor
+                | ParamKind::Misalignment(_)
+                | ParamKind::Mount
+                | ParamKind::AxisZero => 1e-12,
             };
             dx[i].abs() <= tol.max(1e-3 * cov[(i, i)].max(0.0).sqrt())
         });
