@@ -40,7 +40,11 @@ fn misaligned_three_roll(
     let (head, tail) = text.split_once("\n[nav.estimate]\n").unwrap();
     let tail = tail
         .lines()
-        .filter(|l| !l.starts_with("scale_factors") && !l.starts_with("delays"))
+        .filter(|l| {
+            !["scale_factors", "delays", "misalignments"]
+                .iter()
+                .any(|k| l.starts_with(k))
+        })
         .collect::<Vec<_>>()
         .join("\n");
     let text = format!(
