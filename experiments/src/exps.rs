@@ -1845,6 +1845,9 @@ struct LogCase {
     mount_taken_deg: Option<[f64; 3]>,
     /// Whether the fit estimates the alignment (docs/physics.md#alignment).
     alignment: bool,
+    /// Whether the IMU's instruments are misaligned (`MISALIGNED_IMU`) and the fit
+    /// estimates it (docs/physics.md#misalignment).
+    misaligned: bool,
 }
 
 impl LogCase {
@@ -1861,6 +1864,7 @@ impl LogCase {
             servo_deg: 0.0,
             mount_taken_deg: None,
             alignment: false,
+            misaligned: false,
         }
     }
 
@@ -1878,6 +1882,13 @@ impl LogCase {
         }
     }
 }
+
+/// The misalignments of an IMU calibrated coarsely (µrad, `[imu.*_errors]` lines):
+/// 60 to 200 µrad, every term.
+const MISALIGNED_IMU: [&str; 2] = [
+    "misalignment_urad = [[0, 120, -80], [150, 0, 60], [-90, 110, 0]]\n",
+    "misalignment_urad = [[0, -140, 95], [200, 0, -75], [-60, 130, 0]]\n",
+];
 
 /// How far the mount a real-table case navigates with is off the IMU's (zyx, deg).
 const REAL_TABLE_MOUNT_OFF_DEG: [f64; 3] = [2e-3, -1e-3, 5e-4];
@@ -1933,6 +1944,9 @@ fn bench_log_case(
     }
     if c.alignment {
         taken.nav_tables = format!("{FIT_TABLES}alignment = true\n");
+    }
+    if c.misaligned {
+        taken.nav_tables.push_str("misalignments = true\n");
     }
     let navigated = dir.join("navigated.toml");
     std::fs::write(&navigated, taken.toml())?;
@@ -2030,6 +2044,11 @@ async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
             false,
             false,
         ));
+        // An IMU calibrated coarsely: its misalignments fitted with the alignment.
+        cases.push(LogCase {
+            misaligned: true,
+            ..LogCase::real_table("real_table_misaligned_imu", boot, true, true)
+        });
     }
     let out = ctx.sweep.out.join("bench_log");
     let bin = ctx.sweep.bin_dir.clone();
@@ -2048,6 +2067,17 @@ async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
                 s.nav_tables = FIT_TABLES.into();
                 if c.noisy {
                     s.imu_errors = format!("seed = 1\n{NAV_GRADE_ERRORS}");
+                }
+                if c.misaligned {
+                    let [a, g] = MISALIGNED_IMU;
+                    s.imu_errors = s
+                        .imu_errors
+                        .replace("[imu.accel_errors]\n", &format!("[imu.accel_errors]\n{a}"))
+                        .replace("[imu.gyro_errors]\n", &format!("[imu.gyro_errors]\n{g}"));
+                    if !(s.imu_errors.contains(a) && s.imu_errors.contains(g)) {
+                        let e = anyhow::anyhow!("the misalignments found no [imu.*_errors]");
+                        return (i, Err(e));
+                    }
                 }
                 (i, bench_log_case(&bin, &dir, &s, c))
             }));
@@ -2121,8 +2151,18 @@ async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
             c.servo_deg,
             c.mount_taken_deg
                 .map_or("the IMU's".into(), |m| format!("off by {m:?} deg")),
-            if c.alignment { "yes" } else { "no" },
-            if c.noisy { "set D" } else { "none" },
+            match (c.alignment, c.misaligned) {
+                (true, true) => "yes, and the misalignments",
+                (true, false) => "yes",
+                _ => "no",
+            },
+            if c.noisy && c.misaligned {
+                "set D, misaligned 60–200 µrad"
+            } else if c.noisy {
+                "set D"
+            } else {
+                "none"
+            },
             worst.0,
             worst.1,
             worst.2.map_or("–".into(), |s| format!("{s:.1}")),
@@ -2234,7 +2274,9 @@ async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
          encoders' zeros lie off the plan's; and the scenario's mount is off the IMU's by \
          {REAL_TABLE_MOUNT_OFF_DEG:?} deg (zyx, 7 arcsec at most). With the alignment fitted \
          (docs/physics.md#alignment) the delays come back within the total 1σ; without it, the \
-         misalignment alone moves them by microseconds."
+         mount's offset alone moves them by microseconds. The row real_table_misaligned_imu adds \
+         a coarsely calibrated IMU, every misalignment term 60–200 µrad (the accelerometers' upper \
+         ones too), fitted with the alignment (docs/physics.md#misalignment)."
     );
     Ok(o)
 }
