@@ -16,13 +16,16 @@ fn noisy_three_roll() -> String {
         .replace("# seed = 1\n", "seed = 1\n")
         .replace("# [imu.", "[imu.")
         .replace("# bias_mps2", "bias_mps2")
-        .replace("# vrw_mps_sqrt_h = [0.003", "vrw_mps_sqrt_h = [0.003")
+        // Only the [imu] line: the [nav.estimate] one below it stays a comment, so the
+        // weights are the IMU's own noise, gyros included.
+        .replacen("# vrw_mps_sqrt_h = [0.003", "vrw_mps_sqrt_h = [0.003", 1)
         .replace("# bias_deg_h", "bias_deg_h")
         .replace(
             "# arw_deg_sqrt_h = [0.002, 0.002, 0.002]\n\n",
             "arw_deg_sqrt_h = [0.002, 0.002, 0.002]\n\n",
         );
     assert!(noisy.contains("\nseed = 1\n") && noisy.contains("\narw_deg_sqrt_h"));
+    assert_eq!(noisy.matches("\nvrw_mps_sqrt_h").count(), 1, "{noisy}");
     noisy
 }
 
