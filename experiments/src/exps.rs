@@ -2299,11 +2299,13 @@ fn set_d_three_roll(title: &str, seed: u64, fit: bool) -> Scenario {
 async fn designed_plan(ctx: &Ctx) -> Result<Outcome> {
     use sinsbench_scenario::design;
     // The budget of the plan that is run, and the others shown beside it.
-    let budget_s = if ctx.reduced { 80.0 } else { 480.0 };
+    // Per seed, 1000× needs every delay's error below about 1.4 µs, so a largest delay 1σ
+    // near 0.45 µs for the worst of 50 seeds: the 3840 s budget's (section text).
+    let budget_s = if ctx.reduced { 80.0 } else { 3840.0 };
     let budgets: Vec<f64> = if ctx.reduced {
         vec![budget_s]
     } else {
-        vec![80.0, 160.0, 320.0, budget_s, 960.0, 1920.0]
+        vec![80.0, 160.0, 320.0, 480.0, 960.0, 1920.0, budget_s]
     };
     let seeds: u64 = if ctx.reduced { 2 } else { 50 };
     let skeleton = set_d_three_roll("designed plan: the three-roll skeleton", 1, true).toml();
@@ -2539,8 +2541,9 @@ async fn designed_plan(ctx: &Ctx) -> Result<Outcome> {
          noise: the delays' share of the largest roll step falls {median:.0}× for the median seed, \
          {worst:.0}× for the worst; {met} of {} seeds reach 1000×. Section 5's 77 s plan gives 140× \
          for its worst seed. Per seed, 1000× needs every delay's error below about 1.4 µs \
-         (2 pi g times the error against the roll step), so the worst of 50 seeds needs a largest \
-         delay 1σ near 0.5 µs: the budgets above put that beyond 1920 s for this IMU.{}",
+         (2 pi g times the error against the roll step), so the worst of 50 seeds (about 3σ) needs \
+         a largest delay 1σ near 0.45 µs. The first table puts that between the 1920 s and the \
+         3840 s budgets for this IMU; the 3840 s proposal is the one run.{}",
         v.turns_times,
         v.rate_fraction,
         v.hold_s,

@@ -106,6 +106,37 @@ impl Plan {
         out
     }
 
+    /// The time derivative of [`Plan::sensed_of`] at `kin`, analytically, where the
+    /// accelerometers sit at the axes' intersection (no lever arm, one centre):
+    /// `d omega_ib / dt = C^T d omega_eb / dt - omega_eb x u` and `df / dt = -omega_eb x f`
+    /// (body axes; `f` is then gravity turning in the body). `None` with lever arms,
+    /// whose specific force needs the motion's third derivative.
+    #[inline]
+    pub fn sensed_rate_of(
+        &self,
+        kin: &Kinematics,
+        s: &Sensed,
+        gyro: bool,
+        accel: bool,
+    ) -> Option<Sensed> {
+        if accel
+            && !(self.table.single_accel_centre()
+                && self.table.lever_arm_body_m == Vector3::zeros())
+        {
+            return None;
+        }
+        let (omega_eb_body, u_body) = self.body_rates(kin);
+        let mut out = Sensed::default();
+        if gyro {
+            out.omega_ib_body_rad_s = kin.nav_from_body.transpose() * kin.omega_eb_dot_enu_rad_s2
+                - omega_eb_body.cross(&u_body);
+        }
+        if accel {
+            out.f_axis_mps2 = -omega_eb_body.cross(&s.f_axis_mps2);
+        }
+        Some(out)
+    }
+
     /// Body components of the rate relative to Earth and of the Earth rate.
     #[inline]
     fn body_rates(&self, kin: &Kinematics) -> (Vector3<f64>, Vector3<f64>) {

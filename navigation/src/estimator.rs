@@ -491,32 +491,37 @@ impl Model<'_> {
             let same: [bool; 6] = std::array::from_fn(|k| !done[k] && theta.delay_s[k] == tau);
             let gyro = same[..3].contains(&true);
             let accel = same[3..].contains(&true);
-            let d = if tau == 0.0 {
-                if self.aligned {
-                    self.sensed_turn_into(plan, &truth.kin, &now, &mut out.sens_tmp);
-                }
-                now
-            } else if self.aligned {
-                let kin = plan.kinematics(t - tau);
-                let d = six(&plan.sensed_of(&kin, gyro, accel));
-                self.sensed_turn_into(plan, &kin, &d, &mut out.sens_tmp);
-                d
+            let (kin, sensed) = if tau == 0.0 {
+                (
+                    truth.kin,
+                    Sensed {
+                        omega_ib_body_rad_s: truth.omega_ib_body_rad_s,
+                        f_axis_mps2: truth.f_axis_mps2,
+                    },
+                )
             } else {
-                six(&plan.sensed(t - tau, gyro, accel))
+                let kin = plan.kinematics(t - tau);
+                (kin, plan.sensed_of(&kin, gyro, accel))
             };
+            let d = six(&sensed);
             if self.aligned {
+                self.sensed_turn_into(plan, &kin, &d, &mut out.sens_tmp);
                 for (dst, src) in out.sens_delayed.iter_mut().zip(&out.sens_tmp) {
                     for k in (0..6).filter(|&k| same[k]) {
                         dst[k] = src[k];
                     }
                 }
             }
-            let r = if self.delays {
+            // The time derivative, analytically where the plan has it, else a central
+            // difference over `DERIVATIVE_STEP_S`.
+            let r = if !self.delays {
+                [0.0; 6]
+            } else if let Some(r) = plan.sensed_rate_of(&kin, &sensed, gyro, accel) {
+                six(&r)
+            } else {
                 let hi = six(&plan.sensed(t - tau + 0.5 * DERIVATIVE_STEP_S, gyro, accel));
                 let lo = six(&plan.sensed(t - tau - 0.5 * DERIVATIVE_STEP_S, gyro, accel));
                 std::array::from_fn(|k| (hi[k] - lo[k]) / DERIVATIVE_STEP_S)
-            } else {
-                [0.0; 6]
             };
             for k in (0..6).filter(|&k| same[k]) {
                 delayed[k] = d[k];
