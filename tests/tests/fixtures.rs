@@ -8,12 +8,14 @@
 //! the run id and the wall-clock fields may differ; an in-process run has neither (run
 //! id "in-process", no arrival rate), so nothing is masked.
 //!
-//! Three changes of behaviour were made on purpose since, and the fixtures' fields they
+//! Four changes of behaviour were made on purpose since, and the fixtures' fields they
 //! touch were updated then and nothing else: each segment's `heading_drift_deg_h` is
 //! fitted over its steady part only (docs/physics.md#rocking-j1: the ramps bias it),
-//! precession segments report `attitude_drift_enu_deg_h`, and the model fit predicts
-//! the position error with its second-order kinematics (docs/physics.md#model-fit;
-//! `predicted.model_fit` of model_fit_three_roll).
+//! precession segments report `attitude_drift_enu_deg_h`, the model fit predicts the
+//! position error with its second-order kinematics (docs/physics.md#model-fit;
+//! `predicted.model_fit` of model_fit_three_roll), and its Jacobian takes the sensed
+//! values' time derivative analytically instead of by a central difference (the same
+//! object; its values moved by 1e-8 relative and less, where the iteration stopped).
 //!
 //! The linear model's prediction (`predicted.linear_model`, the series' `lin_*`
 //! columns) reads the delayed motion from the samples around the delayed time
