@@ -201,6 +201,11 @@ pub enum DesignError {
     NothingFits(f64),
     #[error("a variant could not be assessed: {0}")]
     Assess(String),
+    #[error(
+        "the table can run no roll from any of the orientations tried (an axis of limited \
+         range cannot roll): no skeleton to invent"
+    )]
+    NoBlocks,
 }
 
 /// The estimator options a design assesses with: the scenario's `[nav.estimate]`, and
@@ -236,6 +241,155 @@ pub fn search(
     if variants.is_empty() {
         return Err(DesignError::NothingFits(budget_s));
     }
+    let mut assessed = assess_all(sc, &variants, &imu, &opts, jobs)?;
+    rank(&mut assessed);
+    Ok(assessed)
+}
+
+/// Angles each axis but the rolling one may be set to in an invented skeleton (deg).
+pub const ORIENTATIONS_DEG: [f64; 4] = [0.0, 90.0, 180.0, -90.0];
+/// At most this many blocks in an invented skeleton.
+pub const MAX_BLOCKS: usize = 6;
+/// Holds around each roll of an invented skeleton (s).
+const BLOCK_HOLD_S: f64 = 2.0;
+/// Rate and acceleration of a roll about an axis without limits (deg/s, deg/s²).
+const DEFAULT_ROLL: (f64, f64) = (30.0, 30.0);
+
+/// The blocks an invented skeleton is built of: for every axis of `bench`'s table, the
+/// other axes set to each combination of [`ORIENTATIONS_DEG`], a hold, one turn about
+/// that axis at its limits, a hold. Only blocks the table can run are kept.
+pub fn blocks(bench: &BenchConfig) -> Vec<Vec<SegmentConfig>> {
+    let n = bench.table.axis.len();
+    let mut out = Vec::new();
+    for roll in 1..=n {
+        let others: Vec<usize> = (1..=n).filter(|&a| a != roll).collect();
+        let combos = ORIENTATIONS_DEG.len().pow(others.len() as u32);
+        for c in 0..combos {
+            let mut segs = Vec::new();
+            let mut k = c;
+            for &axis in &others {
+                let angle_deg = ORIENTATIONS_DEG[k % ORIENTATIONS_DEG.len()];
+                k /= ORIENTATIONS_DEG.len();
+                segs.push(SegmentConfig::MoveTo {
+                    label: None,
+                    axis,
+                    angle_deg,
+                    rate_deg_s: None,
+                    accel_deg_s2: None,
+                });
+            }
+            let a = &bench.table.axis[roll - 1];
+            let label = format!(
+                "roll about axis {roll}{}",
+                if others.is_empty() {
+                    String::new()
+                } else {
+                    let at: Vec<String> = others
+                        .iter()
+                        .zip(&segs)
+                        .map(|(o, s)| match s {
+                            SegmentConfig::MoveTo { angle_deg, .. } => {
+                                format!("axis {o} at {angle_deg} deg")
+                            }
+                            _ => String::new(),
+                        })
+                        .collect();
+                    format!(", {}", at.join(", "))
+                }
+            );
+            segs.push(SegmentConfig::Hold {
+                label: None,
+                duration_s: BLOCK_HOLD_S,
+            });
+            segs.push(SegmentConfig::Roll {
+                label: Some(label),
+                axis: roll,
+                turns: 1,
+                rate_deg_s: Some(a.max_rate_deg_s.unwrap_or(DEFAULT_ROLL.0)),
+                accel_deg_s2: Some(a.max_accel_deg_s2.unwrap_or(DEFAULT_ROLL.1)),
+            });
+            segs.push(SegmentConfig::Hold {
+                label: None,
+                duration_s: BLOCK_HOLD_S,
+            });
+            let mut b = bench.clone();
+            b.plan.segment = segs.clone();
+            if b.to_plan().is_ok() {
+                out.push(segs);
+            }
+        }
+    }
+    out
+}
+
+/// Invents a skeleton for `sc`'s table and IMU grade, ignoring its plan
+/// (docs/physics.md#experiment-design): greedily, the block of [`blocks`] that gives
+/// the most observed delays and then the least `sigma² T` (the largest delay 1σ
+/// squared times the skeleton's duration: what it costs per unit of information once
+/// repeated to fill a budget), until no block lowers it or [`MAX_BLOCKS`] are taken.
+pub fn skeleton(sc: &crate::Scenario, jobs: usize) -> Result<Vec<SegmentConfig>, DesignError> {
+    let imu = sc.imu_params()?;
+    let opts = options_of(sc)?;
+    let candidates = blocks(&sc.bench);
+    if candidates.is_empty() {
+        return Err(DesignError::NoBlocks);
+    }
+    let mut chosen: Vec<SegmentConfig> = Vec::new();
+    let mut best: Option<(usize, f64)> = None;
+    for _ in 0..MAX_BLOCKS {
+        let trials: Vec<Variant> = candidates
+            .iter()
+            .filter_map(|blk| {
+                let segments: Vec<SegmentConfig> = chosen.iter().chain(blk).cloned().collect();
+                let mut b = sc.bench.clone();
+                b.plan.segment = segments.clone();
+                let duration_s = b.to_plan().ok()?.duration_s();
+                Some(Variant {
+                    turns_times: 1,
+                    rate_fraction: 1.0,
+                    hold_s: BLOCK_HOLD_S,
+                    repeats: 1,
+                    segments,
+                    duration_s,
+                })
+            })
+            .collect();
+        let assessed = assess_all(sc, &trials, &imu, &opts, jobs)?;
+        let score = |a: &Assessed| {
+            (
+                a.observed_delays,
+                a.worst_delay_sigma_s.powi(2) * a.variant.duration_s,
+            )
+        };
+        let Some(top) = assessed.iter().min_by(|x, y| {
+            let (ox, cx) = score(x);
+            let (oy, cy) = score(y);
+            oy.cmp(&ox).then(cx.total_cmp(&cy))
+        }) else {
+            break;
+        };
+        let s = score(top);
+        let better = match best {
+            None => true,
+            Some((o, c)) => s.0 > o || (s.0 == o && s.1 < c),
+        };
+        if !better {
+            break;
+        }
+        best = Some(s);
+        chosen = top.variant.segments.clone();
+    }
+    Ok(chosen)
+}
+
+/// Assesses `variants` on `jobs` threads, in their order.
+fn assess_all(
+    sc: &crate::Scenario,
+    variants: &[Variant],
+    imu: &ImuParams,
+    opts: &EstimatorOptions,
+    jobs: usize,
+) -> Result<Vec<Assessed>, DesignError> {
     let next = std::sync::atomic::AtomicUsize::new(0);
     let results = std::sync::Mutex::new(Vec::new());
     std::thread::scope(|scope| {
@@ -244,7 +398,7 @@ pub fn search(
                 loop {
                     let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                     let Some(v) = variants.get(i) else { break };
-                    let r = assess(&sc.bench, v, &imu, sc.tail_s(), &opts);
+                    let r = assess(&sc.bench, v, imu, sc.tail_s(), opts);
                     results
                         .lock()
                         .unwrap_or_else(|e| e.into_inner())
@@ -256,12 +410,10 @@ pub fn search(
     let mut results = results.into_inner().unwrap_or_else(|e| e.into_inner());
     // The order the threads finished in must not decide ties.
     results.sort_by_key(|(i, _)| *i);
-    let mut assessed = Vec::with_capacity(results.len());
-    for (_, r) in results {
-        assessed.push(r.map_err(DesignError::Assess)?);
-    }
-    rank(&mut assessed);
-    Ok(assessed)
+    results
+        .into_iter()
+        .map(|(_, r)| r.map_err(DesignError::Assess))
+        .collect()
 }
 
 /// The `[[plan.segment]]` tables of `segments`, as scenario TOML.

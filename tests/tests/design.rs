@@ -148,3 +148,65 @@ fn design_proposes_a_runnable_plan_within_its_budget_that_beats_its_skeleton() {
         base.worst_delay_sigma_s
     );
 }
+
+#[test]
+fn a_skeleton_invented_for_the_table_alone_observes_every_delay() {
+    // docs/physics.md#experiment-design: `nav-log design --from-table` ignores the
+    // scenario's plan and builds a skeleton of rolls about each axis from orientations
+    // of the others. On the three-roll scenario's 3-axis table it must observe all six
+    // delays, and tuned within a budget it must give a plan the table runs.
+    let dir = temp_dir("design-from-table");
+    let input = dir.join("noisy.toml");
+    // The same table and IMU with a plan that observes nothing: a single hold.
+    let text = noisy_three_roll();
+    let hold_only = design::with_segments(
+        &text,
+        &[sinsbench_motion::config::SegmentConfig::Hold {
+            label: None,
+            duration_s: 10.0,
+        }],
+    );
+    std::fs::write(&input, &hold_only).unwrap();
+    let out = dir.join("proposed.toml");
+    let o = std::process::Command::new(bin_dir().join("nav-log"))
+        .args(["design", "--from-table", input.to_str().unwrap()])
+        .args(["--budget-s", "160", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let proposed = Scenario::load(&out).unwrap();
+    let plan = proposed.plan().unwrap();
+    assert!(plan.duration_s() <= 160.0, "{} s", plan.duration_s());
+    let imu = proposed.imu_params().unwrap();
+    let opts = design::options_of(&proposed).unwrap();
+    let last = imu
+        .clock()
+        .last_index_at(plan.duration_s() + proposed.tail_s());
+    let e = estimator::predict(&plan, &imu, Scorer::start_index_of(&imu), last, &opts).unwrap();
+    let delays: Vec<_> = e
+        .params
+        .iter()
+        .filter(|p| p.param.kind == estimator::ParamKind::Delay)
+        .collect();
+    assert_eq!(delays.len(), 6);
+    assert!(
+        delays.iter().all(|p| p.sigma.is_some()),
+        "not all delays observed: {stdout}"
+    );
+    // The greedy choice of blocks (docs/physics.md#experiment-design) is no worse than
+    // the hand-made three-roll skeleton tuned in the same budget (measured: 1510 ns
+    // against 1720 ns for the largest delay 1σ).
+    let hand = design::search(&Scenario::parse("noisy.toml", &text).unwrap(), 160.0, 2).unwrap();
+    let worst = delays
+        .iter()
+        .filter_map(|p| p.sigma)
+        .fold(0.0_f64, f64::max);
+    assert!(
+        worst <= hand[0].worst_delay_sigma_s,
+        "invented skeleton: largest delay 1σ {:.0} ns; hand-made three-roll: {:.0} ns",
+        worst * 1e9,
+        hand[0].worst_delay_sigma_s * 1e9
+    );
+}

@@ -15,7 +15,7 @@
 //! position error with its second-order kinematics (docs/physics.md#model-fit;
 //! `predicted.model_fit` of model_fit_three_roll), and its Jacobian takes the sensed
 //! values' time derivative analytically instead of by a central difference (the same
-//! object; its values moved by 1e-8 relative and less, where the iteration stopped).
+//! object; its values moved by 1e-7 relative and less, where the iteration stopped).
 //!
 //! The linear model's prediction (`predicted.linear_model`, the series' `lin_*`
 //! columns) reads the delayed motion from the samples around the delayed time

@@ -80,11 +80,16 @@ enum Cmd {
         #[arg(long, default_value = "reports")]
         report_dir: PathBuf,
     },
-    /// Propose a plan: the scenario's plan as a skeleton, tuned (turns, rates, holds,
-    /// repeats) within a time budget and the table's limits for the smallest delay
-    /// uncertainty the model fit would give with the scenario's IMU grade.
+    /// Propose a plan: the scenario's plan as a skeleton (or, with --from-table, one
+    /// invented for its table), tuned (turns, rates, holds, repeats) within a time
+    /// budget and the table's limits for the smallest delay uncertainty the model fit
+    /// would give with the scenario's IMU grade.
     Design {
         scenario: PathBuf,
+        /// Ignore the scenario's plan: invent the skeleton from the table alone (rolls
+        /// about each axis from orientations of the others, chosen greedily).
+        #[arg(long)]
+        from_table: bool,
         /// The time the plan may take (s), 1 to 86400.
         #[arg(long)]
         budget_s: f64,
@@ -687,11 +692,29 @@ fn write_mcap(path: &Path, plan: Arc<Plan>, imu: &ImuParams, last: u64) -> Resul
     Ok(())
 }
 
-fn design(scenario: &Path, budget_s: f64, out: Option<&Path>, show: usize) -> Result<bool> {
+fn design(
+    scenario: &Path,
+    from_table: bool,
+    budget_s: f64,
+    out: Option<&Path>,
+    show: usize,
+) -> Result<bool> {
     use sinsbench_scenario::design;
     let budget_s = check("budget-s", budget_s, 1.0, 86_400.0)?;
-    let sc = sinsbench_scenario::Scenario::load(scenario)?;
+    let mut sc = sinsbench_scenario::Scenario::load(scenario)?;
     let jobs = std::thread::available_parallelism().map_or(2, |n| n.get());
+    if from_table {
+        eprintln!(
+            "nav-log: inventing a skeleton for the table (docs/physics.md#experiment-design)"
+        );
+        let skeleton = design::skeleton(&sc, jobs)?;
+        for s in &skeleton {
+            if let sinsbench_motion::config::SegmentConfig::Roll { label: Some(l), .. } = s {
+                eprintln!("  {l}");
+            }
+        }
+        sc.bench.plan.segment = skeleton;
+    }
     eprintln!("nav-log: assessing the variants of the plan within {budget_s} s");
     let assessed = design::search(&sc, budget_s, jobs)?;
     println!(
@@ -723,9 +746,10 @@ fn design(scenario: &Path, budget_s: f64, out: Option<&Path>, show: usize) -> Re
         let text = std::fs::read_to_string(scenario)
             .with_context(|| format!("cannot read {}", scenario.display()))?;
         let header = format!(
-            "# Proposed by `nav-log design --budget-s {budget_s}` from {}: rolls x{} turns at \
+            "# Proposed by `nav-log design{} --budget-s {budget_s}` from {}: rolls x{} turns at \
              {} of the axis limits, holds of {} s, the plan {} times; predicted largest delay \
              1σ {:.1} ns.\n",
+            if from_table { " --from-table" } else { "" },
             scenario.display(),
             best.variant.turns_times,
             best.variant.rate_fraction,
@@ -771,10 +795,11 @@ fn main() -> ExitCode {
         }),
         Cmd::Design {
             scenario,
+            from_table,
             budget_s,
             out,
             show,
-        } => design(scenario, *budget_s, out.as_deref(), *show),
+        } => design(scenario, *from_table, *budget_s, out.as_deref(), *show),
         Cmd::Export {
             scenario,
             out,
