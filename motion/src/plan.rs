@@ -350,7 +350,7 @@ impl Plan {
         let t = &self.table;
         let imu_from_body = body_from_imu.transpose();
         let table = Table::new(
-            t.site.clone(),
+            t.site,
             t.axes.clone(),
             t.inner_from_body * body_from_imu,
             imu_from_body * t.lever_arm_body_m,
