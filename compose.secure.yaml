@@ -31,7 +31,7 @@ services:
       - nav-client
       - /scenarios/${SCENARIO:-fig2_roll_north.toml}
       - --zenoh-config=/config/nav-client.json5
-      - --report-dir=/reports
+      - --report-root=/reports
       - --run-id=${RUN_ID:-default}
     volumes:
       - ${SCENARIOS:-./scenarios}:/scenarios:ro

@@ -1,13 +1,26 @@
-# The whole loop in containers: `docker compose up --exit-code-from nav-client`
-# (or `docker-compose ...` with Compose v1) runs a scenario and returns its verdict.
+# The whole loop in containers. The one-command way is docker/bench (it builds the
+# image without any registry, prepares the report folder and works with Compose v1
+# and v2): `docker/bench run scenarios/fig2_roll_north.toml`. This file by hand:
 #
+#   docker/bench image                       # or, with a registry: docker compose build
+#   mkdir -p reports
+#   SINSBENCH_USER=$(id -u):$(id -g) docker compose up --exit-code-from nav-client
+#   docker compose down                      # removes the network (also after a failure)
+#
+# (`docker-compose` instead of `docker compose` with Compose v1.) Variables:
 #   SCENARIO      file in the scenarios folder (default fig2_roll_north.toml, Fig. 2)
 #   SCENARIOS     host folder of scenario files (default ./scenarios)
-#   REPORTS       host folder for report.json and series.csv (default ./reports; it must
-#                 be writable by uid 10001, or set SINSBENCH_USER to your uid:gid)
-#   SINSBENCH_DOCKERFILE  docker/Dockerfile (default: builds from source, needs the
-#                 rust and debian base images) or docker/Dockerfile.local (no pull:
-#                 host-built binaries staged by docker/stage-rootfs.sh)
+#   REPORTS       host folder of reports (default ./reports): each run writes
+#                 <scenario stem>/<RUN_ID>/report.json and series.csv (-2, -3, ... if
+#                 that folder holds a report already: none is overwritten). It must
+#                 exist and be writable by the containers' user, or nav-client stops
+#                 before the run and says so
+#   SINSBENCH_USER  the containers' uid:gid (default 10001:10001, the image's user)
+#   RUN_ID        separates runs on one network and names the report folder
+#   SINSBENCH_DOCKERFILE  docker/Dockerfile (default: builds from source, pulls the
+#                 rust and debian base images: needs a registry) or
+#                 docker/Dockerfile.local (no pull: host-built binaries staged by
+#                 docker/stage-rootfs.sh; docker/bench image does both steps)
 #
 # The services are Zenoh peers connected by service name over the compose network
 # (multicast scouting does not cross into containers). For a router topology and for
@@ -36,7 +49,7 @@ services:
       - nav-client
       - /scenarios/${SCENARIO:-fig2_roll_north.toml}
       - --listen=tcp/0.0.0.0:7447
-      - --report-dir=/reports
+      - --report-root=/reports
       - --run-id=${RUN_ID:-default}
     volumes:
       - ${SCENARIOS:-./scenarios}:/scenarios:ro

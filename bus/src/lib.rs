@@ -11,12 +11,46 @@ pub use keys::Keys;
 pub use run::{exit_code, serve};
 pub use session::{BusArgs, BusError};
 
-/// Logs to stderr, filtered by `RUST_LOG` (the services' one logging set-up).
+/// Logs to stderr, filtered by `RUST_LOG` (the services' one logging set-up; default
+/// `warn`). Zenoh's warning that gossip is disabled is left out unless `RUST_LOG` names
+/// a zenoh target: our sessions disable gossip on purpose (explicit endpoints,
+/// [`session`]), so at the default level it is noise in every container's output.
 pub fn init_tracing() {
     tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+        .with_env_filter(log_filter(std::env::var("RUST_LOG").ok().as_deref()))
         .with_writer(std::io::stderr)
         .init();
+}
+
+/// The filter [`init_tracing`] installs for a `RUST_LOG` value.
+fn log_filter(rust_log: Option<&str>) -> tracing_subscriber::EnvFilter {
+    let user = rust_log.map(str::trim).filter(|s| !s.is_empty());
+    let mut directives = user.unwrap_or("warn").to_string();
+    if !directives.contains("zenoh") {
+        directives.push_str(",zenoh::net::routing::hat::peer=error");
+    }
+    tracing_subscriber::EnvFilter::builder()
+        .parse(&directives)
+        // A malformed RUST_LOG must not silence the services: keep what parses.
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::builder().parse_lossy(&directives))
+}
+
+#[cfg(test)]
+mod log_filter_tests {
+    use super::log_filter;
+
+    #[test]
+    fn the_gossip_warning_is_quiet_unless_zenoh_is_asked_for() {
+        assert_eq!(
+            log_filter(None).to_string(),
+            "zenoh::net::routing::hat::peer=error,warn"
+        );
+        assert_eq!(
+            log_filter(Some("info")).to_string(),
+            "zenoh::net::routing::hat::peer=error,info"
+        );
+        assert_eq!(log_filter(Some("zenoh=debug")).to_string(), "zenoh=debug");
+    }
 }
 
 /// A watch channel that turns true on SIGINT or SIGTERM (and stays true).
@@ -222,6 +256,26 @@ impl MatchGate {
             tokio::time::sleep(std::time::Duration::from_millis(1)).await;
         }
         Ok(t0.elapsed())
+    }
+
+    /// Waits (polling every 10 ms) until no subscriber matches any more, `timeout` or
+    /// shutdown; returns whether the subscribers went. A stream's last publisher holds
+    /// its session open this way until its consumers have taken everything: a session
+    /// closed at once can drop what is still queued for them, and its vanished
+    /// liveliness token ends their wait before the tail arrives.
+    pub async fn wait_unmatched(
+        &self,
+        timeout: std::time::Duration,
+        shutdown: &tokio::sync::watch::Receiver<bool>,
+    ) -> bool {
+        let t0 = std::time::Instant::now();
+        while self.matched() {
+            if *shutdown.borrow() || t0.elapsed() > timeout {
+                return false;
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(10)).await;
+        }
+        true
     }
 }
 

@@ -60,6 +60,45 @@ pub fn algorithm_name(s: &str) -> Result<String, String> {
         .map_err(|e| e.to_string())
 }
 
+/// How long a blocking publisher waits for a slow peer's queue before Zenoh closes the
+/// link (µs): 60 s, against Zenoh's default of 5 s.
+pub const BLOCK_BEFORE_CLOSE_US: u64 = 60_000_000;
+
+/// The configuration entries that name files Zenoh reads when the session opens.
+const CONFIG_FILE_KEYS: [&str; 6] = [
+    "transport/link/tls/listen_certificate",
+    "transport/link/tls/listen_private_key",
+    "transport/link/tls/root_ca_certificate",
+    "transport/link/tls/connect_certificate",
+    "transport/link/tls/connect_private_key",
+    "transport/auth/usrpwd/dictionary_file",
+];
+
+/// Every file the configuration names must be readable now: Zenoh would otherwise fail
+/// later with a less direct message, and a router that exits leaves its clients with
+/// only "Name or service not known" for its host name.
+fn check_config_files(config: &zenoh::Config) -> Result<(), BusError> {
+    for key in CONFIG_FILE_KEYS {
+        let Ok(json) = config.get_json(key) else {
+            continue;
+        };
+        let Ok(Some(path)) = serde_json::from_str::<Option<String>>(&json) else {
+            continue;
+        };
+        if let Err(e) = std::fs::File::open(&path) {
+            return Err(BusError::Field {
+                field: key.to_string(),
+                message: format!(
+                    "{path}: cannot be read by this process's user: {e} (in containers the \
+                     user is SINSBENCH_USER, default uid 10001; docker/bench secure-config \
+                     writes files that user can read)"
+                ),
+            });
+        }
+    }
+    Ok(())
+}
+
 impl BusArgs {
     /// The Zenoh configuration these options describe.
     pub fn zenoh_config(&self) -> Result<zenoh::Config, BusError> {
@@ -98,6 +137,21 @@ impl BusArgs {
         {
             set(&mut config, key, &MAX_MESSAGE_BYTES.to_string())?;
         }
+        // Lossless fast pacing runs at the pace of the slowest subscriber, through
+        // blocking publishers. Zenoh closes a link whose queue stays blocked for 5 s
+        // (its default), which loses the rest of the stream to a consumer that is
+        // merely slow (a Python navigator on a loaded machine). Our sessions wait up to
+        // BLOCK_BEFORE_CLOSE_US instead: a peer that is frozen, not slow, is still
+        // dropped by its lease (10 s), and a config file's own value is kept.
+        const ZENOH_DEFAULT_BLOCK_US: &str = "5000000";
+        let key = "transport/link/tx/queue/congestion_control/block/wait_before_close";
+        if config
+            .get_json(key)
+            .is_ok_and(|v| v == ZENOH_DEFAULT_BLOCK_US)
+        {
+            set(&mut config, key, &BLOCK_BEFORE_CLOSE_US.to_string())?;
+        }
+        check_config_files(&config)?;
         let list = |v: &[String]| serde_json::to_string(v).expect("strings serialise");
         if !self.listen.is_empty() {
             set(&mut config, "listen/endpoints", &list(&self.listen))?;
@@ -143,6 +197,12 @@ mod tests {
             c.get_json("transport/link/rx/max_message_size").unwrap(),
             (64u64 << 20).to_string()
         );
+        // A slow subscriber is waited for, not cut off after Zenoh's 5 s.
+        assert_eq!(
+            c.get_json("transport/link/tx/queue/congestion_control/block/wait_before_close")
+                .unwrap(),
+            BLOCK_BEFORE_CLOSE_US.to_string()
+        );
         // A config file's own value is kept.
         let dir = std::env::temp_dir().join(format!("sinsbench-bus-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
@@ -159,5 +219,33 @@ mod tests {
             c.get_json("transport/link/rx/max_message_size").unwrap(),
             "1048576"
         );
+    }
+
+    #[test]
+    fn a_config_naming_a_file_that_cannot_be_read_is_refused_with_the_key_and_the_path() {
+        let dir = std::env::temp_dir().join(format!("sinsbench-bus-files-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let missing = dir.join("router.key");
+        let f = dir.join("router.json5");
+        std::fs::write(
+            &f,
+            format!(
+                "{{ mode: \"router\", transport: {{ link: {{ tls: {{ listen_private_key: {:?} }} }} }} }}",
+                missing.display().to_string()
+            ),
+        )
+        .unwrap();
+        let mut a = args();
+        a.zenoh_config = Some(f.clone());
+        let e = a.zenoh_config().unwrap_err().to_string();
+        assert!(
+            e.contains("transport/link/tls/listen_private_key")
+                && e.contains(&missing.display().to_string()),
+            "{e}"
+        );
+        // Once the file is there, the same config loads.
+        std::fs::write(&missing, "key").unwrap();
+        a.zenoh_config().unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -137,7 +137,15 @@ def zenoh_config(args):
         conf = zenoh.Config.from_file(args.zenoh_config)
     else:
         conf.insert_json5("mode", json.dumps(args.mode))
+        # As the bench's own sessions: peers find each other through explicit
+        # endpoints only (no multicast, no gossip).
         conf.insert_json5("scouting/multicast/enabled", "false")
+        conf.insert_json5("scouting/gossip/enabled", "false")
+        # As the bench's sessions: wait up to 60 s for a slow peer's queue before the
+        # link is closed (Zenoh's default, 5 s, loses the stream of a slow consumer).
+        conf.insert_json5(
+            "transport/link/tx/queue/congestion_control/block/wait_before_close", "60000000"
+        )
     if args.connect:
         conf.insert_json5("connect/endpoints", json.dumps(args.connect))
     if args.listen:
@@ -274,6 +282,11 @@ def main():
             end.SerializeToString(),
             congestion_control=zenoh.CongestionControl.BLOCK,
         )
+        # Stay until the solutions' consumers (nav-eval) have them all and leave: a
+        # session closed at once can drop what is still queued for them.
+        deadline = time.monotonic() + args.timeout_s
+        while sol_pub.matching_status.matching and time.monotonic() < deadline:
+            time.sleep(0.01)
         print(
             f"py_sins.py: {published} solutions published in {time.monotonic() - started:.1f} s"
             f" (last sample {next_index - 1}, {lost} batches lost)",

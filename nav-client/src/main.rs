@@ -19,8 +19,13 @@ struct Cli {
     /// Scenario file (TOML; [nav] and [run] are used, the rest comes from table-sim).
     scenario: PathBuf,
     /// Directory for report.json and series.csv.
-    #[arg(long, default_value = "reports")]
+    #[arg(long, default_value = "reports", conflicts_with = "report_root")]
     report_dir: PathBuf,
+    /// One folder per scenario and run under ROOT instead: ROOT/<scenario file
+    /// stem>/<run id>/, or <run id>-2, -3, ... when that already holds a report (a
+    /// report is never overwritten). Checked writable before the run starts.
+    #[arg(long, value_name = "ROOT")]
+    report_root: Option<PathBuf>,
     /// Run table, IMU and navigation in this process (no Zenoh).
     #[arg(long)]
     in_process: bool,
@@ -35,10 +40,33 @@ struct Cli {
     bus: BusArgs,
 }
 
+/// The report folder of this run, created and proven writable before the run starts.
+fn report_dir(cli: &Cli, scenario: &Path, run_id: &str) -> Result<PathBuf> {
+    use sinsbench_nav::report_dir::{ensure_writable, per_run};
+    let dir = match &cli.report_root {
+        Some(root) => per_run(root, scenario, run_id)?,
+        None => cli.report_dir.clone(),
+    };
+    ensure_writable(&dir)?;
+    Ok(dir)
+}
+
+/// The run's verdict, one line on stderr after the report is written (the last line
+/// an attached terminal shows of nav-client).
+fn verdict(r: &Report, json: &Path) {
+    eprintln!(
+        "nav-client: verdict {}: {} (report {})",
+        if r.status.ok { "ok" } else { "NOT ok" },
+        r.status.reason,
+        json.display()
+    );
+}
+
 fn write_report(dir: &Path, report: &Report, series: &[SeriesPoint]) -> Result<()> {
     let (json, csv) = sinsbench_nav::report::write_report_files(dir, report, series)
         .context("cannot write the report")?;
     eprintln!("nav-client: wrote {} and {}", json.display(), csv.display());
+    verdict(report, &json);
     Ok(())
 }
 
@@ -63,9 +91,18 @@ fn main() -> ExitCode {
         Ok(x) => x,
         Err(e) => return sinsbench_bus::exit_code("nav-client", Err(e.into())),
     };
+    let run_id = if cli.in_process {
+        "in-process"
+    } else {
+        cli.bus.run_id.as_str()
+    };
+    let report_dir = match report_dir(&cli, Path::new(&scenario.path), run_id) {
+        Ok(d) => d,
+        Err(e) => return sinsbench_bus::exit_code("nav-client", Err(e)),
+    };
     let finish = |report: Report, series: Vec<SeriesPoint>| -> Result<bool> {
         summary(&report);
-        write_report(&cli.report_dir, &report, &series)?;
+        write_report(&report_dir, &report, &series)?;
         Ok(report.status.ok)
     };
     if cli.in_process {
@@ -93,11 +130,11 @@ fn main() -> ExitCode {
             silence_timeout_s: scenario.run.silence_timeout_s,
             resume_window_s: scenario.run.resume_window_s,
             publish_solution: cli.publish_solution,
-            series_csv: Some(cli.report_dir.join("series.csv")),
+            series_csv: Some(report_dir.join("series.csv")),
         };
         let out = nav_client::service::run(cfg, session, shutdown).await?;
         summary(&out.report);
-        let json = sinsbench_nav::report::write_report_json(&cli.report_dir, &out.report)
+        let json = sinsbench_nav::report::write_report_json(&report_dir, &out.report)
             .context("cannot write the report")?;
         match out.series_written {
             Some(Ok(csv)) => {
@@ -106,6 +143,7 @@ fn main() -> ExitCode {
             Some(Err(e)) => anyhow::bail!("cannot write the series: {e}"),
             None => eprintln!("nav-client: wrote {}", json.display()),
         }
+        verdict(&out.report, &json);
         Ok(out.report.status.ok)
     })
 }

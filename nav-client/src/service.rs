@@ -399,6 +399,19 @@ pub async fn run(
             .put(k.nav_end_of_run(&cfg.algorithm), end.encode_to_vec())
             .congestion_control(CongestionControl::Block)
             .await;
+        // Stay until the solutions' consumers (nav-eval, a monitor) have them all and
+        // leave, at most the silence timeout.
+        if let Some(p) = &solution_pub
+            && let Ok(gate) = sinsbench_bus::MatchGate::new(p).await
+        {
+            let wait = std::time::Duration::from_secs_f64(cfg.silence_timeout_s);
+            if !gate.wait_unmatched(wait, &shutdown).await {
+                tracing::warn!(
+                    "the solution stream's subscribers were still there {} s after its end",
+                    cfg.silence_timeout_s
+                );
+            }
+        }
     }
     let series_written = series_file.map(|mut f| {
         f.write(ns.take_series());

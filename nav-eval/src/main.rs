@@ -22,8 +22,13 @@ struct Cli {
     #[arg(long = "algorithm", required = true, value_parser = sinsbench_bus::session::algorithm_name)]
     algorithms: Vec<String>,
     /// Directory under which each algorithm's report goes (`<dir>/<algorithm>/`).
-    #[arg(long, default_value = "reports")]
+    #[arg(long, default_value = "reports", conflicts_with = "report_root")]
     report_dir: PathBuf,
+    /// One folder per scenario and run under ROOT instead, shared with nav-client's
+    /// `--report-root`: each algorithm's report goes to ROOT/<scenario file
+    /// stem>/<run id>/nav-eval/<algorithm>/. Checked writable before the run starts.
+    #[arg(long, value_name = "ROOT")]
+    report_root: Option<PathBuf>,
     /// Realtime: count a solution that arrives more than this many seconds after its
     /// sample's nominal time as late (a late solution fails the algorithm's run).
     #[arg(long, value_parser = positive_seconds)]
@@ -39,6 +44,18 @@ fn positive_seconds(s: &str) -> Result<f64, String> {
     }
 }
 
+/// The folder under which each algorithm's report goes, created and proven writable
+/// before the run starts.
+fn report_dir(cli: &Cli, scenario: &std::path::Path) -> Result<PathBuf> {
+    use sinsbench_nav::report_dir::{EVAL_DIR, ensure_writable, per_run};
+    let dir = match &cli.report_root {
+        Some(root) => per_run(root, scenario, &cli.bus.run_id)?.join(EVAL_DIR),
+        None => cli.report_dir.clone(),
+    };
+    ensure_writable(&dir)?;
+    Ok(dir)
+}
+
 fn main() -> ExitCode {
     sinsbench_bus::init_tracing();
     let cli = Cli::parse();
@@ -52,6 +69,10 @@ fn main() -> ExitCode {
     let (opts, scenario) = match loaded {
         Ok(x) => x,
         Err(e) => return sinsbench_bus::exit_code("nav-eval", Err(e.into())),
+    };
+    let report_dir = match report_dir(&cli, std::path::Path::new(&scenario.path)) {
+        Ok(d) => d,
+        Err(e) => return sinsbench_bus::exit_code("nav-eval", Err(e)),
     };
     sinsbench_bus::serve("nav-eval", &cli.bus, |session, shutdown| async {
         let cfg = nav_eval::service::EvalService {
@@ -87,7 +108,7 @@ fn main() -> ExitCode {
                 f.vel_err_enu_mps[1],
                 f.vel_err_enu_mps[2]
             );
-            let dir = cli.report_dir.join(&r.algorithm);
+            let dir = report_dir.join(&r.algorithm);
             let (json, _) = sinsbench_nav::report::write_report_files(&dir, r, &e.series)
                 .context("cannot write the report")?;
             eprintln!("nav-eval: wrote {}", json.display());

@@ -27,6 +27,7 @@ pub mod latency;
 pub mod linear_model;
 pub mod predictions;
 pub mod report;
+pub mod report_dir;
 pub mod session;
 pub mod solution;
 pub mod strapdown;

@@ -6,7 +6,7 @@
 
 use sinsbench_tests::{bin_dir, report, root, temp_dir, wait_bounded, write_scenario};
 use std::f64::consts::TAU;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
@@ -132,7 +132,9 @@ fn default_scenario_through_compose_without_any_pull() {
     .expect("compose up");
     let status = wait_bounded(&mut up, Duration::from_secs(180));
     eprintln!("compose run: {:.1} s", t0.elapsed().as_secs_f64());
-    let r = report(&reports);
+    // One folder per scenario and run: <scenario stem>/<run id>.
+    let run_dir = reports.join("fig2_roll_north").join("default");
+    let r = report(&run_dir);
     assert!(
         status.success(),
         "{} (stream: {})",
@@ -154,7 +156,7 @@ fn default_scenario_through_compose_without_any_pull() {
     assert!((dv_e / step - 1.0).abs() < 1e-3, "{dv_e} vs {step}");
     // The containers ran as the non-root user: the report belongs to uid 10001.
     let owner = std::os::unix::fs::MetadataExt::uid(
-        &std::fs::metadata(reports.join("report.json")).unwrap(),
+        &std::fs::metadata(run_dir.join("report.json")).unwrap(),
     );
     assert_eq!(owner, 10001);
 }
@@ -186,7 +188,7 @@ fn stopping_the_imu_container_fails_the_run_and_nothing_hangs() {
     assert!(ok, "compose stop imu-emu failed");
     let status = wait_bounded(&mut up, Duration::from_secs(60));
     assert!(!status.success(), "the compose run must fail");
-    let r = report(&reports);
+    let r = report(&reports.join("stop").join("default"));
     assert_eq!(r["status"]["ok"], false, "{}", r["status"]);
     assert!(
         r["imu"]["lost"].as_u64().unwrap() > 1000,
@@ -209,123 +211,30 @@ fn run_ok(cmd: &mut Command, what: &str) {
     );
 }
 
-/// A test CA and a certificate for the host name `router`, made here (never committed).
-fn make_certificates(dir: &Path) {
-    let openssl = |args: &[&str]| {
-        run_ok(
-            Command::new("openssl").current_dir(dir).args(args),
-            "openssl",
-        );
-    };
-    openssl(&[
-        "req",
-        "-x509",
-        "-newkey",
-        "rsa:2048",
-        "-nodes",
-        "-days",
-        "2",
-        "-keyout",
-        "ca.key",
-        "-out",
-        "ca.pem",
-        "-subj",
-        "/CN=sinsbench-test-ca",
-    ]);
-    openssl(&[
-        "req",
-        "-newkey",
-        "rsa:2048",
-        "-nodes",
-        "-keyout",
-        "router.key",
-        "-out",
-        "router.csr",
-        "-subj",
-        "/CN=router",
-    ]);
-    std::fs::write(dir.join("san.ext"), "subjectAltName=DNS:router\n").unwrap();
-    openssl(&[
-        "x509",
-        "-req",
-        "-in",
-        "router.csr",
-        "-CA",
-        "ca.pem",
-        "-CAkey",
-        "ca.key",
-        "-CAcreateserial",
-        "-days",
-        "2",
-        "-out",
-        "router.pem",
-        "-extfile",
-        "san.ext",
-    ]);
-}
-
-/// Zenoh configs for the secure topology: a TLS router with a password dictionary and
-/// an access-control list under which only imu-emu may put IMU samples and only
-/// table-sim the plan and the truth; every process a client of it.
-fn write_secure_configs(dir: &Path, users: &[(&str, &str)]) {
-    let dict: String = users.iter().map(|(u, p)| format!("{u}:{p}\n")).collect();
-    std::fs::write(dir.join("users.txt"), dict).unwrap();
-    let others = |who: &str| -> String {
-        let names: Vec<String> = users
-            .iter()
-            .filter(|(u, _)| *u != who)
-            .map(|(u, _)| format!("{u:?}"))
-            .collect();
-        names.join(", ")
-    };
-    let router = format!(
-        r#"{{
-  mode: "router",
-  listen: {{ endpoints: ["tls/0.0.0.0:7447"] }},
-  scouting: {{ multicast: {{ enabled: false }}, gossip: {{ enabled: false }} }},
-  transport: {{
-    link: {{ tls: {{ listen_certificate: "/config/router.pem", listen_private_key: "/config/router.key" }} }},
-    auth: {{ usrpwd: {{ user: "router", password: "router-pw", dictionary_file: "/config/users.txt" }} }},
-  }},
-  access_control: {{
-    enabled: true,
-    default_permission: "allow",
-    rules: [
-      {{ id: "imu-samples", permission: "deny", flows: ["ingress"], messages: ["put", "delete"],
-         key_exprs: ["**/imu/batch", "**/eor/imu-emu"] }},
-      {{ id: "table-truth", permission: "deny", flows: ["ingress"], messages: ["put", "delete"],
-         key_exprs: ["**/table/truth", "**/table/plan", "**/eor/table-sim"] }},
-    ],
-    subjects: [
-      {{ id: "all but imu-emu", usernames: [{not_imu}] }},
-      {{ id: "all but table-sim", usernames: [{not_table}] }},
-    ],
-    policies: [
-      {{ rules: ["imu-samples"], subjects: ["all but imu-emu"] }},
-      {{ rules: ["table-truth"], subjects: ["all but table-sim"] }},
-    ],
-  }},
-}}"#,
-        not_imu = others("imu-emu"),
-        not_table = others("table-sim"),
+/// The secure topology's material from its documented recipe alone
+/// (`docker/bench secure-config DIR intruder`, docs/deployment.md): a CA, the router's
+/// certificate, a random password per process, the router's ACL, and credentials
+/// without rights for the intruder. Returns the uid:gid the containers must run as to
+/// read it (the files are private to their owner).
+fn secure_material(dir: &Path) -> String {
+    let _ = std::fs::remove_dir_all(dir);
+    let _ = std::fs::remove_dir_all(format!("{}-ca-key", dir.display()));
+    run_ok(
+        Command::new(root().join("docker/bench"))
+            .arg("secure-config")
+            .arg(dir)
+            .arg("intruder"),
+        "docker/bench secure-config",
     );
-    std::fs::write(dir.join("router.json5"), router).unwrap();
-    for (user, pw) in users {
-        let client = format!(
-            r#"{{
-  mode: "client",
-  connect: {{ endpoints: ["tls/router:7447"] }},
-  scouting: {{ multicast: {{ enabled: false }}, gossip: {{ enabled: false }} }},
-  transport: {{
-    link: {{ tls: {{ root_ca_certificate: "/config/ca.pem" }} }},
-    auth: {{ usrpwd: {{ user: {user:?}, password: {pw:?} }} }},
-  }},
-}}"#
-        );
-        std::fs::write(dir.join(format!("{user}.json5")), client).unwrap();
-    }
-    // Readable by the containers' user (test material only).
-    run_ok(Command::new("chmod").args(["-R", "a+rX"]).arg(dir), "chmod");
+    let meta = std::fs::metadata(dir.join("router.key")).unwrap();
+    use std::os::unix::fs::{MetadataExt, PermissionsExt};
+    // The private key is private to the containers' user, as openssl made it.
+    assert_eq!(
+        meta.permissions().mode() & 0o077,
+        0,
+        "router.key readable by others"
+    );
+    format!("{}:{}", meta.uid(), meta.gid())
 }
 
 #[test]
@@ -342,19 +251,10 @@ fn tls_and_acl_keep_a_forged_imu_publisher_out() {
     image();
     let name = "sinsbench-secure";
     let _down = Down(name);
-    let config = shared_dir("docker-secure-config");
+    let config = temp_dir("docker-secure-material").join("config");
+    let user = secure_material(&config);
     let scenarios = shared_dir("docker-secure-scenarios");
     let reports = shared_dir("docker-secure");
-    make_certificates(&config);
-    write_secure_configs(
-        &config,
-        &[
-            ("table-sim", "t-pw-1"),
-            ("imu-emu", "i-pw-2"),
-            ("nav-client", "n-pw-3"),
-            ("intruder", "x-pw-4"),
-        ],
-    );
     // So that the intruder is at work during the whole run.
     let text = short_realtime_roll();
     let sc = write_scenario(&scenarios, "secure.toml", &text);
@@ -370,22 +270,26 @@ fn tls_and_acl_keep_a_forged_imu_publisher_out() {
         dv_body_mps: vec![1.0; 3],
         ..Default::default()
     };
+    let forged_dir = shared_dir("docker-secure-forged");
     std::fs::write(
-        config.join("forged.bin"),
+        forged_dir.join("forged.bin"),
         prost::Message::encode_to_vec(&forged),
     )
     .unwrap();
     let secure = || {
         let mut c = project(name, &scenarios, "secure.toml", &reports);
         c.args(["-f", "compose.yaml", "-f", "compose.secure.yaml"])
-            .env("SECURE_CONFIG", &config);
+            .env("SECURE_CONFIG", &config)
+            .env("SINSBENCH_USER", &user);
         c
     };
     run_ok(secure().args(["up", "-d", "router"]), "compose up router");
     let mut intruder = Command::new("docker")
         .args(["run", "--rm", "--network", &format!("{name}_default")])
-        .args(["--user", "10001:10001", "--read-only", "-v"])
+        .args(["--user", &user, "--read-only", "-v"])
         .arg(format!("{}:/config:ro", config.display()))
+        .arg("-v")
+        .arg(format!("{}:/forged:ro", forged_dir.display()))
         .args([
             "sinsbench:ci",
             "zenoh-put",
@@ -393,7 +297,7 @@ fn tls_and_acl_keep_a_forged_imu_publisher_out() {
         ])
         .args([
             "--key=sinsbench/default/imu/batch",
-            "--file=/config/forged.bin",
+            "--file=/forged/forged.bin",
         ])
         .args(["--count=1000", "--interval-ms=15"])
         .spawn()
@@ -404,7 +308,7 @@ fn tls_and_acl_keep_a_forged_imu_publisher_out() {
         .expect("compose up");
     let status = wait_bounded(&mut up, Duration::from_secs(120));
     let intruded = wait_bounded(&mut intruder, Duration::from_secs(60));
-    let r = report(&reports);
+    let r = report(&reports.join("secure").join("default"));
     assert!(
         status.success(),
         "{} (stream: {})",
@@ -444,4 +348,178 @@ fn tls_and_acl_keep_a_forged_imu_publisher_out() {
     let step = TAU * g_site() * 1e-3;
     // docs/physics.md#roll-step: 2 pi g tau_a within 0.1%, as in the other runs.
     assert!((dv_e / step - 1.0).abs() < 1e-3, "{dv_e} vs {step}");
+}
+
+/// The `sh` blocks of README.md's "In containers" section, verbatim, in order.
+fn readme_container_blocks() -> Vec<String> {
+    let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
+    let start = readme
+        .find("## In containers")
+        .expect("README.md has an \"In containers\" section");
+    let section = &readme[start..];
+    let section = &section[..section[3..].find("\n## ").map_or(section.len(), |i| i + 3)];
+    let mut blocks = Vec::new();
+    let mut rest = section;
+    while let Some(i) = rest.find("```sh\n") {
+        let body = &rest[i + 6..];
+        let end = body.find("```").expect("a closed code block");
+        blocks.push(body[..end].to_string());
+        rest = &body[end + 3..];
+    }
+    blocks
+}
+
+/// A fresh copy of the checkout (its tracked and unignored files, as a clone of this
+/// work would hold): no `reports`, no `target`, no `secure`.
+fn fresh_copy(name: &str) -> std::path::PathBuf {
+    let dir = temp_dir(name).join("checkout");
+    let out = Command::new("git")
+        .current_dir(root())
+        .args([
+            "ls-files",
+            "-z",
+            "--cached",
+            "--others",
+            "--exclude-standard",
+        ])
+        .output()
+        .expect("git ls-files");
+    assert!(out.status.success(), "git ls-files failed");
+    for f in out.stdout.split(|b| *b == 0).filter(|f| !f.is_empty()) {
+        let rel = Path::new(std::str::from_utf8(f).unwrap());
+        let src = root().join(rel);
+        if !src.is_file() {
+            continue; // deleted in the work tree
+        }
+        let dst = dir.join(rel);
+        std::fs::create_dir_all(dst.parent().unwrap()).unwrap();
+        std::fs::copy(&src, &dst).unwrap();
+    }
+    dir
+}
+
+/// The compose commands this machine has: `docker-compose` (v1) and/or `docker compose` (v2).
+fn compose_flavours() -> Vec<&'static str> {
+    let works = |cmd: &str| {
+        let mut parts = cmd.split(' ');
+        Command::new(parts.next().unwrap())
+            .args(parts)
+            .arg("version")
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success())
+    };
+    ["docker-compose", "docker compose"]
+        .into_iter()
+        .filter(|c| works(c))
+        .collect()
+}
+
+/// The report folders `reports/<stem>/<run id>/` of a finished README block, by stem.
+fn reports_by_scenario(checkout: &Path) -> std::collections::BTreeMap<String, Vec<PathBuf>> {
+    let mut out = std::collections::BTreeMap::new();
+    let Ok(stems) = std::fs::read_dir(checkout.join("reports")) else {
+        return out;
+    };
+    for stem in stems.flatten() {
+        let runs: Vec<PathBuf> = std::fs::read_dir(stem.path())
+            .unwrap()
+            .flatten()
+            .map(|r| r.path())
+            .filter(|r| r.join("report.json").is_file())
+            .collect();
+        out.insert(stem.file_name().to_string_lossy().into_owned(), runs);
+    }
+    out
+}
+
+#[test]
+#[ignore = "needs a Docker engine; .ci/run runs it with --ignored"]
+fn the_readme_container_commands_work_verbatim_on_a_fresh_checkout() {
+    // README.md "In containers", each block run verbatim by bash in a fresh copy of the
+    // checkout that has no ./reports (and no image of its tag: the commands build it,
+    // without any pull), once per compose command installed here (v1 and/or v2). Every
+    // scenario a block names must leave a readable report in its own folder with the
+    // verdict ok; the secure block runs from its recipe alone; the foreign block leaves
+    // nav-eval's report of both navigators beside nav-client's. The binaries come from
+    // this test build (SINSBENCH_BIN_DIR) rather than a second compilation; the Python
+    // image from SINSBENCH_PYTHON where CI sets it.
+    let blocks = readme_container_blocks();
+    assert!(
+        blocks.len() >= 3,
+        "the plain, the secure and the foreign recipe"
+    );
+    let flavours = compose_flavours();
+    assert!(!flavours.is_empty(), "no compose command on this machine");
+    for flavour in flavours {
+        let tag = format!("ci-readme-{}", flavour.replace(' ', "-"));
+        let _ = Command::new("docker")
+            .args(["rmi", "-f", &format!("sinsbench:{tag}")])
+            .arg(format!("sinsbench-python:{tag}"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .status();
+        let checkout = fresh_copy(&format!("docker-readme-{}", flavour.replace(' ', "-")));
+        assert!(!checkout.join("reports").exists());
+        for (i, block) in blocks.iter().enumerate() {
+            let before = reports_by_scenario(&checkout);
+            let mut sh = Command::new("bash");
+            sh.current_dir(&checkout)
+                .args(["-euo", "pipefail", "-c", block])
+                .env("SINSBENCH_BIN_DIR", bin_dir())
+                .env("SINSBENCH_TAG", &tag)
+                .env("SINSBENCH_COMPOSE", flavour)
+                .env_remove("REPORTS")
+                .env_remove("RUN_ID");
+            let mut child = sh.spawn().expect("bash");
+            let status = wait_bounded(&mut child, Duration::from_secs(600));
+            assert!(
+                status.success(),
+                "{flavour}: README block {i} failed:\n{block}"
+            );
+            let after = reports_by_scenario(&checkout);
+            let named: Vec<&str> = block
+                .split_whitespace()
+                .filter(|w| w.starts_with("scenarios/") && w.ends_with(".toml"))
+                .collect();
+            for scenario in named {
+                let stem = Path::new(scenario).file_stem().unwrap().to_string_lossy();
+                let old = before.get(stem.as_ref()).map_or(0, Vec::len);
+                let runs = after.get(stem.as_ref()).cloned().unwrap_or_default();
+                assert_eq!(
+                    runs.len(),
+                    old + 1,
+                    "{flavour}: block {i}: {scenario} must add one report folder: {runs:?}"
+                );
+                let newest = runs
+                    .iter()
+                    .max_by_key(|r| std::fs::metadata(r).unwrap().modified().unwrap())
+                    .unwrap();
+                // Readable by the user who ran the commands (this test), verdict ok.
+                let r = report(newest);
+                assert_eq!(
+                    r["status"]["ok"], true,
+                    "{flavour}: {scenario}: {}",
+                    r["status"]
+                );
+                assert_eq!(r["imu"]["lost"], 0);
+                if block.contains("docker/bench foreign") {
+                    // Both navigators scored by nav-eval, every solution of each.
+                    for alg in ["py-sins", "sinsbench"] {
+                        let e = report(&newest.join("nav-eval").join(alg));
+                        assert_eq!(e["status"]["ok"], true, "{flavour}: {alg}: {}", e["status"]);
+                        assert_eq!(e["solution"]["skipped"], 0, "{alg}: {}", e["solution"]);
+                        assert_eq!(e["solution"]["scored"], r["imu"]["samples"], "{alg}");
+                    }
+                }
+            }
+        }
+        let _ = Command::new("docker")
+            .args(["rmi", "-f", &format!("sinsbench:{tag}")])
+            .arg(format!("sinsbench-python:{tag}"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .status();
+    }
 }
