@@ -12,7 +12,8 @@
 #
 # Five processes, one of them slow to start (Python), meet at a Zenoh router (our
 # zenoh-router, plain TCP), each a client of it: a peer mesh whose links come up one by
-# one while the run is already going lost samples here (measured: 3 of 5 runs).
+# one while the run is already going failed 5 of 7 runs here (samples lost, or the
+# Python navigator receiving nothing).
 
 x-foreign: &foreign
   image: sinsbench:${SINSBENCH_TAG:-latest}
