@@ -64,6 +64,20 @@ pub fn algorithm_name(s: &str) -> Result<String, String> {
 /// link (µs): 60 s, against Zenoh's default of 5 s.
 pub const BLOCK_BEFORE_CLOSE_US: u64 = 60_000_000;
 
+/// Sets `key` to `ours` where the configuration still holds Zenoh's default
+/// (`zenoh_default`, as JSON); a config file that sets its own value keeps it.
+fn replace_default(
+    config: &mut zenoh::Config,
+    key: &str,
+    zenoh_default: &str,
+    ours: impl std::fmt::Display,
+) -> Result<(), BusError> {
+    if config.get_json(key).is_ok_and(|v| v == zenoh_default) {
+        set(config, key, &ours.to_string())?;
+    }
+    Ok(())
+}
+
 /// The configuration entries that name files Zenoh reads when the session opens.
 const CONFIG_FILE_KEYS: [&str; 6] = [
     "transport/link/tls/listen_certificate",
@@ -127,30 +141,25 @@ impl BusArgs {
             }
         };
         // The largest message a peer may send us: room for the largest valid plan or
-        // batch, not for a memory attack. Zenoh's default (1 GiB) is lowered; a config
-        // file that sets its own value keeps it.
-        const ZENOH_DEFAULT_MAX_MESSAGE: &str = "1073741824";
-        let key = "transport/link/rx/max_message_size";
-        if config
-            .get_json(key)
-            .is_ok_and(|v| v == ZENOH_DEFAULT_MAX_MESSAGE)
-        {
-            set(&mut config, key, &MAX_MESSAGE_BYTES.to_string())?;
-        }
+        // batch, not for a memory attack (Zenoh's default is 1 GiB).
+        replace_default(
+            &mut config,
+            "transport/link/rx/max_message_size",
+            "1073741824",
+            MAX_MESSAGE_BYTES,
+        )?;
         // Lossless fast pacing runs at the pace of the slowest subscriber, through
         // blocking publishers. Zenoh closes a link whose queue stays blocked for 5 s
         // (its default), which loses the rest of the stream to a consumer that is
         // merely slow (a Python navigator on a loaded machine). Our sessions wait up to
         // BLOCK_BEFORE_CLOSE_US instead: a peer that is frozen, not slow, is still
-        // dropped by its lease (10 s), and a config file's own value is kept.
-        const ZENOH_DEFAULT_BLOCK_US: &str = "5000000";
-        let key = "transport/link/tx/queue/congestion_control/block/wait_before_close";
-        if config
-            .get_json(key)
-            .is_ok_and(|v| v == ZENOH_DEFAULT_BLOCK_US)
-        {
-            set(&mut config, key, &BLOCK_BEFORE_CLOSE_US.to_string())?;
-        }
+        // dropped by its lease (10 s).
+        replace_default(
+            &mut config,
+            "transport/link/tx/queue/congestion_control/block/wait_before_close",
+            "5000000",
+            BLOCK_BEFORE_CLOSE_US,
+        )?;
         check_config_files(&config)?;
         let list = |v: &[String]| serde_json::to_string(v).expect("strings serialise");
         if !self.listen.is_empty() {

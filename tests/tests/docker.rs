@@ -434,6 +434,16 @@ fn reports_by_scenario(checkout: &Path) -> std::collections::BTreeMap<String, Ve
     out
 }
 
+/// Removes the bench's and the Python example's images of `tag` (absent ones too).
+fn remove_images(tag: &str) {
+    let _ = Command::new("docker")
+        .args(["rmi", "-f", &format!("sinsbench:{tag}")])
+        .arg(format!("sinsbench-python:{tag}"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status();
+}
+
 #[test]
 #[ignore = "needs a Docker engine; .ci/run runs it with --ignored"]
 fn the_readme_container_commands_work_verbatim_on_a_fresh_checkout() {
@@ -454,12 +464,7 @@ fn the_readme_container_commands_work_verbatim_on_a_fresh_checkout() {
     assert!(!flavours.is_empty(), "no compose command on this machine");
     for flavour in flavours {
         let tag = format!("ci-readme-{}", flavour.replace(' ', "-"));
-        let _ = Command::new("docker")
-            .args(["rmi", "-f", &format!("sinsbench:{tag}")])
-            .arg(format!("sinsbench-python:{tag}"))
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .status();
+        remove_images(&tag);
         let checkout = fresh_copy(&format!("docker-readme-{}", flavour.replace(' ', "-")));
         assert!(!checkout.join("reports").exists());
         for (i, block) in blocks.iter().enumerate() {
@@ -515,11 +520,6 @@ fn the_readme_container_commands_work_verbatim_on_a_fresh_checkout() {
                 }
             }
         }
-        let _ = Command::new("docker")
-            .args(["rmi", "-f", &format!("sinsbench:{tag}")])
-            .arg(format!("sinsbench-python:{tag}"))
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .status();
+        remove_images(&tag);
     }
 }
