@@ -304,7 +304,14 @@ pub async fn run(
                 if c.imu_end.is_some() && quiet > Duration::from_millis(500) {
                     break; // end announced, the rest never came: counted lost below
                 }
-                if run.nav.is_some() && quiet > silence && !run.idle(&c) && imu_gone_at.is_none() {
+                // Quiet only counts when nothing waits in our own inbox: a loop held
+                // up (a loaded machine) is our delay, not the IMU's silence.
+                if run.nav.is_some()
+                    && quiet > silence
+                    && rx.batch.is_empty()
+                    && !run.idle(&c)
+                    && imu_gone_at.is_none()
+                {
                     c.stream.imu_silent = true;
                     break;
                 }

@@ -337,7 +337,8 @@ pub async fn run(
                 if c.stream.imu_gone && quiet > Duration::from_millis(200) {
                     break;
                 }
-                if c.header0.is_some() && c.imu_end.is_none() && quiet > silence {
+                // Not while batches wait in our own inbox (our delay, not the IMU's).
+                if c.header0.is_some() && c.imu_end.is_none() && quiet > silence && rx.batch.is_empty() {
                     c.stream.imu_silent = true;
                     break;
                 }
