@@ -93,8 +93,10 @@ impl std::ops::DerefMut for Consumer {
 
 impl Consumer {
     /// Declares the subscriptions of a consumer of the run under `keys`. The truth is
-    /// decoded by a callback into an inbox that [`Pipeline::on_tick`] empties, so that a
-    /// busy consumer never back-pressures the table's transport.
+    /// decoded by a callback into a bounded inbox that [`Pipeline::on_tick`] empties; a
+    /// callback that finds it full waits (bounded) for room, so the table's transport
+    /// is back-pressured rather than truth lost when a consumer checks it more slowly
+    /// than a fast table sends it.
     pub async fn subscribe(
         session: &zenoh::Session,
         keys: &Keys,
@@ -243,6 +245,9 @@ impl Consumer {
                             }
                         }
                         _ = shutdown.changed() => return,
+                        // The truth still arriving is checked meanwhile: a full inbox
+                        // would hold up the end-of-run behind it.
+                        _ = tokio::time::sleep(Duration::from_millis(20)) => p.on_tick(),
                     }
                 }
             })

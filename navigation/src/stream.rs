@@ -45,9 +45,16 @@ pub const MAX_BATCH_SAMPLES: u32 = sinsbench_imu::wire::MAX_BATCH_SAMPLES;
 /// are refused (their samples counted lost).
 pub const MAX_GAP_SAMPLES: u64 = 200_000;
 
-/// Truth messages waiting to be checked, at most (the main loop empties the inbox
-/// every 50 ms; more means it is blocked): later ones are dropped and counted.
+/// Truth messages waiting to be checked, at most. A callback that finds the inbox
+/// full waits for the main loop to empty it (which it does every 50 ms and after every
+/// batch): the table's transport is back-pressured instead of losing truth (fast
+/// pacing sends a whole plan's truth at once, far ahead of the IMU).
 pub const MAX_TRUTH_INBOX: usize = 1 << 16;
+
+/// The longest a truth callback waits for room in the inbox (a loop that does not
+/// empty it for this long is stalled or gone: later messages are dropped, counted,
+/// without waiting, until it empties the inbox again).
+pub const MAX_TRUTH_WAIT: std::time::Duration = std::time::Duration::from_secs(2);
 
 /// The longest tail after a plan's end a message may announce (s): one day, as a
 /// scenario's `[run] tail_s`.
@@ -107,19 +114,50 @@ type SourcedTruth = (Option<Vec<u8>>, v1::TruthState);
 /// [`Pipeline::on_tick`] to check.
 #[derive(Clone, Default)]
 pub struct TruthSink {
-    inbox: Arc<Mutex<Vec<SourcedTruth>>>,
+    inbox: Arc<Inbox>,
     bad: Arc<AtomicU64>,
     overflow: Arc<AtomicU64>,
 }
 
+/// The inbox and what a waiting callback needs.
+#[derive(Default)]
+struct Inbox {
+    queue: Mutex<InboxState>,
+    emptied: std::sync::Condvar,
+}
+
+#[derive(Default)]
+struct InboxState {
+    messages: Vec<SourcedTruth>,
+    /// A wait timed out and the inbox has not been emptied since: do not wait again.
+    stalled: bool,
+    /// The pipeline is closed: nobody will empty it.
+    closed: bool,
+}
+
 impl TruthSink {
-    /// A message on the truth key.
+    /// A message on the truth key. With the inbox full it waits (at most
+    /// [`MAX_TRUTH_WAIT`]) for the main loop to empty it; a message that still finds no
+    /// room is dropped and counted.
     pub fn push(&self, payload: &[u8], source: Option<&[u8]>) {
         match decode::<v1::TruthState>("TruthState", payload) {
             Ok(t) => {
-                let mut inbox = self.inbox.lock().unwrap_or_else(|e| e.into_inner());
-                if inbox.len() < MAX_TRUTH_INBOX {
-                    inbox.push((source.map(<[u8]>::to_vec), t));
+                let mut q = self.inbox.queue.lock().unwrap_or_else(|e| e.into_inner());
+                if q.messages.len() >= MAX_TRUTH_INBOX && !q.stalled && !q.closed {
+                    let (guard, wait) = self
+                        .inbox
+                        .emptied
+                        .wait_timeout_while(q, MAX_TRUTH_WAIT, |q| {
+                            q.messages.len() >= MAX_TRUTH_INBOX && !q.closed
+                        })
+                        .unwrap_or_else(|e| e.into_inner());
+                    q = guard;
+                    if wait.timed_out() {
+                        q.stalled = true;
+                    }
+                }
+                if q.messages.len() < MAX_TRUTH_INBOX {
+                    q.messages.push((source.map(<[u8]>::to_vec), t));
                 } else {
                     self.overflow.fetch_add(1, Ordering::Relaxed);
                 }
@@ -128,6 +166,24 @@ impl TruthSink {
                 self.bad.fetch_add(1, Ordering::Relaxed);
             }
         }
+    }
+
+    /// What the callbacks put in since the last call (and wakes a waiting one).
+    fn take(&self) -> Vec<SourcedTruth> {
+        let mut q = self.inbox.queue.lock().unwrap_or_else(|e| e.into_inner());
+        q.stalled = false;
+        let out = std::mem::take(&mut q.messages);
+        drop(q);
+        self.inbox.emptied.notify_all();
+        out
+    }
+
+    /// Nobody will empty the inbox any more: callbacks stop waiting.
+    fn close(&self) {
+        let mut q = self.inbox.queue.lock().unwrap_or_else(|e| e.into_inner());
+        q.closed = true;
+        drop(q);
+        self.inbox.emptied.notify_all();
     }
 }
 
@@ -186,6 +242,13 @@ pub struct Pipeline {
     pub imu_end: Option<v1::EndOfRun>,
     /// When the last message arrived on the batch key.
     pub last_batch: Instant,
+}
+
+impl Drop for Pipeline {
+    /// Nobody empties the truth inbox any more: a waiting callback is released.
+    fn drop(&mut self) {
+        self.truth.close();
+    }
 }
 
 impl Pipeline {
@@ -581,8 +644,7 @@ impl Pipeline {
         let Some(plan) = self.plan.clone() else {
             return;
         };
-        let inbox =
-            std::mem::take(&mut *self.truth.inbox.lock().unwrap_or_else(|e| e.into_inner()));
+        let inbox = self.truth.take();
         for (from, t) in inbox {
             if self.check_sources && !self.is_source(Role::Table, from.as_deref()) {
                 self.stream.foreign_messages += 1;
@@ -731,6 +793,7 @@ impl Pipeline {
     pub fn close(&mut self, count_truth: bool) -> Closing {
         self.stream.held_batches = self.held_batches.len() as u64;
         self.on_tick();
+        self.truth.close();
         self.stream.malformed_messages += self.truth.bad.load(Ordering::Relaxed);
         self.stream.truth_dropped = self.truth.overflow.load(Ordering::Relaxed);
         // Batches whose plan never came are not silently forgotten.

@@ -1,5 +1,6 @@
 //! The recorder service: every message on the run's keys into an MCAP file, in order of
-//! arrival, byte for byte. Its subscriber is reliable with the default FIFO, so a slow
+//! arrival, byte for byte, and beside them the live view's Foxglove channels
+//! ([`crate::view`]: `/tf`, `/table/model`, `/imu`, `/nav/errors`, ...). Its subscriber is reliable with the default FIFO, so a slow
 //! disk back-pressures the publishers instead of losing messages; it raises its
 //! liveliness token (`alive/recorder`) once subscribed, so a table that lists
 //! `recorder` in `[run] wait_for` does not start before it.
@@ -80,6 +81,9 @@ pub async fn run(
     let sub = session.declare_subscriber(k.all()).await.map_err(z)?;
     // Passive: it records whatever is on the keys, so it checks no source ids.
     let mut accounting = Pipeline::new(k, RECORDER, false);
+    // The same channels as the live view's, at full rate: a recording opened in
+    // Foxglove looks like the live run.
+    let mut viewer = crate::view::Viewer::default();
     let _alive = session
         .liveliness()
         .declare_token(k.alive(RECORDER))
@@ -100,7 +104,13 @@ pub async fn run(
                 let Ok(s) = s else { break };
                 let key = s.key_expr().as_str();
                 let payload = s.payload().to_bytes();
-                rec.write(key, &payload, now_ns())?;
+                let now = now_ns();
+                rec.write(key, &payload, now)?;
+                if let Some(topic) = k.relative(key) {
+                    for (m, at) in viewer.on_message(topic, &payload, now as i64) {
+                        rec.write_view(&m, at)?;
+                    }
+                }
                 accounting.on_message(&Msg { key, payload: &payload, source: None });
                 if let Some(topic) = k.relative(key) {
                     let ended = match topic.split('/').collect::<Vec<_>>().as_slice() {
@@ -132,7 +142,7 @@ pub async fn run(
         unknown,
         missing_end: waiting.into_iter().collect(),
         interrupted,
-        stream: accounting.stream,
+        stream: accounting.stream.clone(),
         imu_samples_missing,
     })
 }
