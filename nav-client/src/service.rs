@@ -193,6 +193,13 @@ pub async fn run(
         .congestion_control(CongestionControl::Block)
         .await
         .map_err(z)?;
+    // The running error series for monitors (the live view): never blocks the run.
+    let errors_pub = session
+        .declare_publisher(k.nav_errors(&cfg.algorithm))
+        .congestion_control(CongestionControl::Drop)
+        .await
+        .map_err(z)?;
+    let mut errors_published = 0usize;
     let eor_pub = session
         .declare_publisher(k.end_of_run(keys::NAV))
         .congestion_control(CongestionControl::Block)
@@ -249,9 +256,14 @@ pub async fn run(
     let mut imu_gone_at: Option<Instant> = None;
     loop {
         run.flush(&solution_pub).await?;
-        if let (Some(f), Some(ns)) = (&mut series_file, &mut run.nav) {
-            f.write(ns.take_series());
-        }
+        series_out(
+            &mut run,
+            &mut series_file,
+            &errors_pub,
+            &cfg.algorithm,
+            &mut errors_published,
+        )
+        .await;
         tokio::select! {
             // In this order: liveliness first (a publisher's token is known before its
             // messages), the periodic work and the plan before the batches, so that a
@@ -361,6 +373,14 @@ pub async fn run(
         }
     }
     run.flush(&solution_pub).await?;
+    series_out(
+        &mut run,
+        &mut series_file,
+        &errors_pub,
+        &cfg.algorithm,
+        &mut errors_published,
+    )
+    .await;
     let closing = c
         .close(interrupted, cfg.silence_timeout_s, &mut shutdown)
         .await;
@@ -429,6 +449,51 @@ pub async fn run(
         report,
         series_written,
     })
+}
+
+/// The series points produced since the last call: to the live error key, and to the
+/// series file when there is one (else they stay in the session).
+async fn series_out(
+    run: &mut Navigating,
+    file: &mut Option<SeriesFile>,
+    errors_pub: &Publisher<'_>,
+    algorithm: &str,
+    published: &mut usize,
+) {
+    let Some(ns) = &mut run.nav else { return };
+    if let Some(f) = file {
+        let points = ns.take_series();
+        publish_errors(errors_pub, algorithm, &points).await;
+        f.write(points);
+    } else {
+        publish_errors(errors_pub, algorithm, &ns.series()[*published..]).await;
+        *published = ns.series().len();
+    }
+}
+
+/// Puts each series point on `nav/{algorithm}/errors` (congestion: dropped, never
+/// waited for; series.csv keeps every point).
+async fn publish_errors(p: &Publisher<'_>, algorithm: &str, points: &[SeriesPoint]) {
+    for pt in points {
+        let _ = p.put(error_sample(algorithm, pt).encode_to_vec()).await;
+    }
+}
+
+/// A series point as its wire message.
+pub fn error_sample(algorithm: &str, pt: &SeriesPoint) -> v1::ErrorSample {
+    let v = |x: [f64; 3]| v1::Vec3 {
+        x: x[0],
+        y: x[1],
+        z: x[2],
+    };
+    v1::ErrorSample {
+        algorithm: algorithm.to_string(),
+        t_ns: sins_core::units::s_to_ns(pt.t_s),
+        axis_angle_rad: pt.axis_angle_rad.to_vec(),
+        vel_err_enu_mps: Some(v(pt.vel_err_enu_mps)),
+        att_err_enu_rad: Some(v(pt.att_err_enu_rad)),
+        predicted_vel_err_enu_mps: pt.linear_vel_err_enu_mps.map(v),
+    }
 }
 
 /// The progress message on `status/nav-client`.

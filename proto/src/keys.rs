@@ -13,6 +13,7 @@
 //! | `{p}/{r}/nav/{algorithm}/solution` | `NavSolution` | a navigation client |
 //! | `{p}/{r}/nav/{algorithm}/eor` | `EndOfRun` | a navigation client, after its last solution |
 //! | `{p}/{r}/nav/{algorithm}/report` | `ErrorReport` | nav-client (its own), nav-eval (each algorithm it scores) |
+//! | `{p}/{r}/nav/{algorithm}/errors` | `ErrorSample` | nav-client, as its error series is produced (not lossless) |
 //! | `{p}/{r}/ack/{process}` | queryable: `StreamPosition` out | nav-client, nav-eval (where the streams stand, for a restarted publisher) |
 //! | `{p}/{r}/status/{process}` | `RunStatus` | table-sim, nav-client |
 //! | `{p}/{r}/eor/{process}` | `EndOfRun` | table-sim, imu-emu, nav-client |
@@ -126,6 +127,18 @@ impl Keys {
     }
     pub fn nav_report(&self, algorithm: &str) -> String {
         self.key(format_args!("nav/{algorithm}/report"))
+    }
+    /// An algorithm's running error series (a display stream).
+    pub fn nav_errors(&self, algorithm: &str) -> String {
+        self.key(format_args!("nav/{algorithm}/errors"))
+    }
+    /// Every algorithm's error series.
+    pub fn nav_errors_all(&self) -> String {
+        self.key(format_args!("nav/*/errors"))
+    }
+    /// Every algorithm's report.
+    pub fn nav_report_all(&self) -> String {
+        self.key(format_args!("nav/*/report"))
     }
     pub fn status(&self, process: &str) -> String {
         self.key(format_args!("status/{process}"))

@@ -8,9 +8,14 @@
 //! - [`record::run`]: subscribes to every key of a run and writes the file.
 //! - [`replay::run`]: publishes a recording's table and IMU streams into a live loop
 //!   in place of table-sim and imu-emu, at full speed or paced as recorded.
+//! - [`live::run`]: serves a run live over the Foxglove WebSocket protocol, on the
+//!   channels of [`view`] (the gimbals as frame transforms, a model of the table, the
+//!   IMU, the errors beside the predictions, the reports, the status).
 
+pub mod live;
 pub mod record;
 pub mod replay;
+pub mod view;
 
 use std::collections::BTreeMap;
 use std::io::{Seek, Write};
@@ -28,6 +33,7 @@ pub fn message_type(topic: &str) -> Option<&'static str> {
         ["imu", "batch"] => "sinsbench.v1.ImuBatch",
         ["nav", _, "solution"] => "sinsbench.v1.NavSolution",
         ["nav", _, "report"] => "sinsbench.v1.ErrorReport",
+        ["nav", _, "errors"] => "sinsbench.v1.ErrorSample",
         ["nav", _, "eor"] | ["eor", _] => "sinsbench.v1.EndOfRun",
         ["status", _] => "sinsbench.v1.RunStatus",
         _ => return None,
@@ -139,6 +145,57 @@ impl<W: Write + Seek> Recorder<W> {
         Ok(true)
     }
 
+    /// Writes a message of the Foxglove view ([`view::Shown`]) on its own topic (`/tf`,
+    /// `/imu`, ...), with Foxglove's schema or the view's own (protobuf): a recording
+    /// shows in Foxglove as the live view does.
+    pub fn write_view(&mut self, shown: &view::Shown, log_time_ns: u64) -> Result<(), RecordError> {
+        use foxglove::Encode;
+        use view::Shown;
+        fn parts<T: Encode>(m: &T) -> Result<(foxglove::Schema, Vec<u8>), RecordError> {
+            let schema = T::get_schema()
+                .ok_or_else(|| RecordError::Other("a view message without a schema".into()))?;
+            let mut buf = Vec::new();
+            m.encode(&mut buf)
+                .map_err(|e| RecordError::Other(format!("encoding {}: {e}", schema.name)))?;
+            Ok((schema, buf))
+        }
+        let (schema, payload) = match shown {
+            Shown::Tf(m) => parts(m)?,
+            Shown::Scene(m) => parts(m)?,
+            Shown::Imu(m) => parts(m)?,
+            Shown::Errors(m) => parts(m)?,
+            Shown::Report(m) => parts(m)?,
+            Shown::Status(m) => parts(m)?,
+        };
+        let topic = shown.topic();
+        let (channel_id, sequence) = match self.channels.get_mut(topic) {
+            Some((id, seq)) => {
+                *seq += 1;
+                (*id, *seq)
+            }
+            None => {
+                let schema_id =
+                    self.writer
+                        .add_schema(&schema.name, &schema.encoding, &schema.data)?;
+                let id = self
+                    .writer
+                    .add_channel(schema_id, topic, "protobuf", &BTreeMap::new())?;
+                self.channels.insert(topic.to_string(), (id, 0));
+                (id, 0)
+            }
+        };
+        self.writer.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id,
+                sequence,
+                log_time: log_time_ns,
+                publish_time: log_time_ns,
+            },
+            &payload,
+        )?;
+        Ok(())
+    }
+
     /// Writes the summary and closes the file.
     pub fn finish(mut self) -> Result<(), RecordError> {
         self.writer.finish()?;
@@ -170,6 +227,10 @@ pub fn read_recording(bytes: &[u8]) -> Result<Recording, RecordError> {
     let mut rec = Recording::default();
     for m in mcap::MessageStream::new(bytes)? {
         let m = m?;
+        // The Foxglove view's channels (`/tf`, ...) are for display, not the run.
+        if view::TOPICS.contains(&m.channel.topic.as_str()) {
+            continue;
+        }
         if let Some(s) = &m.channel.schema
             && (s.encoding != "protobuf" || message_type(&m.channel.topic) != Some(s.name.as_str()))
         {

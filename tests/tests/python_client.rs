@@ -199,4 +199,20 @@ wait_for = ["imu-emu", "nav-eval", "nav-client", "py-sins", "recorder"]
         "{out}"
     );
     assert!(out.contains(&format!("last IMU sample: {last}")), "{out}");
+    // Beside the run's keys, the live view's Foxglove channels (docs/protocol.md#live-view):
+    // a recording opened in Foxglove shows the table turning as the live view does.
+    for (topic, schema) in [
+        ("/tf", "foxglove.FrameTransforms"),
+        ("/table/model", "foxglove.SceneUpdate"),
+        ("/imu", "imuview.ImuView"),
+        ("/nav/errors", "errorsview.ErrorsView"),
+        ("/nav/report", "reportview.ReportView"),
+    ] {
+        assert!(
+            out.lines().any(
+                |l| l.starts_with(&format!("{topic}: ")) && l.ends_with(&format!("x {schema}"))
+            ),
+            "{topic} ({schema}) not in the recording:\n{out}"
+        );
+    }
 }
