@@ -910,6 +910,70 @@ mod tests {
     const IMU: &[u8] = b"aa";
     const TABLE: &[u8] = b"bb";
 
+    fn truth_payload(k: i64) -> Vec<u8> {
+        v1::TruthState {
+            t_ns: k,
+            ..Default::default()
+        }
+        .encode_to_vec()
+    }
+
+    #[test]
+    fn a_full_truth_inbox_holds_the_sender_until_it_is_emptied_and_loses_nothing() {
+        let sink = TruthSink::default();
+        for k in 0..MAX_TRUTH_INBOX as i64 {
+            sink.push(&truth_payload(k), Some(TABLE));
+        }
+        // One more, from another thread (a Zenoh callback): it must wait for room.
+        let s2 = sink.clone();
+        let t0 = std::time::Instant::now();
+        let sender = std::thread::spawn(move || {
+            s2.push(&truth_payload(-1), Some(TABLE));
+            t0.elapsed()
+        });
+        std::thread::sleep(std::time::Duration::from_millis(200));
+        assert!(!sender.is_finished(), "the callback did not wait for room");
+        let first = sink.take();
+        let waited = sender.join().unwrap();
+        assert!(
+            waited >= std::time::Duration::from_millis(200),
+            "{waited:?}"
+        );
+        assert_eq!(first.len(), MAX_TRUTH_INBOX);
+        assert_eq!(sink.take().len(), 1);
+        assert_eq!(sink.overflow.load(Ordering::Relaxed), 0);
+    }
+
+    #[test]
+    fn a_stalled_or_closed_truth_inbox_drops_and_counts_without_waiting_again() {
+        let sink = TruthSink::default();
+        for k in 0..MAX_TRUTH_INBOX as i64 {
+            sink.push(&truth_payload(k), None);
+        }
+        // Nobody empties it: the first extra message waits MAX_TRUTH_WAIT, the next
+        // ones not at all; all are counted.
+        let t0 = std::time::Instant::now();
+        for k in 0..100 {
+            sink.push(&truth_payload(k), None);
+        }
+        let spent = t0.elapsed();
+        assert!(
+            spent >= MAX_TRUTH_WAIT && spent < MAX_TRUTH_WAIT * 2,
+            "{spent:?}"
+        );
+        assert_eq!(sink.overflow.load(Ordering::Relaxed), 100);
+        // Emptied: it waits again when full; closed: never.
+        sink.take();
+        for k in 0..MAX_TRUTH_INBOX as i64 {
+            sink.push(&truth_payload(k), None);
+        }
+        sink.close();
+        let t0 = std::time::Instant::now();
+        sink.push(&truth_payload(0), None);
+        assert!(t0.elapsed() < std::time::Duration::from_millis(100));
+        assert_eq!(sink.overflow.load(Ordering::Relaxed), 101);
+    }
+
     struct Fixture {
         p: Pipeline,
         keys: Keys,
