@@ -2556,9 +2556,10 @@ async fn designed_plan(ctx: &Ctx) -> Result<Outcome> {
         } else {
             format!(
                 " Over this longer plan the means of {} lie more than 3 standard errors from the \
-                 truth. The same plan without noise gives every delay within 9 ns, and with the \
-                 biases alone too: the offset comes with the noise over the longer record, and \
-                 its cause is not yet found.",
+                 truth (the failed check below), and the cause is not found yet. The first \
+                 candidate is a second-order effect of the attitude errors that the noise and the \
+                 gyro biases build up over the hour-long record, which the linear error model \
+                 leaves out.",
                 biased.join(", ")
             )
         }
