@@ -23,8 +23,38 @@ struct Cli {
     /// serving them over Zenoh.
     #[arg(long)]
     csv: Option<String>,
+    /// Also publish every sample as ROS 2 `sensor_msgs/msg/Imu` on this topic, as
+    /// `rmw_zenoh` does, for ROS 2 nodes on the same Zenoh network
+    /// (docs/protocol.md#ros2), e.g. `/sinsbench/imu`.
+    #[arg(long, value_name = "TOPIC")]
+    ros2_topic: Option<String>,
+    /// The ROS 2 domain of --ros2-topic (default: $ROS_DOMAIN_ID, else 0).
+    #[arg(long)]
+    ros2_domain_id: Option<u32>,
+    /// The ROS 2 node name our publisher appears under.
+    #[arg(long, default_value = "sinsbench_imu_emu")]
+    ros2_node: String,
     #[command(flatten)]
     bus: BusArgs,
+}
+
+/// The ROS 2 topic the flags ask for, validated.
+fn ros2_topic(cli: &Cli) -> Result<Option<sinsbench_proto::ros2::Ros2Topic>> {
+    let Some(topic) = &cli.ros2_topic else {
+        return Ok(None);
+    };
+    let domain = match (cli.ros2_domain_id, std::env::var("ROS_DOMAIN_ID")) {
+        (Some(d), _) => d,
+        (None, Ok(v)) if !v.trim().is_empty() => v
+            .trim()
+            .parse()
+            .with_context(|| format!("ROS_DOMAIN_ID = {v:?}: not a number 0..=232"))?,
+        _ => 0,
+    };
+    Ok(Some(
+        sinsbench_proto::ros2::Ros2Topic::new(domain, topic, &cli.ros2_node)
+            .context("--ros2-topic")?,
+    ))
 }
 
 fn write_csv(
@@ -84,6 +114,7 @@ async fn serve(
         batch_samples: run.batch_samples,
         ready_timeout_s: run.ready_timeout_s,
         consumers: run.consumers().map(String::from).collect(),
+        ros2: ros2_topic(cli)?,
     };
     let outcome = imu_emu::service::run(cfg, session, shutdown).await?;
     eprintln!(

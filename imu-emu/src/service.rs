@@ -25,6 +25,9 @@ pub struct ImuService {
     /// Processes the IMU stays up for at the end until they are gone
     /// ([`sinsbench_scenario::RunConfig::consumers`]).
     pub consumers: Vec<String>,
+    /// Also publish every sample as `sensor_msgs/msg/Imu` for ROS 2 nodes on
+    /// `rmw_zenoh` (docs/protocol.md#ros2).
+    pub ros2: Option<sinsbench_proto::ros2::Ros2Topic>,
 }
 
 /// How the run ended.
@@ -166,6 +169,10 @@ pub async fn run(
         false => None,
     };
     let batch_out = realtime_pub.as_ref().unwrap_or(&batch_pub);
+    let ros2 = match &cfg.ros2 {
+        Some(t) => Some(Ros2Out::declare(&session, t, realtime, m.start_unix_ns).await?),
+        None => None,
+    };
     // Paced against the plan's wall-clock start (in the past when resuming: the
     // samples already due go out at once).
     let start = if realtime {
@@ -279,6 +286,9 @@ pub async fn run(
             .attachment(source.clone())
             .await
             .map_err(z)?;
+        if let Some(r) = &ros2 {
+            r.publish(&buf, cfg.params.rate_hz).await?;
+        }
         samples += buf.len() as u64;
         header.seq += 1;
     }
@@ -413,5 +423,112 @@ fn apply_revision(
             tracing::warn!("imu-emu: rejected plan revision {}: {e}", m.revision);
             Ok(())
         }
+    }
+}
+
+/// The IMU stream for ROS 2 (`rmw_zenoh`): one `sensor_msgs/msg/Imu` per sample on the
+/// topic's key, with the node's and the publisher's liveliness tokens up while it runs.
+struct Ros2Out {
+    publisher: zenoh::pubsub::Publisher<'static>,
+    _tokens: [zenoh::liveliness::LivelinessToken; 2],
+    gid: [u8; sinsbench_proto::ros2::GID_LEN],
+    /// Plan time 0 on the Unix clock (realtime pacing), else 0: the stamps are then
+    /// plan time since the epoch.
+    origin_ns: i64,
+    sequence: std::sync::atomic::AtomicI64,
+}
+
+impl Ros2Out {
+    async fn declare(
+        session: &zenoh::Session,
+        t: &sinsbench_proto::ros2::Ros2Topic,
+        realtime: bool,
+        start_unix_ns: i64,
+    ) -> Result<Self, ImuServiceError> {
+        let zid = session.zid().to_string();
+        let node = session
+            .liveliness()
+            .declare_token(t.node_token(&zid))
+            .await
+            .map_err(z)?;
+        let publisher_token = session
+            .liveliness()
+            .declare_token(t.imu_publisher_token(&zid))
+            .await
+            .map_err(z)?;
+        let publisher = session
+            .declare_publisher(t.imu_key())
+            .congestion_control(CongestionControl::Block)
+            .await
+            .map_err(z)?;
+        // The GID: the session id's 16 bytes (one publisher per session).
+        let mut gid = [0u8; sinsbench_proto::ros2::GID_LEN];
+        let id = session.zid().to_le_bytes();
+        gid[..id.len().min(16)].copy_from_slice(&id[..id.len().min(16)]);
+        Ok(Self {
+            publisher,
+            _tokens: [node, publisher_token],
+            gid,
+            origin_ns: if realtime { start_unix_ns } else { 0 },
+            sequence: std::sync::atomic::AtomicI64::new(0),
+        })
+    }
+
+    async fn publish(
+        &self,
+        samples: &[sinsbench_imu::ImuSample],
+        rate_hz: u32,
+    ) -> Result<(), ImuServiceError> {
+        for s in samples {
+            let stamp_ns = self.origin_ns.saturating_add(s.t_ns);
+            let msg = ros2_imu(s, rate_hz, stamp_ns);
+            let seq = self
+                .sequence
+                .fetch_add(1, std::sync::atomic::Ordering::Relaxed)
+                + 1;
+            let attachment =
+                sinsbench_proto::ros2::attachment(seq, sinsbench_bus::unix_now_ns(), &self.gid);
+            self.publisher
+                .put(msg.to_cdr())
+                .attachment(attachment)
+                .await
+                .map_err(z)?;
+        }
+        Ok(())
+    }
+}
+
+/// A sample as `sensor_msgs/msg/Imu`: the stamp is its nominal time `t_k` (on the plan
+/// clock), f and ω in body axes (`frame_id` `imu`); an increment sample as its mean
+/// rates (increment × rate); no orientation (covariance[0] = -1, ROS's "not given");
+/// the other covariances 0 ("unknown").
+pub fn ros2_imu(
+    s: &sinsbench_imu::ImuSample,
+    rate_hz: u32,
+    stamp_ns: i64,
+) -> sinsbench_proto::ros2::Imu {
+    use sinsbench_proto::ros2::{Header, Imu, Time, Vector3};
+    let rate = f64::from(rate_hz);
+    let (w, f) = match (&s.rates, &s.increments) {
+        (Some(r), _) => (r.omega_body_rad_s, r.f_body_mps2),
+        (None, Some(i)) => (i.dtheta_body_rad * rate, i.dv_body_mps * rate),
+        (None, None) => Default::default(),
+    };
+    let v = |x: nalgebra::Vector3<f64>| Vector3 {
+        x: x.x,
+        y: x.y,
+        z: x.z,
+    };
+    let mut orientation_covariance = [0.0; 9];
+    orientation_covariance[0] = -1.0;
+    Imu {
+        header: Header {
+            stamp: Time::from_ns(stamp_ns),
+            frame_id: "imu".into(),
+        },
+        orientation_covariance,
+        angular_velocity: v(w),
+        linear_acceleration: v(f),
+        ..Default::default()
     }
 }

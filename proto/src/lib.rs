@@ -11,6 +11,7 @@ pub mod v1 {
 }
 
 pub mod keys;
+pub mod ros2;
 pub mod wire;
 
 pub use keys::Keys;

@@ -1,0 +1,152 @@
+//! ROS 2 on the same bus: imu-emu's `--ros2-topic` stream checked as a ROS 2 node on
+//! `rmw_zenoh` would see it, by tests/python/ros2_imu_check.py with independent tools:
+//! the `rosbags` type store (PyPI) computes the type hash and decodes the CDR, and the
+//! key, attachment and liveliness tokens are checked against rmw_zenoh's documented
+//! formats; every message is compared with our own protobuf batch sample of the same
+//! index (docs/protocol.md#ros2).
+//!
+//! The Python environment: `$SINSBENCH_PYTHON`, or a virtual environment under
+//! `target/python-venv` (examples/python/requirements.txt, from PyPI).
+
+use sinsbench_tests::{
+    bin_dir, mesh_logs, report, root, service, start_mesh, temp_dir, wait_bounded, write_scenario,
+};
+use std::path::PathBuf;
+use std::process::Command;
+use std::time::Duration;
+
+fn python() -> PathBuf {
+    if let Some(p) = std::env::var_os("SINSBENCH_PYTHON") {
+        return PathBuf::from(p);
+    }
+    let venv = bin_dir().join("..").join("python-venv");
+    let py = venv.join("bin").join("python");
+    let req = root().join("examples/python/requirements.txt");
+    let stamp = venv.join("requirements.installed");
+    let wanted = std::fs::read_to_string(&req).expect("requirements.txt");
+    if std::fs::read_to_string(&stamp).ok().as_deref() != Some(wanted.as_str()) {
+        let ok = |c: &mut Command| assert!(c.status().unwrap().success(), "{c:?}");
+        ok(Command::new("python3").args(["-m", "venv"]).arg(&venv));
+        ok(Command::new(&py)
+            .args(["-m", "pip", "install", "-q", "-r"])
+            .arg(&req));
+        std::fs::write(&stamp, &wanted).unwrap();
+    }
+    py
+}
+
+#[test]
+fn a_ros2_node_reads_our_imu_as_sensor_msgs_imu_with_the_batches_values() {
+    let py = python();
+    let ok = Command::new(&py)
+        .arg(root().join("examples/python/generate.py"))
+        .status()
+        .unwrap();
+    assert!(ok.success(), "generate.py");
+    let dir = temp_dir("ros2-imu");
+    // A short roll (docs/physics.md#roll-step): rates change sign and size, so a swapped
+    // axis or a wrong scale cannot pass. Increments: the ROS message carries their
+    // mean rates (increment × rate, the same product in Python and Rust: exact).
+    let sc = write_scenario(
+        &dir,
+        "roll.toml",
+        r#"
+[site]
+latitude_deg = 55.75
+longitude_deg = 37.62
+height_m = 150.0
+
+[[table.axis]]
+name = "roll"
+direction_enu = [0.0, 1.0, 0.0]
+max_rate_deg_s = 100.0
+max_accel_deg_s2 = 100.0
+
+[[plan.segment]]
+kind = "hold"
+duration_s = 0.5
+
+[[plan.segment]]
+kind = "roll"
+axis = 1
+turns = 1
+rate_deg_s = 60.0
+accel_deg_s2 = 100.0
+
+[imu]
+rate_hz = 500
+form = "increments"
+accel_delay_ns = [100000, 200000, 300000]
+gyro_delay_ns = [50000, 0, -50000]
+
+[run]
+wait_for = ["imu-emu", "nav-client", "ros2-check"]
+"#,
+    );
+    let run_id = "ros2-imu";
+    let mut imu = service("imu-emu", &sc, run_id);
+    imu.args(["--ros2-topic", "/sinsbench/imu", "--ros2-domain-id", "7"]);
+    let mut nav = service("nav-client", &sc, run_id);
+    nav.arg("--report-dir").arg(dir.join("nav"));
+    let mut check = Command::new(&py);
+    check
+        .arg(root().join("tests/python/ros2_imu_check.py"))
+        .args([
+            "--run-id",
+            run_id,
+            "--topic",
+            "/sinsbench/imu",
+            "--domain",
+            "7",
+        ]);
+    let mut p = start_mesh(
+        vec![
+            ("ros2-check".into(), check),
+            ("nav-client".into(), nav),
+            ("imu-emu".into(), imu),
+            ("table-sim".into(), service("table-sim", &sc, run_id)),
+        ],
+        &[],
+        &dir,
+    );
+    for name in ["ros2-check", "nav-client", "imu-emu", "table-sim"] {
+        let rc = wait_bounded(p.get(name), Duration::from_secs(120));
+        assert!(rc.success(), "{name}: {rc}\n{}", mesh_logs(&dir));
+    }
+    let log = std::fs::read_to_string(dir.join("ros2-check.log")).unwrap();
+    let line = log
+        .lines()
+        .rev()
+        .find(|l| l.starts_with('{'))
+        .unwrap_or_else(|| panic!("no result from the checker:\n{log}"));
+    let c: serde_json::Value = serde_json::from_str(line).unwrap();
+    let r = report(&dir.join("nav"));
+    assert_eq!(r["status"]["ok"], true, "{}", r["status"]);
+    // One key, rmw_zenoh's, with the type hash rosbags computes.
+    assert_eq!(c["keys"], serde_json::json!([c["expected_key"]]), "{c}");
+    // Every sample of the run once, in order, with the batches' values to the bit.
+    let n = r["imu"]["samples"].as_u64().unwrap();
+    assert_eq!(c["ros_messages"], n, "{c}");
+    assert_eq!(c["batch_samples"], n, "{c}");
+    assert_eq!(c["mismatches"], 0, "{}", c["first_mismatch"]);
+    // Attachment: sequence 1, 2, ..., one publisher GID, source times during the run.
+    assert_eq!(c["sequence_ok"], true);
+    assert_eq!(c["gids"].as_array().unwrap().len(), 1, "{c}");
+    assert_eq!(c["source_times_ok"], true);
+    // The node's and the publisher's liveliness tokens, of imu-emu's session.
+    let zid = c["batch_source"]
+        .as_str()
+        .expect("batches carry their source");
+    assert_eq!(
+        c["node_tokens"],
+        serde_json::json!([zid]),
+        "{}",
+        c["all_tokens"]
+    );
+    assert_eq!(
+        c["publisher_tokens"],
+        serde_json::json!([zid]),
+        "{}",
+        c["all_tokens"]
+    );
+}
