@@ -500,7 +500,7 @@ impl Ros2Out {
 
 /// A sample as `sensor_msgs/msg/Imu`: the stamp is its nominal time `t_k` (on the plan
 /// clock), f and ω in body axes (`frame_id` `imu`); an increment sample as its mean
-/// rates (increment × rate); no orientation (covariance[0] = -1, ROS's "not given");
+/// rates (increment × rate); no orientation (`orientation_covariance[0] = -1`, ROS's "not given");
 /// the other covariances 0 ("unknown").
 pub fn ros2_imu(
     s: &sinsbench_imu::ImuSample,
