@@ -6,7 +6,8 @@
 # base interpreter at its own path, its standard library (without its tests, IDLE,
 # tkinter and its own site-packages), the environment's site-packages to
 # /opt/venv/site-packages, the example to /opt/py-sins, and every shared library `ldd`
-# names for the interpreter and for each extension module. `docker/bench image
+# names for the interpreter and for each extension module. The tests' own packages
+# (rosbags with numpy and ruamel, websockets) stay out: the navigator needs none. `docker/bench image
 # --foreign` makes the environment and calls this.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -43,6 +44,7 @@ tar -C "$stdlib" --exclude=./site-packages --exclude=./dist-packages --exclude=.
   --exclude=./lib2to3 --exclude='./config-*' --exclude=__pycache__ -cf - . | tar -C "$stage$stdlib" -xf -
 tar -C "$site" --exclude=__pycache__ --exclude='./pip' --exclude='./pip-*' --exclude='./setuptools*' \
   --exclude='./grpc*' \
+  --exclude='./rosbags*' --exclude='./numpy*' --exclude='./ruamel*' --exclude='./websockets*' \
   -cf - . | tar -C "$stage/opt/venv" -xf -
 mv "$stage/opt/venv" "$stage/opt/venv-tmp" && mkdir -p "$stage/opt/venv" && mv "$stage/opt/venv-tmp" "$stage/opt/venv/site-packages"
 tar -C examples/python --exclude=__pycache__ --exclude=.venv -cf - . | tar -C "$stage/opt/py-sins" -xf -
