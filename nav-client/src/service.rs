@@ -199,6 +199,11 @@ pub async fn run(
         .congestion_control(CongestionControl::Drop)
         .await
         .map_err(z)?;
+    // Encoded and put only while someone subscribes (a fast run without a monitor pays
+    // nothing).
+    let errors_gate = sinsbench_bus::MatchGate::new(&errors_pub)
+        .await
+        .map_err(z)?;
     let mut errors_published = 0usize;
     let eor_pub = session
         .declare_publisher(k.end_of_run(keys::NAV))
@@ -259,7 +264,7 @@ pub async fn run(
         series_out(
             &mut run,
             &mut series_file,
-            &errors_pub,
+            (&errors_pub, &errors_gate),
             &cfg.algorithm,
             &mut errors_published,
         )
@@ -376,7 +381,7 @@ pub async fn run(
     series_out(
         &mut run,
         &mut series_file,
-        &errors_pub,
+        (&errors_pub, &errors_gate),
         &cfg.algorithm,
         &mut errors_published,
     )
@@ -456,17 +461,22 @@ pub async fn run(
 async fn series_out(
     run: &mut Navigating,
     file: &mut Option<SeriesFile>,
-    errors_pub: &Publisher<'_>,
+    (errors_pub, gate): (&Publisher<'_>, &sinsbench_bus::MatchGate),
     algorithm: &str,
     published: &mut usize,
 ) {
     let Some(ns) = &mut run.nav else { return };
+    let live = gate.matched();
     if let Some(f) = file {
         let points = ns.take_series();
-        publish_errors(errors_pub, algorithm, &points).await;
+        if live {
+            publish_errors(errors_pub, algorithm, &points).await;
+        }
         f.write(points);
     } else {
-        publish_errors(errors_pub, algorithm, &ns.series()[*published..]).await;
+        if live {
+            publish_errors(errors_pub, algorithm, &ns.series()[*published..]).await;
+        }
         *published = ns.series().len();
     }
 }
