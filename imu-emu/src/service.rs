@@ -169,7 +169,7 @@ pub async fn run(
         false => None,
     };
     let batch_out = realtime_pub.as_ref().unwrap_or(&batch_pub);
-    let ros2 = match &cfg.ros2 {
+    let mut ros2 = match &cfg.ros2 {
         Some(t) => Some(Ros2Out::declare(&session, t, realtime, m.start_unix_ns).await?),
         None => None,
     };
@@ -286,7 +286,7 @@ pub async fn run(
             .attachment(source.clone())
             .await
             .map_err(z)?;
-        if let Some(r) = &ros2 {
+        if let Some(r) = &mut ros2 {
             r.publish(&buf, cfg.params.rate_hz).await?;
         }
         samples += buf.len() as u64;
@@ -435,7 +435,8 @@ struct Ros2Out {
     /// Plan time 0 on the Unix clock (realtime pacing), else 0: the stamps are then
     /// plan time since the epoch.
     origin_ns: i64,
-    sequence: std::sync::atomic::AtomicI64,
+    /// The last message's sequence number (rmw_zenoh counts from 1).
+    sequence: i64,
 }
 
 impl Ros2Out {
@@ -470,24 +471,21 @@ impl Ros2Out {
             _tokens: [node, publisher_token],
             gid,
             origin_ns: if realtime { start_unix_ns } else { 0 },
-            sequence: std::sync::atomic::AtomicI64::new(0),
+            sequence: 0,
         })
     }
 
     async fn publish(
-        &self,
+        &mut self,
         samples: &[sinsbench_imu::ImuSample],
         rate_hz: u32,
     ) -> Result<(), ImuServiceError> {
+        // The samples of one batch leave together: one publication time for them all.
+        let sent_ns = sinsbench_bus::unix_now_ns();
         for s in samples {
-            let stamp_ns = self.origin_ns.saturating_add(s.t_ns);
-            let msg = ros2_imu(s, rate_hz, stamp_ns);
-            let seq = self
-                .sequence
-                .fetch_add(1, std::sync::atomic::Ordering::Relaxed)
-                + 1;
-            let attachment =
-                sinsbench_proto::ros2::attachment(seq, sinsbench_bus::unix_now_ns(), &self.gid);
+            let msg = ros2_imu(s, rate_hz, self.origin_ns.saturating_add(s.t_ns));
+            self.sequence += 1;
+            let attachment = sinsbench_proto::ros2::attachment(self.sequence, sent_ns, &self.gid);
             self.publisher
                 .put(msg.to_cdr())
                 .attachment(attachment)

@@ -611,34 +611,27 @@ impl Viewer {
                 let (views, _) = imu_views(&b, last.t_ns as f64 * 1e-9, f64::INFINITY);
                 views.into_iter().map(|v| (Shown::Imu(v), at)).collect()
             }
-            ["nav", _, "errors"] => match v1::ErrorSample::decode(payload)
-                .map_err(|e| e.to_string())
-                .and_then(|m| ErrorsView::try_from(&m).map(|v| (m.t_ns, v)))
-            {
-                Ok((t_ns, v)) => {
-                    if !self.known_algorithm(&v.algorithm) {
-                        return self
-                            .refuse(topic, format!("more than {MAX_ALGORITHMS} algorithms"));
+            ["nav", _, kind @ ("errors" | "report")] => {
+                // A navigator's message: its time, its algorithm, and what it shows.
+                let decoded = if *kind == "errors" {
+                    v1::ErrorSample::decode(payload)
+                        .map_err(|e| e.to_string())
+                        .and_then(|m| ErrorsView::try_from(&m).map(|v| (m.t_ns, v)))
+                        .map(|(t, v)| (t, v.algorithm.clone(), Shown::Errors(v)))
+                } else {
+                    v1::ErrorReport::decode(payload)
+                        .map_err(|e| e.to_string())
+                        .and_then(|m| ReportView::try_from(&m).map(|v| (m.t_ns, v)))
+                        .map(|(t, v)| (t, v.algorithm.clone(), Shown::Report(v)))
+                };
+                match decoded {
+                    Ok((_, alg, _)) if !self.known_algorithm(&alg) => {
+                        self.refuse(topic, format!("more than {MAX_ALGORITHMS} algorithms"))
                     }
-                    let at = self.stamp(t_ns, now_ns);
-                    vec![(Shown::Errors(v), at)]
+                    Ok((t_ns, _, shown)) => vec![(shown, self.stamp(t_ns, now_ns))],
+                    Err(e) => self.refuse(topic, e),
                 }
-                Err(e) => self.refuse(topic, e),
-            },
-            ["nav", _, "report"] => match v1::ErrorReport::decode(payload)
-                .map_err(|e| e.to_string())
-                .and_then(|m| ReportView::try_from(&m).map(|v| (m.t_ns, v)))
-            {
-                Ok((t_ns, v)) => {
-                    if !self.known_algorithm(&v.algorithm) {
-                        return self
-                            .refuse(topic, format!("more than {MAX_ALGORITHMS} algorithms"));
-                    }
-                    let at = self.stamp(t_ns, now_ns);
-                    vec![(Shown::Report(v), at)]
-                }
-                Err(e) => self.refuse(topic, e),
-            },
+            }
             ["status", _] => match v1::RunStatus::decode(payload) {
                 Ok(m) => {
                     let at = self.stamp(m.t_ns, now_ns);

@@ -288,3 +288,26 @@ rate_deg_s = 90.0
 kind = "hold"
 duration_s = 2.0
 "#;
+
+/// A Python with examples/python/requirements.txt installed: `$SINSBENCH_PYTHON` (`.ci/run`
+/// makes one), or else a virtual environment this makes under `target/python-venv` from
+/// PyPI (remade when the requirements change).
+pub fn python() -> std::path::PathBuf {
+    if let Some(p) = std::env::var_os("SINSBENCH_PYTHON") {
+        return p.into();
+    }
+    let venv = bin_dir().join("..").join("python-venv");
+    let py = venv.join("bin").join("python");
+    let req = root().join("examples/python/requirements.txt");
+    let stamp = venv.join("requirements.installed");
+    let wanted = std::fs::read_to_string(&req).expect("requirements.txt");
+    if std::fs::read_to_string(&stamp).ok().as_deref() != Some(wanted.as_str()) {
+        let ok = |c: &mut Command| assert!(c.status().expect("python3").success(), "{c:?}");
+        ok(Command::new("python3").args(["-m", "venv"]).arg(&venv));
+        ok(Command::new(&py)
+            .args(["-m", "pip", "install", "-q", "-r"])
+            .arg(&req));
+        std::fs::write(&stamp, &wanted).unwrap();
+    }
+    py
+}

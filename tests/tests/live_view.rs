@@ -9,31 +9,12 @@
 //! `target/python-venv` (examples/python/requirements.txt, from PyPI).
 
 use sinsbench_tests::{
-    bin_dir, free_port, report, root, service, temp_dir, wait_bounded, write_scenario,
+    bin_dir, mesh_logs, python, report, root, service, start_mesh, temp_dir, wait_bounded,
+    write_scenario,
 };
-use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::path::Path;
+use std::process::Command;
 use std::time::{Duration, Instant};
-
-fn python() -> PathBuf {
-    if let Some(p) = std::env::var_os("SINSBENCH_PYTHON") {
-        return PathBuf::from(p);
-    }
-    let venv = bin_dir().join("..").join("python-venv");
-    let py = venv.join("bin").join("python");
-    let req = root().join("examples/python/requirements.txt");
-    let stamp = venv.join("requirements.installed");
-    let wanted = std::fs::read_to_string(&req).expect("requirements.txt");
-    if std::fs::read_to_string(&stamp).ok().as_deref() != Some(wanted.as_str()) {
-        let ok = |c: &mut Command| assert!(c.status().unwrap().success(), "{c:?}");
-        ok(Command::new("python3").args(["-m", "venv"]).arg(&venv));
-        ok(Command::new(&py)
-            .args(["-m", "pip", "install", "-q", "-r"])
-            .arg(&req));
-        std::fs::write(&stamp, &wanted).unwrap();
-    }
-    py
-}
 
 /// The port the live view printed (`serving on ws://HOST:PORT`) in its log.
 fn served_port(log: &Path, limit: Duration) -> u16 {
@@ -106,52 +87,31 @@ wait_for = ["imu-emu", "nav-client", "live-view"]
 "#,
     );
     let run_id = "live-view";
-    let ports: Vec<u16> = (0..4).map(|_| free_port()).collect();
+    let mut live = Command::new(bin_dir().join("sinsbench-live"));
+    live.args(["--run-id", run_id, "--port", "0", "--wait-viewer"])
+        .args([
+            "--until",
+            "table-sim",
+            "--until",
+            "imu-emu",
+            "--until",
+            "nav-client",
+        ])
+        .args(["--linger-s", "1", "--timeout-s", "120"]);
+    let mut nav = service("nav-client", &sc, run_id);
+    nav.arg("--report-dir").arg(dir.join("nav"));
     let names = ["sinsbench-live", "nav-client", "imu-emu", "table-sim"];
-    let mut children = Vec::new();
-    for (i, name) in names.iter().enumerate() {
-        let mut cmd = if *name == "sinsbench-live" {
-            let mut c = Command::new(bin_dir().join(name));
-            c.args(["--run-id", run_id, "--port", "0", "--wait-viewer"])
-                .args([
-                    "--until",
-                    "table-sim",
-                    "--until",
-                    "imu-emu",
-                    "--until",
-                    "nav-client",
-                ])
-                .args(["--linger-s", "1", "--timeout-s", "120"]);
-            c
-        } else {
-            service(name, &sc, run_id)
-        };
-        if *name == "nav-client" {
-            cmd.arg("--report-dir").arg(dir.join("nav"));
-        }
-        cmd.arg("--listen")
-            .arg(format!("tcp/127.0.0.1:{}", ports[i]));
-        for (j, p) in ports.iter().enumerate() {
-            if j != i {
-                cmd.arg("--connect").arg(format!("tcp/127.0.0.1:{p}"));
-            }
-        }
-        let log = std::fs::File::create(dir.join(format!("{name}.log"))).unwrap();
-        cmd.stdin(Stdio::null())
-            .stdout(log.try_clone().unwrap())
-            .stderr(log);
-        children.push((name.to_string(), cmd.spawn().expect("spawn")));
-    }
-    let logs = || {
-        names
-            .iter()
-            .map(|n| {
-                let t = std::fs::read_to_string(dir.join(format!("{n}.log"))).unwrap_or_default();
-                format!("== {n}\n{t}")
-            })
-            .collect::<Vec<_>>()
-            .join("\n")
-    };
+    let mut p = start_mesh(
+        vec![
+            (names[0].into(), live),
+            (names[1].into(), nav),
+            (names[2].into(), service("imu-emu", &sc, run_id)),
+            (names[3].into(), service("table-sim", &sc, run_id)),
+        ],
+        &[],
+        &dir,
+    );
+    let logs = || mesh_logs(&dir);
     let port = served_port(&dir.join("sinsbench-live.log"), Duration::from_secs(30));
     let client = Command::new(&py)
         .arg(root().join("tests/python/foxglove_client.py"))
@@ -159,8 +119,8 @@ wait_for = ["imu-emu", "nav-client", "live-view"]
         .args(["--until", "sinsbench", "--timeout-s", "90"])
         .output()
         .expect("python");
-    for (name, c) in &mut children {
-        let rc = wait_bounded(c, Duration::from_secs(120));
+    for name in names {
+        let rc = wait_bounded(p.get(name), Duration::from_secs(120));
         assert!(rc.success(), "{name}: {rc}\n{}", logs());
     }
     assert!(

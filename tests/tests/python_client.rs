@@ -10,9 +10,8 @@
 //! environment this test makes under `target/python-venv` from PyPI.
 
 use sinsbench_tests::{
-    bin_dir, mesh_logs, root, service, start_mesh, temp_dir, wait_bounded, write_scenario,
+    mesh_logs, python, root, service, start_mesh, temp_dir, wait_bounded, write_scenario,
 };
-use std::path::PathBuf;
 use std::process::Command;
 use std::time::Duration;
 
@@ -25,26 +24,6 @@ fn run(cmd: &mut Command) -> String {
     );
     assert!(out.status.success(), "{cmd:?}: {}\n{text}", out.status);
     text
-}
-
-/// A Python with the example's requirements.
-fn python() -> PathBuf {
-    if let Some(p) = std::env::var_os("SINSBENCH_PYTHON") {
-        return PathBuf::from(p);
-    }
-    let venv = bin_dir().join("..").join("python-venv");
-    let py = venv.join("bin").join("python");
-    let req = root().join("examples/python/requirements.txt");
-    let stamp = venv.join("requirements.installed");
-    let wanted = std::fs::read_to_string(&req).expect("requirements.txt");
-    if std::fs::read_to_string(&stamp).ok().as_deref() != Some(wanted.as_str()) {
-        run(Command::new("python3").args(["-m", "venv"]).arg(&venv));
-        run(Command::new(&py)
-            .args(["-m", "pip", "install", "-q", "-r"])
-            .arg(&req));
-        std::fs::write(&stamp, &wanted).unwrap();
-    }
-    py
 }
 
 #[test]

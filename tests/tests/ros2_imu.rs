@@ -9,31 +9,10 @@
 //! `target/python-venv` (examples/python/requirements.txt, from PyPI).
 
 use sinsbench_tests::{
-    bin_dir, mesh_logs, report, root, service, start_mesh, temp_dir, wait_bounded, write_scenario,
+    mesh_logs, python, report, root, service, start_mesh, temp_dir, wait_bounded, write_scenario,
 };
-use std::path::PathBuf;
 use std::process::Command;
 use std::time::Duration;
-
-fn python() -> PathBuf {
-    if let Some(p) = std::env::var_os("SINSBENCH_PYTHON") {
-        return PathBuf::from(p);
-    }
-    let venv = bin_dir().join("..").join("python-venv");
-    let py = venv.join("bin").join("python");
-    let req = root().join("examples/python/requirements.txt");
-    let stamp = venv.join("requirements.installed");
-    let wanted = std::fs::read_to_string(&req).expect("requirements.txt");
-    if std::fs::read_to_string(&stamp).ok().as_deref() != Some(wanted.as_str()) {
-        let ok = |c: &mut Command| assert!(c.status().unwrap().success(), "{c:?}");
-        ok(Command::new("python3").args(["-m", "venv"]).arg(&venv));
-        ok(Command::new(&py)
-            .args(["-m", "pip", "install", "-q", "-r"])
-            .arg(&req));
-        std::fs::write(&stamp, &wanted).unwrap();
-    }
-    py
-}
 
 #[test]
 fn a_ros2_node_reads_our_imu_as_sensor_msgs_imu_with_the_batches_values() {
