@@ -25,6 +25,7 @@ by the trapezoidal rule.
 import argparse
 import json
 import math
+import os
 import pathlib
 import queue
 import sys
@@ -163,6 +164,13 @@ def main():
     ap.add_argument("--run-id", default="default")
     ap.add_argument("--algorithm", default="py-sins")
     ap.add_argument("--timeout-s", type=float, default=60.0, help="give up after this long without data")
+    ap.add_argument(
+        "--ros2-odometry",
+        metavar="TOPIC",
+        help="also publish the solution as ROS 2 nav_msgs/msg/Odometry on TOPIC, as rmw_zenoh "
+        "does (ros2_odometry.py; needs `rosbags`), for nav-eval --ros2-odometry TOPIC",
+    )
+    ap.add_argument("--ros2-domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID") or 0))
     args = ap.parse_args()
     if not args.algorithm or any(c in args.algorithm for c in "/*$?# "):
         sys.exit(f"py_sins.py: --algorithm {args.algorithm!r}: must be non-empty without '/', '*', '$', '?', '#' or spaces")
@@ -187,6 +195,7 @@ def main():
     token = session.liveliness().declare_token(f"{base}/alive/{args.algorithm}")
     print(f"py_sins.py: {args.algorithm} waiting on {base}", file=sys.stderr)
 
+    odom = None  # the ROS 2 Odometry publisher, once the plan gives the site and clock
     nav = None
     pending = []  # batches that came before the plan
     expected_seq = 0
@@ -216,6 +225,19 @@ def main():
                         st.position.height_m,
                         (st.vel_enu_mps.x, st.vel_enu_mps.y, st.vel_enu_mps.z),
                         (q.w, q.x, q.y, q.z),
+                    )
+                if args.ros2_odometry and odom is None:
+                    from ros2_odometry import OdometryPublisher
+
+                    site = plan.setup.site
+                    realtime = plan.pacing == table_pb2.PACING_REALTIME
+                    odom = OdometryPublisher(
+                        session,
+                        args.ros2_domain_id,
+                        args.ros2_odometry,
+                        "py_sins",
+                        (site.latitude_rad, site.longitude_rad, site.height_m),
+                        plan.start_unix_ns if realtime else 0,
                     )
                 work, pending = pending, []
             elif kind == "batch":
@@ -273,6 +295,16 @@ def main():
                     s.nav_from_body.w, s.nav_from_body.x, s.nav_from_body.y, s.nav_from_body.z = nav.q
                 for s in out:
                     sol_pub.put(s.SerializeToString())
+                    if odom is not None:
+                        p, v, q = s.position, s.vel_enu_mps, s.nav_from_body
+                        odom.publish(
+                            s.t_ns,
+                            p.latitude_rad,
+                            p.longitude_rad,
+                            p.height_m,
+                            (v.x, v.y, v.z),
+                            (q.w, q.x, q.y, q.z),
+                        )
                 published += len(out)
             if last_index is not None and next_index > last_index:
                 break
@@ -285,7 +317,7 @@ def main():
         # Stay until the solutions' consumers (nav-eval) have them all and leave: a
         # session closed at once can drop what is still queued for them.
         deadline = time.monotonic() + args.timeout_s
-        while sol_pub.matching_status.matching and time.monotonic() < deadline:
+        while (sol_pub.matching_status.matching or (odom and odom.matching())) and time.monotonic() < deadline:
             time.sleep(0.01)
         print(
             f"py_sins.py: {published} solutions published in {time.monotonic() - started:.1f} s"
@@ -295,6 +327,8 @@ def main():
     except KeyboardInterrupt:
         rc = 130
     finally:
+        if odom is not None:
+            odom.close()
         token.undeclare()
         for s in subs:
             s.undeclare()

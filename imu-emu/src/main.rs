@@ -43,14 +43,8 @@ fn ros2_topic(cli: &Cli) -> Result<Option<sinsbench_proto::ros2::Ros2Topic>> {
     let Some(topic) = &cli.ros2_topic else {
         return Ok(None);
     };
-    let domain = match (cli.ros2_domain_id, std::env::var("ROS_DOMAIN_ID")) {
-        (Some(d), _) => d,
-        (None, Ok(v)) if !v.trim().is_empty() => v
-            .trim()
-            .parse()
-            .with_context(|| format!("ROS_DOMAIN_ID = {v:?}: not a number 0..=232"))?,
-        _ => 0,
-    };
+    let env = std::env::var("ROS_DOMAIN_ID").ok();
+    let domain = sinsbench_proto::ros2::resolve_domain_id(cli.ros2_domain_id, env.as_deref())?;
     Ok(Some(
         sinsbench_proto::ros2::Ros2Topic::new(domain, topic, &cli.ros2_node)
             .context("--ros2-topic")?,

@@ -19,8 +19,28 @@ struct Cli {
     /// window; `[run]` the timeouts and the series decimation).
     scenario: PathBuf,
     /// An algorithm to score (repeatable): its name in the solution key.
-    #[arg(long = "algorithm", required = true, value_parser = sinsbench_bus::session::algorithm_name)]
+    #[arg(
+        long = "algorithm",
+        required_unless_present = "ros2_odometry",
+        value_parser = sinsbench_bus::session::algorithm_name
+    )]
     algorithms: Vec<String>,
+    /// Also score a ROS 2 navigator from its `nav_msgs/msg/Odometry` on this topic, as
+    /// `rmw_zenoh` publishes it (repeatable; docs/protocol.md#ros2), e.g.
+    /// `/ekf/odom`. Its report is named `ros2` and the topic's tokens joined by `_`
+    /// (`ros2_ekf_odom`).
+    #[arg(long = "ros2-odometry", value_name = "TOPIC")]
+    ros2_odometry: Vec<String>,
+    /// The ROS 2 domain of --ros2-odometry (default: $ROS_DOMAIN_ID, else 0).
+    #[arg(long)]
+    ros2_domain_id: Option<u32>,
+    /// The frame an Odometry's pose must be in (`header.frame_id`): the local
+    /// east-north-up frame at the table's site.
+    #[arg(long, default_value = "enu")]
+    ros2_world_frame: String,
+    /// The frame an Odometry's twist must be in (`child_frame_id`): the IMU's axes.
+    #[arg(long, default_value = "imu")]
+    ros2_body_frame: String,
     /// Directory under which each algorithm's report goes (`<dir>/<algorithm>/`).
     #[arg(long, default_value = "reports", conflicts_with = "report_root")]
     report_dir: PathBuf,
@@ -56,12 +76,51 @@ fn report_dir(cli: &Cli, scenario: &std::path::Path) -> Result<PathBuf> {
     Ok(dir)
 }
 
+/// The ROS 2 topics the flags ask for, validated (at most
+/// [`nav_eval::service::MAX_ROS2_TOPICS`]).
+fn ros2_sources(cli: &Cli) -> Result<Vec<nav_eval::service::Ros2Odometry>> {
+    use nav_eval::service::{MAX_ROS2_TOPICS, Ros2Odometry};
+    if cli.ros2_odometry.len() > MAX_ROS2_TOPICS {
+        anyhow::bail!(
+            "--ros2-odometry given {} times: at most {MAX_ROS2_TOPICS}",
+            cli.ros2_odometry.len()
+        );
+    }
+    let env = std::env::var("ROS_DOMAIN_ID").ok();
+    let domain = sinsbench_proto::ros2::resolve_domain_id(cli.ros2_domain_id, env.as_deref())?;
+    let frames = sinsbench_nav::solution::OdometryFrames {
+        world_frame: cli.ros2_world_frame.clone(),
+        body_frame: cli.ros2_body_frame.clone(),
+    };
+    cli.ros2_odometry
+        .iter()
+        .map(|t| {
+            let topic = sinsbench_proto::ros2::Ros2Topic::new(domain, t, "sinsbench_nav_eval")
+                .with_context(|| format!("--ros2-odometry {t}"))?;
+            let algorithm = Ros2Odometry::algorithm_of(&topic);
+            sinsbench_bus::session::algorithm_name(&algorithm)
+                .map_err(|e| anyhow::anyhow!("--ros2-odometry {t}: {e}"))?;
+            Ok(Ros2Odometry {
+                topic,
+                algorithm,
+                frames: frames.clone(),
+            })
+        })
+        .collect()
+}
+
 fn main() -> ExitCode {
     sinsbench_bus::init_tracing();
     let cli = Cli::parse();
+    let ros2 = match ros2_sources(&cli) {
+        Ok(r) => r,
+        Err(e) => return sinsbench_bus::exit_code("nav-eval", Err(e)),
+    };
+    let mut algorithms = cli.algorithms.clone();
+    algorithms.extend(ros2.iter().map(|r| r.algorithm.clone()));
     let mut seen = std::collections::HashSet::new();
-    if let Some(dup) = cli.algorithms.iter().find(|a| !seen.insert(*a)) {
-        eprintln!("nav-eval: --algorithm {dup} given twice");
+    if let Some(dup) = algorithms.iter().find(|a| !seen.insert(*a)) {
+        eprintln!("nav-eval: algorithm {dup} named twice (--algorithm or --ros2-odometry)");
         return ExitCode::from(2);
     }
     let loaded = sinsbench_scenario::Scenario::load(&cli.scenario)
@@ -78,7 +137,8 @@ fn main() -> ExitCode {
         let cfg = nav_eval::service::EvalService {
             opts,
             keys: cli.bus.keys()?,
-            algorithms: cli.algorithms.clone(),
+            algorithms: algorithms.clone(),
+            ros2_odometry: ros2.clone(),
             scenario: scenario.path.clone(),
             ready_timeout_s: scenario.run.ready_timeout_s,
             silence_timeout_s: scenario.run.silence_timeout_s,

@@ -15,7 +15,7 @@ use sinsbench_bus::{Keys, keys};
 use sinsbench_imu::OutputForm;
 use sinsbench_nav::report::{Ending, Identity, ImuStats, Report, SeriesPoint};
 use sinsbench_nav::session::NavOptions;
-use sinsbench_nav::solution::Scored;
+use sinsbench_nav::solution::{OdometryFrames, Scored, solution_from_odometry};
 use sinsbench_proto::v1;
 use sinsbench_proto::wire::decode;
 use std::collections::BTreeMap;
@@ -41,7 +41,31 @@ pub struct EvalService {
     /// Realtime: a solution arriving later than this after its sample's nominal time
     /// is counted late (and fails the algorithm's run).
     pub max_lag_s: Option<f64>,
+    /// ROS 2 navigators' `nav_msgs/msg/Odometry` topics to score, each under its own
+    /// algorithm name (which is also in `algorithms`).
+    pub ros2_odometry: Vec<Ros2Odometry>,
 }
+
+/// A ROS 2 navigator scored from its `nav_msgs/msg/Odometry` topic
+/// (docs/protocol.md#ros2).
+#[derive(Clone, Debug)]
+pub struct Ros2Odometry {
+    pub topic: sinsbench_proto::ros2::Ros2Topic,
+    /// The name its report carries (and its report folder).
+    pub algorithm: String,
+    pub frames: OdometryFrames,
+}
+
+impl Ros2Odometry {
+    /// The algorithm name of a topic: `ros2` and the topic's tokens joined by `_`
+    /// (`/ekf/odom` is `ros2_ekf_odom`).
+    pub fn algorithm_of(topic: &sinsbench_proto::ros2::Ros2Topic) -> String {
+        format!("ros2{}", topic.topic().replace('/', "_"))
+    }
+}
+
+/// At most this many ROS 2 topics are scored in one run.
+pub const MAX_ROS2_TOPICS: usize = 16;
 
 /// One algorithm's result.
 #[derive(Clone, Debug)]
@@ -87,6 +111,10 @@ struct Scoring {
     gone: BTreeMap<String, bool>,
     last_solution: BTreeMap<String, Instant>,
     imu_ended_at: Option<Instant>,
+    ros2: Vec<Ros2Odometry>,
+    /// Odometry that came before the IMU header (the sample rate turns its stamp into
+    /// a sample index): by source, with the newest IMU sample then.
+    held_odometry: Vec<(usize, sinsbench_proto::ros2::Odometry, u64)>,
 }
 
 impl Scoring {
@@ -120,6 +148,62 @@ impl Scoring {
                 s.accept(&m, newest, solution_bound(c, newest), lag);
             }
         }
+        for (i, m, newest) in std::mem::take(&mut self.held_odometry) {
+            let src = &self.ros2[i];
+            let decoded = self.convert(c, src, &m);
+            if let Some(Some(s)) = self.scored.get_mut(&src.algorithm) {
+                match decoded {
+                    Ok(m) => s.accept(&m, newest, solution_bound(c, newest), None),
+                    Err(e) => s.refuse_message(e),
+                }
+            }
+        }
+    }
+
+    /// An `Odometry` as the solution it states, once the IMU header is known.
+    fn convert(
+        &self,
+        c: &Consumer,
+        src: &Ros2Odometry,
+        m: &sinsbench_proto::ros2::Odometry,
+    ) -> Result<v1::NavSolution, String> {
+        let rate = c.header0.expect("after the first batch").rate_hz;
+        solution_from_odometry(
+            m,
+            &src.algorithm,
+            &c.plan().table.site,
+            self.start_unix_ns.unwrap_or(0),
+            rate,
+            &src.frames,
+        )
+    }
+
+    /// A message on ROS 2 source `i`'s topic: its key's type hash, its attachment and
+    /// its CDR checked, then the solution it states (None: held for the IMU header).
+    fn odometry_solution(
+        &mut self,
+        c: &Consumer,
+        i: usize,
+        sample: &zenoh::sample::Sample,
+    ) -> Option<Result<v1::NavSolution, String>> {
+        use sinsbench_proto::ros2;
+        let checked = ros2::check_odometry_key(sample.key_expr().as_str())
+            .and_then(|()| {
+                let a = sample
+                    .attachment()
+                    .map(|a| a.to_bytes())
+                    .unwrap_or_default();
+                ros2::parse_attachment(&a).map(|_| ())
+            })
+            .and_then(|()| ros2::Odometry::from_cdr(&sample.payload().to_bytes()));
+        match checked {
+            Err(e) => Some(Err(e.to_string())),
+            Ok(m) if c.header0.is_none() => {
+                self.held_odometry.push((i, m, c.newest_index));
+                None
+            }
+            Ok(m) => Some(self.convert(c, &self.ros2[i], &m)),
+        }
     }
 
     /// Before [`Scoring::on_solution`]: when the solution will be scored far past the
@@ -128,20 +212,14 @@ impl Scoring {
     async fn prepare(
         &mut self,
         c: &Consumer,
-        k: &Keys,
-        sample: &zenoh::sample::Sample,
+        alg: &str,
+        m: &v1::NavSolution,
         shutdown: &mut watch::Receiver<bool>,
     ) -> bool {
-        let Some(alg) = k.algorithm_of(sample.key_expr().as_str()) else {
-            return true;
-        };
         let Some(Some(s)) = self.scored.get_mut(alg) else {
             return true;
         };
-        let Ok(m) = decode::<v1::NavSolution>("NavSolution", &sample.payload().to_bytes()) else {
-            return true;
-        };
-        let Some(index) = s.will_score(&m, solution_bound(c, c.newest_index)) else {
+        let Some(index) = s.will_score(m, solution_bound(c, c.newest_index)) else {
             return true;
         };
         while !s.prepare(index, 20_000) {
@@ -153,19 +231,20 @@ impl Scoring {
         true
     }
 
-    /// A message on `nav/{algorithm}/solution`. Returns whether the solutions held for
+    /// A solution of `alg` (decoded from `nav/{algorithm}/solution`, or stated by a
+    /// ROS 2 `Odometry`), or why it is refused. Returns whether the solutions held for
     /// want of an IMU header stay within [`MAX_HELD_SOLUTIONS`].
-    fn on_solution(&mut self, c: &mut Consumer, k: &Keys, sample: &zenoh::sample::Sample) -> bool {
-        let key = sample.key_expr().as_str();
-        let Some(alg) = k.algorithm_of(key) else {
-            return true;
-        };
+    fn on_solution(
+        &mut self,
+        c: &mut Consumer,
+        alg: &str,
+        decoded: Result<v1::NavSolution, String>,
+    ) -> bool {
         // Another algorithm's stream: not ours to score.
         if !self.scored.contains_key(alg) {
             return true;
         }
         self.last_solution.insert(alg.to_string(), Instant::now());
-        let decoded = decode::<v1::NavSolution>("NavSolution", &sample.payload().to_bytes());
         let rate = c.header0.map(|h| h.rate_hz);
         let lag = match &decoded {
             Ok(m) => rate.and_then(|r| self.wall_lag(m.sample_index, r)),
@@ -174,18 +253,14 @@ impl Scoring {
         let slot = self.scored.get_mut(alg).expect("checked");
         match (decoded, slot) {
             // Count it against the algorithm: it is on its key.
-            (Err(e), Some(s)) => {
-                s.stats.received += 1;
-                s.stats.bad_values += 1;
-                s.stats.first_bad.get_or_insert(e.to_string());
-            }
+            (Err(e), Some(s)) => s.refuse_message(e),
             (Err(_), None) => c.stream.malformed_messages += 1,
             (Ok(m), Some(s)) => {
                 s.accept(&m, c.newest_index, solution_bound(c, c.newest_index), lag)
             }
             (Ok(m), None) => self.held.push((alg.to_string(), m, c.newest_index, lag)),
         }
-        self.held.len() <= MAX_HELD_SOLUTIONS
+        self.held.len() + self.held_odometry.len() <= MAX_HELD_SOLUTIONS
     }
 
     /// A message on `nav/{algorithm}/eor`.
@@ -274,6 +349,24 @@ pub async fn run(
         .declare_subscriber(k.nav_end_of_run_all())
         .await
         .map_err(z)?;
+    // Each ROS 2 topic's subscriber forwards into one bounded channel (full: Zenoh's
+    // thread waits, back-pressure as on our own keys); `_ros2_tx` keeps it open.
+    let (ros2_tx, mut ros2_rx) = tokio::sync::mpsc::channel::<(usize, zenoh::sample::Sample)>(1024);
+    for (i, src) in cfg.ros2_odometry.iter().enumerate() {
+        let sub = session
+            .declare_subscriber(src.topic.odometry_subscription())
+            .await
+            .map_err(z)?;
+        let tx = ros2_tx.clone();
+        tokio::spawn(async move {
+            while let Ok(s) = sub.recv_async().await {
+                if tx.send((i, s)).await.is_err() {
+                    break;
+                }
+            }
+        });
+    }
+    let _ros2_tx = ros2_tx;
     let mut report_pubs = Vec::new();
     for a in &cfg.algorithms {
         report_pubs.push(
@@ -313,6 +406,8 @@ pub async fn run(
         gone: Default::default(),
         last_solution: Default::default(),
         imu_ended_at: None,
+        ros2: cfg.ros2_odometry.clone(),
+        held_odometry: Vec::new(),
     };
     let mut interrupted = false;
     let silence = Duration::from_secs_f64(cfg.silence_timeout_s);
@@ -353,14 +448,34 @@ pub async fn run(
             }
             s = sol_sub.recv_async() => {
                 let Ok(sample) = s else { continue };
+                let Some(alg) = k.algorithm_of(sample.key_expr().as_str()) else { continue };
+                let decoded = decode::<v1::NavSolution>("NavSolution", &sample.payload().to_bytes())
+                    .map_err(|e| e.to_string());
                 // A solution far past the last one scored: the linear model is stepped
                 // through the samples between in chunks, so signals are still heard.
-                if !sc.prepare(&c, k, &sample, &mut shutdown).await {
+                if let Ok(m) = &decoded && !sc.prepare(&c, alg, m, &mut shutdown).await {
                     interrupted = true;
                     break;
                 }
-                if !sc.on_solution(&mut c, k, &sample) {
+                if !sc.on_solution(&mut c, alg, decoded) {
                     // Solutions keep coming and no IMU batch: nothing can be scored.
+                    return Err(ConsumerError::NoImu(cfg.ready_timeout_s).into());
+                }
+            }
+            s = ros2_rx.recv() => {
+                let Some((i, sample)) = s else { continue };
+                let Some(decoded) = sc.odometry_solution(&c, i, &sample) else {
+                    if sc.held.len() + sc.held_odometry.len() > MAX_HELD_SOLUTIONS {
+                        return Err(ConsumerError::NoImu(cfg.ready_timeout_s).into());
+                    }
+                    continue;
+                };
+                let alg = cfg.ros2_odometry[i].algorithm.clone();
+                if let Ok(m) = &decoded && !sc.prepare(&c, &alg, m, &mut shutdown).await {
+                    interrupted = true;
+                    break;
+                }
+                if !sc.on_solution(&mut c, &alg, decoded) {
                     return Err(ConsumerError::NoImu(cfg.ready_timeout_s).into());
                 }
             }

@@ -85,6 +85,139 @@ pub fn check_solution(
     ))
 }
 
+/// How a ROS 2 navigator's `nav_msgs/msg/Odometry` is read (docs/protocol.md#ros2):
+/// the pose in a local east-north-up frame whose origin is the table's site, the twist
+/// in the body (instrument) axes, each frame by its name; the stamp on the IMU's clock.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OdometryFrames {
+    /// `header.frame_id` expected: the local ENU frame at the site.
+    pub world_frame: String,
+    /// `child_frame_id` expected: the IMU's instrument axes.
+    pub body_frame: String,
+}
+
+/// The largest position accepted in an `Odometry` pose (m from the site): a
+/// navigator further off than an Earth radius has no meaningful error.
+pub const MAX_ODOMETRY_OFFSET_M: f64 = 1e7;
+
+/// A ROS 2 `nav_msgs/msg/Odometry` as the [`v1::NavSolution`] it states, for
+/// [`check_solution`] and the scorer (docs/protocol.md#ros2):
+/// - the stamp is the sample's nominal time on the IMU's ROS 2 clock: `origin_ns` (plan
+///   time 0 on the Unix clock in realtime pacing, else 0) + `t_k`, within 1 ns;
+/// - the pose's position is in the local ENU frame at `site`, converted to the geodetic
+///   point exactly (docs/physics.md#local-enu); its orientation is `nav_from_body`;
+/// - the twist's linear velocity is in the body axes (ROS's convention for
+///   `Odometry`), rotated into ENU by the message's own orientation. The angular twist
+///   and the covariances are not scored.
+///
+/// Refusals name the message's field and the limit.
+pub fn solution_from_odometry(
+    m: &sinsbench_proto::ros2::Odometry,
+    algorithm: &str,
+    site: &sinsbench_motion::table::Site,
+    origin_ns: i64,
+    rate_hz: u32,
+    frames: &OdometryFrames,
+) -> Result<v1::NavSolution, String> {
+    if m.header.frame_id != frames.world_frame {
+        return Err(format!(
+            "header.frame_id = {:?}: the pose must be in {:?} (the local ENU frame at the site)",
+            m.header.frame_id, frames.world_frame
+        ));
+    }
+    if m.child_frame_id != frames.body_frame {
+        return Err(format!(
+            "child_frame_id = {:?}: the twist must be in {:?} (the IMU's axes)",
+            m.child_frame_id, frames.body_frame
+        ));
+    }
+    let st = m.header.stamp;
+    if st.sec < 0 || st.nanosec >= 1_000_000_000 {
+        return Err(format!(
+            "header.stamp = {} s {} ns: seconds must be >= 0 and nanoseconds < 1e9",
+            st.sec, st.nanosec
+        ));
+    }
+    let stamp_ns = i64::from(st.sec) * 1_000_000_000 + i64::from(st.nanosec);
+    let t_ns = stamp_ns
+        .checked_sub(origin_ns)
+        .filter(|t| *t > 0)
+        .ok_or_else(|| {
+            format!("header.stamp = {stamp_ns} ns: must be after plan time 0 ({origin_ns} ns)")
+        })?;
+    // The nearest sample (i128: exact for any stamp and rate).
+    let r = i128::from(rate_hz);
+    let k = (i128::from(t_ns) * r + 500_000_000) / 1_000_000_000;
+    let k = u64::try_from(k).map_err(|_| format!("header.stamp = {stamp_ns} ns: out of range"))?;
+    let t_k_ns = sins_core::clock::SampleClock::new(rate_hz).t_ns(k);
+    if (t_ns - t_k_ns).abs() > 1 {
+        return Err(format!(
+            "header.stamp = {stamp_ns} ns: plan time {t_ns} ns is no sample time at {rate_hz} Hz \
+             (the nearest, sample {k}, is at {t_k_ns} ns; 1 ns allowed)"
+        ));
+    }
+    let p = &m.pose.position;
+    let q = &m.pose.orientation;
+    let v = &m.twist_linear;
+    let finite = [
+        ("pose.pose.position.x", p.x),
+        ("pose.pose.position.y", p.y),
+        ("pose.pose.position.z", p.z),
+        ("pose.pose.orientation.x", q.x),
+        ("pose.pose.orientation.y", q.y),
+        ("pose.pose.orientation.z", q.z),
+        ("pose.pose.orientation.w", q.w),
+        ("twist.twist.linear.x", v.x),
+        ("twist.twist.linear.y", v.y),
+        ("twist.twist.linear.z", v.z),
+    ];
+    if let Some((name, x)) = finite.iter().find(|(_, x)| !x.is_finite()) {
+        return Err(format!("{name} = {x}: must be finite"));
+    }
+    let enu_m = Vector3::new(p.x, p.y, p.z);
+    if enu_m.norm() > MAX_ODOMETRY_OFFSET_M {
+        return Err(format!(
+            "pose.pose.position: {:.3e} m from the site: at most {MAX_ODOMETRY_OFFSET_M:e}",
+            enu_m.norm()
+        ));
+    }
+    let quat = Quaternion::new(q.w, q.x, q.y, q.z);
+    if (quat.norm() - 1.0).abs() > QUATERNION_NORM_TOL {
+        return Err(format!(
+            "pose.pose.orientation: |q| = {}: must be 1 within {QUATERNION_NORM_TOL}",
+            quat.norm()
+        ));
+    }
+    let (lat, lon, h) = sins_core::earth::geodetic_from_local_enu(
+        site.latitude_rad,
+        site.longitude_rad,
+        site.height_m,
+        &enu_m,
+    );
+    let vel_enu = UnitQuaternion::from_quaternion(quat) * Vector3::new(v.x, v.y, v.z);
+    Ok(v1::NavSolution {
+        algorithm: algorithm.to_string(),
+        sample_index: k,
+        t_ns: t_k_ns,
+        position: Some(v1::Site {
+            latitude_rad: lat,
+            longitude_rad: lon,
+            height_m: h,
+        }),
+        vel_enu_mps: Some(v1::Vec3 {
+            x: vel_enu.x,
+            y: vel_enu.y,
+            z: vel_enu.z,
+        }),
+        nav_from_body: Some(v1::Quaternion {
+            w: q.w,
+            x: q.x,
+            y: q.y,
+            z: q.z,
+        }),
+    })
+}
+
 /// One algorithm's solution stream being scored.
 pub struct Scored {
     pub algorithm: String,
@@ -182,6 +315,13 @@ impl Scored {
                 self.stats.late += 1;
             }
         }
+    }
+
+    /// Takes one message that could not be read as a solution (its decoding failed):
+    /// received and refused, `why` kept if it is the first refusal.
+    pub fn refuse_message(&mut self, why: String) {
+        self.stats.received += 1;
+        self.refuse(why);
     }
 
     fn refuse(&mut self, why: String) {
@@ -303,6 +443,122 @@ mod tests {
                 ..Default::default()
             }),
         }
+    }
+
+    fn odometry(stamp_ns: i64) -> sinsbench_proto::ros2::Odometry {
+        use sinsbench_proto::ros2 as r;
+        // Heading 90° (body x to north): q = (cos 45°, 0, 0, sin 45°).
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        r::Odometry {
+            header: r::Header {
+                stamp: r::Time::from_ns(stamp_ns),
+                frame_id: "enu".into(),
+            },
+            child_frame_id: "imu".into(),
+            pose: r::Pose {
+                position: r::Vector3 {
+                    x: 0.0,
+                    y: 1000.0,
+                    z: 0.0,
+                },
+                orientation: r::Quaternion {
+                    x: 0.0,
+                    y: 0.0,
+                    z: h,
+                    w: h,
+                },
+            },
+            twist_linear: r::Vector3 {
+                x: 2.0,
+                y: 0.0,
+                z: 0.0,
+            },
+            ..Default::default()
+        }
+    }
+
+    fn frames() -> OdometryFrames {
+        OdometryFrames {
+            world_frame: "enu".into(),
+            body_frame: "imu".into(),
+        }
+    }
+
+    const SITE: sinsbench_motion::table::Site = sinsbench_motion::table::Site {
+        latitude_rad: 0.9,
+        longitude_rad: 0.5,
+        height_m: 100.0,
+    };
+
+    #[test]
+    fn an_odometry_message_states_the_solution_it_means() {
+        // docs/protocol.md#ros2: stamp = origin + t_k; the pose in the site's ENU frame
+        // (1000 m north: the latitude grows by the flat-Earth step 1000 / (M + h),
+        // docs/physics.md#local-enu, but for the meridian radius' change over the step,
+        // 3 e² sin lat cos lat Δlat / 2 ≈ 8e-7 relative: 1e-5 bounds it); the twist in the body axes (body
+        // x points north at heading 90°, so 2 m/s along x is 2 m/s north, to rounding).
+        let origin = 1_700_000_000_000_000_000;
+        let m = solution_from_odometry(
+            &odometry(origin + 5_000_000),
+            "a",
+            &SITE,
+            origin,
+            1000,
+            &frames(),
+        )
+        .unwrap();
+        assert_eq!((m.sample_index, m.t_ns), (5, 5_000_000));
+        let p = m.position.unwrap();
+        let dlat = (p.latitude_rad - SITE.latitude_rad)
+            * (sins_core::earth::meridian_radius_m(SITE.latitude_rad) + SITE.height_m);
+        assert!((dlat / 1000.0 - 1.0).abs() < 1e-5, "{dlat}");
+        let v = m.vel_enu_mps.unwrap();
+        assert!(v.x.abs() < 1e-15 && (v.y - 2.0).abs() < 1e-15 && v.z.abs() < 1e-15);
+        let (k, st) = check_solution(&m, "a", 1000).unwrap();
+        assert_eq!(k, 5);
+        assert_eq!(st.nav_from_body.k, std::f64::consts::FRAC_1_SQRT_2);
+    }
+
+    #[test]
+    fn bad_odometry_is_refused_with_the_field_and_the_limit() {
+        type Spoil = Box<dyn Fn(&mut sinsbench_proto::ros2::Odometry)>;
+        let cases: Vec<(Spoil, &str)> = vec![
+            (
+                Box::new(|m| m.header.frame_id = "map".into()),
+                "header.frame_id",
+            ),
+            (
+                Box::new(|m| m.child_frame_id = "base_link".into()),
+                "child_frame_id",
+            ),
+            (Box::new(|m| m.header.stamp.nanosec += 2), "no sample time"),
+            (Box::new(|m| m.header.stamp.sec = -1), "header.stamp"),
+            (
+                Box::new(|m| m.header.stamp.nanosec = 1_000_000_000),
+                "< 1e9",
+            ),
+            (
+                Box::new(|m| m.pose.position.x = f64::NAN),
+                "pose.pose.position.x",
+            ),
+            (Box::new(|m| m.pose.position.y = 2e7), "at most"),
+            (Box::new(|m| m.pose.orientation.w = 0.8), "|q|"),
+            (
+                Box::new(|m| m.twist_linear.z = f64::INFINITY),
+                "twist.twist.linear.z",
+            ),
+        ];
+        for (spoil, field) in cases {
+            let mut m = odometry(5_000_000);
+            spoil(&mut m);
+            let e = solution_from_odometry(&m, "a", &SITE, 0, 1000, &frames()).unwrap_err();
+            assert!(e.contains(field), "{field}: {e}");
+        }
+        // Before plan time 0 on a realtime clock.
+        let e =
+            solution_from_odometry(&odometry(5_000_000), "a", &SITE, 6_000_000, 1000, &frames())
+                .unwrap_err();
+        assert!(e.contains("after plan time 0"), "{e}");
     }
 
     #[test]

@@ -67,6 +67,88 @@ pub fn schuler_period_s(lat_rad: f64, height_m: f64) -> f64 {
     2.0 * std::f64::consts::PI * (r / normal_gravity_mps2(lat_rad, height_m)).sqrt()
 }
 
+/// Earth-centred, Earth-fixed coordinates (m) of the geodetic point (`lat_rad`,
+/// `lon_rad`, `height_m`) on WGS-84 (docs/physics.md#local-enu):
+/// `((N + h) cos lat cos lon, (N + h) cos lat sin lon, (N (1 - e²) + h) sin lat)`.
+pub fn ecef_from_geodetic_m(lat_rad: f64, lon_rad: f64, height_m: f64) -> Vector3<f64> {
+    let n = prime_vertical_radius_m(lat_rad);
+    let (sl, cl) = lat_rad.sin_cos();
+    let (so, co) = lon_rad.sin_cos();
+    Vector3::new(
+        (n + height_m) * cl * co,
+        (n + height_m) * cl * so,
+        (n * (1.0 - WGS84_E2) + height_m) * sl,
+    )
+}
+
+/// The geodetic point (latitude, longitude in radians; height in m) of the
+/// Earth-centred, Earth-fixed position `ecef_m` (docs/physics.md#local-enu): the
+/// latitude by the fixed-point iteration `tan lat = (z + e² N sin lat) / p`, which
+/// contracts by about e² per step; iterated until it no longer changes (at most 16
+/// steps, 6 reach the last bit near the Earth's surface). The height is taken along
+/// whichever of `p` and `z` is better conditioned at that latitude (`p` is the
+/// distance from the polar axis).
+pub fn geodetic_from_ecef_m(ecef_m: &Vector3<f64>) -> (f64, f64, f64) {
+    let (x, y, z) = (ecef_m.x, ecef_m.y, ecef_m.z);
+    let p = x.hypot(y);
+    let lon = y.atan2(x);
+    let mut lat = z.atan2(p * (1.0 - WGS84_E2));
+    for _ in 0..16 {
+        let n = prime_vertical_radius_m(lat);
+        let next = (z + WGS84_E2 * n * lat.sin()).atan2(p);
+        let done = next == lat;
+        lat = next;
+        if done {
+            break;
+        }
+    }
+    let n = prime_vertical_radius_m(lat);
+    let (sl, cl) = lat.sin_cos();
+    let h = if cl.abs() > sl.abs() {
+        p / cl - n
+    } else {
+        z / sl - n * (1.0 - WGS84_E2)
+    };
+    (lat, lon, h)
+}
+
+/// The rotation from Earth-fixed axes to the local east, north and up axes at
+/// (`lat_rad`, `lon_rad`): its rows are the east, north and up unit vectors in ECEF.
+pub fn enu_from_ecef(lat_rad: f64, lon_rad: f64) -> nalgebra::Matrix3<f64> {
+    let (sl, cl) = lat_rad.sin_cos();
+    let (so, co) = lon_rad.sin_cos();
+    nalgebra::Matrix3::new(-so, co, 0.0, -sl * co, -sl * so, cl, cl * co, cl * so, sl)
+}
+
+/// The geodetic point at `enu_m` in the local tangent-plane (east, north, up) frame
+/// whose origin is the geodetic point (`lat0_rad`, `lon0_rad`, `h0_m`): exact, through
+/// Earth-fixed coordinates (docs/physics.md#local-enu), so an offset of kilometres
+/// comes back without the flat-Earth approximation's error.
+pub fn geodetic_from_local_enu(
+    lat0_rad: f64,
+    lon0_rad: f64,
+    h0_m: f64,
+    enu_m: &Vector3<f64>,
+) -> (f64, f64, f64) {
+    let origin = ecef_from_geodetic_m(lat0_rad, lon0_rad, h0_m);
+    geodetic_from_ecef_m(&(origin + enu_from_ecef(lat0_rad, lon0_rad).transpose() * enu_m))
+}
+
+/// The inverse of [`geodetic_from_local_enu`]: the local (east, north, up) coordinates
+/// of a geodetic point, about the origin (`lat0_rad`, `lon0_rad`, `h0_m`).
+pub fn local_enu_from_geodetic(
+    lat0_rad: f64,
+    lon0_rad: f64,
+    h0_m: f64,
+    lat_rad: f64,
+    lon_rad: f64,
+    height_m: f64,
+) -> Vector3<f64> {
+    let d = ecef_from_geodetic_m(lat_rad, lon_rad, height_m)
+        - ecef_from_geodetic_m(lat0_rad, lon0_rad, h0_m);
+    enu_from_ecef(lat0_rad, lon0_rad) * d
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -109,5 +191,66 @@ mod tests {
         assert!((u.norm() - EARTH_RATE_RAD_S).abs() < 1e-20);
         assert_eq!(u.x, 0.0);
         assert!((u.z / u.y - deg_to_rad(30.0).tan()).abs() < 1e-14);
+    }
+
+    #[test]
+    fn ecef_reference_points() {
+        // docs/physics.md#local-enu, TR8350.2 table 3.1: on the equator at longitude 0
+        // the point is (a, 0, 0); at the north pole (0, 0, b). 1e-9 m is the rounding
+        // of coordinates of 6.4e6 m.
+        let e = ecef_from_geodetic_m(0.0, 0.0, 0.0);
+        assert!((e - Vector3::new(WGS84_A_M, 0.0, 0.0)).norm() < 1e-9);
+        let n = ecef_from_geodetic_m(deg_to_rad(90.0), 0.3, 10.0);
+        assert!((n - Vector3::new(0.0, 0.0, WGS84_B_M + 10.0)).norm() < 1e-9);
+        let (lat, _, h) = geodetic_from_ecef_m(&Vector3::new(0.0, 0.0, -WGS84_B_M - 5.0));
+        assert_eq!(lat, -std::f64::consts::FRAC_PI_2);
+        assert!((h - 5.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn local_enu_axes_point_east_north_up() {
+        // docs/physics.md#local-enu: 1 m north of a site on the meridian moves the
+        // latitude by 1 / (M + h) radians (the meridian radius), 1 m east the longitude
+        // by 1 / ((N + h) cos lat). Second-order terms are of 1 m / 6.4e6 m relative:
+        // 1e-6 of the step.
+        let (lat0, lon0, h0) = (deg_to_rad(55.75), deg_to_rad(37.6), 150.0);
+        let (lat, lon, h) = geodetic_from_local_enu(lat0, lon0, h0, &Vector3::new(0.0, 1.0, 0.0));
+        let dlat = (lat - lat0) * (meridian_radius_m(lat0) + h0);
+        assert!(
+            (dlat - 1.0).abs() < 1e-6 && (lon - lon0).abs() < 1e-15,
+            "{dlat}"
+        );
+        assert!(h - h0 > 0.0 && h - h0 < 1e-6);
+        let (_, lon, _) = geodetic_from_local_enu(lat0, lon0, h0, &Vector3::new(1.0, 0.0, 0.0));
+        let dlon = (lon - lon0) * (prime_vertical_radius_m(lat0) + h0) * lat0.cos();
+        assert!((dlon - 1.0).abs() < 1e-6, "{dlon}");
+        let (_, _, h) = geodetic_from_local_enu(lat0, lon0, h0, &Vector3::new(0.0, 0.0, 1.0));
+        assert!((h - h0 - 1.0).abs() < 1e-9);
+    }
+
+    proptest::proptest! {
+        /// Geodetic -> ECEF -> geodetic and local ENU -> geodetic -> local ENU are
+        /// identities (docs/physics.md#local-enu). 1e-9 m: the rounding of Earth-fixed
+        /// coordinates of 6.4e6 m (f64's 1.1e-16 relative is 7e-10 m), doubled.
+        #[test]
+        fn geodetic_and_local_enu_round_trip(
+            lat_deg in -90.0f64..=90.0,
+            lon_deg in -180.0f64..180.0,
+            h in -1.0e4f64..1.0e5,
+            e in -5.0e4f64..5.0e4,
+            n in -5.0e4f64..5.0e4,
+            u in -1.0e3f64..1.0e3,
+        ) {
+            let (lat, lon) = (deg_to_rad(lat_deg), deg_to_rad(lon_deg));
+            let x = ecef_from_geodetic_m(lat, lon, h);
+            let (lat2, lon2, h2) = geodetic_from_ecef_m(&x);
+            let back = ecef_from_geodetic_m(lat2, lon2, h2);
+            proptest::prop_assert!((back - x).norm() < 2e-9, "{}", (back - x).norm());
+            proptest::prop_assert!((h2 - h).abs() < 2e-9, "{} {}", h2, h);
+            let enu = Vector3::new(e, n, u);
+            let (la, lo, hh) = geodetic_from_local_enu(lat, lon, h, &enu);
+            let enu2 = local_enu_from_geodetic(lat, lon, h, la, lo, hh);
+            proptest::prop_assert!((enu2 - enu).norm() < 2e-9, "{}", (enu2 - enu).norm());
+        }
     }
 }
