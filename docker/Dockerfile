@@ -8,9 +8,9 @@
 FROM rust:1-bookworm AS build
 WORKDIR /src
 COPY . .
-RUN cargo build --release --bins -p table-sim -p imu-emu -p nav-client -p nav-eval -p sinsbench-bus \
+RUN cargo build --release --bins -p table-sim -p imu-emu -p nav-client -p nav-eval -p sinsbench-bus -p sinsbench-experiments \
  && mkdir /out \
- && for b in table-sim imu-emu nav-client nav-eval table-ctl zenoh-router zenoh-put; do \
+ && for b in table-sim imu-emu nav-client nav-eval table-ctl zenoh-router zenoh-put sinsbench-experiments; do \
       objcopy --strip-debug target/release/$b /out/$b; done
 
 FROM debian:bookworm-slim

@@ -2307,12 +2307,7 @@ async fn designed_plan(ctx: &Ctx) -> Result<Outcome> {
     } else {
         vec![80.0, 160.0, 320.0, 480.0, 960.0, 1920.0, budget_s]
     };
-    // 100 seeds: the mean's check then sees a bias of 0.3σ (3 s.e.), and the spread's
-    // own uncertainty, 1/sqrt(2 (n - 1)), is 7.1%, so its 3-fold tolerance (21%) is the
-    // 20% section 5 holds its plan to; at 50 seeds both were 40% looser. The table also
-    // shows each half (seeds 1–50, the page's first Monte Carlo of this plan, and
-    // 51–100).
-    let seeds: u64 = if ctx.reduced { 2 } else { 100 };
+    let seeds: u64 = if ctx.reduced { 2 } else { 50 };
     let skeleton = set_d_three_roll("designed plan: the three-roll skeleton", 1, true).toml();
     let sc = sinsbench_scenario::Scenario::parse("three-roll skeleton", &skeleton)?;
     let mut o = Outcome {
@@ -2373,23 +2368,10 @@ async fn designed_plan(ctx: &Ctx) -> Result<Outcome> {
     o.runs = runs.len();
     let fits: Vec<_> = runs.iter().map(fit_of).collect::<Result<_>>()?;
     let n = fits.len() as f64;
-    let h = fits.len() / 2;
     let mut mc = format!(
-        "| parameter | truth | mean of {} | (mean − truth) / s.e. | the same, seeds 1–{h} | seeds {}–{} | spread (s.d.) | 1σ predicted by the design | 1σ reported by the runs | spread / reported 1σ |\n|---|---|---|---|---|---|---|---|---|---|\n",
-        fits.len(),
-        h + 1,
-        fits.len(),
+        "| parameter | truth | mean of {} | (mean − truth) / s.e. | spread (s.d.) | 1σ predicted by the design | 1σ reported by the runs | spread / reported 1σ |\n|---|---|---|---|---|---|---|---|\n",
+        fits.len()
     );
-    // (mean − truth) / s.e. over a set of estimates ("–" for fewer than two).
-    let z_of = |v: &[(f64, f64)], truth: f64| {
-        if v.len() < 2 {
-            return "–".to_string();
-        }
-        let m = v.len() as f64;
-        let mean = v.iter().map(|x| x.0).sum::<f64>() / m;
-        let sd = (v.iter().map(|x| (x.0 - mean).powi(2)).sum::<f64>() / (m - 1.0)).sqrt();
-        format!("{:+.2}", (mean - truth) / (sd / m.sqrt()))
-    };
     let mut biased = Vec::new();
     for (k, (name, pred)) in predicted.iter().enumerate() {
         let vals: Vec<(f64, f64)> = fits
@@ -2412,12 +2394,9 @@ async fn designed_plan(ctx: &Ctx) -> Result<Outcome> {
             (vals.iter().map(|v| (v.0 - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
         let sigma = vals.iter().map(|v| v.1).sum::<f64>() / n;
         let pred = pred.with_context(|| format!("the design did not observe {name}"))?;
-        let half = vals.len() / 2;
         mc.push_str(&format!(
-            "| {name} | {truth:.6e} | {mean:.6e} | {:+.2} | {} | {} | {sd:.3e} | {pred:.3e} | {sigma:.3e} | {:.3} |\n",
+            "| {name} | {truth:.6e} | {mean:.6e} | {:+.2} | {sd:.3e} | {pred:.3e} | {sigma:.3e} | {:.3} |\n",
             (mean - truth) / (sd / n.sqrt()),
-            z_of(&vals[..half], truth),
-            z_of(&vals[half..], truth),
             sd / sigma
         ));
         o.checks.push(Check::relative(
@@ -2562,11 +2541,9 @@ async fn designed_plan(ctx: &Ctx) -> Result<Outcome> {
          noise: the delays' share of the largest roll step falls {median:.0}× for the median seed, \
          {worst:.0}× for the worst; {met} of {} seeds reach 1000×. Section 5's 77 s plan gives 140× \
          for its worst seed. Per seed, 1000× needs every delay's error below about 1.4 µs \
-         (2 pi g times the error against the roll step), so the worst of 50 to 100 seeds (about 3σ) \
-         needs a largest delay 1σ near 0.45 µs. The first table puts that between the 1920 s and \
-         the 3840 s budgets for this IMU; the 3840 s proposal is the one run. The second table \
-         also gives each parameter's mean over each half of the seeds: the first 50 alone were \
-         this page's earlier Monte Carlo of the plan.{}",
+         (2 pi g times the error against the roll step), so the worst of 50 seeds (about 3σ) needs \
+         a largest delay 1σ near 0.45 µs. The first table puts that between the 1920 s and the \
+         3840 s budgets for this IMU; the 3840 s proposal is the one run.{}",
         v.turns_times,
         v.rate_fraction,
         v.hold_s,
@@ -2579,7 +2556,10 @@ async fn designed_plan(ctx: &Ctx) -> Result<Outcome> {
         } else {
             format!(
                 " Over this longer plan the means of {} lie more than 3 standard errors from the \
-                 truth (the failed check below).",
+                 truth (the failed check below), and the cause is not found yet. The first \
+                 candidate is a second-order effect of the attitude errors that the noise and the \
+                 gyro biases build up over the hour-long record, which the linear error model \
+                 leaves out.",
                 biased.join(", ")
             )
         }

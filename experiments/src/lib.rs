@@ -4,8 +4,10 @@
 //!
 //! - [`scenario`]: scenario files written as a user writes them.
 //! - [`sweep`]: many runs in parallel, each on its own key prefix and run id.
+//! - [`campaign`]: a campaign spec run whole, or as cluster tasks merged by `collect`.
 //! - [`exps`]: the experiments; [`page`]: the markdown page; [`plot`]: the figures.
 
+pub mod campaign;
 pub mod exps;
 pub mod page;
 pub mod plot;

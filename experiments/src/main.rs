@@ -1,9 +1,12 @@
 //! `sinsbench-experiments`: regenerates every figure and `docs/experiments.md` from runs
-//! of the real services (`all`), runs a chosen experiment, or sweeps scenario files.
+//! of the real services (`all`), runs a chosen experiment, sweeps scenario files or a
+//! campaign spec, and runs campaigns on a cluster (`campaign`: Slurm job arrays,
+//! Kubernetes indexed jobs).
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use sinsbench_experiments::{exps, page, sweep};
+use sinsbench_experiments::{campaign, exps, page, sweep};
+use sinsbench_scenario::campaign::Campaign;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -42,15 +45,322 @@ enum Cmd {
         #[arg(long = "only", value_name = "ID")]
         only: Vec<String>,
     },
-    /// Runs scenario files as one sweep and writes sweep.csv and sweep.json.
+    /// Runs scenario files, or a campaign spec (--campaign), as one sweep on this
+    /// machine and writes sweep.csv and sweep.json (and campaign.md).
     Sweep {
+        #[arg(required_unless_present = "campaign")]
         scenarios: Vec<PathBuf>,
+        /// A campaign spec (TOML: a template, what varies, seeds, repetitions;
+        /// docs/deployment.md#campaigns) instead of scenario files: every run of it.
+        #[arg(long, value_name = "SPEC", conflicts_with_all = ["scenarios", "shard"])]
+        campaign: Option<PathBuf>,
         #[arg(long, default_value = "reports/sweep")]
         out: PathBuf,
         /// Only every N-th file starting at K (`K/N`), to split a sweep across hosts.
         #[arg(long, value_name = "K/N")]
         shard: Option<String>,
     },
+    /// A campaign on a cluster: its runs split into tasks (task K runs the runs with
+    /// index % N == K), merged by `collect` (docs/deployment.md#campaigns).
+    Campaign {
+        #[command(subcommand)]
+        cmd: CampaignCmd,
+    },
+}
+
+#[derive(Subcommand)]
+enum CampaignCmd {
+    /// Lists a spec's runs (index, name, parameters, seed, repetition), each validated.
+    Expand { spec: PathBuf },
+    /// One task: its runs into OUT/tasks/task-K/ and, once all completed, its record.
+    Task {
+        spec: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        /// The number of tasks the campaign is split into.
+        #[arg(long)]
+        tasks: usize,
+        /// This task (default: $SLURM_ARRAY_TASK_ID, else $JOB_COMPLETION_INDEX).
+        #[arg(long)]
+        task: Option<usize>,
+    },
+    /// Merges every task's record into OUT/sweep.csv, sweep.json and campaign.md;
+    /// names the missing or failed tasks (exit 1) so they can be re-run by index.
+    Collect {
+        spec: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        tasks: usize,
+    },
+    /// Writes OUT/campaign.sbatch (the job array) and OUT/collect.sbatch; with
+    /// --submit, submits both (the collect job after the array, `afterany`).
+    Slurm {
+        spec: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        tasks: usize,
+        /// Cores per task (its runs at a time).
+        #[arg(long, default_value_t = 2)]
+        cpus_per_task: usize,
+        /// A further `#SBATCH` line for both scripts, e.g. `--partition=batch` or
+        /// `--time=02:00:00` (repeatable).
+        #[arg(long = "sbatch", value_name = "OPTION", allow_hyphen_values = true)]
+        sbatch: Vec<String>,
+        #[arg(long)]
+        submit: bool,
+    },
+    /// Writes the Kubernetes manifests: the spec as a ConfigMap, an Indexed Job (the
+    /// completion index is the task) and the collect Job; results on a claim.
+    Kubernetes {
+        spec: PathBuf,
+        #[arg(long)]
+        tasks: usize,
+        /// The image (docs/deployment.md#kubernetes: it holds sinsbench-experiments,
+        /// table-sim, imu-emu and nav-client).
+        #[arg(long)]
+        image: String,
+        /// Pods at a time.
+        #[arg(long, default_value_t = 1)]
+        parallelism: usize,
+        #[arg(long, default_value_t = 2)]
+        cpus_per_task: usize,
+        /// The PersistentVolumeClaim the results go to (mounted at /results).
+        #[arg(long, default_value = "sinsbench-results")]
+        claim: String,
+        /// The manifest file (default: stdout).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+}
+
+/// `tasks` checked against the campaign (1 to its number of runs).
+fn check_tasks(c: &Campaign, tasks: usize) -> Result<()> {
+    anyhow::ensure!(
+        tasks >= 1 && tasks <= c.runs.len(),
+        "--tasks {tasks}: 1 to {} (the campaign's runs)",
+        c.runs.len()
+    );
+    Ok(())
+}
+
+fn absolute(p: &std::path::Path) -> Result<PathBuf> {
+    std::path::absolute(p).with_context(|| format!("{}: no absolute path", p.display()))
+}
+
+async fn run_campaign(
+    cmd: CampaignCmd,
+    opts: sweep::SweepOptions,
+    cli_prefix: String,
+    connect: Vec<String>,
+) -> Result<bool> {
+    let mut global_args = vec!["--prefix".to_string(), cli_prefix];
+    for c in connect {
+        global_args.push("--connect".into());
+        global_args.push(c);
+    }
+    match cmd {
+        CampaignCmd::Expand { spec } => {
+            let c = Campaign::load(&spec)?;
+            for r in &c.runs {
+                let params: Vec<String> =
+                    r.params.iter().map(|(k, v)| format!("{k} = {v}")).collect();
+                println!(
+                    "{} {}{}{} repetition {}",
+                    r.name,
+                    params.join(", "),
+                    if params.is_empty() { "" } else { "," },
+                    r.seed.map_or(String::new(), |s| format!(" seed {s},")),
+                    r.repetition
+                );
+            }
+            println!(
+                "campaign {}: {} runs, fingerprint {}",
+                c.name,
+                c.runs.len(),
+                c.fingerprint
+            );
+            Ok(true)
+        }
+        CampaignCmd::Task {
+            spec,
+            out,
+            tasks,
+            task,
+        } => {
+            let c = Campaign::load(&spec)?;
+            check_tasks(&c, tasks)?;
+            let k = campaign::task_index(task)?;
+            anyhow::ensure!(k < tasks, "task {k}: must be below --tasks {tasks}");
+            eprintln!(
+                "sinsbench-experiments: campaign {} task {k} of {tasks}: {} runs",
+                c.name,
+                c.shard(k, tasks)?.len()
+            );
+            let ok = campaign::run_task(&c, &opts, &out, k, tasks).await?;
+            println!(
+                "task {k}: wrote {}",
+                campaign::task_dir(&out, k).join("task.json").display()
+            );
+            Ok(ok)
+        }
+        CampaignCmd::Collect { spec, out, tasks } => {
+            let c = Campaign::load(&spec)?;
+            check_tasks(&c, tasks)?;
+            let got = campaign::collect(&c, &out, tasks)?;
+            if !got.missing.is_empty() {
+                for (k, why) in &got.missing {
+                    eprintln!("task {k}: {why}");
+                }
+                let ids: Vec<String> = got.missing.iter().map(|(k, _)| k.to_string()).collect();
+                anyhow::bail!(
+                    "{} of {tasks} tasks missing or failed ({}): re-run them, e.g. `sbatch --array={} {}`, then collect again",
+                    got.missing.len(),
+                    ids.join(", "),
+                    ids.join(","),
+                    out.join("campaign.sbatch").display()
+                );
+            }
+            println!(
+                "campaign {}: {} runs from {tasks} tasks, {} ok; wrote {}/sweep.csv, sweep.json and campaign.md",
+                c.name,
+                got.runs,
+                got.runs_ok,
+                out.display()
+            );
+            Ok(got.runs_ok == got.runs)
+        }
+        CampaignCmd::Slurm {
+            spec,
+            out,
+            tasks,
+            cpus_per_task,
+            sbatch,
+            submit,
+        } => {
+            let c = Campaign::load(&spec)?;
+            check_tasks(&c, tasks)?;
+            anyhow::ensure!(cpus_per_task >= 1, "--cpus-per-task: at least 1");
+            std::fs::create_dir_all(out.join("logs"))
+                .with_context(|| format!("cannot create {}", out.display()))?;
+            let j = campaign::JobOptions {
+                spec: absolute(&spec)?,
+                dir: absolute(&out)?,
+                tasks,
+                cpus_per_task,
+                global_args,
+            };
+            let exe = std::env::current_exe().context("the tool's own path")?;
+            let (array, collect) = campaign::slurm_scripts(&c, &exe, &j, &sbatch);
+            let (a, b) = (out.join("campaign.sbatch"), out.join("collect.sbatch"));
+            std::fs::write(&a, array)?;
+            std::fs::write(&b, collect)?;
+            println!("wrote {} and {}", a.display(), b.display());
+            if submit {
+                let sb = |args: &[&str]| -> Result<String> {
+                    let o = std::process::Command::new("sbatch")
+                        .args(args)
+                        .output()
+                        .context("sbatch (is this a Slurm login node?)")?;
+                    anyhow::ensure!(
+                        o.status.success(),
+                        "sbatch {}: {}",
+                        args.join(" "),
+                        String::from_utf8_lossy(&o.stderr).trim()
+                    );
+                    // --parsable: "jobid[;cluster]".
+                    Ok(String::from_utf8_lossy(&o.stdout)
+                        .trim()
+                        .split(';')
+                        .next()
+                        .unwrap_or_default()
+                        .to_string())
+                };
+                let a_s = a.display().to_string();
+                let id = sb(&["--parsable", &a_s])?;
+                let dep = format!("--dependency=afterany:{id}");
+                let b_s = b.display().to_string();
+                let cid = sb(&["--parsable", &dep, &b_s])?;
+                println!("submitted: array job {id} ({tasks} tasks), collect job {cid}");
+            }
+            Ok(true)
+        }
+        CampaignCmd::Kubernetes {
+            spec,
+            tasks,
+            image,
+            parallelism,
+            cpus_per_task,
+            claim,
+            out,
+        } => {
+            let c = Campaign::load(&spec)?;
+            check_tasks(&c, tasks)?;
+            anyhow::ensure!(
+                parallelism >= 1 && cpus_per_task >= 1,
+                "--parallelism and --cpus-per-task: at least 1"
+            );
+            let spec_text = std::fs::read_to_string(&spec)?;
+            let template = campaign_template(&spec)?;
+            let template_text = std::fs::read_to_string(&template)
+                .with_context(|| format!("cannot read {}", template.display()))?;
+            let name = template
+                .file_name()
+                .and_then(|n| n.to_str())
+                .context("the template's file name")?
+                .to_string();
+            let j = campaign::JobOptions {
+                spec: PathBuf::from("/spec/campaign.toml"),
+                dir: PathBuf::from("/results"),
+                tasks,
+                cpus_per_task,
+                global_args,
+            };
+            let m = campaign::kubernetes_manifest(
+                &c,
+                &j,
+                &campaign::Kubernetes {
+                    spec_text: &spec_text,
+                    template_name: &name,
+                    template_text: &template_text,
+                    image: &image,
+                    parallelism,
+                    claim: &claim,
+                },
+            )?;
+            match out {
+                Some(p) => {
+                    std::fs::write(&p, m)?;
+                    println!("wrote {}", p.display());
+                }
+                None => print!("{m}"),
+            }
+            Ok(true)
+        }
+    }
+}
+
+/// The template file a spec names (its `template`, relative to the spec). In the
+/// Kubernetes ConfigMap the two sit side by side, so the template must be in the
+/// spec's own folder.
+fn campaign_template(spec: &std::path::Path) -> Result<PathBuf> {
+    #[derive(serde::Deserialize)]
+    struct T {
+        template: String,
+    }
+    let text = std::fs::read_to_string(spec)?;
+    let t: toml::Table = toml::from_str(&text)?;
+    let t: T = toml::Value::Table(t).try_into()?;
+    anyhow::ensure!(
+        !t.template.contains('/'),
+        "template = {:?}: for Kubernetes the template must sit beside the spec (a file name, no folder)",
+        t.template
+    );
+    Ok(spec
+        .parent()
+        .unwrap_or(std::path::Path::new("."))
+        .join(t.template))
 }
 
 fn shard(spec: &str) -> Result<(usize, usize)> {
@@ -75,8 +385,8 @@ async fn run(cli: Cli) -> Result<bool> {
         anyhow::ensure!(j >= 1, "--jobs must be at least 1");
         opts.jobs = j;
     }
-    opts.connect = cli.connect;
-    opts.prefix = cli.prefix;
+    opts.connect = cli.connect.clone();
+    opts.prefix = cli.prefix.clone();
     match cli.cmd {
         Cmd::All {
             docs,
@@ -125,10 +435,32 @@ async fn run(cli: Cli) -> Result<bool> {
             println!("wrote {} and {}", path.display(), ctx.fig_dir.display());
             Ok(outcomes.iter().all(|o| o.failed_checks().is_empty()))
         }
+        Cmd::Campaign { cmd } => run_campaign(cmd, opts, cli.prefix, cli.connect).await,
+        Cmd::Sweep {
+            campaign: Some(spec),
+            out,
+            ..
+        } => {
+            let c = Campaign::load(&spec)?;
+            eprintln!(
+                "sinsbench-experiments: campaign {}: {} runs, {} at a time",
+                c.name,
+                c.runs.len(),
+                opts.jobs
+            );
+            std::fs::create_dir_all(&out)?;
+            let ok = campaign::run_local(&c, &opts, &out).await?;
+            println!(
+                "wrote {}/sweep.csv, sweep.json and campaign.md",
+                out.display()
+            );
+            Ok(ok)
+        }
         Cmd::Sweep {
             scenarios,
             out,
             shard: sh,
+            campaign: None,
         } => {
             anyhow::ensure!(
                 !scenarios.is_empty(),

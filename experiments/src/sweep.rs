@@ -213,34 +213,39 @@ fn cell(v: &Value) -> String {
     }
 }
 
+/// One run's line of the sweep table ([`TABLE_COLUMNS`]).
+pub fn table_row(r: &RunOutput) -> String {
+    let p = &r.report;
+    let f = &p.final_errors;
+    let est = p
+        .predicted
+        .estimated_delays
+        .as_ref()
+        .map(|e| e.accel_minus_gyro_delay_ns);
+    let row = [
+        json!(r.name),
+        json!(r.ok),
+        json!(p.status.reason),
+        json!(p.imu.samples),
+        json!(p.imu.lost),
+        json!(f.t_s),
+        json!(f.vel_err_enu_mps[0]),
+        json!(f.vel_err_enu_mps[1]),
+        json!(f.att_err_enu_rad[2]),
+        json!(p.heading_drift_deg_h),
+        json!(est.map(|e| e[0])),
+        json!(est.map(|e| e[1])),
+        json!(est.map(|e| e[2])),
+    ];
+    row.iter().map(cell).collect::<Vec<_>>().join(",")
+}
+
 /// Writes `sweep.csv` and `sweep.json` (every report in full) into `out`.
 pub fn write_table(out: &Path, runs: &[RunOutput]) -> Result<()> {
     let mut csv = TABLE_COLUMNS.join(",");
     csv.push('\n');
     for r in runs {
-        let p = &r.report;
-        let f = &p.final_errors;
-        let est = p
-            .predicted
-            .estimated_delays
-            .as_ref()
-            .map(|e| e.accel_minus_gyro_delay_ns);
-        let row = [
-            json!(r.name),
-            json!(r.ok),
-            json!(p.status.reason),
-            json!(p.imu.samples),
-            json!(p.imu.lost),
-            json!(f.t_s),
-            json!(f.vel_err_enu_mps[0]),
-            json!(f.vel_err_enu_mps[1]),
-            json!(f.att_err_enu_rad[2]),
-            json!(p.heading_drift_deg_h),
-            json!(est.map(|e| e[0])),
-            json!(est.map(|e| e[1])),
-            json!(est.map(|e| e[2])),
-        ];
-        csv.push_str(&row.iter().map(cell).collect::<Vec<_>>().join(","));
+        csv.push_str(&table_row(r));
         csv.push('\n');
     }
     std::fs::write(out.join("sweep.csv"), csv)?;

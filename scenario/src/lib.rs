@@ -4,6 +4,7 @@
 //! into [`RunConfig`]); an unknown top-level section is an error naming it. Every
 //! binary loads a scenario through [`Scenario::load`].
 
+pub mod campaign;
 pub mod design;
 pub mod run_config;
 

@@ -38,3 +38,25 @@ fn unknown_top_level_sections_are_rejected() {
     let e = Scenario::parse("fig2.toml", &bad).unwrap_err();
     assert!(e.to_string().contains("navv"), "{e}");
 }
+
+/// Every shipped campaign spec (campaigns/*.toml but the templates, which are scenarios)
+/// expands, each of its runs a valid scenario (docs/deployment.md#campaigns).
+#[test]
+fn every_shipped_campaign_expands() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../campaigns");
+    let mut specs = 0;
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let p = e.unwrap().path();
+        let text = std::fs::read_to_string(&p).unwrap();
+        if p.extension().is_none_or(|e| e != "toml") || !text.contains("\ntemplate = ") {
+            // A template: a scenario of its own.
+            Scenario::load(&p).unwrap_or_else(|e| panic!("{e}"));
+            continue;
+        }
+        let c = sinsbench_scenario::campaign::Campaign::load(&p)
+            .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        assert!(!c.runs.is_empty(), "{}", p.display());
+        specs += 1;
+    }
+    assert!(specs >= 1, "no campaign spec in {}", dir.display());
+}

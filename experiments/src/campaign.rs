@@ -1,0 +1,538 @@
+//! Campaigns on a cluster (docs/deployment.md#campaigns): a campaign spec
+//! (`sinsbench_scenario::campaign`) run whole on this machine, or as `tasks` shards —
+//! Slurm array tasks or Kubernetes indexed-job pods — each writing its own folder and
+//! a completion record, merged by `collect` into the same `sweep.csv` / `sweep.json`
+//! a local run gives (the rows are built by one function from the reports), with the
+//! missing or failed tasks named by index.
+//!
+//! Layout of a campaign's results folder `DIR`:
+//! - `tasks/task-KKKK/<run>/`: each run's scenario, report, series and logs;
+//! - `tasks/task-KKKK/task.json`: written last, atomically: the fingerprint, the task
+//!   and task count, and every run's row and report (a task killed midway has none);
+//! - `sweep.csv`, `sweep.json`, `campaign.md`: written by `collect` (or by a local run).
+
+use crate::sweep::{RunOutput, RunSpec, SweepOptions, run_sweep, table_row};
+use anyhow::{Context, Result};
+use serde_json::{Value, json};
+use sinsbench_scenario::campaign::{Campaign, CampaignRun};
+use std::path::{Path, PathBuf};
+
+/// The CSV header of a campaign's table: the run's index, its varied keys, seed and
+/// repetition, then the sweep's columns.
+fn header(c: &Campaign) -> String {
+    let mut cols = vec!["index".to_string()];
+    cols.extend(c.keys.iter().cloned());
+    cols.push("seed".into());
+    cols.push("repetition".into());
+    cols.extend(crate::sweep::TABLE_COLUMNS.iter().map(|s| s.to_string()));
+    cols.join(",")
+}
+
+/// One run's CSV line: its index and parameters, then [`table_row`].
+fn row(run: &CampaignRun, out: &RunOutput) -> String {
+    let mut cells = vec![run.index.to_string()];
+    // A value as TOML wrote it, quoted (arrays hold commas).
+    cells.extend(
+        run.params
+            .iter()
+            .map(|(_, v)| format!("\"{}\"", v.replace('"', "'"))),
+    );
+    cells.push(run.seed.map_or(String::new(), |s| s.to_string()));
+    cells.push(run.repetition.to_string());
+    cells.push(table_row(out));
+    cells.join(",")
+}
+
+fn specs_of(runs: &[&CampaignRun]) -> Vec<RunSpec> {
+    runs.iter()
+        .map(|r| RunSpec {
+            name: r.name.clone(),
+            toml: r.toml.clone(),
+        })
+        .collect()
+}
+
+/// The outputs' summary for `sweep.json`.
+fn report_json(out: &RunOutput) -> Value {
+    json!({"name": out.name, "ok": out.ok, "wall_s": out.wall_s, "report": out.report})
+}
+
+/// Writes `sweep.csv`, `sweep.json` and `campaign.md` from rows and reports in the
+/// campaign's order.
+fn write_results(
+    c: &Campaign,
+    dir: &Path,
+    rows: &[String],
+    reports: &[Value],
+    how: &str,
+) -> Result<()> {
+    let mut csv = header(c);
+    csv.push('\n');
+    for r in rows {
+        csv.push_str(r);
+        csv.push('\n');
+    }
+    std::fs::write(dir.join("sweep.csv"), csv)?;
+    std::fs::write(
+        dir.join("sweep.json"),
+        serde_json::to_string_pretty(reports)?,
+    )?;
+    let ok = reports.iter().filter(|r| r["ok"] == true).count();
+    let failed: Vec<String> = reports
+        .iter()
+        .filter(|r| r["ok"] != true)
+        .map(|r| {
+            format!(
+                "{} ({})",
+                r["name"].as_str().unwrap_or("?"),
+                r["report"]["status"]["reason"].as_str().unwrap_or("?")
+            )
+        })
+        .collect();
+    let mut md = format!(
+        "# Campaign {}\n\n{} runs ({}), {ok} ok{}. Fingerprint {}. Varied: {}.\n\n\
+         The table of every run is `sweep.csv`; every report in full is `sweep.json`.\n",
+        c.name,
+        c.runs.len(),
+        how,
+        if failed.is_empty() {
+            String::new()
+        } else {
+            format!("; not ok: {}", failed.join(", "))
+        },
+        c.fingerprint,
+        if c.keys.is_empty() {
+            "nothing (seeds and repetitions only)".to_string()
+        } else {
+            c.keys.join(", ")
+        }
+    );
+    md.push_str(&format!(
+        "\n| run | {} | seed | repetition | ok | vel err E (m/s) | vel err N (m/s) |\n|{}\n",
+        c.keys.join(" | "),
+        "---|".repeat(c.keys.len() + 6)
+    ));
+    for (run, r) in c.runs.iter().zip(reports) {
+        let f = &r["report"]["final"];
+        md.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {} |\n",
+            run.name,
+            run.params
+                .iter()
+                .map(|(_, v)| v.clone())
+                .collect::<Vec<_>>()
+                .join(" | "),
+            run.seed.map_or(String::new(), |s| s.to_string()),
+            run.repetition,
+            r["ok"],
+            f["vel_err_enu_mps"][0],
+            f["vel_err_enu_mps"][1],
+        ));
+    }
+    std::fs::write(dir.join("campaign.md"), md)?;
+    Ok(())
+}
+
+/// The whole campaign on this machine, `opts.jobs` runs at a time, into `dir`.
+pub async fn run_local(c: &Campaign, opts: &SweepOptions, dir: &Path) -> Result<bool> {
+    let runs: Vec<&CampaignRun> = c.runs.iter().collect();
+    let mut o = opts.clone();
+    o.out = dir.join("runs");
+    o.prefix = format!("{}/{}", opts.prefix, c.name);
+    let outs = run_sweep(&o, &specs_of(&runs)).await?;
+    let rows: Vec<String> = runs.iter().zip(&outs).map(|(r, o)| row(r, o)).collect();
+    let reports: Vec<Value> = outs.iter().map(report_json).collect();
+    write_results(c, dir, &rows, &reports, "on one machine")?;
+    Ok(outs.iter().all(|o| o.ok))
+}
+
+/// The folder of task `k`.
+pub fn task_dir(dir: &Path, k: usize) -> PathBuf {
+    dir.join("tasks").join(format!("task-{k:04}"))
+}
+
+/// The task index from the flag, else from the scheduler's environment
+/// (`SLURM_ARRAY_TASK_ID`, Kubernetes' `JOB_COMPLETION_INDEX`).
+pub fn task_index(flag: Option<usize>) -> Result<usize> {
+    if let Some(k) = flag {
+        return Ok(k);
+    }
+    for var in ["SLURM_ARRAY_TASK_ID", "JOB_COMPLETION_INDEX"] {
+        if let Ok(v) = std::env::var(var) {
+            return v
+                .trim()
+                .parse()
+                .with_context(|| format!("{var} = {v:?}: not a task index"));
+        }
+    }
+    anyhow::bail!(
+        "no task index: give --task K, or run as a Slurm array task (SLURM_ARRAY_TASK_ID) or a Kubernetes indexed job (JOB_COMPLETION_INDEX)"
+    )
+}
+
+/// Task `k` of `tasks`: its runs into `tasks/task-KKKK/`, then its record. A run that
+/// cannot complete is an error (no record: `collect` names the task).
+pub async fn run_task(
+    c: &Campaign,
+    opts: &SweepOptions,
+    dir: &Path,
+    k: usize,
+    tasks: usize,
+) -> Result<bool> {
+    let runs = c.shard(k, tasks)?;
+    let tdir = task_dir(dir, k);
+    let record = tdir.join("task.json");
+    // A re-run replaces the old record only when it completes.
+    let _ = std::fs::remove_file(&record);
+    let mut o = opts.clone();
+    o.out = tdir.clone();
+    o.prefix = format!("{}/{}", opts.prefix, c.name);
+    o.progress = false;
+    let started = std::time::Instant::now();
+    let outs = run_sweep(&o, &specs_of(&runs)).await?;
+    let body = json!({
+        "campaign": c.name,
+        "fingerprint": c.fingerprint,
+        "task": k,
+        "tasks": tasks,
+        "wall_s": started.elapsed().as_secs_f64(),
+        "runs": runs.iter().zip(&outs).map(|(r, o)| json!({
+            "index": r.index,
+            "row": row(r, o),
+            "result": report_json(o),
+        })).collect::<Vec<_>>(),
+    });
+    let tmp = tdir.join("task.json.part");
+    std::fs::write(&tmp, serde_json::to_string(&body)?)
+        .with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, &record).with_context(|| format!("cannot write {}", record.display()))?;
+    Ok(outs.iter().all(|o| o.ok))
+}
+
+/// What `collect` found.
+#[derive(Debug)]
+pub struct Collected {
+    /// Tasks without a complete record (killed, failed, not run, or of another
+    /// campaign), with why.
+    pub missing: Vec<(usize, String)>,
+    pub runs_ok: usize,
+    pub runs: usize,
+    /// The tasks' own wall times (s).
+    pub task_wall_s: Vec<f64>,
+}
+
+/// The largest task record read (bytes): a record holds its runs' reports in full.
+const MAX_RECORD_BYTES: u64 = 1 << 30;
+
+/// Merges every task's record into `sweep.csv`, `sweep.json` and `campaign.md`, when
+/// all `tasks` are complete; otherwise writes nothing and names the missing tasks.
+pub fn collect(c: &Campaign, dir: &Path, tasks: usize) -> Result<Collected> {
+    c.shard(0, tasks)?;
+    let mut missing = Vec::new();
+    let mut rows: Vec<Option<String>> = vec![None; c.runs.len()];
+    let mut reports: Vec<Option<Value>> = vec![None; c.runs.len()];
+    let mut task_wall_s = Vec::new();
+    for k in 0..tasks {
+        let path = task_dir(dir, k).join("task.json");
+        let rec: Value = match std::fs::metadata(&path) {
+            Err(_) => {
+                missing.push((k, "no record: not run, killed or failed".into()));
+                continue;
+            }
+            Ok(m) if m.len() > MAX_RECORD_BYTES => {
+                missing.push((
+                    k,
+                    format!("record of {} bytes: at most {MAX_RECORD_BYTES}", m.len()),
+                ));
+                continue;
+            }
+            Ok(_) => match std::fs::read_to_string(&path)
+                .map_err(|e| e.to_string())
+                .and_then(|t| serde_json::from_str(&t).map_err(|e| e.to_string()))
+            {
+                Ok(v) => v,
+                Err(e) => {
+                    missing.push((k, format!("unreadable record: {e}")));
+                    continue;
+                }
+            },
+        };
+        if rec["fingerprint"] != c.fingerprint.as_str() || rec["tasks"] != tasks {
+            missing.push((
+                k,
+                format!(
+                    "a record of another campaign or split (fingerprint {}, {} tasks)",
+                    rec["fingerprint"], rec["tasks"]
+                ),
+            ));
+            continue;
+        }
+        let expected: Vec<usize> = c.shard(k, tasks)?.iter().map(|r| r.index).collect();
+        let got: Vec<usize> = rec["runs"]
+            .as_array()
+            .map(|a| {
+                a.iter()
+                    .filter_map(|r| r["index"].as_u64().map(|i| i as usize))
+                    .collect()
+            })
+            .unwrap_or_default();
+        if got != expected {
+            missing.push((
+                k,
+                format!("its record holds runs {got:?}, not {expected:?}"),
+            ));
+            continue;
+        }
+        for r in rec["runs"].as_array().expect("checked") {
+            let i = r["index"].as_u64().expect("checked") as usize;
+            rows[i] = r["row"].as_str().map(str::to_string);
+            reports[i] = Some(r["result"].clone());
+        }
+        if let Some(w) = rec["wall_s"].as_f64() {
+            task_wall_s.push(w);
+        }
+    }
+    let runs = c.runs.len();
+    if !missing.is_empty() {
+        return Ok(Collected {
+            missing,
+            runs_ok: 0,
+            runs,
+            task_wall_s,
+        });
+    }
+    let rows: Vec<String> = rows
+        .into_iter()
+        .enumerate()
+        .map(|(i, r)| r.with_context(|| format!("run {i}: no row in its task's record")))
+        .collect::<Result<_>>()?;
+    let reports: Vec<Value> = reports
+        .into_iter()
+        .map(|r| r.unwrap_or(Value::Null))
+        .collect();
+    let runs_ok = reports.iter().filter(|r| r["ok"] == true).count();
+    write_results(c, dir, &rows, &reports, &format!("{tasks} tasks"))?;
+    Ok(Collected {
+        missing,
+        runs_ok,
+        runs,
+        task_wall_s,
+    })
+}
+
+/// Where and how the cluster jobs run the tool.
+#[derive(Clone, Debug)]
+pub struct JobOptions {
+    /// The campaign spec (absolute in the scripts).
+    pub spec: PathBuf,
+    /// The shared results folder.
+    pub dir: PathBuf,
+    pub tasks: usize,
+    /// Cores per task: its runs at a time.
+    pub cpus_per_task: usize,
+    /// The tool's own arguments before the subcommand (`--prefix`, `--connect`).
+    pub global_args: Vec<String>,
+}
+
+fn shell_quote(s: &str) -> String {
+    if !s.is_empty()
+        && s.chars()
+            .all(|c| c.is_ascii_alphanumeric() || "/._-=:,+@".contains(c))
+    {
+        s.to_string()
+    } else {
+        format!("'{}'", s.replace('\'', "'\\''"))
+    }
+}
+
+/// The Slurm array job (`campaign.sbatch`) and the collect job (`collect.sbatch`).
+pub fn slurm_scripts(
+    c: &Campaign,
+    exe: &Path,
+    j: &JobOptions,
+    extra_sbatch: &[String],
+) -> (String, String) {
+    let q = |p: &Path| shell_quote(&p.display().to_string());
+    let globals: String = j
+        .global_args
+        .iter()
+        .map(|a| format!(" {}", shell_quote(a)))
+        .collect();
+    let extra: String = extra_sbatch
+        .iter()
+        .map(|l| format!("#SBATCH {l}\n"))
+        .collect();
+    let array = format!(
+        "#!/bin/bash\n\
+         # Campaign {name} ({runs} runs, fingerprint {fp}) as a Slurm job array: task K runs\n\
+         # the runs with index % {n} == K (SLURM_ARRAY_TASK_ID). Written by\n\
+         # `sinsbench-experiments campaign slurm`. Re-run task K alone with\n\
+         #   sbatch --array=K {script}\n\
+         #SBATCH --job-name=sinsbench-{name}\n\
+         #SBATCH --array=0-{last}\n\
+         #SBATCH --cpus-per-task={cpus}\n\
+         #SBATCH --output={logs}/task-%a.log\n\
+         {extra}set -euo pipefail\n\
+         exec {exe} --jobs \"${{SLURM_CPUS_PER_TASK:-{cpus}}}\"{globals} campaign task {spec} --out {dir} --tasks {n}\n",
+        name = c.name,
+        runs = c.runs.len(),
+        fp = c.fingerprint,
+        n = j.tasks,
+        last = j.tasks - 1,
+        cpus = j.cpus_per_task,
+        script = q(&j.dir.join("campaign.sbatch")),
+        logs = j.dir.join("logs").display(),
+        exe = q(exe),
+        spec = q(&j.spec),
+        dir = q(&j.dir),
+    );
+    let collect = format!(
+        "#!/bin/bash\n\
+         # Merges campaign {name}'s {n} tasks into sweep.csv, sweep.json and campaign.md, or\n\
+         # names the missing tasks (exit 1). Written by `sinsbench-experiments campaign slurm`.\n\
+         #SBATCH --job-name=sinsbench-{name}-collect\n\
+         #SBATCH --output={logs}/collect.log\n\
+         {extra}set -euo pipefail\n\
+         exec {exe} campaign collect {spec} --out {dir} --tasks {n}\n",
+        name = c.name,
+        n = j.tasks,
+        logs = j.dir.join("logs").display(),
+        exe = q(exe),
+        spec = q(&j.spec),
+        dir = q(&j.dir),
+    );
+    (array, collect)
+}
+
+/// What the Kubernetes manifests hold beside the job options.
+#[derive(Clone, Debug)]
+pub struct Kubernetes<'a> {
+    /// The spec's text and its template's file name and text (the ConfigMap's files).
+    pub spec_text: &'a str,
+    pub template_name: &'a str,
+    pub template_text: &'a str,
+    pub image: &'a str,
+    /// Pods at a time.
+    pub parallelism: usize,
+    /// The PersistentVolumeClaim of the results.
+    pub claim: &'a str,
+}
+
+/// The Kubernetes manifests: the spec and its template as a ConfigMap, an Indexed Job
+/// of `tasks` completions (completion index → task), and the collect Job to apply once
+/// it completes. Results go to the PersistentVolumeClaim `claim`, mounted at
+/// `/results`.
+pub fn kubernetes_manifest(c: &Campaign, j: &JobOptions, k: &Kubernetes) -> Result<String> {
+    let Kubernetes {
+        spec_text,
+        template_name,
+        template_text,
+        image,
+        parallelism,
+        claim,
+    } = *k;
+    let spec_file = "campaign.toml";
+    let cm = format!("sinsbench-{}-spec", c.name);
+    // The spec names its template relatively: both go side by side in /spec.
+    let globals: Vec<Value> = j.global_args.iter().map(|a| json!(a)).collect();
+    // The root file system is read-only: /tmp is a scratch volume of the pod's own.
+    let volumes = json!([
+        {"name": "spec", "configMap": {"name": cm}},
+        {"name": "results", "persistentVolumeClaim": {"claimName": claim}},
+        {"name": "tmp", "emptyDir": {}}
+    ]);
+    let mounts = json!([
+        {"name": "spec", "mountPath": "/spec", "readOnly": true},
+        {"name": "results", "mountPath": "/results"},
+        {"name": "tmp", "mountPath": "/tmp"}
+    ]);
+    let security = json!({
+        "runAsNonRoot": true,
+        "runAsUser": 10001,
+        "allowPrivilegeEscalation": false,
+        "readOnlyRootFilesystem": true,
+        "capabilities": {"drop": ["ALL"]}
+    });
+    let mut task_args: Vec<Value> = vec![json!("--jobs"), json!(j.cpus_per_task.to_string())];
+    task_args.extend(globals.iter().cloned());
+    task_args.extend([
+        json!("campaign"),
+        json!("task"),
+        json!(format!("/spec/{spec_file}")),
+        json!("--out"),
+        json!("/results"),
+        json!("--tasks"),
+        json!(j.tasks.to_string()),
+    ]);
+    let labels = json!({"app.kubernetes.io/name": "sinsbench", "sinsbench/campaign": c.name});
+    let config_map = json!({
+        "apiVersion": "v1",
+        "kind": "ConfigMap",
+        "metadata": {"name": cm, "labels": labels},
+        "data": {spec_file: spec_text, template_name: template_text}
+    });
+    let job = json!({
+        "apiVersion": "batch/v1",
+        "kind": "Job",
+        "metadata": {"name": format!("sinsbench-{}", c.name), "labels": labels},
+        "spec": {
+            "completionMode": "Indexed",
+            "completions": j.tasks,
+            "parallelism": parallelism,
+            "backoffLimitPerIndex": 1,
+            "template": {
+                "metadata": {"labels": labels},
+                "spec": {
+                    "restartPolicy": "Never",
+                    "containers": [{
+                        "name": "task",
+                        "image": image,
+                        "command": ["/usr/local/bin/sinsbench-experiments"],
+                        "args": task_args,
+                        "resources": {"requests": {"cpu": j.cpus_per_task.to_string()}},
+                        "securityContext": security,
+                        "volumeMounts": mounts
+                    }],
+                    "volumes": volumes
+                }
+            }
+        }
+    });
+    let collect = json!({
+        "apiVersion": "batch/v1",
+        "kind": "Job",
+        "metadata": {"name": format!("sinsbench-{}-collect", c.name), "labels": labels},
+        "spec": {
+            "backoffLimit": 0,
+            "template": {
+                "metadata": {"labels": labels},
+                "spec": {
+                    "restartPolicy": "Never",
+                    "containers": [{
+                        "name": "collect",
+                        "image": image,
+                        "command": ["/usr/local/bin/sinsbench-experiments"],
+                        "args": ["campaign", "collect", format!("/spec/{spec_file}"), "--out", "/results", "--tasks", j.tasks.to_string()],
+                        "securityContext": security,
+                        "volumeMounts": mounts
+                    }],
+                    "volumes": volumes
+                }
+            }
+        }
+    });
+    // YAML is a superset of JSON: one document per object, readable by kubectl.
+    Ok(format!(
+        "# Campaign {} ({} runs, fingerprint {}) as a Kubernetes Indexed Job: pod K runs task\n\
+         # K (JOB_COMPLETION_INDEX) into the claim {claim}. Written by\n\
+         # `sinsbench-experiments campaign kubernetes`. Apply the first two documents, then\n\
+         # the collect Job once the campaign's Job has completed (docs/deployment.md#kubernetes).\n\
+         ---\n{}\n---\n{}\n---\n{}\n",
+        c.name,
+        c.runs.len(),
+        c.fingerprint,
+        serde_json::to_string_pretty(&config_map)?,
+        serde_json::to_string_pretty(&job)?,
+        serde_json::to_string_pretty(&collect)?
+    ))
+}
