@@ -264,6 +264,11 @@ impl Campaign {
                 set_path(&mut table, key, v)
                     .map_err(|why| invalid(format!("vary key {key:?}"), why))?;
             }
+            let described = params
+                .iter()
+                .map(|(k, v)| format!("{k} = {v}"))
+                .collect::<Vec<_>>()
+                .join(", ");
             for seed in &seeds {
                 let mut t = table.clone();
                 if let Some(s) = seed {
@@ -280,13 +285,9 @@ impl Campaign {
                         "# Run {index} of campaign {:?}: {}{}, repetition {repetition}.\n# Written by sinsbench-experiments campaign.\n\n{text}",
                         spec.name,
                         if params.is_empty() {
-                            "the template".to_string()
+                            "the template"
                         } else {
-                            params
-                                .iter()
-                                .map(|(k, v)| format!("{k} = {v}"))
-                                .collect::<Vec<_>>()
-                                .join(", ")
+                            &described
                         },
                         seed.map_or(String::new(), |s| format!(", seed {s}")),
                     );
@@ -294,11 +295,7 @@ impl Campaign {
                         .and_then(|s| s.check().map(|_| ()))
                         .map_err(|e| CampaignError::Run {
                             index,
-                            params: params
-                                .iter()
-                                .map(|(k, v)| format!("{k} = {v}"))
-                                .collect::<Vec<_>>()
-                                .join(", "),
+                            params: described.clone(),
                             source: Box::new(e),
                         })?;
                     runs.push(CampaignRun {
@@ -466,6 +463,18 @@ rate_hz = 200
 accel_delay_ns = [0, 0, 0]
 "#;
 
+    /// Two varied keys (2 × 3 values), 2 seeds, 2 repetitions: 24 runs.
+    const TWO_AXES: &str = r#"
+seeds = { first = 7, count = 2 }
+repetitions = 2
+[[vary]]
+key = "imu.accel_delay_ns"
+values = [[0, 0, 0], [100000, 0, 0]]
+[[vary]]
+key = "plan.segment.1.rate_deg_s"
+range = { from = 10.0, to = 30.0, steps = 3 }
+"#;
+
     fn spec(body: &str) -> Result<Campaign, CampaignError> {
         Campaign::from_texts(
             &format!("name = \"c\"\ntemplate = \"t.toml\"\n{body}"),
@@ -475,19 +484,7 @@ accel_delay_ns = [0, 0, 0]
 
     #[test]
     fn runs_are_expanded_in_order_first_axis_slowest_then_seeds_then_repetitions() {
-        let c = spec(
-            r#"
-seeds = { first = 7, count = 2 }
-repetitions = 2
-[[vary]]
-key = "imu.accel_delay_ns"
-values = [[0, 0, 0], [100000, 0, 0]]
-[[vary]]
-key = "plan.segment.1.rate_deg_s"
-range = { from = 10.0, to = 30.0, steps = 3 }
-"#,
-        )
-        .unwrap();
+        let c = spec(TWO_AXES).unwrap();
         assert_eq!(c.runs.len(), 2 * 3 * 2 * 2);
         assert_eq!(c.keys, ["imu.accel_delay_ns", "plan.segment.1.rate_deg_s"]);
         let r = &c.runs[7];
@@ -504,19 +501,7 @@ range = { from = 10.0, to = 30.0, steps = 3 }
         assert_eq!(last.params[0].1, "[100000, 0, 0]");
         assert_eq!(last.params[1].1, "30.0");
         // Expansion is deterministic: the same texts, the same fingerprint.
-        let again = spec(
-            r#"
-seeds = { first = 7, count = 2 }
-repetitions = 2
-[[vary]]
-key = "imu.accel_delay_ns"
-values = [[0, 0, 0], [100000, 0, 0]]
-[[vary]]
-key = "plan.segment.1.rate_deg_s"
-range = { from = 10.0, to = 30.0, steps = 3 }
-"#,
-        )
-        .unwrap();
+        let again = spec(TWO_AXES).unwrap();
         assert_eq!(again.fingerprint, c.fingerprint);
         assert_eq!(again.runs, c.runs);
     }

@@ -7,58 +7,15 @@
 //! `#[ignore]`d in the plain test run (it needs the cluster); `.ci/run` starts the
 //! cluster and runs it with `--ignored`.
 
-use sinsbench_tests::{bin_dir, temp_dir};
+use sinsbench_tests::{bin_dir, root, temp_dir};
 use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-/// The roll of the paper's Fig. 2, short and at 200 Hz (docs/physics.md#roll-step),
-/// with white accelerometer noise so that every seed is a different run.
-const TEMPLATE: &str = r#"
-[site]
-latitude_deg = 55.75
-longitude_deg = 37.62
-height_m = 150.0
-
-[[table.axis]]
-name = "roll"
-direction_enu = [0.0, 1.0, 0.0]
-max_rate_deg_s = 200.0
-max_accel_deg_s2 = 400.0
-
-[[plan.segment]]
-kind = "hold"
-duration_s = 0.2
-
-[[plan.segment]]
-kind = "roll"
-axis = 1
-turns = 1
-rate_deg_s = 180.0
-accel_deg_s2 = 400.0
-
-[[plan.segment]]
-kind = "hold"
-duration_s = 0.2
-
-[imu]
-rate_hz = 200
-form = "increments"
-accel_delay_ns = [0, 0, 0]
-
-[imu.accel_errors]
-vrw_mps_sqrt_h = [0.003, 0.003, 0.003]
-"#;
-
-/// 5 delay sets × 8 seeds: 40 runs.
-const SPEC: &str = r#"
-name = "slurm-test"
-template = "roll.toml"
-seeds = { first = 1, count = 8 }
-[[vary]]
-key = "imu.accel_delay_ns"
-values = [[0, 0, 0], [250000, 0, 0], [500000, 0, 0], [750000, 0, 0], [1000000, 0, 0]]
-"#;
+/// The shipped campaign (campaigns/delay_sweep.toml: 5 accelerometer delays × 8 seeds,
+/// 40 runs) and its template, the roll of the paper's Fig. 2 at 200 Hz with white
+/// accelerometer noise so that every seed is a different run.
+const SHIPPED: [&str; 2] = ["delay_sweep.toml", "roll_template.toml"];
 
 const TASKS: usize = 4;
 
@@ -119,9 +76,10 @@ fn a_campaign_runs_as_a_slurm_array_survives_a_killed_task_and_merges_to_the_loc
         "no Slurm cluster here (sinfo failed): start one with .ci/slurm-up"
     );
     let dir = temp_dir("slurm-campaign");
-    std::fs::write(dir.join("roll.toml"), TEMPLATE).unwrap();
-    let spec = dir.join("campaign.toml");
-    std::fs::write(&spec, SPEC).unwrap();
+    for f in SHIPPED {
+        std::fs::copy(root().join("campaigns").join(f), dir.join(f)).unwrap();
+    }
+    let spec = dir.join(SHIPPED[0]);
 
     // The reference: the whole campaign on this machine, 2 runs at a time.
     let t0 = Instant::now();
