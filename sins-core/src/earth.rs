@@ -230,8 +230,11 @@ mod tests {
 
     proptest::proptest! {
         /// Geodetic -> ECEF -> geodetic and local ENU -> geodetic -> local ENU are
-        /// identities (docs/physics.md#local-enu). 1e-9 m: the rounding of Earth-fixed
-        /// coordinates of 6.4e6 m (f64's 1.1e-16 relative is 7e-10 m), doubled.
+        /// identities (docs/physics.md#local-enu), to the rounding of Earth-fixed
+        /// coordinates of 6.4e6 m: their f64 spacing is 9.3e-10 m, and each way
+        /// rounds about ten operations on quantities of that size, so the bound is
+        /// 1e-8 m (about 11 spacings). The worst of 2e6 random points in this domain
+        /// was 3.2e-9 m (the height); a wrong constant or formula is off by metres.
         #[test]
         fn geodetic_and_local_enu_round_trip(
             lat_deg in -90.0f64..=90.0,
@@ -245,12 +248,12 @@ mod tests {
             let x = ecef_from_geodetic_m(lat, lon, h);
             let (lat2, lon2, h2) = geodetic_from_ecef_m(&x);
             let back = ecef_from_geodetic_m(lat2, lon2, h2);
-            proptest::prop_assert!((back - x).norm() < 2e-9, "{}", (back - x).norm());
-            proptest::prop_assert!((h2 - h).abs() < 2e-9, "{} {}", h2, h);
+            proptest::prop_assert!((back - x).norm() < 1e-8, "{}", (back - x).norm());
+            proptest::prop_assert!((h2 - h).abs() < 1e-8, "{} {}", h2, h);
             let enu = Vector3::new(e, n, u);
             let (la, lo, hh) = geodetic_from_local_enu(lat, lon, h, &enu);
             let enu2 = local_enu_from_geodetic(lat, lon, h, la, lo, hh);
-            proptest::prop_assert!((enu2 - enu).norm() < 2e-9, "{}", (enu2 - enu).norm());
+            proptest::prop_assert!((enu2 - enu).norm() < 1e-8, "{}", (enu2 - enu).norm());
         }
     }
 }
