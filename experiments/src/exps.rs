@@ -2296,18 +2296,32 @@ fn set_d_three_roll(title: &str, seed: u64, fit: bool) -> Scenario {
     s
 }
 
+/// The distance of the mean of `values` from `truth` in standard errors of that mean,
+/// formatted for a table; "–" where fewer than two values leave no spread.
+fn z_of(values: &[f64], truth: f64) -> String {
+    if values.len() < 2 {
+        return "–".into();
+    }
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let sd = (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+    format!("{:+.2}", (mean - truth) / (sd / n.sqrt()))
+}
+
 async fn designed_plan(ctx: &Ctx) -> Result<Outcome> {
     use sinsbench_scenario::design;
     // The budget of the plan that is run, and the others shown beside it.
     // Per seed, 1000× needs every delay's error below about 1.4 µs, so a largest delay 1σ
-    // near 0.45 µs for the worst of 50 seeds: the 3840 s budget's (section text).
+    // near 0.45 µs for the worst of 50 to 100 seeds: the 3840 s budget's (section text).
     let budget_s = if ctx.reduced { 80.0 } else { 3840.0 };
     let budgets: Vec<f64> = if ctx.reduced {
         vec![budget_s]
     } else {
         vec![80.0, 160.0, 320.0, 480.0, 960.0, 1920.0, budget_s]
     };
-    let seeds: u64 = if ctx.reduced { 2 } else { 50 };
+    // 100 seeds: the mean check then sees a bias of 0.3σ, and the spread's tolerance
+    // (3 times its own uncertainty, 1/sqrt(2 (n - 1))) is 21%, near section 5's 20%.
+    let seeds: u64 = if ctx.reduced { 2 } else { 100 };
     let skeleton = set_d_three_roll("designed plan: the three-roll skeleton", 1, true).toml();
     let sc = sinsbench_scenario::Scenario::parse("three-roll skeleton", &skeleton)?;
     let mut o = Outcome {
@@ -2368,8 +2382,11 @@ async fn designed_plan(ctx: &Ctx) -> Result<Outcome> {
     o.runs = runs.len();
     let fits: Vec<_> = runs.iter().map(fit_of).collect::<Result<_>>()?;
     let n = fits.len() as f64;
+    let half = fits.len() / 2;
     let mut mc = format!(
-        "| parameter | truth | mean of {} | (mean − truth) / s.e. | spread (s.d.) | 1σ predicted by the design | 1σ reported by the runs | spread / reported 1σ |\n|---|---|---|---|---|---|---|---|\n",
+        "| parameter | truth | mean of {} | (mean − truth) / s.e. | the same, seeds 1–{half} | seeds {}–{} | spread (s.d.) | 1σ predicted by the design | 1σ reported by the runs | spread / reported 1σ |\n|---|---|---|---|---|---|---|---|---|---|\n",
+        fits.len(),
+        half + 1,
         fits.len()
     );
     let mut biased = Vec::new();
@@ -2394,9 +2411,12 @@ async fn designed_plan(ctx: &Ctx) -> Result<Outcome> {
             (vals.iter().map(|v| (v.0 - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
         let sigma = vals.iter().map(|v| v.1).sum::<f64>() / n;
         let pred = pred.with_context(|| format!("the design did not observe {name}"))?;
+        let values: Vec<f64> = vals.iter().map(|v| v.0).collect();
         mc.push_str(&format!(
-            "| {name} | {truth:.6e} | {mean:.6e} | {:+.2} | {sd:.3e} | {pred:.3e} | {sigma:.3e} | {:.3} |\n",
+            "| {name} | {truth:.6e} | {mean:.6e} | {:+.2} | {} | {} | {sd:.3e} | {pred:.3e} | {sigma:.3e} | {:.3} |\n",
             (mean - truth) / (sd / n.sqrt()),
+            z_of(&values[..half], truth),
+            z_of(&values[half..], truth),
             sd / sigma
         ));
         o.checks.push(Check::relative(
@@ -2536,13 +2556,14 @@ async fn designed_plan(ctx: &Ctx) -> Result<Outcome> {
          1σ within each budget (first table: the best variant per budget). The {budget_s} s proposal \
          (every roll's turns ×{}, at {} of the axis limits, holds of {} s, the plan {} times, \
          {:.1} s) is run for {} seeds with set E's delays and set D's noise and biases, and fitted \
-         (second table: the 1σ the design predicted before any run, the runs' own, and the spread). \
+         (second table: the 1σ the design predicted before any run, the runs' own, and the spread; \
+         the mean's distance from the truth also over each half of the seeds). \
          Each seed's fitted delays are then fed back on the three-roll plan with the same seed's \
          noise: the delays' share of the largest roll step falls {median:.0}× for the median seed, \
          {worst:.0}× for the worst; {met} of {} seeds reach 1000×. Section 5's 77 s plan gives 140× \
          for its worst seed. Per seed, 1000× needs every delay's error below about 1.4 µs \
-         (2 pi g times the error against the roll step), so the worst of 50 seeds (about 3σ) needs \
-         a largest delay 1σ near 0.45 µs. The first table puts that between the 1920 s and the \
+         (2 pi g times the error against the roll step), so the worst of 50 to 100 seeds (about 3σ) \
+         needs a largest delay 1σ near 0.45 µs. The first table puts that between the 1920 s and the \
          3840 s budgets for this IMU; the 3840 s proposal is the one run.{}",
         v.turns_times,
         v.rate_fraction,
@@ -2555,11 +2576,8 @@ async fn designed_plan(ctx: &Ctx) -> Result<Outcome> {
             String::new()
         } else {
             format!(
-                " Over this longer plan the means of {} lie more than 3 standard errors from the \
-                 truth (the failed check below), and the cause is not found yet. The first \
-                 candidate is a second-order effect of the attitude errors that the noise and the \
-                 gyro biases build up over the hour-long record, which the linear error model \
-                 leaves out.",
+                " Over this plan the means of {} lie more than 3 standard errors from the \
+                 truth (the failed check below).",
                 biased.join(", ")
             )
         }
