@@ -416,13 +416,43 @@ pub struct Kubernetes<'a> {
     pub parallelism: usize,
     /// The PersistentVolumeClaim of the results.
     pub claim: &'a str,
+    /// Tasks to run again, each alone (after `collect` named them); empty: the campaign.
+    pub rerun: &'a [usize],
+}
+
+/// The manifests `campaign kubernetes` writes, each a file of its own: applied at
+/// different moments, never together.
+#[derive(Clone, Debug)]
+pub struct Manifests {
+    /// The ConfigMap and the Indexed Job (or, for a re-run, one Job per task).
+    pub campaign: String,
+    /// The collect Job, to apply once the campaign's Job has completed.
+    pub collect: String,
+}
+
+/// The longest campaign name in a Kubernetes object name: `sinsbench-NAME-recollect`
+/// must be a DNS label (at most 63 characters), and so must an indexed pod's host
+/// name `sinsbench-NAME-K`.
+pub const MAX_KUBERNETES_NAME: usize = 40;
+
+/// Whether `s` is an RFC 1123 DNS label: 1 to 63 lowercase letters, digits or '-',
+/// starting and ending with a letter or a digit (Kubernetes' rule for object names).
+pub fn is_dns_label(s: &str) -> bool {
+    let b = s.as_bytes();
+    !b.is_empty()
+        && b.len() <= 63
+        && b.iter()
+            .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || *c == b'-')
+        && b[0] != b'-'
+        && b[b.len() - 1] != b'-'
 }
 
 /// The Kubernetes manifests: the spec and its template as a ConfigMap, an Indexed Job
-/// of `tasks` completions (completion index → task), and the collect Job to apply once
-/// it completes. Results go to the PersistentVolumeClaim `claim`, mounted at
-/// `/results`.
-pub fn kubernetes_manifest(c: &Campaign, j: &JobOptions, k: &Kubernetes) -> Result<String> {
+/// of `tasks` completions (completion index → task), and the collect Job. With
+/// `rerun`, one plain Job per listed task instead of the Indexed Job, and a collect
+/// Job of its own name (`-recollect`). Results go to the PersistentVolumeClaim
+/// `claim`, mounted at `/results`.
+pub fn kubernetes_manifests(c: &Campaign, j: &JobOptions, k: &Kubernetes) -> Result<Manifests> {
     let Kubernetes {
         spec_text,
         template_name,
@@ -430,7 +460,30 @@ pub fn kubernetes_manifest(c: &Campaign, j: &JobOptions, k: &Kubernetes) -> Resu
         image,
         parallelism,
         claim,
+        rerun,
     } = *k;
+    anyhow::ensure!(
+        c.name.len() <= MAX_KUBERNETES_NAME && is_dns_label(&c.name),
+        "name = {:?}: for Kubernetes, 1 to {MAX_KUBERNETES_NAME} lowercase letters, digits or '-', \
+         starting and ending with a letter or digit (it names the Jobs and their pods, RFC 1123 labels)",
+        c.name
+    );
+    anyhow::ensure!(
+        !template_name.is_empty()
+            && template_name.len() <= 253
+            && template_name
+                .chars()
+                .all(|ch| ch.is_ascii_alphanumeric() || "-._".contains(ch)),
+        "template = {template_name:?}: for Kubernetes a file name of letters, digits, '-', '.' or '_' \
+         (a ConfigMap key), at most 253 characters"
+    );
+    anyhow::ensure!(
+        is_dns_label(claim) && claim.len() <= 63,
+        "--claim {claim:?}: a PersistentVolumeClaim name, 1 to 63 lowercase letters, digits or '-'"
+    );
+    if let Some(&bad) = rerun.iter().find(|&&t| t >= j.tasks) {
+        anyhow::bail!("--rerun {bad}: must be below --tasks {}", j.tasks);
+    }
     let spec_file = "campaign.toml";
     let cm = format!("sinsbench-{}-spec", c.name);
     // The spec names its template relatively: both go side by side in /spec.
@@ -453,86 +506,136 @@ pub fn kubernetes_manifest(c: &Campaign, j: &JobOptions, k: &Kubernetes) -> Resu
         "readOnlyRootFilesystem": true,
         "capabilities": {"drop": ["ALL"]}
     });
-    let mut task_args: Vec<Value> = vec![json!("--jobs"), json!(j.cpus_per_task.to_string())];
-    task_args.extend(globals.iter().cloned());
-    task_args.extend([
-        json!("campaign"),
-        json!("task"),
-        json!(format!("/spec/{spec_file}")),
-        json!("--out"),
-        json!("/results"),
-        json!("--tasks"),
-        json!(j.tasks.to_string()),
-    ]);
     let labels = json!({"app.kubernetes.io/name": "sinsbench", "sinsbench/campaign": c.name});
+    // A Job of one container; `spec` holds the Job's own fields.
+    let job_doc =
+        |name: String, container: &str, args: Vec<Value>, cpus: Option<usize>, spec: Value| {
+            let mut ctr = json!({
+                "name": container,
+                "image": image,
+                "command": ["/usr/local/bin/sinsbench-experiments"],
+                "args": args,
+                "securityContext": security,
+                "volumeMounts": mounts
+            });
+            if let Some(n) = cpus {
+                ctr["resources"] = json!({"requests": {"cpu": n.to_string()}});
+            }
+            let mut spec = spec;
+            spec["template"] = json!({
+                "metadata": {"labels": labels},
+                "spec": {"restartPolicy": "Never", "containers": [ctr], "volumes": volumes}
+            });
+            json!({
+                "apiVersion": "batch/v1",
+                "kind": "Job",
+                "metadata": {"name": name, "labels": labels},
+                "spec": spec
+            })
+        };
+    let task_args = |task: Option<usize>| {
+        let mut a: Vec<Value> = vec![json!("--jobs"), json!(j.cpus_per_task.to_string())];
+        a.extend(globals.iter().cloned());
+        a.extend([
+            json!("campaign"),
+            json!("task"),
+            json!(format!("/spec/{spec_file}")),
+            json!("--out"),
+            json!("/results"),
+            json!("--tasks"),
+            json!(j.tasks.to_string()),
+        ]);
+        if let Some(t) = task {
+            a.extend([json!("--task"), json!(t.to_string())]);
+        }
+        a
+    };
     let config_map = json!({
         "apiVersion": "v1",
         "kind": "ConfigMap",
         "metadata": {"name": cm, "labels": labels},
         "data": {spec_file: spec_text, template_name: template_text}
     });
-    let job = json!({
-        "apiVersion": "batch/v1",
-        "kind": "Job",
-        "metadata": {"name": format!("sinsbench-{}", c.name), "labels": labels},
-        "spec": {
-            "completionMode": "Indexed",
-            "completions": j.tasks,
-            "parallelism": parallelism,
-            "backoffLimitPerIndex": 1,
-            "template": {
-                "metadata": {"labels": labels},
-                "spec": {
-                    "restartPolicy": "Never",
-                    "containers": [{
-                        "name": "task",
-                        "image": image,
-                        "command": ["/usr/local/bin/sinsbench-experiments"],
-                        "args": task_args,
-                        "resources": {"requests": {"cpu": j.cpus_per_task.to_string()}},
-                        "securityContext": security,
-                        "volumeMounts": mounts
-                    }],
-                    "volumes": volumes
-                }
-            }
+    let mut docs = vec![config_map];
+    if rerun.is_empty() {
+        docs.push(job_doc(
+            format!("sinsbench-{}", c.name),
+            "task",
+            task_args(None),
+            Some(j.cpus_per_task),
+            json!({
+                "completionMode": "Indexed",
+                "completions": j.tasks,
+                "parallelism": parallelism,
+                "backoffLimitPerIndex": 1
+            }),
+        ));
+    } else {
+        for &t in rerun {
+            docs.push(job_doc(
+                format!("sinsbench-{}-task-{t}", c.name),
+                "task",
+                task_args(Some(t)),
+                Some(j.cpus_per_task),
+                json!({"backoffLimit": 1}),
+            ));
         }
-    });
-    let collect = json!({
-        "apiVersion": "batch/v1",
-        "kind": "Job",
-        "metadata": {"name": format!("sinsbench-{}-collect", c.name), "labels": labels},
-        "spec": {
-            "backoffLimit": 0,
-            "template": {
-                "metadata": {"labels": labels},
-                "spec": {
-                    "restartPolicy": "Never",
-                    "containers": [{
-                        "name": "collect",
-                        "image": image,
-                        "command": ["/usr/local/bin/sinsbench-experiments"],
-                        "args": ["campaign", "collect", format!("/spec/{spec_file}"), "--out", "/results", "--tasks", j.tasks.to_string()],
-                        "securityContext": security,
-                        "volumeMounts": mounts
-                    }],
-                    "volumes": volumes
-                }
-            }
-        }
-    });
-    // YAML is a superset of JSON: one document per object, readable by kubectl.
-    Ok(format!(
-        "# Campaign {} ({} runs, fingerprint {}) as a Kubernetes Indexed Job: pod K runs task\n\
-         # K (JOB_COMPLETION_INDEX) into the claim {claim}. Written by\n\
-         # `sinsbench-experiments campaign kubernetes`. Apply the first two documents, then\n\
-         # the collect Job once the campaign's Job has completed (docs/deployment.md#kubernetes).\n\
-         ---\n{}\n---\n{}\n---\n{}\n",
+    }
+    let collect_name = if rerun.is_empty() {
+        format!("sinsbench-{}-collect", c.name)
+    } else {
+        format!("sinsbench-{}-recollect", c.name)
+    };
+    let collect = job_doc(
+        collect_name,
+        "collect",
+        [
+            "campaign",
+            "collect",
+            &format!("/spec/{spec_file}"),
+            "--out",
+            "/results",
+            "--tasks",
+            &j.tasks.to_string(),
+        ]
+        .iter()
+        .map(|a| json!(a))
+        .collect(),
+        None,
+        json!({"backoffLimit": 0}),
+    );
+    let what = if rerun.is_empty() {
+        format!(
+            "as a Kubernetes Indexed Job: pod K runs task\n# K (JOB_COMPLETION_INDEX) of {}",
+            j.tasks
+        )
+    } else {
+        let ts: Vec<String> = rerun.iter().map(|t| t.to_string()).collect();
+        format!(
+            "tasks {} of {} run again, each as a Job of its own",
+            ts.join(", "),
+            j.tasks
+        )
+    };
+    let header = format!(
+        "# Campaign {} ({} runs, fingerprint {}): {what},\n\
+         # results on the claim {claim}. Written by `sinsbench-experiments campaign kubernetes`\n\
+         # (docs/deployment.md#kubernetes).\n",
         c.name,
         c.runs.len(),
         c.fingerprint,
-        serde_json::to_string_pretty(&config_map)?,
-        serde_json::to_string_pretty(&job)?,
-        serde_json::to_string_pretty(&collect)?
-    ))
+    );
+    // YAML is a superset of JSON: one document per object, readable by kubectl.
+    let mut campaign =
+        format!("{header}# Apply it first; the collect manifest once its Jobs have completed.\n");
+    for d in &docs {
+        campaign.push_str(&format!("---\n{}\n", serde_json::to_string_pretty(d)?));
+    }
+    Ok(Manifests {
+        campaign,
+        collect: format!(
+            "{header}# The collect Job: apply it once the campaign's Jobs have completed.\n---\n{}\n",
+            serde_json::to_string_pretty(&collect)?
+        ),
+    })
 }

@@ -111,8 +111,10 @@ enum CampaignCmd {
         #[arg(long)]
         submit: bool,
     },
-    /// Writes the Kubernetes manifests: the spec as a ConfigMap, an Indexed Job (the
-    /// completion index is the task) and the collect Job; results on a claim.
+    /// Writes the Kubernetes manifests into OUT: `campaign.yaml` (the spec as a
+    /// ConfigMap and an Indexed Job, the completion index being the task) and
+    /// `collect.yaml` (the collect Job); with --rerun, `rerun.yaml` (a Job per task) and
+    /// `recollect.yaml`. Results on a claim.
     Kubernetes {
         spec: PathBuf,
         #[arg(long)]
@@ -129,9 +131,13 @@ enum CampaignCmd {
         /// The PersistentVolumeClaim the results go to (mounted at /results).
         #[arg(long, default_value = "sinsbench-results")]
         claim: String,
-        /// The manifest file (default: stdout).
+        /// Tasks to run again, each as a Job of its own (those `collect` named), e.g.
+        /// `--rerun 2,5`.
+        #[arg(long, value_delimiter = ',')]
+        rerun: Vec<usize>,
+        /// The folder the manifests are written to.
         #[arg(long)]
-        out: Option<PathBuf>,
+        out: PathBuf,
     },
 }
 
@@ -214,12 +220,29 @@ async fn run_campaign(
                     eprintln!("task {k}: {why}");
                 }
                 let ids: Vec<String> = got.missing.iter().map(|(k, _)| k.to_string()).collect();
+                let list = ids.join(",");
+                // How to re-run them where this collect runs: the Slurm array's own
+                // script when it is there, in a Kubernetes pod its re-run manifest,
+                // else the task command.
+                let script = out.join("campaign.sbatch");
+                let how = if script.exists() {
+                    format!("`sbatch --array={list} {}`", script.display())
+                } else if std::env::var_os("KUBERNETES_SERVICE_HOST").is_some() {
+                    format!(
+                        "`sinsbench-experiments campaign kubernetes SPEC --tasks {tasks} --image IMAGE --rerun {list} --out DIR`, \
+                         then `kubectl apply -f DIR/rerun.yaml` and DIR/recollect.yaml once it completes"
+                    )
+                } else {
+                    format!(
+                        "`sinsbench-experiments campaign task {} --out {} --tasks {tasks} --task K` for each",
+                        spec.display(),
+                        out.display()
+                    )
+                };
                 anyhow::bail!(
-                    "{} of {tasks} tasks missing or failed ({}): re-run them, e.g. `sbatch --array={} {}`, then collect again",
+                    "{} of {tasks} tasks missing or failed ({}): re-run them, e.g. {how}, then collect again",
                     got.missing.len(),
                     ids.join(", "),
-                    ids.join(","),
-                    out.join("campaign.sbatch").display()
                 );
             }
             println!(
@@ -293,6 +316,7 @@ async fn run_campaign(
             parallelism,
             cpus_per_task,
             claim,
+            rerun,
             out,
         } => {
             let c = Campaign::load(&spec)?;
@@ -317,7 +341,7 @@ async fn run_campaign(
                 cpus_per_task,
                 global_args,
             };
-            let m = campaign::kubernetes_manifest(
+            let m = campaign::kubernetes_manifests(
                 &c,
                 &j,
                 &campaign::Kubernetes {
@@ -327,14 +351,21 @@ async fn run_campaign(
                     image: &image,
                     parallelism,
                     claim: &claim,
+                    rerun: &rerun,
                 },
             )?;
-            match out {
-                Some(p) => {
-                    std::fs::write(&p, m)?;
-                    println!("wrote {}", p.display());
-                }
-                None => print!("{m}"),
+            std::fs::create_dir_all(&out)
+                .with_context(|| format!("cannot create {}", out.display()))?;
+            let (first, second) = if rerun.is_empty() {
+                ("campaign.yaml", "collect.yaml")
+            } else {
+                ("rerun.yaml", "recollect.yaml")
+            };
+            for (name, text) in [(first, &m.campaign), (second, &m.collect)] {
+                let p = out.join(name);
+                std::fs::write(&p, text)
+                    .with_context(|| format!("cannot write {}", p.display()))?;
+                println!("wrote {}", p.display());
             }
             Ok(true)
         }
