@@ -280,7 +280,14 @@ fn tls_and_acl_keep_a_forged_imu_publisher_out() {
         let mut c = project(name, &scenarios, "secure.toml", &reports);
         c.args(["-f", "compose.yaml", "-f", "compose.secure.yaml"])
             .env("SECURE_CONFIG", &config)
-            .env("SINSBENCH_USER", &user);
+            .env("SINSBENCH_USER", &user)
+            // Each process's link events (opened, closed, why): Zenoh's TLS link is
+            // unsound under load (docs/deployment.md, "Known defect of the TLS link"),
+            // and a failure here must show which link went and why.
+            .env(
+                "RUST_LOG",
+                "warn,zenoh_transport::unicast::manager=debug,zenoh_transport::unicast::universal=debug",
+            );
         c
     };
     run_ok(secure().args(["up", "-d", "router"]), "compose up router");
@@ -308,7 +315,12 @@ fn tls_and_acl_keep_a_forged_imu_publisher_out() {
         .expect("compose up");
     let status = wait_bounded(&mut up, Duration::from_secs(120));
     let intruded = wait_bounded(&mut intruder, Duration::from_secs(60));
-    let r = report(&reports.join("secure").join("default"));
+    let run_dir = reports.join("secure").join("default");
+    assert!(
+        run_dir.join("report.json").exists(),
+        "nav-client wrote no report (compose: {status}); its output is above"
+    );
+    let r = report(&run_dir);
     assert!(
         status.success(),
         "{} (stream: {})",
