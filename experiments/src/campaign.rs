@@ -13,6 +13,7 @@
 
 use crate::sweep::{RunOutput, RunSpec, SweepOptions, run_sweep, table_row};
 use anyhow::{Context, Result};
+use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 use sinsbench_scenario::campaign::{Campaign, CampaignRun};
 use std::path::{Path, PathBuf};
@@ -170,6 +171,27 @@ pub fn task_index(flag: Option<usize>) -> Result<usize> {
     )
 }
 
+/// A task's completion record (`task.json`), written by [`run_task`] once every run
+/// of the task has finished and read by [`collect`].
+#[derive(Debug, Serialize, Deserialize)]
+struct TaskRecord {
+    campaign: String,
+    fingerprint: String,
+    task: usize,
+    tasks: usize,
+    wall_s: f64,
+    runs: Vec<RecordedRun>,
+}
+
+/// One run in a [`TaskRecord`]: its campaign index, its CSV line ([`row`]) and its
+/// summary for `sweep.json` ([`report_json`]).
+#[derive(Debug, Serialize, Deserialize)]
+struct RecordedRun {
+    index: usize,
+    row: String,
+    result: Value,
+}
+
 /// Task `k` of `tasks`: its runs into `tasks/task-KKKK/`, then its record. A run that
 /// cannot complete is an error (no record: `collect` names the task).
 pub async fn run_task(
@@ -182,7 +204,8 @@ pub async fn run_task(
     let runs = c.shard(k, tasks)?;
     let tdir = task_dir(dir, k);
     let record = tdir.join("task.json");
-    // A re-run replaces the old record only when it completes.
+    // A re-run removes the old record first: a record describes the runs now in the
+    // folder, and one killed midway leaves none.
     let _ = std::fs::remove_file(&record);
     let mut o = opts.clone();
     o.out = tdir.clone();
@@ -190,18 +213,22 @@ pub async fn run_task(
     o.progress = false;
     let started = std::time::Instant::now();
     let outs = run_sweep(&o, &specs_of(&runs)).await?;
-    let body = json!({
-        "campaign": c.name,
-        "fingerprint": c.fingerprint,
-        "task": k,
-        "tasks": tasks,
-        "wall_s": started.elapsed().as_secs_f64(),
-        "runs": runs.iter().zip(&outs).map(|(r, o)| json!({
-            "index": r.index,
-            "row": row(r, o),
-            "result": report_json(o),
-        })).collect::<Vec<_>>(),
-    });
+    let body = TaskRecord {
+        campaign: c.name.clone(),
+        fingerprint: c.fingerprint.clone(),
+        task: k,
+        tasks,
+        wall_s: started.elapsed().as_secs_f64(),
+        runs: runs
+            .iter()
+            .zip(&outs)
+            .map(|(r, o)| RecordedRun {
+                index: r.index,
+                row: row(r, o),
+                result: report_json(o),
+            })
+            .collect(),
+    };
     let tmp = tdir.join("task.json.part");
     std::fs::write(&tmp, serde_json::to_string(&body)?)
         .with_context(|| format!("cannot write {}", tmp.display()))?;
@@ -234,7 +261,7 @@ pub fn collect(c: &Campaign, dir: &Path, tasks: usize) -> Result<Collected> {
     let mut task_wall_s = Vec::new();
     for k in 0..tasks {
         let path = task_dir(dir, k).join("task.json");
-        let rec: Value = match std::fs::metadata(&path) {
+        let rec: TaskRecord = match std::fs::metadata(&path) {
             Err(_) => {
                 missing.push((k, "no record: not run, killed or failed".into()));
                 continue;
@@ -257,25 +284,18 @@ pub fn collect(c: &Campaign, dir: &Path, tasks: usize) -> Result<Collected> {
                 }
             },
         };
-        if rec["fingerprint"] != c.fingerprint.as_str() || rec["tasks"] != tasks {
+        if rec.fingerprint != c.fingerprint || rec.tasks != tasks {
             missing.push((
                 k,
                 format!(
                     "a record of another campaign or split (fingerprint {}, {} tasks)",
-                    rec["fingerprint"], rec["tasks"]
+                    rec.fingerprint, rec.tasks
                 ),
             ));
             continue;
         }
         let expected: Vec<usize> = c.shard(k, tasks)?.iter().map(|r| r.index).collect();
-        let got: Vec<usize> = rec["runs"]
-            .as_array()
-            .map(|a| {
-                a.iter()
-                    .filter_map(|r| r["index"].as_u64().map(|i| i as usize))
-                    .collect()
-            })
-            .unwrap_or_default();
+        let got: Vec<usize> = rec.runs.iter().map(|r| r.index).collect();
         if got != expected {
             missing.push((
                 k,
@@ -283,14 +303,12 @@ pub fn collect(c: &Campaign, dir: &Path, tasks: usize) -> Result<Collected> {
             ));
             continue;
         }
-        for r in rec["runs"].as_array().expect("checked") {
-            let i = r["index"].as_u64().expect("checked") as usize;
-            rows[i] = r["row"].as_str().map(str::to_string);
-            reports[i] = Some(r["result"].clone());
+        // The indices are this task's own: in range, each once.
+        for r in rec.runs {
+            rows[r.index] = Some(r.row);
+            reports[r.index] = Some(r.result);
         }
-        if let Some(w) = rec["wall_s"].as_f64() {
-            task_wall_s.push(w);
-        }
+        task_wall_s.push(rec.wall_s);
     }
     let runs = c.runs.len();
     if !missing.is_empty() {
@@ -301,15 +319,15 @@ pub fn collect(c: &Campaign, dir: &Path, tasks: usize) -> Result<Collected> {
             task_wall_s,
         });
     }
+    // Every task's runs matched its shard, and the shards cover every run once.
     let rows: Vec<String> = rows
         .into_iter()
-        .enumerate()
-        .map(|(i, r)| r.with_context(|| format!("run {i}: no row in its task's record")))
-        .collect::<Result<_>>()?;
+        .collect::<Option<_>>()
+        .context("a run without a row in its task's record")?;
     let reports: Vec<Value> = reports
         .into_iter()
-        .map(|r| r.unwrap_or(Value::Null))
-        .collect();
+        .collect::<Option<_>>()
+        .context("a run without a report in its task's record")?;
     let runs_ok = reports.iter().filter(|r| r["ok"] == true).count();
     write_results(c, dir, &rows, &reports, &format!("{tasks} tasks"))?;
     Ok(Collected {
@@ -468,14 +486,18 @@ pub fn kubernetes_manifests(c: &Campaign, j: &JobOptions, k: &Kubernetes) -> Res
          starting and ending with a letter or digit (it names the Jobs and their pods, RFC 1123 labels)",
         c.name
     );
+    // The spec names its template relatively, and the ConfigMap puts both in /spec:
+    // the template must be a file beside the spec, and its name a ConfigMap key.
     anyhow::ensure!(
         !template_name.is_empty()
             && template_name.len() <= 253
+            && !template_name.starts_with("..")
+            && template_name != "."
             && template_name
                 .chars()
                 .all(|ch| ch.is_ascii_alphanumeric() || "-._".contains(ch)),
-        "template = {template_name:?}: for Kubernetes a file name of letters, digits, '-', '.' or '_' \
-         (a ConfigMap key), at most 253 characters"
+        "template = {template_name:?}: for Kubernetes a file beside the spec, its name of \
+         letters, digits, '-', '.' or '_' (a ConfigMap key; not '.' or '..'), at most 253 characters"
     );
     anyhow::ensure!(
         is_dns_label(claim) && claim.len() <= 63,
@@ -486,7 +508,6 @@ pub fn kubernetes_manifests(c: &Campaign, j: &JobOptions, k: &Kubernetes) -> Res
     }
     let spec_file = "campaign.toml";
     let cm = format!("sinsbench-{}-spec", c.name);
-    // The spec names its template relatively: both go side by side in /spec.
     let globals: Vec<Value> = j.global_args.iter().map(|a| json!(a)).collect();
     // The root file system is read-only: /tmp is a scratch volume of the pod's own.
     let volumes = json!([

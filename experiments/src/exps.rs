@@ -937,8 +937,8 @@ async fn model_fit(ctx: &Ctx) -> Result<Outcome> {
             })
             .collect::<Result<_>>()?;
         let truth = fit_truth(name, &da, &dg, true)?;
-        let mean = vals.iter().map(|v| v.0).sum::<f64>() / n;
-        let sd = (vals.iter().map(|v| (v.0 - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+        let values: Vec<f64> = vals.iter().map(|v| v.0).collect();
+        let (mean, sd) = mean_sd(&values);
         let sigma = vals.iter().map(|v| v.1).sum::<f64>() / n;
         let se = sd / n.sqrt();
         let z = (mean - truth) / se;
@@ -1159,8 +1159,7 @@ async fn model_fit(ctx: &Ctx) -> Result<Outcome> {
         ));
     }
     let nr = rock_vals.len() as f64;
-    let rmean = rock_vals.iter().map(|v| v.0).sum::<f64>() / nr;
-    let rsd = (rock_vals.iter().map(|v| (v.0 - rmean).powi(2)).sum::<f64>() / (nr - 1.0)).sqrt();
+    let (rmean, rsd) = mean_sd(&rock_vals.iter().map(|v| v.0).collect::<Vec<_>>());
     let rsig = rock_vals.iter().map(|v| v.1).sum::<f64>() / nr;
     rock_table.push_str(&format!(
         "| ARW 0.002 deg/√h, {} seeds | mean {rmean:.3} | predicted {rsig:.3} | spread {rsd:.3} (s.e. of the mean {:.3}) |\n",
@@ -2296,16 +2295,26 @@ fn set_d_three_roll(title: &str, seed: u64, fit: bool) -> Scenario {
     s
 }
 
+/// The mean of `values` and their sample standard deviation (denominator n − 1; 0 for
+/// a single value).
+fn mean_sd(values: &[f64]) -> (f64, f64) {
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let sd = (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
+    (mean, sd)
+}
+
 /// The distance of the mean of `values` from `truth` in standard errors of that mean,
 /// formatted for a table; "–" where fewer than two values leave no spread.
 fn z_of(values: &[f64], truth: f64) -> String {
     if values.len() < 2 {
         return "–".into();
     }
-    let n = values.len() as f64;
-    let mean = values.iter().sum::<f64>() / n;
-    let sd = (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
-    format!("{:+.2}", (mean - truth) / (sd / n.sqrt()))
+    let (mean, sd) = mean_sd(values);
+    format!(
+        "{:+.2}",
+        (mean - truth) / (sd / (values.len() as f64).sqrt())
+    )
 }
 
 async fn designed_plan(ctx: &Ctx) -> Result<Outcome> {
@@ -2406,12 +2415,10 @@ async fn designed_plan(ctx: &Ctx) -> Result<Outcome> {
             })
             .collect::<Result<_>>()?;
         let truth = fit_truth(name, &SET_E_ACCEL_NS, &SET_E_GYRO_NS, true)?;
-        let mean = vals.iter().map(|v| v.0).sum::<f64>() / n;
-        let sd =
-            (vals.iter().map(|v| (v.0 - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
+        let values: Vec<f64> = vals.iter().map(|v| v.0).collect();
+        let (mean, sd) = mean_sd(&values);
         let sigma = vals.iter().map(|v| v.1).sum::<f64>() / n;
         let pred = pred.with_context(|| format!("the design did not observe {name}"))?;
-        let values: Vec<f64> = vals.iter().map(|v| v.0).collect();
         mc.push_str(&format!(
             "| {name} | {truth:.6e} | {mean:.6e} | {:+.2} | {} | {} | {sd:.3e} | {pred:.3e} | {sigma:.3e} | {:.3} |\n",
             (mean - truth) / (sd / n.sqrt()),

@@ -325,15 +325,14 @@ async fn run_campaign(
                 parallelism >= 1 && cpus_per_task >= 1,
                 "--parallelism and --cpus-per-task: at least 1"
             );
+            // The spec and its template as the ConfigMap's two files, side by side.
             let spec_text = std::fs::read_to_string(&spec)?;
-            let template = campaign_template(&spec)?;
+            let template = spec
+                .parent()
+                .unwrap_or(std::path::Path::new("."))
+                .join(&c.template);
             let template_text = std::fs::read_to_string(&template)
                 .with_context(|| format!("cannot read {}", template.display()))?;
-            let name = template
-                .file_name()
-                .and_then(|n| n.to_str())
-                .context("the template's file name")?
-                .to_string();
             let j = campaign::JobOptions {
                 spec: PathBuf::from("/spec/campaign.toml"),
                 dir: PathBuf::from("/results"),
@@ -346,7 +345,7 @@ async fn run_campaign(
                 &j,
                 &campaign::Kubernetes {
                     spec_text: &spec_text,
-                    template_name: &name,
+                    template_name: &c.template,
                     template_text: &template_text,
                     image: &image,
                     parallelism,
@@ -370,28 +369,6 @@ async fn run_campaign(
             Ok(true)
         }
     }
-}
-
-/// The template file a spec names (its `template`, relative to the spec). In the
-/// Kubernetes ConfigMap the two sit side by side, so the template must be in the
-/// spec's own folder.
-fn campaign_template(spec: &std::path::Path) -> Result<PathBuf> {
-    #[derive(serde::Deserialize)]
-    struct T {
-        template: String,
-    }
-    let text = std::fs::read_to_string(spec)?;
-    let t: toml::Table = toml::from_str(&text)?;
-    let t: T = toml::Value::Table(t).try_into()?;
-    anyhow::ensure!(
-        !t.template.contains('/'),
-        "template = {:?}: for Kubernetes the template must sit beside the spec (a file name, no folder)",
-        t.template
-    );
-    Ok(spec
-        .parent()
-        .unwrap_or(std::path::Path::new("."))
-        .join(t.template))
 }
 
 fn shard(spec: &str) -> Result<(usize, usize)> {

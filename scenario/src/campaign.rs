@@ -124,6 +124,8 @@ pub struct CampaignRun {
 #[derive(Clone, Debug)]
 pub struct Campaign {
     pub name: String,
+    /// The spec's `template` entry as written: a scenario file relative to the spec.
+    pub template: String,
     /// The varied keys, in the spec's order.
     pub keys: Vec<String>,
     pub runs: Vec<CampaignRun>,
@@ -312,6 +314,7 @@ impl Campaign {
         let fingerprint = fnv1a(runs.iter().map(|r| r.toml.as_str()));
         Ok(Self {
             name: spec.name.clone(),
+            template: spec.template.clone(),
             keys: axes.into_iter().map(|(k, _)| k).collect(),
             runs,
             fingerprint,
