@@ -8,6 +8,7 @@
 //! navigation and the service no accounting. What the counts mean for the run is
 //! [`sinsbench_nav::report::verdict`], a pure function of them.
 
+pub use crate::inbox::{MAX_TRUTH_WAIT, TruthInbox};
 use sinsbench_imu::wire::ImuBatch;
 use sinsbench_motion::Plan;
 pub use sinsbench_nav::stream::{
@@ -74,6 +75,12 @@ fn with_msg<R>(sample: &Sample, f: impl FnOnce(&Msg) -> R) -> R {
 /// `Deref`) and its subscriptions.
 pub struct Consumer {
     pipeline: Pipeline,
+    /// The pipeline's clock: every time it is given is time since this instant.
+    origin: std::time::Instant,
+    truth: TruthInbox,
+    truth_key: String,
+    /// This session's id: the attachment of its answers on `ack/*`.
+    zid: String,
     table_eor_sub: Fifo,
     _truth_sub: Subscriber<()>,
 }
@@ -92,11 +99,11 @@ impl std::ops::DerefMut for Consumer {
 }
 
 impl Consumer {
-    /// Declares the subscriptions of a consumer of the run under `keys`. The truth is
-    /// decoded by a callback into a bounded inbox that [`Pipeline::on_tick`] empties; a
-    /// callback that finds it full waits (bounded) for room, so the table's transport
-    /// is back-pressured rather than truth lost when a consumer checks it more slowly
-    /// than a fast table sends it.
+    /// Declares the subscriptions of a consumer of the run under `keys`. The truth goes
+    /// from a callback into a bounded inbox that [`Consumer::on_tick`] empties into the
+    /// pipeline; a callback that finds it full waits (bounded) for room, so the table's
+    /// transport is back-pressured rather than truth lost when a consumer checks it
+    /// more slowly than a fast table sends it.
     pub async fn subscribe(
         session: &zenoh::Session,
         keys: &Keys,
@@ -122,12 +129,14 @@ impl Consumer {
             .await
             .map_err(z)?;
         let pipeline = Pipeline::new(keys, program, true);
-        let sink = pipeline.truth_sink();
+        let origin = std::time::Instant::now();
+        let truth = TruthInbox::new(MAX_TRUTH_INBOX, MAX_TRUTH_WAIT);
+        let sink = truth.clone();
         let truth_sub = session
             .declare_subscriber(keys.truth())
             .callback(move |sample| {
-                let source = sample.attachment().map(|a| a.to_bytes());
-                sink.push(&sample.payload().to_bytes(), source.as_deref());
+                let source = sample.attachment().map(|a| a.to_bytes().to_vec());
+                sink.push(sample.payload().to_bytes().to_vec(), source);
             })
             .await
             .map_err(z)?;
@@ -140,6 +149,10 @@ impl Consumer {
         Ok((
             Self {
                 pipeline,
+                origin,
+                truth,
+                truth_key: keys.truth(),
+                zid: session.zid().to_string(),
                 table_eor_sub,
                 _truth_sub: truth_sub,
             },
@@ -177,7 +190,7 @@ impl Consumer {
                 q = next_query() => {
                     if let (Some(query), Some((_, process))) = (q, ack) {
                         let pos = prost::Message::encode_to_vec(&self.position(process));
-                        if let Err(e) = query.reply(query.key_expr().clone(), pos).await {
+                        if let Err(e) = query.reply(query.key_expr().clone(), pos).attachment(self.zid.clone().into_bytes()).await {
                             tracing::warn!("{process}: could not answer a position query: {e}");
                         }
                     }
@@ -194,9 +207,26 @@ impl Consumer {
         }
     }
 
-    /// A sample on the batch key ([`Pipeline::on_batch`]).
+    /// The pipeline's time now: since the consumer subscribed.
+    pub fn now(&self) -> Duration {
+        self.origin.elapsed()
+    }
+
+    /// How long the IMU's batches have been quiet ([`Pipeline::quiet`]).
+    pub fn quiet(&self) -> Duration {
+        self.pipeline.quiet(self.now())
+    }
+
+    /// A sample on the batch key ([`Pipeline::on_batch`]), arrived now.
     pub fn on_batch(&mut self, sample: &Sample) -> Option<ImuBatch> {
-        with_msg(sample, |m| self.pipeline.on_batch(m))
+        let now = self.now();
+        with_msg(sample, |m| self.pipeline.on_batch(m, now))
+    }
+
+    /// Periodic work: the truth received since the last call into the pipeline
+    /// ([`Pipeline::on_truth`]), which wakes a callback waiting for room.
+    pub fn on_tick(&mut self) {
+        drain_truth(&self.truth, &self.truth_key, &mut self.pipeline);
     }
 
     /// A sample on the plan key after the first ([`Pipeline::on_plan`]).
@@ -235,6 +265,7 @@ impl Consumer {
         let counted = truth_rate_hz > 0.0 && !interrupted && !self.stream.imu_gone;
         if counted && !self.stream.table_end_of_run {
             let (sub, p) = (&self.table_eor_sub, &mut self.pipeline);
+            let (inbox, key) = (&self.truth, self.truth_key.as_str());
             let _ = tokio::time::timeout(Duration::from_secs_f64(bound_s.max(1.0)), async {
                 loop {
                     tokio::select! {
@@ -247,14 +278,31 @@ impl Consumer {
                         _ = shutdown.changed() => return,
                         // The truth still arriving is checked meanwhile: a full inbox
                         // would hold up the end-of-run behind it.
-                        _ = tokio::time::sleep(Duration::from_millis(20)) => p.on_tick(),
+                        _ = tokio::time::sleep(Duration::from_millis(20)) => {
+                            drain_truth(inbox, key, p)
+                        }
                     }
                 }
             })
             .await;
         }
+        self.on_tick();
+        self.truth.close();
         self.pipeline.close(counted)
     }
+}
+
+/// The truth an inbox received since the last call, into the pipeline.
+fn drain_truth(inbox: &TruthInbox, key: &str, pipeline: &mut Pipeline) {
+    let (messages, dropped) = inbox.take();
+    for (payload, source) in messages {
+        pipeline.on_truth(&Msg {
+            key,
+            payload: &payload,
+            source: source.as_deref(),
+        });
+    }
+    pipeline.on_truth_dropped(dropped);
 }
 
 /// A sample on the plan key decoded and validated ([`decode_plan_bytes`]).

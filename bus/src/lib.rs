@@ -3,6 +3,8 @@
 
 pub use sinsbench_proto::keys;
 pub mod consumer;
+pub mod driver;
+pub mod inbox;
 pub mod ports;
 pub mod run;
 pub mod session;
@@ -102,55 +104,6 @@ pub async fn wait_until_gone(
         }
         tokio::time::sleep(std::time::Duration::from_millis(50)).await;
     }
-}
-
-/// The local instant of a plan's wall-clock time 0 (`TablePlan.start_unix_ns`, Unix
-/// ns): ahead for a run about to start (at most an hour, whatever the message says), in
-/// the past for a run being resumed (at most 8 days: the longest plan and its tail).
-/// Checked arithmetic: the value comes from the wire.
-pub fn start_instant_of(start_unix_ns: i64) -> std::time::Instant {
-    const MAX_AHEAD_NS: i64 = 3_600_000_000_000;
-    const MAX_AGO_NS: i64 = 8 * 86_400 * 1_000_000_000;
-    let now_unix = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_nanos() as i64)
-        .unwrap_or(0);
-    let lead_ns = start_unix_ns
-        .saturating_sub(now_unix)
-        .clamp(-MAX_AGO_NS, MAX_AHEAD_NS);
-    let now = std::time::Instant::now();
-    let lead = std::time::Duration::from_nanos(lead_ns.unsigned_abs());
-    if lead_ns >= 0 {
-        now + lead
-    } else {
-        now.checked_sub(lead).unwrap_or(now)
-    }
-}
-
-/// The positions of the run's consumers (their answers on `ack/*`, within 1 s) that
-/// hold a plan: a run is in progress, and a restarted publisher resumes from them.
-pub async fn stream_positions(
-    session: &zenoh::Session,
-    keys: &crate::Keys,
-) -> Vec<sinsbench_proto::v1::StreamPosition> {
-    let Ok(replies) = session
-        .get(keys.ack_all())
-        .timeout(std::time::Duration::from_secs(1))
-        .await
-    else {
-        return Vec::new();
-    };
-    let mut out = Vec::new();
-    while let Ok(r) = replies.recv_async().await {
-        let Ok(sample) = r.result() else { continue };
-        if let Ok(p) = <sinsbench_proto::v1::StreamPosition as prost::Message>::decode(
-            &*sample.payload().to_bytes(),
-        ) && p.plan.is_some()
-        {
-            out.push(p);
-        }
-    }
-    out
 }
 
 /// Waits until every process in `names` has its liveliness token up.

@@ -146,8 +146,8 @@ enum Op {
     Alive { imu: bool, src: Src, put: bool },
     /// An IMU end-of-run.
     ImuEnd { src: Src, last_seq: u64, last_index: u64, complete: bool },
-    /// The truth check and the other periodic work.
-    Tick,
+    /// Time passes (ms): the pipeline is fed the time of every message.
+    Wait(u16),
 }
 
 fuzz_target!(|ops: Vec<Op>| {
@@ -168,16 +168,21 @@ fuzz_target!(|ops: Vec<Op>| {
     let mut forged_as_imu = false;
     let mut next = 0usize;
     let batch_key = keys.imu_batch();
+    let mut now = std::time::Duration::ZERO;
     let feed = |p: &mut Pipeline,
+                    now: std::time::Duration,
                     nav: &mut NavSession,
                     navigated: &mut Vec<(u64, bool)>,
                     bytes: &[u8],
                     src: Option<&[u8]>| {
-        if let Some(b) = p.on_batch(&Msg {
-            key: &batch_key,
-            payload: bytes,
-            source: src,
-        }) {
+        if let Some(b) = p.on_batch(
+            &Msg {
+                key: &batch_key,
+                payload: bytes,
+                source: src,
+            },
+            now,
+        ) {
             for s in &b.samples {
                 let real = r
                     .batches
@@ -207,7 +212,7 @@ fuzz_target!(|ops: Vec<Op>| {
                     continue;
                 }
                 let (m, _) = &r.batches[i];
-                feed(&mut p, &mut nav, &mut navigated, &m.encode_to_vec(), Some(b"11"));
+                feed(&mut p, now, &mut nav, &mut navigated, &m.encode_to_vec(), Some(b"11"));
             }
             Op::Forge {
                 src,
@@ -238,7 +243,7 @@ fuzz_target!(|ops: Vec<Op>| {
                 if matches!(src, Src::Imu) {
                     forged_as_imu = true;
                 }
-                feed(&mut p, &mut nav, &mut navigated, &m.encode_to_vec(), src.id());
+                feed(&mut p, now, &mut nav, &mut navigated, &m.encode_to_vec(), src.id());
             }
             Op::Raw { key, src, bytes } => {
                 let k = match key % 5 {
@@ -252,7 +257,7 @@ fuzz_target!(|ops: Vec<Op>| {
                     forged_as_imu = true;
                 }
                 if k == batch_key {
-                    feed(&mut p, &mut nav, &mut navigated, bytes, src.id());
+                    feed(&mut p, now, &mut nav, &mut navigated, bytes, src.id());
                 } else if k == plan_key {
                     let before = p.plan().clone();
                     let released = p.on_plan(
@@ -270,11 +275,14 @@ fuzz_target!(|ops: Vec<Op>| {
                     // A closed plan: nothing may be released by a later message.
                     assert!(released.is_empty());
                 } else {
-                    p.on_message(&Msg {
-                        key: &k,
-                        payload: bytes,
-                        source: src.id(),
-                    });
+                    p.on_message(
+                        &Msg {
+                            key: &k,
+                            payload: bytes,
+                            source: src.id(),
+                        },
+                        now,
+                    );
                 }
             }
             Op::Alive { imu, src, put } => {
@@ -305,7 +313,11 @@ fuzz_target!(|ops: Vec<Op>| {
                     source: src.id(),
                 });
             }
-            Op::Tick => p.on_tick(),
+            Op::Wait(ms) => {
+                now += std::time::Duration::from_millis(u64::from(*ms));
+                // Quiet is measured on the time given, never beyond it.
+                assert!(p.quiet(now) <= now);
+            }
         }
         let (held_batches, held_samples) = p.held();
         assert!(held_samples <= MAX_HELD_SAMPLES, "{held_batches} batches held");

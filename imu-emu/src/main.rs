@@ -102,15 +102,17 @@ async fn serve(
     session: zenoh::Session,
     shutdown: tokio::sync::watch::Receiver<bool>,
 ) -> Result<bool> {
-    let cfg = imu_emu::service::ImuService {
+    let ros2 = ros2_topic(cli)?.map(|t| (t, imu_emu::service::ros2_gid(&session)));
+    let cfg = imu_emu::service::ImuConfig {
         params,
         keys: cli.bus.keys()?,
         batch_samples: run.batch_samples,
         ready_timeout_s: run.ready_timeout_s,
         consumers: run.consumers().map(String::from).collect(),
-        ros2: ros2_topic(cli)?,
+        ros2,
+        zid: session.zid().to_string(),
     };
-    let outcome = imu_emu::service::run(cfg, session, shutdown).await?;
+    let outcome = imu_emu::service::run(cfg, &session, shutdown).await?;
     eprintln!(
         "imu-emu: {} samples in {} batches{}",
         outcome.samples,

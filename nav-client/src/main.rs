@@ -120,8 +120,9 @@ fn main() -> ExitCode {
         })();
         return sinsbench_bus::exit_code("nav-client", result);
     }
-    sinsbench_bus::serve("nav-client", &cli.bus, |session, shutdown| async {
-        let cfg = nav_client::service::NavService {
+    let (cli, report_dir) = (&cli, &report_dir);
+    sinsbench_bus::serve("nav-client", &cli.bus, |session, shutdown| async move {
+        let cfg = nav_client::service::NavConfig {
             opts,
             keys: cli.bus.keys()?,
             algorithm: cli.algorithm.clone(),
@@ -130,18 +131,25 @@ fn main() -> ExitCode {
             silence_timeout_s: scenario.run.silence_timeout_s,
             resume_window_s: scenario.run.resume_window_s,
             publish_solution: cli.publish_solution,
-            series_csv: Some(report_dir.join("series.csv")),
+            stream_series: true,
+            zid: session.zid().to_string(),
         };
-        let out = nav_client::service::run(cfg, session, shutdown).await?;
+        let series_csv = report_dir.join("series.csv");
+        let (out, series_written) =
+            nav_client::service::run(cfg, Some(&series_csv), &session, shutdown).await?;
         summary(&out.report);
         let json = sinsbench_nav::report::write_report_json(&report_dir, &out.report)
             .context("cannot write the report")?;
-        match out.series_written {
+        match series_written {
             Some(Ok(csv)) => {
                 eprintln!("nav-client: wrote {} and {}", json.display(), csv.display());
             }
             Some(Err(e)) => anyhow::bail!("cannot write the series: {e}"),
             None => eprintln!("nav-client: wrote {}", json.display()),
+        }
+        // Written whole, but not on the wire: the report's readers there did not get it.
+        if let Some(e) = &out.publish_error {
+            anyhow::bail!("{} is written, but {e}", json.display());
         }
         verdict(&out.report, &json);
         Ok(out.report.status.ok)

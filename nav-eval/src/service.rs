@@ -560,7 +560,7 @@ pub async fn run(
     let ok = out.iter().all(|e| e.report.status.ok);
     let eor = v1::EndOfRun {
         process: keys::EVAL.into(),
-        t_end_ns: sins_core::units::s_to_ns(last as f64 / f64::from(h0.rate_hz)),
+        t_end_ns: sins_core::clock::SampleClock::new(h0.rate_hz).t_ns(last),
         reason: if ok { "ok".into() } else { "failed".into() },
         ..Default::default()
     };

@@ -102,9 +102,9 @@ fn bench(c: &mut Criterion) {
             series_every_s: Some(1.0),
             ..NavOptions::default()
         };
-        let h = params.interval_s();
+        let clock = params.clock();
         // Solutions: the truth itself (the cost of scoring does not depend on the values).
-        let solution = |k: u64| -> NavState { initial_state(&true_point(&plan, k as f64 * h)) };
+        let solution = |k: u64| -> NavState { initial_state(&true_point(&plan, clock.t_s(k))) };
         let mut start = Scorer::new(plan.clone(), params, opts);
         // Start inside the motion (past the ramps).
         for k in 1..=skip {

@@ -116,6 +116,7 @@ fn number(
 pub struct ImuLogReader {
     form: OutputForm,
     h_s: f64,
+    clock: sins_core::clock::SampleClock,
     t_col: usize,
     cols: [usize; 6],
     n_cols: usize,
@@ -181,6 +182,7 @@ impl ImuLogReader {
         Ok(Self {
             form,
             h_s: imu.interval_s(),
+            clock: imu.clock(),
             t_col,
             cols,
             n_cols: names.len(),
@@ -239,7 +241,7 @@ impl ImuLogReader {
         }
         let a = nalgebra::Vector3::new(v[0], v[1], v[2]);
         let b = nalgebra::Vector3::new(v[3], v[4], v[5]);
-        let t_ns = sins_core::units::s_to_ns(index as f64 * self.h_s);
+        let t_ns = self.clock.t_ns(index);
         Ok(match self.form {
             OutputForm::Rates => ImuSample {
                 index,

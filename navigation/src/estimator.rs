@@ -14,6 +14,7 @@
 
 use crate::linear_model::{Forcing, LinearErrorModel};
 use nalgebra::{DMatrix, DVector, Matrix3, Rotation3, SMatrix, SVector, Vector3};
+use sins_core::clock::SampleClock;
 use sins_core::rotation::rotation_vector;
 use sins_core::units::rad_s_to_deg_h;
 use sinsbench_imu::ImuParams;
@@ -802,12 +803,13 @@ struct Normal {
 fn pass(
     model: &Model<'_>,
     lti: &Lti,
-    h: f64,
+    clock: SampleClock,
     noise: &WhiteNoise,
     points: &[(u64, ErrorState)],
     theta: &Theta,
 ) -> Normal {
     let np = model.params.len();
+    let h = clock.interval_s();
     let g = model.plan.table.gravity_mps2;
     let mut normal = Normal {
         n: DMatrix::zeros(np, np),
@@ -825,7 +827,7 @@ fn pass(
     // interval's start (the epochs follow each other).
     let (mut u0, mut um, mut u1) = (Inputs::new(np), Inputs::new(np), Inputs::new(np));
     if let Some((k, _)) = points.first() {
-        model.inputs_into(*k as f64 * h, theta, &mut u0);
+        model.inputs_into(clock.t_s(*k), theta, &mut u0);
     }
     let aligned = model.aligned;
     let mut turns = Vec::with_capacity(np);
@@ -837,11 +839,11 @@ fn pass(
         // one plus the truth's misalignment at the epoch's start, and the measured one
         // at its end is the actual less the misalignment there.
         if aligned {
-            model.turn(k0 as f64 * h, &mut x, 1.0, &mut turns);
+            model.turn(clock.t_s(k0), &mut x, 1.0, &mut turns);
         }
         let mut p = Mat7::zeros();
         for j in k0 + 1..=k1 {
-            let t1 = j as f64 * h;
+            let t1 = clock.t_s(j);
             model.inputs_into(t1 - 0.5 * h, theta, &mut um);
             model.inputs_into(t1, theta, &mut u1);
             next.gemm(1.0, &a, &x, 0.0);
@@ -893,7 +895,7 @@ fn pass(
             std::mem::swap(&mut u0, &mut u1);
         }
         if aligned {
-            model.turn(k1 as f64 * h, &mut x, -1.0, &mut turns);
+            model.turn(clock.t_s(k1), &mut x, -1.0, &mut turns);
         }
         let r = x1 - ErrorState::from_iterator(x.column(0).iter().copied());
         let w = match (p + floor).try_inverse() {
@@ -1076,7 +1078,7 @@ pub fn fit(
         if model.aligned {
             model.imu = Some(theta.imu_plan(plan));
         }
-        let normal = pass(&model, &lti, h, &noise, points, &theta);
+        let normal = pass(&model, &lti, imu.clock(), &noise, points, &theta);
         iterations += 1;
         if !(normal.n.iter().all(|v| v.is_finite()) && normal.y.iter().all(|v| v.is_finite())) {
             return Err(EstimateError::NotFinite(iterations));

@@ -266,8 +266,7 @@ impl Scorer {
     /// else (and counts it).
     pub fn score(&mut self, index: u64, state: &NavState) {
         debug_assert!(self.last_index.is_none_or(|l| index > l));
-        let h = self.imu.interval_s();
-        let t = index as f64 * h;
+        let t = self.imu.clock().t_s(index);
         self.step_linear(index);
         let plan = self.plan.clone();
         let truth = true_point_of(&plan, t, self.truth_at(index));
@@ -373,7 +372,8 @@ impl Scorer {
         }
         let (now_c, now_sensed) = (slot.truth.kin.nav_from_body, slot.sensed);
         let h = self.imu.interval_s();
-        let t = j as f64 * h;
+        let clock = self.imu.clock();
+        let t = clock.t_s(j);
         let mut lags = [Sensed::default(); 6];
         for (g, lag) in lags.iter_mut().enumerate().take(self.forcing.group_count()) {
             let mut still = false;
@@ -382,7 +382,7 @@ impl Scorer {
                 else {
                     return false;
                 };
-                let (lo, hi) = (first as f64 * h, (first + 7) as f64 * h);
+                let (lo, hi) = (clock.t_s(first as u64), clock.t_s(first as u64 + 7));
                 match self.smooth_piece(lo.min(t), hi.max(t)) {
                     Some((w, s)) => {
                         still = s;
@@ -429,13 +429,14 @@ impl Scorer {
     /// rule to be exact to rounding ([`MIDPOINT_MAX_CONTENT_STEP`]), else evaluated.
     fn midpoint(&mut self, j: u64) -> Forcing {
         let h = self.imu.interval_s();
-        let tm = j as f64 * h - 0.5 * h;
+        let clock = self.imu.clock();
+        let tm = clock.t_s(j) - 0.5 * h;
         if self.forcing.is_zero() {
             return (Vector3::zeros(), Vector3::zeros());
         }
         if j >= 3 {
-            let (lo, _) = self.forcing.reads_s((j - 3) as f64 * h);
-            let (_, hi) = self.forcing.reads_s((j + 2) as f64 * h);
+            let (lo, _) = self.forcing.reads_s(clock.t_s(j - 3));
+            let (_, hi) = self.forcing.reads_s(clock.t_s(j + 2));
             if self
                 .smooth_content(lo, hi)
                 .is_some_and(|w| 2.0 * w * h <= MIDPOINT_MAX_CONTENT_STEP)
@@ -857,7 +858,7 @@ impl NavSession {
         self.expected_index = s.index + 1;
         self.stats.samples += 1;
         let h = self.imu.interval_s();
-        let t = s.index as f64 * h;
+        let t = self.imu.clock().t_s(s.index);
         let stepped = match (self.imu.form, s.increments, s.rates) {
             (OutputForm::Increments | OutputForm::Both, Some(x), _) => {
                 let (mut dth, mut dv) = (x.dtheta_body_rad, x.dv_body_mps);

@@ -9,6 +9,10 @@
 //! the truth monitor; and the end-of-run accounting. Every number from the wire is
 //! bounded before it drives work or memory (docs/protocol.md, "What a consumer
 //! accepts"). What the counts mean for the run is [`crate::report::verdict`].
+//!
+//! No clock is read here and nothing blocks: the time of every message is a parameter
+//! (time since the consumer started, from its driver's clock), and the back-pressure
+//! of a fast truth stream is the driver's (`sinsbench_bus::consumer`).
 
 use crate::errors::LineFit;
 use crate::report::StreamStats;
@@ -19,9 +23,8 @@ use sinsbench_proto::keys::{self, Keys};
 use sinsbench_proto::v1;
 use sinsbench_proto::wire::{WireError, bad, decode};
 use std::collections::VecDeque;
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::sync::Arc;
+use std::time::Duration;
 
 /// Batches held back for a plan revision of an open plan, at most (later ones are
 /// refused and counted).
@@ -45,16 +48,11 @@ pub const MAX_BATCH_SAMPLES: u32 = sinsbench_imu::wire::MAX_BATCH_SAMPLES;
 /// are refused (their samples counted lost).
 pub const MAX_GAP_SAMPLES: u64 = 200_000;
 
-/// Truth messages waiting to be checked, at most. A callback that finds the inbox
-/// full waits for the main loop to empty it (which it does every 50 ms and after every
-/// batch): the table's transport is back-pressured instead of losing truth (fast
-/// pacing sends a whole plan's truth at once, far ahead of the IMU).
+/// Truth messages waiting, at most: before the plan comes, held for a plan revision,
+/// or in a driver's inbox (whose callback then waits for room: the table's transport
+/// is back-pressured instead of losing truth, as fast pacing sends a whole plan's
+/// truth at once, far ahead of the IMU). Past it a message is dropped and counted.
 pub const MAX_TRUTH_INBOX: usize = 1 << 16;
-
-/// The longest a truth callback waits for room in the inbox (a loop that does not
-/// empty it for this long is stalled or gone: later messages are dropped, counted,
-/// without waiting, until it empties the inbox again).
-pub const MAX_TRUTH_WAIT: std::time::Duration = std::time::Duration::from_secs(2);
 
 /// The longest tail after a plan's end a message may announce (s): one day, as a
 /// scenario's `[run] tail_s`.
@@ -110,83 +108,6 @@ struct Source {
 /// A truth message and the source id it carried.
 type SourcedTruth = (Option<Vec<u8>>, v1::TruthState);
 
-/// Where a subscription callback puts the truth it receives (decoded, bounded), for
-/// [`Pipeline::on_tick`] to check.
-#[derive(Clone, Default)]
-pub struct TruthSink {
-    inbox: Arc<Inbox>,
-    bad: Arc<AtomicU64>,
-    overflow: Arc<AtomicU64>,
-}
-
-/// The inbox and what a waiting callback needs.
-#[derive(Default)]
-struct Inbox {
-    queue: Mutex<InboxState>,
-    emptied: std::sync::Condvar,
-}
-
-#[derive(Default)]
-struct InboxState {
-    messages: Vec<SourcedTruth>,
-    /// A wait timed out and the inbox has not been emptied since: do not wait again.
-    stalled: bool,
-    /// The pipeline is closed: nobody will empty it.
-    closed: bool,
-}
-
-impl TruthSink {
-    /// A message on the truth key. With the inbox full it waits (at most
-    /// [`MAX_TRUTH_WAIT`]) for the main loop to empty it; a message that still finds no
-    /// room is dropped and counted.
-    pub fn push(&self, payload: &[u8], source: Option<&[u8]>) {
-        match decode::<v1::TruthState>("TruthState", payload) {
-            Ok(t) => {
-                let mut q = self.inbox.queue.lock().unwrap_or_else(|e| e.into_inner());
-                if q.messages.len() >= MAX_TRUTH_INBOX && !q.stalled && !q.closed {
-                    let (guard, wait) = self
-                        .inbox
-                        .emptied
-                        .wait_timeout_while(q, MAX_TRUTH_WAIT, |q| {
-                            q.messages.len() >= MAX_TRUTH_INBOX && !q.closed
-                        })
-                        .unwrap_or_else(|e| e.into_inner());
-                    q = guard;
-                    if wait.timed_out() {
-                        q.stalled = true;
-                    }
-                }
-                if q.messages.len() < MAX_TRUTH_INBOX {
-                    q.messages.push((source.map(<[u8]>::to_vec), t));
-                } else {
-                    self.overflow.fetch_add(1, Ordering::Relaxed);
-                }
-            }
-            Err(_) => {
-                self.bad.fetch_add(1, Ordering::Relaxed);
-            }
-        }
-    }
-
-    /// What the callbacks put in since the last call (and wakes a waiting one).
-    fn take(&self) -> Vec<SourcedTruth> {
-        let mut q = self.inbox.queue.lock().unwrap_or_else(|e| e.into_inner());
-        q.stalled = false;
-        let out = std::mem::take(&mut q.messages);
-        drop(q);
-        self.inbox.emptied.notify_all();
-        out
-    }
-
-    /// Nobody will empty the inbox any more: callbacks stop waiting.
-    fn close(&self) {
-        let mut q = self.inbox.queue.lock().unwrap_or_else(|e| e.into_inner());
-        q.closed = true;
-        drop(q);
-        self.inbox.emptied.notify_all();
-    }
-}
-
 /// What the end-of-run accounting found.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Closing {
@@ -201,7 +122,6 @@ pub struct Closing {
 pub struct Pipeline {
     program: &'static str,
     keys: Keys,
-    truth: TruthSink,
     /// Check every stream message's source against the announced publisher (off for a
     /// passive consumer, which records whatever is on the keys).
     check_sources: bool,
@@ -226,12 +146,13 @@ pub struct Pipeline {
     /// The next sample index expected (the sample after the last batch accepted).
     next_index: u64,
     held_truth: Vec<v1::TruthState>,
+    /// Truth that came before the plan (checked once it comes).
+    early_truth: Vec<SourcedTruth>,
     truth_check: TruthCheck,
     /// The IMU header of the first batch accepted: every later batch must match it.
     pub header0: Option<BatchHeader>,
     expected_seq: u64,
     arrivals: LineFit,
-    t_origin: Instant,
     /// Samples in the batches accepted.
     pub samples_received: u64,
     /// Samples in the batches dropped as out of order.
@@ -240,25 +161,19 @@ pub struct Pipeline {
     pub newest_index: u64,
     /// The IMU's end-of-run, once it came.
     pub imu_end: Option<v1::EndOfRun>,
-    /// When the last message arrived on the batch key.
-    pub last_batch: Instant,
-}
-
-impl Drop for Pipeline {
-    /// Nobody empties the truth inbox any more: a waiting callback is released.
-    fn drop(&mut self) {
-        self.truth.close();
-    }
+    /// When the last message from the IMU arrived on the batch key (time since the
+    /// consumer started).
+    last_batch: Duration,
 }
 
 impl Pipeline {
     /// The pipeline of a consumer of the run under `keys`; `check_sources`: accept
     /// stream messages only from the announced publishers ([`Pipeline::on_alive`]).
+    /// Its clock starts now: every later time given to it is time since this call.
     pub fn new(keys: &Keys, program: &'static str, check_sources: bool) -> Self {
         Self {
             program,
             keys: keys.clone(),
-            truth: TruthSink::default(),
             check_sources,
             sources: [None, None],
             stream: StreamStats::default(),
@@ -274,16 +189,16 @@ impl Pipeline {
             early_bytes: 0,
             next_index: 1,
             held_truth: Vec::new(),
+            early_truth: Vec::new(),
             truth_check: TruthCheck::default(),
             header0: None,
             expected_seq: 0,
             arrivals: LineFit::default(),
-            t_origin: Instant::now(),
             samples_received: 0,
             samples_out_of_order: 0,
             newest_index: 0,
             imu_end: None,
-            last_batch: Instant::now(),
+            last_batch: Duration::ZERO,
         }
     }
 
@@ -292,15 +207,11 @@ impl Pipeline {
         &self.keys
     }
 
-    /// The sink a truth subscription feeds.
-    pub fn truth_sink(&self) -> TruthSink {
-        self.truth.clone()
-    }
-
-    /// Any message of the run, routed by its key (a passive consumer's input): the
-    /// plan and its revisions, the batches (accounted; the batch is not kept), the
-    /// IMU's and the table's end-of-run, the truth. Other keys are not this pipeline's.
-    pub fn on_message(&mut self, msg: &Msg) {
+    /// Any message of the run, routed by its key (a passive consumer's input), at
+    /// `now`: the plan and its revisions, the batches (accounted; the batch is not
+    /// kept), the IMU's and the table's end-of-run, the truth. Other keys are not this
+    /// pipeline's.
+    pub fn on_message(&mut self, msg: &Msg, now: Duration) {
         let k = &self.keys;
         if msg.key == k.plan() {
             if self.plan.is_none() {
@@ -308,11 +219,14 @@ impl Pipeline {
                     // The batches that came before it, in the order they came.
                     let key = self.keys.imu_batch();
                     for (payload, source) in std::mem::take(&mut self.early) {
-                        self.on_batch(&Msg {
-                            key: &key,
-                            payload: &payload,
-                            source: source.as_deref(),
-                        });
+                        self.on_batch(
+                            &Msg {
+                                key: &key,
+                                payload: &payload,
+                                source: source.as_deref(),
+                            },
+                            now,
+                        );
                     }
                     self.early_bytes = 0;
                 }
@@ -326,7 +240,7 @@ impl Pipeline {
             }
         } else if msg.key == k.imu_batch() {
             if self.plan.is_some() {
-                self.on_batch(msg);
+                self.on_batch(msg, now);
             } else if self.early.len() < MAX_EARLY_BATCHES
                 && self.early_bytes.saturating_add(msg.payload.len()) <= MAX_EARLY_BYTES
             {
@@ -348,8 +262,53 @@ impl Pipeline {
         } else if msg.key == k.end_of_run(keys::TABLE) {
             self.on_table_end(msg);
         } else if msg.key == k.truth() {
-            self.truth.push(msg.payload, msg.source);
+            self.on_truth(msg);
         }
+    }
+
+    /// A message on the truth key: checked against the plan when it comes from the
+    /// announced table (before the plan, kept until it comes; past an open plan's end,
+    /// until the revision that covers it). At most [`MAX_TRUTH_INBOX`] wait either way:
+    /// past that a message is dropped and counted.
+    pub fn on_truth(&mut self, msg: &Msg) {
+        let t = match decode::<v1::TruthState>("TruthState", msg.payload) {
+            Ok(t) => t,
+            Err(e) => {
+                // Counted without a log line each: a flood must not flood the log.
+                self.stream.malformed_messages += 1;
+                self.stream
+                    .first_refusal
+                    .get_or_insert_with(|| format!("{}: {e}", msg.key));
+                return;
+            }
+        };
+        let Some(plan) = self.plan.clone() else {
+            if self.early_truth.len() < MAX_TRUTH_INBOX {
+                self.early_truth.push((msg.source.map(<[u8]>::to_vec), t));
+            } else {
+                self.stream.truth_dropped += 1;
+            }
+            return;
+        };
+        self.check_truth(&plan, msg.source, t);
+    }
+
+    /// Truth messages a driver could not keep (its inbox full for too long): counted.
+    pub fn on_truth_dropped(&mut self, n: u64) {
+        self.stream.truth_dropped = self.stream.truth_dropped.saturating_add(n);
+    }
+
+    fn check_truth(&mut self, plan: &Plan, from: Option<&[u8]>, t: v1::TruthState) {
+        if self.check_sources && !self.is_source(Role::Table, from) {
+            self.stream.foreign_messages += 1;
+            return;
+        }
+        if self.held_truth.len() >= MAX_TRUTH_INBOX {
+            self.stream.truth_dropped += 1;
+            return;
+        }
+        self.truth_check
+            .check(plan, self.open, t, &mut self.held_truth);
     }
 
     /// A message on the plan key while no plan is known: takes it when it is a valid
@@ -360,10 +319,7 @@ impl Pipeline {
         }
         match decode_plan_bytes(msg.payload) {
             Ok((m, p)) => {
-                (self.revision, self.open, self.tail_s) = (m.revision, m.open, m.tail_s);
-                self.plan = Some(Arc::new(p));
-                self.latest = Some(m.clone());
-                self.first = Some(m);
+                self.adopt_plan(m, p);
                 true
             }
             Err(e) => {
@@ -373,9 +329,37 @@ impl Pipeline {
         }
     }
 
+    /// Takes `m` (decoded and validated as `p`, [`decode_plan_bytes`]) as the first
+    /// plan: from the plan key ([`Pipeline::on_first_plan`]), or from where a
+    /// restarted publisher's consumers stand. Later messages on the plan key are
+    /// judged against it.
+    pub fn adopt_plan(&mut self, m: v1::TablePlan, p: Plan) {
+        (self.revision, self.open, self.tail_s) = (m.revision, m.open, m.tail_s);
+        self.plan = Some(Arc::new(p));
+        self.latest = Some(m.clone());
+        self.first = Some(m);
+        let plan = self.plan().clone();
+        for (from, t) in std::mem::take(&mut self.early_truth) {
+            self.check_truth(&plan, from.as_deref(), t);
+        }
+    }
+
     /// The plan (once the first one is taken).
     pub fn plan(&self) -> &Arc<Plan> {
         self.plan.as_ref().expect("the first plan comes first")
+    }
+
+    /// The IMU stayed silent past the consumer's timeout while its stream was
+    /// expected (the consumer's stopping rule decides that; the count is here).
+    pub fn on_silence(&mut self) {
+        self.stream.imu_silent = true;
+    }
+
+    /// A message on one of the run's keys that the consumer could not use (one of its
+    /// own, e.g. an algorithm's end-of-run that does not decode): counted, the first
+    /// reason kept.
+    pub fn count_malformed(&mut self, key: &str, e: &dyn std::fmt::Display) {
+        self.malformed(key, e);
     }
 
     fn malformed(&mut self, key: &str, e: &dyn std::fmt::Display) {
@@ -398,12 +382,12 @@ impl Pipeline {
     /// one measuring a revision of an open plan not yet here is held back). Malformed
     /// and foreign messages, batches whose IMU header changed, that do not follow the
     /// last one or reach past the plan, repeated and out-of-order ones are counted and
-    /// dropped, never caught up to.
-    pub fn on_batch(&mut self, msg: &Msg) -> Option<ImuBatch> {
+    /// dropped, never caught up to. `now`: when it arrived.
+    pub fn on_batch(&mut self, msg: &Msg, now: Duration) -> Option<ImuBatch> {
         if !self.announced_source(Role::Imu, msg) {
             return None;
         }
-        self.last_batch = Instant::now();
+        self.last_batch = now;
         let batch = match decode::<v1::ImuBatch>("ImuBatch", msg.payload)
             .and_then(|m| ImuBatch::try_from(&m))
         {
@@ -499,10 +483,8 @@ impl Pipeline {
         self.samples_received += n;
         self.newest_index = self.newest_index.max(last);
         // Least-squares slope of samples received against wall-clock arrival.
-        self.arrivals.push(
-            self.last_batch.duration_since(self.t_origin).as_secs_f64(),
-            self.samples_received as f64,
-        );
+        self.arrivals
+            .push(self.last_batch.as_secs_f64(), self.samples_received as f64);
         self.stream.received_rate_hz = self.arrivals.slope();
         Some(batch)
     }
@@ -638,27 +620,6 @@ impl Pipeline {
         }
     }
 
-    /// Periodic work: the truth received so far (from the announced table) is checked
-    /// against the plan.
-    pub fn on_tick(&mut self) {
-        let Some(plan) = self.plan.clone() else {
-            return;
-        };
-        let inbox = self.truth.take();
-        for (from, t) in inbox {
-            if self.check_sources && !self.is_source(Role::Table, from.as_deref()) {
-                self.stream.foreign_messages += 1;
-                continue;
-            }
-            if self.held_truth.len() >= MAX_TRUTH_INBOX {
-                self.truth.overflow.fetch_add(1, Ordering::Relaxed);
-                continue;
-            }
-            self.truth_check
-                .check(&plan, self.open, t, &mut self.held_truth);
-        }
-    }
-
     /// A liveliness token of the run appeared (`put`) or went away. A stream
     /// publisher's token (`alive/{process}/{zid}`) makes its session the role's source
     /// when the role has none, or when the previous one is gone (a restarted process,
@@ -780,9 +741,10 @@ impl Pipeline {
         false
     }
 
-    /// How long the batch key has been quiet.
-    pub fn quiet(&self) -> Duration {
-        self.last_batch.elapsed()
+    /// How long the IMU's batch stream has been quiet at `now` (since the consumer
+    /// started, when it never spoke).
+    pub fn quiet(&self, now: Duration) -> Duration {
+        now.saturating_sub(self.last_batch)
     }
 
     /// The end-of-run accounting, once the loop is over (and, for a subscribed
@@ -792,10 +754,9 @@ impl Pipeline {
     /// that never came, and the last sample the run needed.
     pub fn close(&mut self, count_truth: bool) -> Closing {
         self.stream.held_batches = self.held_batches.len() as u64;
-        self.on_tick();
-        self.truth.close();
-        self.stream.malformed_messages += self.truth.bad.load(Ordering::Relaxed);
-        self.stream.truth_dropped = self.truth.overflow.load(Ordering::Relaxed);
+        // Truth that came with no plan after it matches no plan.
+        self.stream.truth_mismatches += self.early_truth.len() as u64;
+        self.early_truth.clear();
         // Batches whose plan never came are not silently forgotten.
         let key = self.keys.imu_batch();
         for _ in std::mem::take(&mut self.early) {
@@ -910,68 +871,97 @@ mod tests {
     const IMU: &[u8] = b"aa";
     const TABLE: &[u8] = b"bb";
 
-    fn truth_payload(k: i64) -> Vec<u8> {
-        v1::TruthState {
-            t_ns: k,
-            ..Default::default()
-        }
-        .encode_to_vec()
-    }
-
     #[test]
-    fn a_full_truth_inbox_holds_the_sender_until_it_is_emptied_and_loses_nothing() {
-        let sink = TruthSink::default();
-        for k in 0..MAX_TRUTH_INBOX as i64 {
-            sink.push(&truth_payload(k), Some(TABLE));
+    fn truth_before_the_plan_is_checked_once_it_comes_and_a_flood_is_bounded() {
+        // Messages of two publishers are not ordered: truth can come before the plan.
+        let f = fixture();
+        let mut p = Pipeline::new(&f.keys, "test", true);
+        p.on_alive(&f.keys.alive_source(keys::TABLE, "bb"), true);
+        let plan = BenchConfig::from_toml(TWO_S_HOLD)
+            .and_then(|c| c.to_plan())
+            .unwrap();
+        let truth = |k: u32| {
+            let t = plan.truth(f64::from(k) * 0.5);
+            sinsbench_motion::wire::truth_to_wire(&plan, &t).encode_to_vec()
+        };
+        let key = f.keys.truth();
+        for k in 0..5 {
+            p.on_truth(&Msg {
+                key: &key,
+                payload: &truth(k),
+                source: Some(TABLE),
+            });
         }
-        // One more, from another thread (a Zenoh callback): it must wait for room.
-        let s2 = sink.clone();
-        let t0 = std::time::Instant::now();
-        let sender = std::thread::spawn(move || {
-            s2.push(&truth_payload(-1), Some(TABLE));
-            t0.elapsed()
+        // Foreign and malformed truth changes nothing but its counts.
+        p.on_truth(&Msg {
+            key: &key,
+            payload: &truth(1),
+            source: Some(b"cc"),
         });
-        std::thread::sleep(std::time::Duration::from_millis(200));
-        assert!(!sender.is_finished(), "the callback did not wait for room");
-        let first = sink.take();
-        let waited = sender.join().unwrap();
-        assert!(
-            waited >= std::time::Duration::from_millis(200),
-            "{waited:?}"
-        );
-        assert_eq!(first.len(), MAX_TRUTH_INBOX);
-        assert_eq!(sink.take().len(), 1);
-        assert_eq!(sink.overflow.load(Ordering::Relaxed), 0);
+        p.on_truth(&Msg {
+            key: &key,
+            payload: b"\xff\xff",
+            source: Some(TABLE),
+        });
+        assert_eq!(p.stream.malformed_messages, 1);
+        assert!(p.on_first_plan(&Msg {
+            key: &f.keys.plan(),
+            payload: &f.plan_msg,
+            source: Some(TABLE),
+        }));
+        assert_eq!(p.stream.foreign_messages, 1);
+        let c = p.close(true);
+        assert_eq!(c.last_index, 0, "no IMU header: no sample needed");
+        // Truth at 0, 0.5, ..., 2 s at 2 Hz: all five came, all agree with the plan.
+        assert_eq!(p.stream.truth_messages, 5);
+        assert_eq!(p.stream.truth_lost, 0);
+        assert_eq!(p.stream.truth_mismatches, 0);
+
+        // Before any plan at most MAX_TRUTH_INBOX wait; the rest is counted dropped.
+        let mut p = Pipeline::new(&f.keys, "test", true);
+        let m = truth(0);
+        for _ in 0..MAX_TRUTH_INBOX + 10 {
+            p.on_truth(&Msg {
+                key: &key,
+                payload: &m,
+                source: Some(TABLE),
+            });
+        }
+        p.on_truth_dropped(5);
+        assert_eq!(p.stream.truth_dropped, 15);
     }
 
     #[test]
-    fn a_stalled_or_closed_truth_inbox_drops_and_counts_without_waiting_again() {
-        let sink = TruthSink::default();
-        for k in 0..MAX_TRUTH_INBOX as i64 {
-            sink.push(&truth_payload(k), None);
-        }
-        // Nobody empties it: the first extra message waits MAX_TRUTH_WAIT, the next
-        // ones not at all; all are counted.
-        let t0 = std::time::Instant::now();
-        for k in 0..100 {
-            sink.push(&truth_payload(k), None);
-        }
-        let spent = t0.elapsed();
+    fn quiet_is_measured_on_the_time_given_from_the_imus_own_batches() {
+        let mut f = fixture();
+        let s = Duration::from_secs;
+        assert_eq!(f.p.quiet(s(3)), s(3), "never spoke: quiet since the start");
+        let b0 = f.batches[0].clone();
+        let key = f.keys.imu_batch();
         assert!(
-            spent >= MAX_TRUTH_WAIT && spent < MAX_TRUTH_WAIT * 2,
-            "{spent:?}"
+            f.p.on_batch(
+                &Msg {
+                    key: &key,
+                    payload: &b0.encode_to_vec(),
+                    source: Some(IMU),
+                },
+                s(10),
+            )
+            .is_some()
         );
-        assert_eq!(sink.overflow.load(Ordering::Relaxed), 100);
-        // Emptied: it waits again when full; closed: never.
-        sink.take();
-        for k in 0..MAX_TRUTH_INBOX as i64 {
-            sink.push(&truth_payload(k), None);
-        }
-        sink.close();
-        let t0 = std::time::Instant::now();
-        sink.push(&truth_payload(0), None);
-        assert!(t0.elapsed() < std::time::Duration::from_millis(100));
-        assert_eq!(sink.overflow.load(Ordering::Relaxed), 101);
+        assert_eq!(f.p.quiet(s(12)), s(2));
+        // A foreign message on the key does not make the IMU sound alive.
+        f.p.on_batch(
+            &Msg {
+                key: &key,
+                payload: &f.batches[1].encode_to_vec(),
+                source: Some(b"cc"),
+            },
+            s(20),
+        );
+        assert_eq!(f.p.quiet(s(21)), s(11));
+        // Time going backwards (a driver's bug) saturates at zero.
+        assert_eq!(f.p.quiet(s(1)), Duration::ZERO);
     }
 
     struct Fixture {
@@ -983,20 +973,21 @@ mod tests {
 
     /// A pipeline that took a 2 s plan from the announced table, and the real batches
     /// of its IMU (100 Hz, 10 samples each).
+    const TWO_S_HOLD: &str = r#"
+        [site]
+        latitude_deg = 45.0
+        longitude_deg = 0.0
+        [table]
+        [[table.axis]]
+        direction_enu = [0.0, 1.0, 0.0]
+        [[plan.segment]]
+        kind = "hold"
+        duration_s = 2.0
+    "#;
+
     fn fixture() -> Fixture {
-        let toml = r#"
-            [site]
-            latitude_deg = 45.0
-            longitude_deg = 0.0
-            [table]
-            [[table.axis]]
-            direction_enu = [0.0, 1.0, 0.0]
-            [[plan.segment]]
-            kind = "hold"
-            duration_s = 2.0
-        "#;
         let plan = Arc::new(
-            BenchConfig::from_toml(toml)
+            BenchConfig::from_toml(TWO_S_HOLD)
                 .and_then(|c| c.to_plan())
                 .unwrap(),
         );
@@ -1004,7 +995,9 @@ mod tests {
         let mut p = Pipeline::new(&keys, "test", true);
         p.on_alive(&keys.alive_source(keys::TABLE, "bb"), true);
         p.on_alive(&keys.alive_source(keys::IMU, "aa"), true);
-        let msg = plan_to_wire(&plan).encode_to_vec();
+        let mut wire = plan_to_wire(&plan);
+        wire.truth_rate_hz = 2.0;
+        let msg = wire.encode_to_vec();
         assert!(p.on_first_plan(&Msg {
             key: &keys.plan(),
             payload: &msg,
@@ -1038,11 +1031,14 @@ mod tests {
         fn send(&mut self, m: &v1::ImuBatch, source: Option<&[u8]>) -> bool {
             let key = self.keys.imu_batch();
             self.p
-                .on_batch(&Msg {
-                    key: &key,
-                    payload: &m.encode_to_vec(),
-                    source,
-                })
+                .on_batch(
+                    &Msg {
+                        key: &key,
+                        payload: &m.encode_to_vec(),
+                        source,
+                    },
+                    Duration::ZERO,
+                )
                 .is_some()
         }
     }
@@ -1055,21 +1051,27 @@ mod tests {
         let f = fixture();
         let mut p = Pipeline::new(&f.keys, "recorder", false);
         let batch = |p: &mut Pipeline, b: &v1::ImuBatch| {
-            p.on_message(&Msg {
-                key: &f.keys.imu_batch(),
-                payload: &b.encode_to_vec(),
-                source: None,
-            })
+            p.on_message(
+                &Msg {
+                    key: &f.keys.imu_batch(),
+                    payload: &b.encode_to_vec(),
+                    source: None,
+                },
+                Duration::ZERO,
+            )
         };
         for b in &f.batches[..5] {
             batch(&mut p, b);
         }
         assert_eq!(p.samples_received, 0);
-        p.on_message(&Msg {
-            key: &f.keys.plan(),
-            payload: &f.plan_msg,
-            source: None,
-        });
+        p.on_message(
+            &Msg {
+                key: &f.keys.plan(),
+                payload: &f.plan_msg,
+                source: None,
+            },
+            Duration::ZERO,
+        );
         for b in &f.batches[5..] {
             batch(&mut p, b);
         }
@@ -1083,11 +1085,14 @@ mod tests {
         let f = fixture();
         let mut p = Pipeline::new(&f.keys, "recorder", false);
         for b in &f.batches[..3] {
-            p.on_message(&Msg {
-                key: &f.keys.imu_batch(),
-                payload: &b.encode_to_vec(),
-                source: None,
-            });
+            p.on_message(
+                &Msg {
+                    key: &f.keys.imu_batch(),
+                    payload: &b.encode_to_vec(),
+                    source: None,
+                },
+                Duration::ZERO,
+            );
         }
         p.close(false);
         assert_eq!(p.stream.malformed_messages, 3);

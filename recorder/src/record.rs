@@ -81,6 +81,7 @@ pub async fn run(
     let sub = session.declare_subscriber(k.all()).await.map_err(z)?;
     // Passive: it records whatever is on the keys, so it checks no source ids.
     let mut accounting = Pipeline::new(k, RECORDER, false);
+    let origin = Instant::now();
     // The same channels as the live view's, at full rate: a recording opened in
     // Foxglove looks like the live run.
     let mut viewer = crate::view::Viewer::default();
@@ -111,7 +112,7 @@ pub async fn run(
                         rec.write_view(&m, at)?;
                     }
                 }
-                accounting.on_message(&Msg { key, payload: &payload, source: None });
+                accounting.on_message(&Msg { key, payload: &payload, source: None }, origin.elapsed());
                 if let Some(topic) = k.relative(key) {
                     let ended = match topic.split('/').collect::<Vec<_>>().as_slice() {
                         ["eor", name] | ["nav", name, "eor"] => Some(name.to_string()),

@@ -24,7 +24,7 @@ impl SampleClock {
 
     /// The nominal time of sample `k` (s), `k / rate_hz` correctly rounded.
     pub fn t_s(&self, k: u64) -> f64 {
-        k as f64 / f64::from(self.rate_hz)
+        tick_time_s(k, f64::from(self.rate_hz))
     }
 
     /// The nominal time of sample `k` rounded to the nearest nanosecond.
@@ -39,6 +39,13 @@ impl SampleClock {
     pub fn last_index_at(&self, t_s: f64) -> u64 {
         (t_s * f64::from(self.rate_hz) + 1e-9).floor().max(0.0) as u64
     }
+}
+
+/// The time of tick `k` of a stream at a rate that need not be whole (the table's
+/// truth stream at `truth_rate_hz`): `k / rate_hz`, one correctly rounded division, as
+/// [`SampleClock::t_s`] (never `k * (1 / rate_hz)`, which is an ulp off for some `k`).
+pub fn tick_time_s(k: u64, rate_hz: f64) -> f64 {
+    k as f64 / rate_hz
 }
 
 #[cfg(test)]

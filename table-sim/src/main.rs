@@ -65,12 +65,13 @@ async fn serve(
     session: zenoh::Session,
     shutdown: tokio::sync::watch::Receiver<bool>,
 ) -> Result<bool> {
-    let cfg = table_sim::service::TableService {
+    let cfg = table_sim::service::TableConfig {
         plan: Arc::new(plan),
         run,
         keys: cli.bus.keys()?,
+        zid: session.zid().to_string(),
     };
-    let outcome = table_sim::service::run(cfg, session, shutdown).await?;
+    let outcome = table_sim::service::run(cfg, &session, shutdown).await?;
     eprintln!(
         "table-sim: {} truth messages{}",
         outcome.truth_messages,

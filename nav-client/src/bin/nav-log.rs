@@ -597,7 +597,7 @@ fn export(a: ExportArgs<'_>) -> Result<bool> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let mut emulator = Imu::new(plan.clone(), imu.clone());
     let last = emulator.last_index_at(end_s);
-    let h = imu.interval_s();
+    let clock = imu.clock();
     let imu_path = out.join("imu.csv");
     let mut w = BufWriter::new(
         std::fs::File::create(&imu_path)
@@ -611,7 +611,7 @@ fn export(a: ExportArgs<'_>) -> Result<bool> {
     writeln!(w, "{}", bench_log::imu_csv_header(imu.form))?;
     for _ in 0..last {
         let s = emulator.next_sample();
-        let line = bench_log::imu_csv_line(s.index as f64 * h + origin_s, &s, imu.form)
+        let line = bench_log::imu_csv_line(clock.t_s(s.index) + origin_s, &s, imu.form)
             .with_context(|| format!("sample {} has no {:?} values", s.index, imu.form))?;
         writeln!(w, "{line}")?;
     }

@@ -1,0 +1,570 @@
+//! The one IO driver of the services: runs any sans-IO core
+//! ([`sinsbench_cores::Core`]) over a Zenoh session. It declares what the core's
+//! [`Wiring`] lists, feeds it every message, liveliness change, match, query and reply
+//! with the time, and carries out its steps: puts (every result goes back to the core:
+//! a failed put is an [`Event::PutFailed`] with its cause), replies, gets, tokens, and
+//! the waits (precise ones spin their last microseconds, for realtime pacing).
+//!
+//! Every callback hands its sample to one bounded queue in arrival order (a full queue
+//! holds the transport back: nothing is dropped); an [`SubKind::Inbox`] subscription
+//! has its own back-pressured inbox ([`TruthInbox`]) that is emptied into the core at
+//! every step. Signals arrive as [`Event::Shutdown`]; what the core does then is its
+//! own rule.
+
+use crate::inbox::{MAX_TRUTH_WAIT, TruthInbox};
+use sinsbench_cores::{
+    Action, Congestion, Core, Deadline, Event, Id, Now, Reply, Step, SubKind, Wiring,
+};
+use std::collections::HashMap;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
+use std::time::Instant;
+use tokio::sync::{Notify, watch};
+use zenoh::qos::CongestionControl;
+use zenoh::query::Query;
+use zenoh::sample::{Sample, SampleKind};
+
+/// Messages waiting for the core, at most (then the callbacks wait: back-pressure).
+pub const QUEUE: usize = 1024;
+
+/// Messages an inbox subscription holds, at most.
+pub const INBOX: usize = sinsbench_nav::stream::MAX_TRUTH_INBOX;
+
+/// Replies to one get, at most (the rest are not read).
+pub const MAX_REPLIES: usize = 1024;
+
+/// A declaration the driver could not make.
+#[derive(Debug, thiserror::Error)]
+#[error("zenoh: {what}: {error}")]
+pub struct DriverError {
+    pub what: String,
+    pub error: String,
+}
+
+fn err(what: impl Into<String>) -> impl FnOnce(zenoh::Error) -> DriverError {
+    let what = what.into();
+    move |e| DriverError {
+        what,
+        error: e.to_string(),
+    }
+}
+
+/// What a callback hands over.
+enum Incoming {
+    Sample(Id, Sample),
+    Alive(Sample),
+    Matched(Id, bool),
+    Query(Id, u64, Query),
+    Replies(Id, Vec<Reply>),
+    Tokens(Id, Vec<String>),
+}
+
+/// The sending side every callback holds: the queue and the driver's wake-up.
+#[derive(Clone)]
+struct Tx {
+    queue: SyncSender<Incoming>,
+    wake: Arc<Notify>,
+}
+
+impl Tx {
+    fn send(&self, i: Incoming) {
+        // A closed queue: the driver is gone and nothing is waiting for this.
+        if self.queue.send(i).is_ok() {
+            self.wake.notify_one();
+        }
+    }
+}
+
+/// What the driver declared for a core.
+/// (Fields drop in this order: a matching listener before its publisher.)
+struct Declared {
+    _listeners: Vec<zenoh::matching::MatchingListener<()>>,
+    publishers: Vec<zenoh::pubsub::Publisher<'static>>,
+    inboxes: Vec<(Id, String, TruthInbox)>,
+    _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
+    _queryables: Vec<zenoh::query::Queryable<()>>,
+    tokens: Vec<zenoh::liveliness::LivelinessToken>,
+}
+
+async fn declare(
+    session: &zenoh::Session,
+    w: &Wiring,
+    tx: &Tx,
+    now: impl Fn() -> Now,
+    core: &mut impl Core,
+) -> Result<Declared, DriverError> {
+    let mut d = Declared {
+        _listeners: Vec::new(),
+        publishers: Vec::new(),
+        inboxes: Vec::new(),
+        _subscribers: Vec::new(),
+        _queryables: Vec::new(),
+        tokens: Vec::new(),
+    };
+    for (id, s) in w.subscriptions.iter().enumerate() {
+        match s.kind {
+            SubKind::Queue => {
+                let tx = tx.clone();
+                let sub = session
+                    .declare_subscriber(s.key.clone())
+                    .callback(move |sample| tx.send(Incoming::Sample(id, sample)))
+                    .await
+                    .map_err(err(format!("subscribing to {}", s.key)))?;
+                d._subscribers.push(sub);
+            }
+            SubKind::Inbox => {
+                let inbox = TruthInbox::new(INBOX, MAX_TRUTH_WAIT);
+                let (sink, wake) = (inbox.clone(), tx.wake.clone());
+                let sub = session
+                    .declare_subscriber(s.key.clone())
+                    .callback(move |sample| {
+                        let source = sample.attachment().map(|a| a.to_bytes().to_vec());
+                        sink.push(sample.payload().to_bytes().to_vec(), source);
+                        wake.notify_one();
+                    })
+                    .await
+                    .map_err(err(format!("subscribing to {}", s.key)))?;
+                d._subscribers.push(sub);
+                d.inboxes.push((id, s.key.clone(), inbox));
+            }
+            SubKind::Liveliness => {
+                let tx = tx.clone();
+                let sub = session
+                    .liveliness()
+                    .declare_subscriber(s.key.clone())
+                    .history(true)
+                    .callback(move |sample| tx.send(Incoming::Alive(sample)))
+                    .await
+                    .map_err(err(format!("subscribing to the tokens {}", s.key)))?;
+                d._subscribers.push(sub);
+            }
+        }
+    }
+    for (id, p) in w.publishers.iter().enumerate() {
+        let publisher = session
+            .declare_publisher(p.key.clone())
+            .congestion_control(match p.congestion {
+                Congestion::Block => CongestionControl::Block,
+                Congestion::Drop => CongestionControl::Drop,
+            })
+            .express(p.express)
+            .await
+            .map_err(err(format!("publishing on {}", p.key)))?;
+        if p.watch_matching {
+            let tx = tx.clone();
+            let listener = publisher
+                .matching_listener()
+                .callback(move |s| tx.send(Incoming::Matched(id, s.matching())))
+                .await
+                .map_err(err(format!("watching the subscribers of {}", p.key)))?;
+            d._listeners.push(listener);
+            // The listener reports changes; the state at its start comes from the status.
+            let status = publisher
+                .matching_status()
+                .await
+                .map_err(err(format!("the subscribers of {}", p.key)))?;
+            core.handle(
+                now(),
+                Event::Matched {
+                    publisher: id,
+                    matched: status.matching(),
+                },
+            );
+        }
+        d.publishers.push(publisher);
+    }
+    let next_query = Arc::new(AtomicU64::new(0));
+    for (id, key) in w.queryables.iter().enumerate() {
+        let (tx, next) = (tx.clone(), next_query.clone());
+        let q = session
+            .declare_queryable(key.clone())
+            .callback(move |query| {
+                let n = next.fetch_add(1, Ordering::Relaxed);
+                tx.send(Incoming::Query(id, n, query));
+            })
+            .await
+            .map_err(err(format!("answering on {key}")))?;
+        d._queryables.push(q);
+    }
+    Ok(d)
+}
+
+/// Runs `core` (one that hands nothing to its service) over `session` until it is
+/// done; its outcome ([`run_with`]).
+pub async fn run<C: Core<Output = std::convert::Infallible>>(
+    session: &zenoh::Session,
+    core: C,
+    shutdown: watch::Receiver<bool>,
+) -> Result<C::Outcome, DriverError> {
+    run_with(session, core, shutdown, |never| match never {}).await
+}
+
+/// Runs `core` over `session` until it is done, handing what it outputs to `output`;
+/// its outcome. A declaration Zenoh refuses is the only error here: everything that
+/// happens during the run is the core's to judge.
+pub async fn run_with<C: Core>(
+    session: &zenoh::Session,
+    mut core: C,
+    mut shutdown: watch::Receiver<bool>,
+    mut output: impl FnMut(C::Output),
+) -> Result<C::Outcome, DriverError> {
+    let origin = Instant::now();
+    let now = || Now {
+        mono: origin.elapsed(),
+        unix_ns: crate::unix_now_ns(),
+    };
+    let wiring = core.wiring();
+    let (queue, rx) = sync_channel(QUEUE);
+    let tx = Tx {
+        queue,
+        wake: Arc::new(Notify::new()),
+    };
+    let mut d = declare(session, &wiring, &tx, now, &mut core).await?;
+    let mut queries: HashMap<u64, Query> = HashMap::new();
+    let mut shutdown_sent = false;
+    let mut next_tick = wiring.tick.map(|t| origin + t);
+    loop {
+        feed(&mut core, &rx, &d, &mut queries, &now);
+        if !shutdown_sent && *shutdown.borrow() {
+            shutdown_sent = true;
+            core.handle(now(), Event::Shutdown);
+        }
+        if let (Some(at), Some(period)) = (next_tick, wiring.tick)
+            && Instant::now() >= at
+        {
+            core.handle(now(), Event::Tick);
+            next_tick = Some(Instant::now() + period);
+        }
+        match core.step(now()) {
+            Step::Act(a) => act(session, &mut core, &mut d, &mut queries, &tx, a, &now).await?,
+            Step::Output(x) => output(x),
+            Step::Yield => tokio::task::yield_now().await,
+            Step::Done(o) => return Ok(o),
+            Step::Wait { until } => {
+                let tick = next_tick.map(|at| Deadline::coarse(at.duration_since(origin)));
+                let until = sinsbench_cores::earliest(until, tick);
+                let sleep = async {
+                    match until {
+                        Some(Deadline { at, precise: true }) => {
+                            crate::sleep_until_precise(origin + at).await
+                        }
+                        Some(Deadline { at, .. }) => {
+                            tokio::time::sleep_until((origin + at).into()).await
+                        }
+                        None => std::future::pending().await,
+                    }
+                };
+                tokio::select! {
+                    biased;
+                    _ = shutdown.changed(), if !shutdown_sent => {}
+                    _ = tx.wake.notified() => {}
+                    _ = sleep => {}
+                }
+            }
+        }
+    }
+}
+
+/// Everything that arrived, into the core: the queue in arrival order, then each
+/// inbox.
+fn feed<C: Core>(
+    core: &mut C,
+    rx: &Receiver<Incoming>,
+    d: &Declared,
+    queries: &mut HashMap<u64, Query>,
+    now: &impl Fn() -> Now,
+) {
+    loop {
+        let i = match rx.try_recv() {
+            Ok(i) => i,
+            Err(TryRecvError::Empty | TryRecvError::Disconnected) => break,
+        };
+        match i {
+            Incoming::Sample(sub, s) => {
+                let payload = s.payload().to_bytes();
+                let source = s.attachment().map(|a| a.to_bytes());
+                core.handle(
+                    now(),
+                    Event::Message {
+                        sub,
+                        key: s.key_expr().as_str(),
+                        payload: &payload,
+                        source: source.as_deref(),
+                    },
+                );
+            }
+            Incoming::Alive(s) => core.handle(
+                now(),
+                Event::Alive {
+                    key: s.key_expr().as_str(),
+                    put: s.kind() == SampleKind::Put,
+                },
+            ),
+            Incoming::Matched(publisher, matched) => {
+                core.handle(now(), Event::Matched { publisher, matched })
+            }
+            Incoming::Query(queryable, query, q) => {
+                let payload = q
+                    .payload()
+                    .map(|p| p.to_bytes().to_vec())
+                    .unwrap_or_default();
+                queries.insert(query, q);
+                core.handle(
+                    now(),
+                    Event::Query {
+                        queryable,
+                        query,
+                        payload: &payload,
+                    },
+                );
+            }
+            Incoming::Replies(request, replies) => {
+                core.handle(now(), Event::Replies { request, replies })
+            }
+            Incoming::Tokens(request, keys) => {
+                for key in &keys {
+                    core.handle(now(), Event::Alive { key, put: true });
+                }
+                core.handle(
+                    now(),
+                    Event::Replies {
+                        request,
+                        replies: Vec::new(),
+                    },
+                );
+            }
+        }
+    }
+    for (sub, key, inbox) in &d.inboxes {
+        let (messages, dropped) = inbox.take();
+        for (payload, source) in messages {
+            core.handle(
+                now(),
+                Event::Message {
+                    sub: *sub,
+                    key,
+                    payload: &payload,
+                    source: source.as_deref(),
+                },
+            );
+        }
+        if dropped > 0 {
+            core.handle(
+                now(),
+                Event::Dropped {
+                    sub: *sub,
+                    n: dropped,
+                },
+            );
+        }
+    }
+}
+
+/// Carries out one action.
+async fn act<C: Core>(
+    session: &zenoh::Session,
+    core: &mut C,
+    d: &mut Declared,
+    queries: &mut HashMap<u64, Query>,
+    tx: &Tx,
+    a: Action,
+    now: &impl Fn() -> Now,
+) -> Result<(), DriverError> {
+    match a {
+        Action::DeclareToken(key) => {
+            let token = session
+                .liveliness()
+                .declare_token(key.clone())
+                .await
+                .map_err(err(format!("the token {key}")))?;
+            d.tokens.push(token);
+        }
+        Action::Publish {
+            publisher,
+            payload,
+            attachment,
+        } => {
+            let Some(p) = d.publishers.get(publisher) else {
+                core.handle(
+                    now(),
+                    Event::PutFailed {
+                        publisher,
+                        error: format!("no publisher {publisher} in the core's wiring"),
+                    },
+                );
+                return Ok(());
+            };
+            let put = p.put(payload);
+            let result = match attachment {
+                Some(a) => put.attachment(a).await,
+                None => put.await,
+            };
+            if let Err(e) = result {
+                core.handle(
+                    now(),
+                    Event::PutFailed {
+                        publisher,
+                        error: e.to_string(),
+                    },
+                );
+            }
+        }
+        Action::Reply {
+            query,
+            payload,
+            attachment,
+        } => match queries.remove(&query) {
+            Some(q) => {
+                let reply = q.reply(q.key_expr().clone(), payload);
+                let result = match attachment {
+                    Some(a) => reply.attachment(a).await,
+                    None => reply.await,
+                };
+                if let Err(e) = result {
+                    // The querier's loss (it may have timed out): said once, here.
+                    tracing::warn!("could not answer a query on {}: {e}", q.key_expr());
+                }
+            }
+            None => tracing::warn!("a reply to query {query}, which is not waiting"),
+        },
+        Action::Get {
+            request,
+            key,
+            timeout,
+        } => {
+            let (session, tx) = (session.clone(), tx.clone());
+            tokio::spawn(async move {
+                let mut out = Vec::new();
+                if let Ok(replies) = session.get(key).timeout(timeout).await {
+                    while let Ok(r) = replies.recv_async().await {
+                        if let Ok(s) = r.result()
+                            && out.len() < MAX_REPLIES
+                        {
+                            let replier = s
+                                .attachment()
+                                .map(|a| String::from_utf8_lossy(&a.to_bytes()).into_owned());
+                            out.push(Reply {
+                                payload: s.payload().to_bytes().to_vec(),
+                                replier,
+                            });
+                        }
+                    }
+                }
+                tx.send(Incoming::Replies(request, out));
+            });
+        }
+        Action::GetTokens { request, key } => {
+            let (session, tx) = (session.clone(), tx.clone());
+            tokio::spawn(async move {
+                let mut keys = Vec::new();
+                if let Ok(replies) = session.liveliness().get(key).await {
+                    while let Ok(r) = replies.recv_async().await {
+                        if let Ok(s) = r.result()
+                            && keys.len() < MAX_REPLIES
+                        {
+                            keys.push(s.key_expr().as_str().to_string());
+                        }
+                    }
+                }
+                tx.send(Incoming::Tokens(request, keys));
+            });
+        }
+    }
+    Ok(())
+}
+
+/// The driver itself, with a small core over an in-process session.
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sinsbench_cores::{Publication, Subscription};
+    use std::time::Duration;
+
+    /// A core that publishes `n` messages on its own key once someone subscribes, reads
+    /// them back, and is done when it has all of them (or at the deadline).
+    struct Echo {
+        key: String,
+        n: u64,
+        sent: u64,
+        got: Vec<u64>,
+        matched: bool,
+        deadline: Duration,
+    }
+
+    impl Core for Echo {
+        type Outcome = Vec<u64>;
+        type Output = std::convert::Infallible;
+        fn wiring(&self) -> Wiring {
+            Wiring {
+                subscriptions: vec![Subscription {
+                    key: self.key.clone(),
+                    kind: SubKind::Queue,
+                }],
+                publishers: vec![Publication {
+                    key: self.key.clone(),
+                    congestion: Congestion::Block,
+                    express: false,
+                    watch_matching: true,
+                }],
+                queryables: Vec::new(),
+                tick: None,
+            }
+        }
+        fn handle(&mut self, _now: Now, e: Event<'_>) {
+            match e {
+                Event::Matched { matched, .. } => self.matched = matched,
+                Event::Message {
+                    payload, source, ..
+                } => {
+                    assert_eq!(source, Some(&b"me"[..]));
+                    self.got
+                        .push(u64::from_le_bytes(payload.try_into().unwrap()));
+                }
+                _ => {}
+            }
+        }
+        fn step(&mut self, now: Now) -> Step<Vec<u64>> {
+            // (Echo hands nothing to a service.)
+            if self.got.len() as u64 == self.n || now.mono > self.deadline {
+                return Step::Done(std::mem::take(&mut self.got));
+            }
+            if self.matched && self.sent < self.n {
+                self.sent += 1;
+                return Step::Act(Action::Publish {
+                    publisher: 0,
+                    payload: self.sent.to_le_bytes().to_vec(),
+                    attachment: Some(b"me".to_vec()),
+                });
+            }
+            Step::Wait {
+                until: Some(Deadline::coarse(self.deadline)),
+            }
+        }
+    }
+
+    #[test]
+    fn a_core_publishes_and_hears_its_own_messages_in_order_over_zenoh() {
+        let rt = tokio::runtime::Runtime::new().unwrap();
+        rt.block_on(async {
+            let mut c = zenoh::Config::default();
+            c.insert_json5("listen/endpoints", r#"["tcp/127.0.0.1:0"]"#)
+                .unwrap();
+            c.insert_json5("scouting/multicast/enabled", "false")
+                .unwrap();
+            let session = zenoh::open(c).await.unwrap();
+            let (_tx, rx) = watch::channel(false);
+            let core = Echo {
+                key: "driver-test/echo".into(),
+                n: 2000,
+                sent: 0,
+                got: Vec::new(),
+                matched: false,
+                deadline: Duration::from_secs(20),
+            };
+            let got = run(&session, core, rx).await.unwrap();
+            assert_eq!(got, (1..=2000).collect::<Vec<_>>());
+            session.close().await.unwrap();
+        });
+    }
+}

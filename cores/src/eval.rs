@@ -1,0 +1,1 @@
+//! The IMU's run, without IO (written next).

@@ -1,0 +1,721 @@
+//! The navigator's run, without IO: takes the first plan from the announced table,
+//! reads the run's streams through the stream pipeline ([`Pipeline`]: sources,
+//! revisions, accounting, the truth check), navigates every batch it releases, scores
+//! the solution against the truth, answers where the streams stand (`ack/nav-client`,
+//! for a restarted publisher), ends the stream by the consumer's stopping rules
+//! ([`StreamEnd`]), waits (bounded) for the table's end-of-run so that the truth is
+//! counted whole, and concludes the report with the pipeline's counts.
+
+use crate::rules::{End, StreamEnd};
+use crate::{Action, Congestion, Core, Deadline, Event, Id, Now, Publication, Step, SubKind};
+use crate::{Subscription, Wiring};
+use prost::Message;
+use sinsbench_imu::wire::ImuBatch;
+use sinsbench_motion::Plan;
+use sinsbench_nav::latency::LatencyHistogram;
+use sinsbench_nav::report::{Ending, Identity, Report, SeriesPoint};
+use sinsbench_nav::session::{NavOptions, NavSession};
+use sinsbench_nav::strapdown::NavState;
+use sinsbench_nav::stream::{MAX_EARLY_BATCHES, MAX_EARLY_BYTES, Msg, Pipeline};
+use sinsbench_proto::keys::{self, Keys};
+use sinsbench_proto::v1;
+use std::collections::VecDeque;
+use std::sync::Arc;
+use std::time::Duration;
+
+/// What the navigator runs.
+#[derive(Clone, Debug)]
+pub struct NavConfig {
+    pub opts: NavOptions,
+    pub keys: Keys,
+    pub algorithm: String,
+    pub scenario: String,
+    pub ready_timeout_s: f64,
+    pub silence_timeout_s: f64,
+    /// How long to wait for a vanished IMU or table to come back and resume (s; 0:
+    /// a vanished publisher ends the run).
+    pub resume_window_s: f64,
+    /// Publish the solution at every IMU sample on `nav/{algorithm}/solution` (and an
+    /// end-of-run on `nav/{algorithm}/eor`), for the evaluator or any monitor.
+    pub publish_solution: bool,
+    /// Hand the error series to the service as it is produced ([`Step::Output`]: a
+    /// file, so that the memory of a run stays flat in its length); otherwise it stays
+    /// in [`NavOutcome::series`].
+    pub stream_series: bool,
+    /// This session's Zenoh id (its token; the attachment of its stream positions).
+    pub zid: String,
+}
+
+/// The run's result.
+#[derive(Clone, Debug)]
+pub struct NavOutcome {
+    pub report: Report,
+    /// The series, when it was not handed out as it came.
+    pub series: Vec<SeriesPoint>,
+    /// The first put that failed (the report, the end-of-run, a solution, a status):
+    /// the report is still whole, but someone waiting for it on the wire did not get
+    /// it.
+    pub publish_error: Option<String>,
+}
+
+/// A run that could not be made.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum NavError {
+    #[error("no valid plan from table-sim within {0} s")]
+    NoPlan(f64),
+    #[error("shut down before a plan arrived")]
+    Shutdown,
+    #[error("no IMU batch within {0} s of the plan")]
+    NoImu(f64),
+}
+
+pub const SUB_ALIVE: Id = 0;
+pub const SUB_PLAN: Id = 1;
+pub const SUB_BATCH: Id = 2;
+pub const SUB_IMU_EOR: Id = 3;
+pub const SUB_TABLE_EOR: Id = 4;
+pub const SUB_TRUTH: Id = 5;
+pub const PUB_STATUS: Id = 0;
+pub const PUB_REPORT: Id = 1;
+pub const PUB_ERRORS: Id = 2;
+pub const PUB_EOR: Id = 3;
+pub const PUB_SOLUTION: Id = 4;
+pub const PUB_SOLUTION_EOR: Id = 5;
+const PUB_NAMES: [&str; 6] = [
+    "status",
+    "report",
+    "error series",
+    "end-of-run",
+    "solution",
+    "solution end-of-run",
+];
+pub const Q_ACK: Id = 0;
+
+/// The status goes out at most this often.
+const STATUS_EVERY: Duration = Duration::from_millis(200);
+
+/// After a signal, how long an IMU that is already gone has to show (a signal often
+/// follows the loss that caused it: compose stops every container once one exits), so
+/// that the report names the loss, not just the signal.
+pub const SIGNAL_GRACE: Duration = Duration::from_millis(250);
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Phase {
+    /// Waiting for the first plan, until the deadline (0: not started).
+    Plan(Duration),
+    Running,
+    /// A signal came: until the deadline, for a loss to show.
+    Grace(Duration),
+    /// The stream is over: waiting (until the deadline) for the table's end-of-run.
+    Closing(Duration),
+    /// The report is out: waiting (until the deadline) for the solution's
+    /// subscribers to have it all and leave.
+    Draining(Duration),
+}
+
+/// A message kept while no plan is known, with its subscription.
+type Early = (Id, Vec<u8>, Option<Vec<u8>>);
+
+/// The navigator's run.
+pub struct NavCore {
+    cfg: NavConfig,
+    phase: Phase,
+    out: VecDeque<Action>,
+    failed: Option<NavError>,
+    interrupted: bool,
+    pipeline: Pipeline,
+    early: Vec<Early>,
+    early_bytes: usize,
+    rules: Option<StreamEnd>,
+    end: Option<End>,
+    nav: Option<NavSession>,
+    /// Realtime pacing: the plan's wall-clock start (Unix ns) and the samples'
+    /// latencies from their instants to their arrival here.
+    latency: Option<(i64, LatencyHistogram)>,
+    /// Series points handed out or published so far (when they stay in the session).
+    published: usize,
+    live: bool,
+    solution_matched: bool,
+    last_status: Option<Duration>,
+    publish_error: Option<String>,
+    report: Option<Report>,
+    /// The series handed out as it came, waiting for the next output step.
+    pending_series: Vec<SeriesPoint>,
+}
+
+impl NavCore {
+    pub fn new(cfg: NavConfig) -> Self {
+        Self {
+            phase: Phase::Plan(Duration::ZERO),
+            out: VecDeque::new(),
+            failed: None,
+            interrupted: false,
+            pipeline: Pipeline::new(&cfg.keys, "nav-client", true),
+            early: Vec::new(),
+            early_bytes: 0,
+            rules: None,
+            end: None,
+            nav: None,
+            latency: None,
+            published: 0,
+            live: false,
+            solution_matched: false,
+            last_status: None,
+            publish_error: None,
+            report: None,
+            pending_series: Vec::new(),
+            cfg,
+        }
+    }
+
+    /// The pipeline (its counts and the plan), for tests and monitors.
+    pub fn pipeline(&self) -> &Pipeline {
+        &self.pipeline
+    }
+
+    fn put(&mut self, publisher: Id, payload: Vec<u8>) {
+        self.out.push_back(Action::Publish {
+            publisher,
+            payload,
+            attachment: None,
+        });
+    }
+
+    fn on_first_plan(&mut self, now: Now, msg: &Msg) {
+        if !self.pipeline.on_first_plan(msg) {
+            return;
+        }
+        let m = self.pipeline.first.clone().expect("just taken");
+        if m.pacing == v1::Pacing::Realtime as i32 && m.start_unix_ns > 0 {
+            self.latency = Some((m.start_unix_ns, LatencyHistogram::default()));
+        }
+        let s = Duration::from_secs_f64;
+        self.rules = Some(StreamEnd::new(
+            now.mono,
+            s(self.cfg.ready_timeout_s),
+            s(self.cfg.silence_timeout_s),
+            s(self.cfg.resume_window_s),
+        ));
+        self.phase = Phase::Running;
+        // What came before the plan, in the order it came.
+        self.early_bytes = 0;
+        for (sub, payload, source) in std::mem::take(&mut self.early) {
+            let key = self.key_of(sub);
+            self.on_stream(
+                now,
+                sub,
+                &Msg {
+                    key: &key,
+                    payload: &payload,
+                    source: source.as_deref(),
+                },
+            );
+        }
+    }
+
+    fn key_of(&self, sub: Id) -> String {
+        let k = &self.cfg.keys;
+        match sub {
+            SUB_PLAN => k.plan(),
+            SUB_BATCH => k.imu_batch(),
+            SUB_IMU_EOR => k.end_of_run(keys::IMU),
+            SUB_TABLE_EOR => k.end_of_run(keys::TABLE),
+            _ => k.truth(),
+        }
+    }
+
+    /// A message on one of the streams while a plan is known.
+    fn on_stream(&mut self, now: Now, sub: Id, msg: &Msg) {
+        match sub {
+            SUB_PLAN => {
+                let before = self.pipeline.plan().clone();
+                let nav = &mut self.nav;
+                let released = self.pipeline.on_plan(msg, |p| extend(nav, p, &before));
+                for b in &released {
+                    self.navigate(b, now.unix_ns);
+                }
+            }
+            SUB_BATCH => {
+                if let Some(b) = self.pipeline.on_batch(msg, now.mono) {
+                    self.navigate(&b, now.unix_ns);
+                    self.status(now);
+                }
+            }
+            SUB_IMU_EOR => self.pipeline.on_imu_end(msg),
+            SUB_TABLE_EOR => {
+                self.pipeline.on_table_end(msg);
+            }
+            _ => self.pipeline.on_truth(msg),
+        }
+    }
+
+    /// Navigates one batch the pipeline released in order, which arrived (or was
+    /// released, when it had been held) at `arrival_ns` (Unix ns).
+    fn navigate(&mut self, batch: &ImuBatch, arrival_ns: i64) {
+        if let Some((start_ns, h)) = &mut self.latency {
+            for s in &batch.samples {
+                h.record_ns(arrival_ns.saturating_sub(start_ns.saturating_add(s.t_ns)));
+            }
+        }
+        let h0 = self
+            .pipeline
+            .header0
+            .expect("a released batch set the header");
+        let (opts, plan) = (&self.cfg.opts, self.pipeline.plan());
+        let ns = self
+            .nav
+            .get_or_insert_with(|| NavSession::new(plan.clone(), h0.imu_params(), opts.clone()));
+        for s in &batch.samples {
+            if let Some(k) = ns.push(s)
+                && self.cfg.publish_solution
+            {
+                let m = solution_to_wire(&self.cfg.algorithm, k, h0.rate_hz, ns.state());
+                self.out.push_back(Action::Publish {
+                    publisher: PUB_SOLUTION,
+                    payload: m.encode_to_vec(),
+                    attachment: None,
+                });
+            }
+        }
+        self.series_out();
+    }
+
+    /// The series points produced since the last call: to the live error key while
+    /// someone listens, and to the service when it writes them as they come.
+    fn series_out(&mut self) {
+        let Some(ns) = &mut self.nav else { return };
+        let points = if self.cfg.stream_series {
+            ns.take_series()
+        } else {
+            let new = ns.series()[self.published..].to_vec();
+            self.published = ns.series().len();
+            new
+        };
+        if self.live {
+            for pt in &points {
+                let m = error_sample(&self.cfg.algorithm, pt).encode_to_vec();
+                self.out.push_back(Action::Publish {
+                    publisher: PUB_ERRORS,
+                    payload: m,
+                    attachment: None,
+                });
+            }
+        }
+        if self.cfg.stream_series {
+            self.pending_series.extend(points);
+        }
+    }
+
+    fn status(&mut self, now: Now) {
+        if self
+            .last_status
+            .is_some_and(|t| now.mono.saturating_sub(t) < STATUS_EVERY)
+        {
+            return;
+        }
+        let Some(ns) = &self.nav else { return };
+        self.last_status = Some(now.mono);
+        let m = status(&self.pipeline, ns.state().t_s).encode_to_vec();
+        self.put(PUB_STATUS, m);
+    }
+
+    /// In an open plan with nothing queued, the IMU is legitimately idle (fast pacing,
+    /// waiting for the next command).
+    fn idle(&self) -> bool {
+        let p = &self.pipeline;
+        p.open
+            && self.nav.as_ref().zip(p.header0).is_some_and(|(ns, h)| {
+                let lead_s = h.delays.max_abs_ns() as f64 * 1e-9;
+                ns.state().t_s >= p.plan().duration_s() - lead_s - 1.0 / f64::from(h.rate_hz)
+            })
+    }
+
+    /// Whether the stream is over now, and why.
+    fn check_end(&mut self, now: Now) {
+        if self.end.is_some() || self.phase != Phase::Running {
+            return;
+        }
+        let idle = self.idle();
+        let Some(rules) = &mut self.rules else { return };
+        self.end = rules.check(now.mono, &self.pipeline, idle, true);
+        if self.end == Some(End::Silent) {
+            self.pipeline.on_silence();
+        }
+    }
+
+    /// The stream is over: the wait for the table's end-of-run, when the truth is to
+    /// be counted and it has not come.
+    fn close(&mut self, now: Now) {
+        let truth_rate_hz = self
+            .pipeline
+            .first
+            .as_ref()
+            .map_or(0.0, |m| m.truth_rate_hz);
+        let s = &self.pipeline.stream;
+        let counted = truth_rate_hz > 0.0 && !self.interrupted && !s.imu_gone;
+        let bound = Duration::from_secs_f64(self.cfg.silence_timeout_s.max(1.0));
+        self.phase = Phase::Closing(if counted && !s.table_end_of_run {
+            now.mono + bound
+        } else {
+            now.mono
+        });
+    }
+
+    /// The report, concluded with the pipeline's counts, and its messages.
+    fn conclude(&mut self, now: Now) -> Result<(), NavError> {
+        let truth_rate_hz = self
+            .pipeline
+            .first
+            .as_ref()
+            .map_or(0.0, |m| m.truth_rate_hz);
+        let counted = truth_rate_hz > 0.0 && !self.interrupted && !self.pipeline.stream.imu_gone;
+        let closing = self.pipeline.close(counted);
+        self.series_out();
+        let Some(ns) = &mut self.nav else {
+            return Err(NavError::NoImu(self.cfg.ready_timeout_s));
+        };
+        let last_received = ns.last_index();
+        ns.count_missing_through(closing.last_index);
+        let id = Identity {
+            scenario: self.cfg.scenario.clone(),
+            run_id: self.cfg.keys.run_id().to_string(),
+            algorithm: self.cfg.algorithm.clone(),
+        };
+        let mut report = ns.report(&id);
+        report.conclude(
+            self.pipeline.stream.clone(),
+            &Ending {
+                imu_cut_short: closing.imu_cut_short,
+                interrupted: self.interrupted,
+                silence_timeout_s: self.cfg.silence_timeout_s,
+                solution_problem: None,
+            },
+        );
+        report.stream.latency = self.latency.as_ref().and_then(|(_, h)| h.stats());
+        self.put(PUB_REPORT, report.to_wire().encode_to_vec());
+        let t_end_ns = sins_core::units::s_to_ns(report.final_errors.t_s);
+        let eor = v1::EndOfRun {
+            process: keys::NAV.into(),
+            t_end_ns,
+            reason: report.status.reason.clone(),
+            ..Default::default()
+        };
+        self.put(PUB_EOR, eor.encode_to_vec());
+        if self.cfg.publish_solution {
+            let end = v1::EndOfRun {
+                process: self.cfg.algorithm.clone(),
+                t_end_ns,
+                last_sample_index: last_received,
+                reason: report.status.reason.clone(),
+                ..Default::default()
+            };
+            self.put(PUB_SOLUTION_EOR, end.encode_to_vec());
+        }
+        self.report = Some(report);
+        // Stay until the solutions' consumers (nav-eval, a monitor) have them all and
+        // leave, at most the silence timeout.
+        let wait = if self.cfg.publish_solution {
+            Duration::from_secs_f64(self.cfg.silence_timeout_s)
+        } else {
+            Duration::ZERO
+        };
+        self.phase = Phase::Draining(now.mono + wait);
+        Ok(())
+    }
+
+    fn outcome(&mut self) -> NavOutcome {
+        let series = match (&mut self.nav, self.cfg.stream_series) {
+            (Some(ns), false) => ns.series().to_vec(),
+            _ => Vec::new(),
+        };
+        NavOutcome {
+            report: self.report.take().expect("concluded"),
+            series,
+            publish_error: self.publish_error.take(),
+        }
+    }
+}
+
+/// A later plan revision: the navigator refuses one that changes motion it has
+/// already read.
+fn extend(nav: &mut Option<NavSession>, plan: &Arc<Plan>, before: &Plan) -> Result<(), String> {
+    match nav {
+        Some(ns) => ns.extend_plan(plan.clone()).map_err(|e| e.to_string()),
+        None => plan
+            .first_change_after(before)
+            .map(|_| ())
+            .ok_or_else(|| "not an extension of the current plan".to_string()),
+    }
+}
+
+impl Core for NavCore {
+    type Outcome = Result<NavOutcome, NavError>;
+    /// Rows of the error series, as they are produced ([`NavConfig::stream_series`]).
+    type Output = Vec<SeriesPoint>;
+
+    fn wiring(&self) -> Wiring {
+        let k = &self.cfg.keys;
+        let sub = |key: String, kind: SubKind| Subscription { key, kind };
+        let publication = |key: String, congestion, watch_matching| Publication {
+            key,
+            congestion,
+            express: false,
+            watch_matching,
+        };
+        let alg = &self.cfg.algorithm;
+        Wiring {
+            subscriptions: vec![
+                sub(k.alive_all(), SubKind::Liveliness),
+                sub(k.plan(), SubKind::Queue),
+                sub(k.imu_batch(), SubKind::Queue),
+                sub(k.end_of_run(keys::IMU), SubKind::Queue),
+                sub(k.end_of_run(keys::TABLE), SubKind::Queue),
+                // The table's transport is back-pressured rather than truth lost when
+                // it sends faster than the navigator checks.
+                sub(k.truth(), SubKind::Inbox),
+            ],
+            publishers: vec![
+                publication(k.status(keys::NAV), Congestion::Drop, false),
+                publication(k.nav_report(alg), Congestion::Block, false),
+                // For monitors (the live view): never blocks the run, and is encoded
+                // and put only while someone subscribes.
+                publication(k.nav_errors(alg), Congestion::Drop, true),
+                publication(k.end_of_run(keys::NAV), Congestion::Block, false),
+                publication(k.nav_solution(alg), Congestion::Block, true),
+                publication(k.nav_end_of_run(alg), Congestion::Block, false),
+            ],
+            queryables: vec![k.ack(keys::NAV)],
+            tick: Some(Duration::from_millis(50)),
+        }
+    }
+
+    fn handle(&mut self, now: Now, event: Event<'_>) {
+        match event {
+            Event::Alive { key, put } => {
+                self.pipeline.on_alive(key, put);
+            }
+            Event::Message {
+                sub,
+                key,
+                payload,
+                source,
+            } => {
+                let msg = Msg {
+                    key,
+                    payload,
+                    source,
+                };
+                match self.phase {
+                    Phase::Plan(_) if sub == SUB_PLAN => self.on_first_plan(now, &msg),
+                    Phase::Plan(_) if sub == SUB_TRUTH => self.pipeline.on_truth(&msg),
+                    Phase::Plan(_) => {
+                        // Messages of two publishers are not ordered: the IMU's first
+                        // batches can come before the table's plan. Kept, bounded.
+                        if self.early.len() < MAX_EARLY_BATCHES
+                            && self.early_bytes.saturating_add(payload.len()) <= MAX_EARLY_BYTES
+                        {
+                            self.early_bytes += payload.len();
+                            self.early
+                                .push((sub, payload.to_vec(), source.map(<[u8]>::to_vec)));
+                        } else {
+                            self.pipeline.count_malformed(
+                                key,
+                                &format!(
+                                    "a message before the plan, beyond the {MAX_EARLY_BATCHES} \
+                                     ({MAX_EARLY_BYTES} bytes) kept until it comes"
+                                ),
+                            );
+                        }
+                    }
+                    _ => self.on_stream(now, sub, &msg),
+                }
+            }
+            Event::Dropped { n, .. } => self.pipeline.on_truth_dropped(n),
+            Event::Matched { publisher, matched } => match publisher {
+                PUB_ERRORS => self.live = matched,
+                PUB_SOLUTION => self.solution_matched = matched,
+                _ => {}
+            },
+            Event::Query {
+                queryable: Q_ACK,
+                query,
+                ..
+            } => {
+                // Where the streams stand for us, for a restarted publisher to resume
+                // from (answered before the plan too: a starting table or IMU asks
+                // first, and must not wait for its query's timeout).
+                let pos = self.pipeline.position(keys::NAV).encode_to_vec();
+                self.out.push_back(Action::Reply {
+                    query,
+                    payload: pos,
+                    attachment: Some(self.cfg.zid.clone().into_bytes()),
+                });
+            }
+            Event::PutFailed { publisher, error } => {
+                let what = PUB_NAMES.get(publisher).copied().unwrap_or("message");
+                tracing::warn!("nav-client: could not publish the {what}: {error}");
+                self.publish_error
+                    .get_or_insert_with(|| format!("could not publish the {what}: {error}"));
+            }
+            Event::Tick => self.check_end(now),
+            Event::Shutdown => match self.phase {
+                Phase::Plan(_) => self.failed = Some(NavError::Shutdown),
+                Phase::Running => {
+                    self.interrupted = true;
+                    self.phase = Phase::Grace(now.mono + SIGNAL_GRACE);
+                }
+                // A signal ends the waits at the end (the run itself was over).
+                Phase::Closing(_) => self.phase = Phase::Closing(now.mono),
+                Phase::Draining(_) => self.phase = Phase::Draining(now.mono),
+                Phase::Grace(_) => {}
+            },
+            _ => {}
+        }
+    }
+
+    fn step(&mut self, now: Now) -> Step<Self::Outcome, Self::Output> {
+        if let Some(e) = self.failed.clone() {
+            return Step::Done(Err(e));
+        }
+        if let Some(a) = self.out.pop_front() {
+            return Step::Act(a);
+        }
+        if !self.pending_series.is_empty() {
+            return Step::Output(std::mem::take(&mut self.pending_series));
+        }
+        match self.phase {
+            Phase::Plan(deadline) => {
+                if deadline == Duration::ZERO {
+                    self.phase = Phase::Plan(now.mono + secs(self.cfg.ready_timeout_s));
+                    // Subscribed first, then the token: the table starts once it is up.
+                    let token = self.cfg.keys.alive_source(keys::NAV, &self.cfg.zid);
+                    return Step::Act(Action::DeclareToken(token));
+                }
+                if now.mono >= deadline {
+                    return Step::Done(Err(NavError::NoPlan(self.cfg.ready_timeout_s)));
+                }
+                Step::Wait {
+                    until: Some(Deadline::coarse(deadline)),
+                }
+            }
+            Phase::Running => {
+                if self.pipeline.imu_done() {
+                    self.end = Some(End::Complete);
+                }
+                match self.end {
+                    Some(End::NoImu) => Step::Done(Err(NavError::NoImu(self.cfg.ready_timeout_s))),
+                    Some(_) => {
+                        self.close(now);
+                        Step::Yield
+                    }
+                    None => Step::Wait { until: None },
+                }
+            }
+            Phase::Grace(deadline) => {
+                if self.pipeline.stream.imu_gone || now.mono >= deadline {
+                    self.close(now);
+                    return Step::Yield;
+                }
+                Step::Wait {
+                    until: Some(Deadline::coarse(deadline)),
+                }
+            }
+            Phase::Closing(deadline) => {
+                // The IMU may finish before the table has sent all its truth (fast
+                // pacing publishes it as fast as it can); the table's end-of-run
+                // follows its last truth message on the same session, so once it is
+                // here every truth message sent has come.
+                if self.pipeline.stream.table_end_of_run || now.mono >= deadline {
+                    if let Err(e) = self.conclude(now) {
+                        return Step::Done(Err(e));
+                    }
+                    return Step::Yield;
+                }
+                Step::Wait {
+                    until: Some(Deadline::coarse(deadline)),
+                }
+            }
+            Phase::Draining(deadline) => {
+                if !self.solution_matched || now.mono >= deadline {
+                    if self.solution_matched {
+                        tracing::warn!(
+                            "the solution stream's subscribers were still there {} s after its end",
+                            self.cfg.silence_timeout_s
+                        );
+                    }
+                    return Step::Done(Ok(self.outcome()));
+                }
+                Step::Wait {
+                    until: Some(Deadline::coarse(deadline)),
+                }
+            }
+        }
+    }
+}
+
+fn secs(s: f64) -> Duration {
+    Duration::from_secs_f64(s)
+}
+
+/// A series point as its wire message.
+pub fn error_sample(algorithm: &str, pt: &SeriesPoint) -> v1::ErrorSample {
+    let v = |x: [f64; 3]| v1::Vec3 {
+        x: x[0],
+        y: x[1],
+        z: x[2],
+    };
+    v1::ErrorSample {
+        algorithm: algorithm.to_string(),
+        t_ns: sins_core::units::s_to_ns(pt.t_s),
+        axis_angle_rad: pt.axis_angle_rad.to_vec(),
+        vel_err_enu_mps: Some(v(pt.vel_err_enu_mps)),
+        att_err_enu_rad: Some(v(pt.att_err_enu_rad)),
+        predicted_vel_err_enu_mps: pt.linear_vel_err_enu_mps.map(v),
+    }
+}
+
+/// The progress message on `status/nav-client`.
+fn status(p: &Pipeline, t: f64) -> v1::RunStatus {
+    let plan = p.plan();
+    v1::RunStatus {
+        process: keys::NAV.into(),
+        state: v1::RunState::Running as i32,
+        t_ns: sins_core::units::s_to_ns(t),
+        segment_index: plan.segment_index_at(t) as u32,
+        message: if p.open {
+            format!(
+                "{:.1} s (command mode, {:.1} s queued)",
+                t,
+                plan.duration_s()
+            )
+        } else {
+            format!("{:.1}/{:.1} s", t, plan.duration_s() + p.tail_s)
+        },
+    }
+}
+
+/// The wire form of our solution at IMU sample `k`.
+pub fn solution_to_wire(algorithm: &str, k: u64, rate_hz: u32, st: &NavState) -> v1::NavSolution {
+    let q = st.nav_from_body.quaternion();
+    v1::NavSolution {
+        algorithm: algorithm.into(),
+        sample_index: k,
+        t_ns: sins_core::clock::SampleClock::new(rate_hz).t_ns(k),
+        position: Some(v1::Site {
+            latitude_rad: st.latitude_rad,
+            longitude_rad: st.longitude_rad,
+            height_m: st.height_m,
+        }),
+        vel_enu_mps: Some(v1::Vec3 {
+            x: st.vel_enu_mps.x,
+            y: st.vel_enu_mps.y,
+            z: st.vel_enu_mps.z,
+        }),
+        nav_from_body: Some(v1::Quaternion {
+            w: q.w,
+            x: q.i,
+            y: q.j,
+            z: q.k,
+        }),
+    }
+}
