@@ -224,22 +224,28 @@ pub async fn run_with<C: Core>(
     let mut queries: HashMap<u64, Query> = HashMap::new();
     let mut shutdown_sent = false;
     let mut next_tick = wiring.tick.map(|t| origin + t);
+    let mut busy = false;
     loop {
-        feed(&mut core, &rx, &d, &mut queries, &now);
+        if !busy {
+            feed(&mut core, &rx, &d, &mut queries, &now);
+        }
         if !shutdown_sent && *shutdown.borrow() {
             shutdown_sent = true;
             core.handle(now(), Event::Shutdown);
         }
         if let (Some(at), Some(period)) = (next_tick, wiring.tick)
+            && !busy
             && Instant::now() >= at
         {
             core.handle(now(), Event::Tick);
             next_tick = Some(Instant::now() + period);
         }
-        match core.step(now()) {
+        let step = core.step(now());
+        busy = matches!(step, Step::Busy);
+        match step {
             Step::Act(a) => act(session, &mut core, &mut d, &mut queries, &tx, a, &now).await?,
             Step::Output(x) => output(x),
-            Step::Yield => tokio::task::yield_now().await,
+            Step::Yield | Step::Busy => tokio::task::yield_now().await,
             Step::Done(o) => return Ok(o),
             Step::Wait { until } => {
                 let tick = next_tick.map(|at| Deadline::coarse(at.duration_since(origin)));

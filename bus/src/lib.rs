@@ -2,7 +2,6 @@
 //! ([`keys`]), and the session configuration ([`session`]).
 
 pub use sinsbench_proto::keys;
-pub mod consumer;
 pub mod driver;
 pub mod inbox;
 pub mod ports;
@@ -104,6 +103,11 @@ pub async fn wait_until_gone(
         }
         tokio::time::sleep(std::time::Duration::from_millis(50)).await;
     }
+}
+
+/// The attachment a stream publisher puts on every message: its session's Zenoh id.
+pub fn source_attachment(session: &zenoh::Session) -> Vec<u8> {
+    session.zid().to_string().into_bytes()
 }
 
 /// Waits until every process in `names` has its liveliness token up.

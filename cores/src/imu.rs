@@ -547,12 +547,13 @@ impl Core for ImuCore {
             Phase::Skipping => {
                 // Exactly the samples an uninterrupted IMU would give from here (the
                 // noise and the quantization residual carried through), in chunks so
-                // that a signal is heard while a long run is skipped.
+                // that a signal is heard while a long run is skipped (the plan's later
+                // revisions wait their turn).
                 let target = self.resume.1;
                 let imu = self.imu.as_mut().expect("skipping has an IMU");
                 if imu.next_index() < target {
                     imu.skip_to(target.min(imu.next_index().saturating_add(100_000)));
-                    return Step::Yield;
+                    return Step::Busy;
                 }
                 self.phase = Phase::Streaming;
                 Step::Yield

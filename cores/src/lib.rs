@@ -195,8 +195,12 @@ pub enum Step<O, X = std::convert::Infallible> {
     Act(Action),
     /// Hand this to the service, then ask again.
     Output(X),
-    /// More work is ready, but let pending events (a signal) in first.
+    /// More work is ready, but let pending events in first.
     Yield,
+    /// More work is ready that must come before any other event but a signal (the
+    /// other messages wait their turn, their transport held back): a long computation
+    /// in chunks.
+    Busy,
     /// Nothing to do before the next event or, at the latest, `until`.
     Wait { until: Option<Deadline> },
     /// The run is over.

@@ -719,3 +719,385 @@ pub fn solution_to_wire(algorithm: &str, k: u64, rate_hz: u32, st: &NavState) ->
         }),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::table::tests::hold_plan;
+    use crate::testing::{Harness, Shape, count, payloads, published, shapes};
+    use sinsbench_imu::generator::Imu;
+    use sinsbench_imu::wire::{BatchHeader, batch_to_wire};
+    use sinsbench_imu::{ImuParams, OutputForm};
+    use sinsbench_motion::wire::{plan_to_wire, truth_to_wire};
+
+    const TABLE: &[u8] = b"7a";
+    const IMU: &[u8] = b"1b";
+
+    fn config() -> NavConfig {
+        NavConfig {
+            opts: NavOptions {
+                series_every_s: Some(0.1),
+                ..NavOptions::default()
+            },
+            keys: Keys::new("t", "r").unwrap(),
+            algorithm: "sins".into(),
+            scenario: "test.toml".into(),
+            ready_timeout_s: 5.0,
+            silence_timeout_s: 3.0,
+            resume_window_s: 0.0,
+            publish_solution: false,
+            stream_series: false,
+            zid: "ee".into(),
+        }
+    }
+
+    /// A 1 s hold at 100 Hz in 10 batches, with its truth at 10 Hz.
+    struct Run {
+        h: Harness<NavCore>,
+        k: Keys,
+        plan: v1::TablePlan,
+        batches: Vec<Vec<u8>>,
+        truth: Vec<Vec<u8>>,
+    }
+
+    impl Run {
+        fn new(cfg: NavConfig) -> Self {
+            let k = cfg.keys.clone();
+            let mut h = Harness::new(NavCore::new(cfg));
+            let first = h.run_until_wait();
+            assert_eq!(
+                first,
+                vec![Action::DeclareToken(k.alive_source(keys::NAV, "ee"))]
+            );
+            h.alive(&k.alive_source(keys::TABLE, "7a"), true);
+            h.alive(&k.alive_source(keys::IMU, "1b"), true);
+            let p = Arc::new(hold_plan(1.0));
+            let mut plan = plan_to_wire(&p);
+            plan.truth_rate_hz = 10.0;
+            let params = ImuParams::ideal(100, OutputForm::Increments);
+            let mut imu = Imu::new(p.clone(), params.clone());
+            let batches = (0..10)
+                .map(|seq| {
+                    let s: Vec<_> = (0..10).map(|_| imu.next_sample()).collect();
+                    let hd = BatchHeader {
+                        seq,
+                        first_index: s[0].index,
+                        rate_hz: 100,
+                        form: params.form,
+                        delays: params.delays,
+                        plan_revision: 0,
+                    };
+                    batch_to_wire(&hd, &s).encode_to_vec()
+                })
+                .collect();
+            let truth = (0..=10)
+                .map(|i| truth_to_wire(&p, &p.truth(f64::from(i) * 0.1)).encode_to_vec())
+                .collect();
+            Self {
+                h,
+                k,
+                plan,
+                batches,
+                truth,
+            }
+        }
+
+        fn send(&mut self, sub: Id, payload: &[u8], source: &[u8]) {
+            let key = match sub {
+                SUB_PLAN => self.k.plan(),
+                SUB_BATCH => self.k.imu_batch(),
+                SUB_IMU_EOR => self.k.end_of_run(keys::IMU),
+                SUB_TABLE_EOR => self.k.end_of_run(keys::TABLE),
+                _ => self.k.truth(),
+            };
+            self.h.message(sub, &key, payload, Some(source));
+        }
+
+        fn plan(&mut self) {
+            let m = self.plan.encode_to_vec();
+            self.send(SUB_PLAN, &m, TABLE);
+        }
+
+        fn batches(&mut self, range: std::ops::Range<usize>) {
+            for i in range {
+                let b = self.batches[i].clone();
+                self.send(SUB_BATCH, &b, IMU);
+            }
+        }
+
+        fn truth(&mut self) {
+            for t in self.truth.clone() {
+                self.send(SUB_TRUTH, &t, TABLE);
+            }
+        }
+
+        fn imu_end(&mut self, last_seq: u64, reason: &str) {
+            let e = v1::EndOfRun {
+                process: keys::IMU.into(),
+                last_seq,
+                batches: last_seq + 1,
+                last_sample_index: 100,
+                reason: reason.into(),
+                ..Default::default()
+            };
+            self.send(SUB_IMU_EOR, &e.encode_to_vec(), IMU);
+        }
+
+        fn table_end(&mut self) {
+            let e = v1::EndOfRun {
+                process: keys::TABLE.into(),
+                reason: "plan complete".into(),
+                ..Default::default()
+            };
+            self.send(SUB_TABLE_EOR, &e.encode_to_vec(), TABLE);
+        }
+
+        /// Ticks every 50 ms for `d`.
+        fn tick_for(&mut self, d: Duration) {
+            let n = d.as_millis() / 50;
+            for _ in 0..n {
+                self.h.advance(Duration::from_millis(50));
+                self.h.event(Event::Tick);
+                self.h.run_until_wait();
+            }
+        }
+
+        fn report(&mut self) -> NavOutcome {
+            match self.h.done() {
+                Some(Ok(o)) => o,
+                other => panic!("{other:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn a_whole_stream_is_navigated_and_reported_ok() {
+        let mut r = Run::new(config());
+        r.plan();
+        r.truth();
+        r.batches(0..10);
+        r.imu_end(9, "plan complete");
+        // The IMU is done; the table's end-of-run says all its truth came.
+        assert!(r.h.done().is_none());
+        r.table_end();
+        let acts = r.h.run_until_wait();
+        assert!(
+            count(&acts, PUB_REPORT) == 1 && count(&acts, PUB_EOR) == 1,
+            "{:?}",
+            shapes(&acts)
+        );
+        let out = r.report();
+        assert!(out.report.status.ok, "{}", out.report.status.reason);
+        assert_eq!(out.report.imu.samples, 100);
+        assert_eq!(out.report.stream.truth_messages, 11);
+        assert_eq!(out.report.stream.truth_mismatches, 0);
+        assert!(out.publish_error.is_none());
+        assert!(!out.series.is_empty());
+    }
+
+    #[test]
+    fn batches_that_come_before_the_plan_are_navigated_once_it_comes() {
+        let mut r = Run::new(config());
+        r.batches(0..3);
+        r.plan();
+        r.batches(3..10);
+        r.imu_end(9, "plan complete");
+        r.truth();
+        r.table_end();
+        let out = r.report();
+        assert!(out.report.status.ok, "{}", out.report.status.reason);
+        assert_eq!(out.report.imu.samples, 100);
+    }
+
+    #[test]
+    fn a_silent_imu_ends_the_run_after_the_silence_timeout_only() {
+        let mut r = Run::new(config());
+        r.plan();
+        r.truth();
+        r.batches(0..4);
+        r.tick_for(Duration::from_millis(2900));
+        assert!(r.h.done().is_none(), "quiet for less than 3 s");
+        r.tick_for(Duration::from_millis(200));
+        // The truth was not all counted: no table end-of-run, the bounded wait.
+        r.tick_for(Duration::from_secs(4));
+        let out = r.report();
+        assert!(!out.report.status.ok);
+        assert!(out.report.stream.imu_silent);
+        assert!(
+            out.report.status.reason.contains("silent"),
+            "{}",
+            out.report.status.reason
+        );
+    }
+
+    #[test]
+    fn a_vanished_imu_ends_the_run_or_resumes_within_the_window() {
+        // No window: the loss is taken once the stream has been quiet 200 ms.
+        let mut r = Run::new(config());
+        r.plan();
+        r.batches(0..4);
+        let k = r.k.clone();
+        r.h.alive(&k.alive_source(keys::IMU, "1b"), false);
+        r.tick_for(Duration::from_millis(150));
+        assert!(r.h.done().is_none());
+        r.tick_for(Duration::from_millis(100));
+        let out = r.report();
+        assert!(out.report.stream.imu_gone);
+        assert!(!out.report.status.ok);
+
+        // A 2 s window: the IMU comes back as another session and goes on.
+        let mut cfg = config();
+        cfg.resume_window_s = 2.0;
+        let mut r = Run::new(cfg);
+        r.plan();
+        r.truth();
+        r.batches(0..4);
+        r.h.alive(&k.alive_source(keys::IMU, "1b"), false);
+        r.tick_for(Duration::from_secs(1));
+        assert!(r.h.done().is_none());
+        // Where it stands, for the new session (answered with our id attached).
+        r.h.query(Q_ACK, 3, &[]);
+        let acts = r.h.run_until_wait();
+        let Action::Reply {
+            payload,
+            attachment,
+            ..
+        } = &acts[0]
+        else {
+            panic!("{acts:?}")
+        };
+        assert_eq!(attachment.as_deref(), Some(&b"ee"[..]));
+        let pos = v1::StreamPosition::decode(&payload[..]).unwrap();
+        assert_eq!((pos.next_seq, pos.next_index), (4, 41));
+        r.h.alive(&k.alive_source(keys::IMU, "2c"), true);
+        for i in 4..10 {
+            let b = r.batches[i].clone();
+            r.send(SUB_BATCH, &b, b"2c");
+        }
+        let e = v1::EndOfRun {
+            process: keys::IMU.into(),
+            last_seq: 9,
+            batches: 10,
+            last_sample_index: 100,
+            reason: "plan complete".into(),
+            ..Default::default()
+        };
+        r.send(SUB_IMU_EOR, &e.encode_to_vec(), b"2c");
+        r.table_end();
+        let out = r.report();
+        assert_eq!(out.report.imu.samples, 100);
+        assert_eq!(out.report.stream.imu_restarts, 1);
+    }
+
+    #[test]
+    fn an_end_of_run_whose_rest_never_comes_counts_it_lost() {
+        let mut r = Run::new(config());
+        r.plan();
+        r.truth();
+        r.batches(0..6);
+        r.imu_end(9, "plan complete");
+        r.table_end();
+        r.tick_for(Duration::from_millis(450));
+        assert!(r.h.done().is_none(), "the rest may still be on its way");
+        r.tick_for(Duration::from_millis(100));
+        let out = r.report();
+        assert_eq!(out.report.imu.lost, 40);
+        assert!(!out.report.status.ok);
+    }
+
+    #[test]
+    fn no_plan_no_imu_or_a_signal_before_the_plan_are_errors() {
+        let mut r = Run::new(config());
+        r.h.advance(Duration::from_secs(6));
+        assert_eq!(
+            r.h.done().map(|o| o.err()),
+            Some(Some(NavError::NoPlan(5.0)))
+        );
+        let mut r = Run::new(config());
+        r.plan();
+        r.tick_for(Duration::from_millis(5100));
+        assert_eq!(
+            r.h.done().map(|o| o.err()),
+            Some(Some(NavError::NoImu(5.0)))
+        );
+        let mut r = Run::new(config());
+        r.h.event(Event::Shutdown);
+        assert_eq!(r.h.done().map(|o| o.err()), Some(Some(NavError::Shutdown)));
+    }
+
+    #[test]
+    fn a_signal_mid_run_gives_a_vanishing_imu_time_to_show() {
+        let mut r = Run::new(config());
+        r.plan();
+        r.batches(0..4);
+        r.h.event(Event::Shutdown);
+        r.h.advance(Duration::from_millis(100));
+        let k = r.k.clone();
+        r.h.alive(&k.alive_source(keys::IMU, "1b"), false);
+        let out = r.report();
+        assert!(out.report.stream.imu_gone, "the report names the loss");
+        assert!(!out.report.status.ok);
+    }
+
+    #[test]
+    fn a_report_that_could_not_be_published_is_said() {
+        let mut r = Run::new(config());
+        r.plan();
+        r.truth();
+        r.batches(0..10);
+        r.imu_end(9, "plan complete");
+        r.table_end();
+        // The driver tells the core right after the put that failed.
+        let acts = r.h.run_until_publish(PUB_REPORT);
+        assert_eq!(shapes(&acts).last(), Some(&published(PUB_REPORT)));
+        r.h.event(Event::PutFailed {
+            publisher: PUB_REPORT,
+            error: "session closed".into(),
+        });
+        let out = r.report();
+        assert_eq!(
+            out.publish_error.as_deref(),
+            Some("could not publish the report: session closed")
+        );
+    }
+
+    #[test]
+    fn solutions_and_live_errors_go_out_only_when_asked_and_heard() {
+        let mut cfg = config();
+        cfg.publish_solution = true;
+        cfg.stream_series = true;
+        let mut r = Run::new(cfg);
+        r.plan();
+        r.h.matched(PUB_ERRORS, true);
+        r.batches(0..10);
+        let acts = r.h.run_until_wait();
+        // One solution per sample.
+        assert_eq!(count(&acts, PUB_SOLUTION), 100);
+        assert!(count(&acts, PUB_ERRORS) > 0);
+        let rows: usize = r.h.outputs.iter().map(Vec::len).sum();
+        assert_eq!(
+            rows,
+            count(&acts, PUB_ERRORS),
+            "every row written is published live"
+        );
+        let sol = v1::NavSolution::decode(&payloads(&acts, PUB_SOLUTION)[0][..]).unwrap();
+        assert_eq!(sol.sample_index, 1);
+        assert_eq!(
+            shapes(&acts).iter().filter(|s| **s == Shape::Token).count(),
+            0
+        );
+    }
+
+    #[test]
+    fn an_idle_open_plan_is_not_silence() {
+        let mut r = Run::new(config());
+        r.plan.open = true;
+        r.plan();
+        r.batches(0..10);
+        r.tick_for(Duration::from_secs(10));
+        assert!(
+            r.h.done().is_none(),
+            "waiting for the next command is not silence"
+        );
+    }
+}

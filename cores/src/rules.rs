@@ -100,12 +100,18 @@ impl StreamEnd {
     }
 
     /// Whether the stream is over at `now` and why. `idle`: the IMU is legitimately
-    /// quiet (an open plan with nothing queued); `drain`: the consumer ends on the
-    /// IMU's end-of-run (nav-client; nav-eval waits for its algorithms instead).
+    /// quiet (an open plan with nothing queued); `with_imu`: the consumer ends with
+    /// the IMU's stream (nav-client; nav-eval waits for its algorithms instead).
     /// Silence counts only while the stream is expected to flow: the IMU has spoken,
     /// is not idle, is not gone and has not ended.
-    pub fn check(&mut self, now: Duration, p: &Pipeline, idle: bool, drain: bool) -> Option<End> {
-        if p.imu_done() {
+    pub fn check(
+        &mut self,
+        now: Duration,
+        p: &Pipeline,
+        idle: bool,
+        with_imu: bool,
+    ) -> Option<End> {
+        if with_imu && p.imu_done() {
             return Some(End::Complete);
         }
         self.gone_since = match (p.stream.imu_gone, self.gone_since) {
@@ -120,7 +126,7 @@ impl StreamEnd {
         {
             return Some(End::Gone);
         }
-        if drain && p.imu_end.is_some() && quiet > DRAIN_QUIET {
+        if with_imu && p.imu_end.is_some() && quiet > DRAIN_QUIET {
             return Some(End::Drained);
         }
         if p.header0.is_some()

@@ -93,7 +93,34 @@ where
             match self.core.step(self.now) {
                 Step::Act(a) => acts.push(a),
                 Step::Output(x) => self.outputs.push(x),
-                Step::Yield => {}
+                Step::Yield | Step::Busy => {}
+                Step::Wait { until } => {
+                    self.last_wait = until;
+                    return acts;
+                }
+                Step::Done(o) => {
+                    self.outcome = Some(o);
+                    return acts;
+                }
+            }
+        }
+        panic!("the core never waited");
+    }
+
+    /// Steps until it publishes on `publisher` (or waits); the actions it took.
+    pub fn run_until_publish(&mut self, publisher: Id) -> Vec<Action> {
+        let mut acts = Vec::new();
+        for _ in 0..10_000_000 {
+            match self.core.step(self.now) {
+                Step::Act(a) => {
+                    let last = shape(&a) == Shape::Pub(publisher);
+                    acts.push(a);
+                    if last {
+                        return acts;
+                    }
+                }
+                Step::Output(x) => self.outputs.push(x),
+                Step::Yield | Step::Busy => {}
                 Step::Wait { until } => {
                     self.last_wait = until;
                     return acts;

@@ -133,8 +133,9 @@ fn main() -> ExitCode {
         Ok(d) => d,
         Err(e) => return sinsbench_bus::exit_code("nav-eval", Err(e)),
     };
-    sinsbench_bus::serve("nav-eval", &cli.bus, |session, shutdown| async {
-        let cfg = nav_eval::service::EvalService {
+    let (cli, report_dir) = (&cli, &report_dir);
+    sinsbench_bus::serve("nav-eval", &cli.bus, |session, shutdown| async move {
+        let cfg = nav_eval::service::EvalConfig {
             opts,
             keys: cli.bus.keys()?,
             algorithms: algorithms.clone(),
@@ -144,9 +145,9 @@ fn main() -> ExitCode {
             silence_timeout_s: scenario.run.silence_timeout_s,
             max_lag_s: cli.max_lag_s,
         };
-        let out = nav_eval::service::run(cfg, session, shutdown).await?;
+        let out = nav_eval::service::run(cfg, &session, shutdown).await?;
         let mut ok = true;
-        for e in &out {
+        for e in &out.evaluations {
             let r = &e.report;
             let s = r.solution.as_ref().expect("the evaluator fills it");
             let f = &r.final_errors;
@@ -173,6 +174,10 @@ fn main() -> ExitCode {
                 .context("cannot write the report")?;
             eprintln!("nav-eval: wrote {}", json.display());
             ok &= r.status.ok;
+        }
+        // Written whole, but not on the wire: the reports' readers there did not get them.
+        if let Some(e) = &out.publish_error {
+            anyhow::bail!("the reports are written, but {e}");
         }
         Ok(ok)
     })

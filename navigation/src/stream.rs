@@ -1,7 +1,7 @@
 //! What a consumer of a run accepts, without IO: the stream pipeline that every process
 //! reading a run shares (nav-client, nav-eval, the recorder), fed one message at a time
 //! as bytes with their key and source id (the service's Zenoh shell,
-//! `sinsbench_bus::consumer`, does the subscribing).
+//! `sinsbench_bus::driver` running a core of `sinsbench_cores`, does the subscribing).
 //!
 //! It owns the plan and its revisions (command mode) and the batches held for them;
 //! batch and sample accounting by sequence number and sample index; which session is
@@ -12,7 +12,7 @@
 //!
 //! No clock is read here and nothing blocks: the time of every message is a parameter
 //! (time since the consumer started, from its driver's clock), and the back-pressure
-//! of a fast truth stream is the driver's (`sinsbench_bus::consumer`).
+//! of a fast truth stream is the driver's (`sinsbench_bus::driver`).
 
 use crate::errors::LineFit;
 use crate::report::StreamStats;

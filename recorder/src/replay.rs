@@ -77,7 +77,7 @@ pub async fn run(
     // Stand-ins for the two processes whose streams these are: this session is the
     // announced source of both, and every message it replays carries its id.
     let zid = session.zid().to_string();
-    let source = sinsbench_bus::consumer::source_attachment(&session);
+    let source = sinsbench_bus::source_attachment(&session);
     let _tokens = (
         session
             .liveliness()
