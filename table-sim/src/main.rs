@@ -37,7 +37,7 @@ fn print_truth(plan: &sinsbench_motion::Plan, dt: f64) -> Result<()> {
     );
     let n = (plan.duration_s() / dt).floor() as u64;
     for i in 0..=n {
-        let t = i as f64 * dt;
+        let t = i as f64 * dt; // --truth-every-s (a period, not a sample clock)
         let tr = plan.truth(t);
         let a = tr.kin.axis.map(|k| rad_to_deg(k.angle_rad));
         let (w, f) = (tr.omega_ib_body_rad_s, tr.f_body_mps2);

@@ -119,3 +119,72 @@ fn the_tree_of_the_bus_holds_zenoh_and_tokio() {
     assert!(tree.iter().any(|d| d == "zenoh"), "{tree:?}");
     assert!(tree.iter().any(|d| d == "tokio"), "{tree:?}");
 }
+
+/// The non-test code of the workspace's crates (`src/`, outside `#[cfg(test)]`).
+fn source_lines() -> Vec<(String, usize, String)> {
+    let root = sinsbench_tests::root();
+    let mut out = Vec::new();
+    let mut stack: Vec<_> = std::fs::read_dir(&root)
+        .unwrap()
+        .map(|e| e.unwrap().path().join("src"))
+        .filter(|p| p.is_dir())
+        .collect();
+    stack.push(root.join("examples/rust-subscriber/src"));
+    while let Some(dir) = stack.pop() {
+        for e in std::fs::read_dir(&dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if p.extension().is_some_and(|x| x == "rs") {
+                let text = std::fs::read_to_string(&p).unwrap();
+                for (i, line) in text.lines().enumerate() {
+                    if line.trim_start().starts_with("#[cfg(test)]") {
+                        break;
+                    }
+                    out.push((p.display().to_string(), i + 1, line.to_string()));
+                }
+            }
+        }
+    }
+    out
+}
+
+/// ARCHITECTURE.md: `SampleClock` is the only sample index ↔ time conversion (the
+/// IMU, the navigator and the scorer then agree on every `t_k` to the last bit:
+/// `k * (1 / rate)` is an ulp off `k / rate` for some `k`). This looks for the
+/// hand-written forms, `k as f64 * h` and `k as f64 / rate`, in every non-test source;
+/// a line that multiplies by a period that is no sample clock says so with the comment
+/// `(a period, not a sample clock)`.
+#[test]
+fn no_code_converts_a_sample_index_to_time_but_the_clock() {
+    let interval = [
+        " * h",
+        " * dt",
+        " * h_s",
+        " * self.h",
+        " * step_s",
+        " * interval",
+    ];
+    let mut found = Vec::new();
+    for (file, n, line) in source_lines() {
+        if file.ends_with("sins-core/src/clock.rs")
+            || line.contains("(a period, not a sample clock)")
+        {
+            continue;
+        }
+        let code = line.split("//").next().unwrap_or("");
+        let by_interval = interval.iter().any(|m| {
+            code.match_indices(&format!(" as f64{m}")).any(|(i, s)| {
+                !code[i + s.len()..].starts_with(|c: char| c.is_alphanumeric() || c == '_')
+            })
+        });
+        let by_rate = code.contains(" as f64 / f64::from(") && code.contains("rate");
+        if by_interval || by_rate {
+            found.push(format!("{file}:{n}: {}", line.trim()));
+        }
+    }
+    assert!(
+        found.is_empty(),
+        "index-to-time conversions outside sins_core::clock (use SampleClock::t_s / t_ns): {found:#?}"
+    );
+}

@@ -8,7 +8,7 @@
 //! the run id and the wall-clock fields may differ; an in-process run has neither (run
 //! id "in-process", no arrival rate), so nothing is masked.
 //!
-//! Four changes of behaviour were made on purpose since, and the fixtures' fields they
+//! Five changes of behaviour were made on purpose since, and the fixtures' fields they
 //! touch were updated then and nothing else: each segment's `heading_drift_deg_h` is
 //! fitted over its steady part only (docs/physics.md#rocking-j1: the ramps bias it),
 //! precession segments report `attitude_drift_enu_deg_h`, the model fit predicts the
@@ -16,6 +16,15 @@
 //! `predicted.model_fit` of model_fit_three_roll), and its Jacobian takes the sensed
 //! values' time derivative analytically instead of by a central difference (the same
 //! object; its values moved by 1e-7 relative and less, where the iteration stopped).
+//! Fifth, every sample's time is `SampleClock::t_s(k) = k / rate` everywhere (the
+//! scorer, the linear model, the model fit and the compensation had `k * (1 / rate)`,
+//! an ulp off on about 13 % of indices at 1 kHz), and the fixtures were regenerated:
+//! the navigation errors at a given sample are bit for bit the same; 6 551 of the
+//! 51 050 series rows moved by one sample (the decimation compares `t_k` with a
+//! multiple of `series_every_s`, and `k * h` had rounded past it); what is fitted over
+//! the series moved by at most 4.9e-15 m/s and 7.2e-15 deg/h; the linear model's
+//! prediction by at most 2.6e-11 m/s and 1.7e-8 m (the 1 h run's final errors,
+//! 0.04 m/s and 103 m), the model fit's delays by 2.1e-8 ns.
 //!
 //! The linear model's prediction (`predicted.linear_model`, the series' `lin_*`
 //! columns) reads the delayed motion from the samples around the delayed time

@@ -154,7 +154,7 @@ async fn main() -> Result<()> {
         cli.rate_hz,
         cli.batch_samples,
         r.imu.samples,
-        r.imu.samples as f64 / f64::from(cli.rate_hz),
+        sins_core::clock::SampleClock::new(cli.rate_hz).t_s(r.imu.samples),
         r.imu.lost,
         r.status.reason
     );
