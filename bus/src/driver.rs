@@ -5,11 +5,12 @@
 //! a failed put is an [`Event::PutFailed`] with its cause), replies, gets, tokens, and
 //! the waits (precise ones spin their last microseconds, for realtime pacing).
 //!
-//! Every callback hands its sample to one bounded queue in arrival order (a full queue
-//! holds the transport back: nothing is dropped); an [`SubKind::Inbox`] subscription
-//! has its own back-pressured inbox ([`TruthInbox`]) that is emptied into the core at
-//! every step. Signals arrive as [`Event::Shutdown`]; what the core does then is its
-//! own rule.
+//! Liveliness changes, matches, queries and replies come through one queue, first at
+//! every step; each [`SubKind::Queue`] subscription has a bounded queue of its own,
+//! read in the wiring's order and only while the core takes it ([`Core::accepts`]): a
+//! full queue holds its publisher's transport back, so nothing is dropped; an
+//! [`SubKind::Inbox`] subscription has its own back-pressured inbox ([`TruthInbox`]).
+//! Signals arrive as [`Event::Shutdown`]; what the core does then is its own rule.
 
 use crate::inbox::{MAX_TRUTH_WAIT, TruthInbox};
 use sinsbench_cores::{
@@ -25,8 +26,13 @@ use zenoh::qos::CongestionControl;
 use zenoh::query::Query;
 use zenoh::sample::{Sample, SampleKind};
 
-/// Messages waiting for the core, at most (then the callbacks wait: back-pressure).
+/// Liveliness changes, matches, queries and replies waiting for the core, at most
+/// (then their callbacks wait).
 pub const QUEUE: usize = 1024;
+
+/// Messages a subscription's queue holds, at most (then its callback waits:
+/// back-pressure), and the most read from it at one step.
+pub const SUB_QUEUE: usize = 256;
 
 /// Messages an inbox subscription holds, at most.
 pub const INBOX: usize = sinsbench_nav::stream::MAX_TRUTH_INBOX;
@@ -52,7 +58,6 @@ fn err(what: impl Into<String>) -> impl FnOnce(zenoh::Error) -> DriverError {
 
 /// What a callback hands over.
 enum Incoming {
-    Sample(Id, Sample),
     Alive(Sample),
     Matched(Id, bool),
     Query(Id, u64, Query),
@@ -81,6 +86,7 @@ impl Tx {
 struct Declared {
     _listeners: Vec<zenoh::matching::MatchingListener<()>>,
     publishers: Vec<zenoh::pubsub::Publisher<'static>>,
+    queues: Vec<(Id, Receiver<Sample>)>,
     inboxes: Vec<(Id, String, TruthInbox)>,
     _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
     _queryables: Vec<zenoh::query::Queryable<()>>,
@@ -97,6 +103,7 @@ async fn declare(
     let mut d = Declared {
         _listeners: Vec::new(),
         publishers: Vec::new(),
+        queues: Vec::new(),
         inboxes: Vec::new(),
         _subscribers: Vec::new(),
         _queryables: Vec::new(),
@@ -105,13 +112,19 @@ async fn declare(
     for (id, s) in w.subscriptions.iter().enumerate() {
         match s.kind {
             SubKind::Queue => {
-                let tx = tx.clone();
+                let (queue, rx) = sync_channel(SUB_QUEUE);
+                let wake = tx.wake.clone();
                 let sub = session
                     .declare_subscriber(s.key.clone())
-                    .callback(move |sample| tx.send(Incoming::Sample(id, sample)))
+                    .callback(move |sample| {
+                        if queue.send(sample).is_ok() {
+                            wake.notify_one();
+                        }
+                    })
                     .await
                     .map_err(err(format!("subscribing to {}", s.key)))?;
                 d._subscribers.push(sub);
+                d.queues.push((id, rx));
             }
             SubKind::Inbox => {
                 let inbox = TruthInbox::new(INBOX, MAX_TRUTH_WAIT);
@@ -272,8 +285,9 @@ pub async fn run_with<C: Core>(
     }
 }
 
-/// Everything that arrived, into the core: the queue in arrival order, then each
-/// inbox.
+/// Everything that arrived, into the core: tokens, matches, queries and replies, then
+/// each subscription's queue the core takes (in the wiring's order, at most
+/// [`SUB_QUEUE`] from each), then each inbox.
 fn feed<C: Core>(
     core: &mut C,
     rx: &Receiver<Incoming>,
@@ -287,19 +301,6 @@ fn feed<C: Core>(
             Err(TryRecvError::Empty | TryRecvError::Disconnected) => break,
         };
         match i {
-            Incoming::Sample(sub, s) => {
-                let payload = s.payload().to_bytes();
-                let source = s.attachment().map(|a| a.to_bytes());
-                core.handle(
-                    now(),
-                    Event::Message {
-                        sub,
-                        key: s.key_expr().as_str(),
-                        payload: &payload,
-                        source: source.as_deref(),
-                    },
-                );
-            }
             Incoming::Alive(s) => core.handle(
                 now(),
                 Event::Alive {
@@ -340,6 +341,25 @@ fn feed<C: Core>(
                     },
                 );
             }
+        }
+    }
+    for (sub, rx) in &d.queues {
+        for _ in 0..SUB_QUEUE {
+            if !core.accepts(*sub) {
+                break;
+            }
+            let Ok(s) = rx.try_recv() else { break };
+            let payload = s.payload().to_bytes();
+            let source = s.attachment().map(|a| a.to_bytes());
+            core.handle(
+                now(),
+                Event::Message {
+                    sub: *sub,
+                    key: s.key_expr().as_str(),
+                    payload: &payload,
+                    source: source.as_deref(),
+                },
+            );
         }
     }
     for (sub, key, inbox) in &d.inboxes {
@@ -434,6 +454,8 @@ async fn act<C: Core>(
             }
             None => tracing::warn!("a reply to query {query}, which is not waiting"),
         },
+        // Dropped: the querier's get ends without our reply.
+        Action::Decline { query } => drop(queries.remove(&query)),
         Action::Get {
             request,
             key,

@@ -15,7 +15,7 @@ use sinsbench_imu::OutputForm;
 use sinsbench_nav::report::{Ending, Identity, ImuStats, Report, SeriesPoint};
 use sinsbench_nav::session::NavOptions;
 use sinsbench_nav::solution::{OdometryFrames, Scored, solution_from_odometry};
-use sinsbench_nav::stream::{MAX_BATCH_SAMPLES, MAX_EARLY_BATCHES, MAX_EARLY_BYTES, Msg, Pipeline};
+use sinsbench_nav::stream::{MAX_BATCH_SAMPLES, Msg, Pipeline};
 use sinsbench_proto::keys::{self, Keys};
 use sinsbench_proto::ros2::{self, Ros2Topic};
 use sinsbench_proto::v1;
@@ -174,9 +174,6 @@ enum Phase {
     Closing(Duration),
 }
 
-/// A message kept while no plan is known.
-type Early = (Id, String, Vec<u8>, Option<Vec<u8>>);
-
 /// The evaluator's run.
 pub struct EvalCore {
     cfg: EvalConfig,
@@ -185,8 +182,6 @@ pub struct EvalCore {
     failed: Option<EvalError>,
     interrupted: bool,
     pipeline: Pipeline,
-    early: Vec<Early>,
-    early_bytes: usize,
     rules: Option<StreamEnd>,
     end: Option<End>,
     /// Wall-clock instant of plan time 0 (realtime pacing), for the lag of solutions.
@@ -211,8 +206,6 @@ impl EvalCore {
             failed: None,
             interrupted: false,
             pipeline: Pipeline::new(&cfg.keys, "nav-eval", true),
-            early: Vec::new(),
-            early_bytes: 0,
             rules: None,
             end: None,
             start_unix_ns: None,
@@ -255,15 +248,6 @@ impl EvalCore {
             Duration::ZERO,
         ));
         self.phase = Phase::Running;
-        self.early_bytes = 0;
-        for (sub, key, payload, source) in std::mem::take(&mut self.early) {
-            let msg = Msg {
-                key: &key,
-                payload: &payload,
-                source: source.as_deref(),
-            };
-            self.on_stream(now, sub, &msg);
-        }
     }
 
     /// The last sample index a solution may have now: the IMU's newest sample and at
@@ -619,6 +603,12 @@ impl Core for EvalCore {
         }
     }
 
+    /// Before the plan only the plan is read: the streams' messages wait in their
+    /// queues (their publishers held back) until it has come, and nothing is lost.
+    fn accepts(&self, sub: Id) -> bool {
+        !matches!(self.phase, Phase::Plan(_)) || sub == SUB_PLAN
+    }
+
     fn handle(&mut self, now: Now, event: Event<'_>) {
         match event {
             Event::Alive { key, put } => self.on_alive(key, put),
@@ -636,27 +626,11 @@ impl Core for EvalCore {
                 match self.phase {
                     Phase::Plan(_) if sub == SUB_PLAN => self.on_first_plan(now, &msg),
                     Phase::Plan(_) if sub == SUB_TRUTH => self.pipeline.on_truth(&msg),
-                    Phase::Plan(_) => {
-                        if self.early.len() < MAX_EARLY_BATCHES
-                            && self.early_bytes.saturating_add(payload.len()) <= MAX_EARLY_BYTES
-                        {
-                            self.early_bytes += payload.len();
-                            self.early.push((
-                                sub,
-                                key.to_string(),
-                                payload.to_vec(),
-                                source.map(<[u8]>::to_vec),
-                            ));
-                        } else {
-                            self.pipeline.count_malformed(
-                                key,
-                                &format!(
-                                    "a message before the plan, beyond the {MAX_EARLY_BATCHES} \
-                                     ({MAX_EARLY_BYTES} bytes) kept until it comes"
-                                ),
-                            );
-                        }
-                    }
+                    // Not taken before the plan ([`Core::accepts`]): here only a
+                    // driver's mistake; counted, not lost silently.
+                    Phase::Plan(_) => self
+                        .pipeline
+                        .count_malformed(key, &"a message before the plan"),
                     _ => self.on_stream(now, sub, &msg),
                 }
             }

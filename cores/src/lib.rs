@@ -64,8 +64,9 @@ pub type Id = usize;
 /// How a subscription's messages reach the core.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum SubKind {
-    /// In order, with the other subscriptions' messages (the transport is held back
-    /// while the driver's queue is full).
+    /// In order, through a bounded queue of its own that the driver empties only
+    /// while the core takes this subscription ([`Core::accepts`]); a full queue holds
+    /// the publisher's transport back (nothing is dropped).
     Queue,
     /// Through a bounded inbox the driver empties at every step: its callback waits
     /// (at most the inbox's wait) for room, then drops and counts
@@ -175,6 +176,9 @@ pub enum Action {
         payload: Vec<u8>,
         attachment: Option<Vec<u8>>,
     },
+    /// Lets query `query` go unanswered now (the querier's get ends with no reply
+    /// from us, and it may ask again).
+    Decline { query: u64 },
     /// Asks every queryable on `key` (a Zenoh get), waiting at most `timeout`; the
     /// replies come back as one [`Event::Replies`] for `request`.
     Get {
@@ -234,6 +238,12 @@ pub trait Core {
     type Output;
     /// What it subscribes to, publishes and answers.
     fn wiring(&self) -> Wiring;
+    /// Whether it takes messages of subscription `sub` now (a [`SubKind::Queue`]
+    /// one): while it does not, they wait in their queue, and their publisher is held
+    /// back. Liveliness, matches, queries and replies always come.
+    fn accepts(&self, _sub: Id) -> bool {
+        true
+    }
     /// Something happened at `now`.
     fn handle(&mut self, now: Now, event: Event<'_>);
     /// What to do next at `now`.

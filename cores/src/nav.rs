@@ -16,7 +16,7 @@ use sinsbench_nav::latency::LatencyHistogram;
 use sinsbench_nav::report::{Ending, Identity, Report, SeriesPoint};
 use sinsbench_nav::session::{NavOptions, NavSession};
 use sinsbench_nav::strapdown::NavState;
-use sinsbench_nav::stream::{MAX_EARLY_BATCHES, MAX_EARLY_BYTES, Msg, Pipeline};
+use sinsbench_nav::stream::{Msg, Pipeline};
 use sinsbench_proto::keys::{self, Keys};
 use sinsbench_proto::v1;
 use std::collections::VecDeque;
@@ -113,9 +113,6 @@ enum Phase {
     Draining(Duration),
 }
 
-/// A message kept while no plan is known, with its subscription.
-type Early = (Id, Vec<u8>, Option<Vec<u8>>);
-
 /// The navigator's run.
 pub struct NavCore {
     cfg: NavConfig,
@@ -124,8 +121,6 @@ pub struct NavCore {
     failed: Option<NavError>,
     interrupted: bool,
     pipeline: Pipeline,
-    early: Vec<Early>,
-    early_bytes: usize,
     rules: Option<StreamEnd>,
     end: Option<End>,
     nav: Option<NavSession>,
@@ -151,8 +146,6 @@ impl NavCore {
             failed: None,
             interrupted: false,
             pipeline: Pipeline::new(&cfg.keys, "nav-client", true),
-            early: Vec::new(),
-            early_bytes: 0,
             rules: None,
             end: None,
             nav: None,
@@ -197,31 +190,6 @@ impl NavCore {
             s(self.cfg.resume_window_s),
         ));
         self.phase = Phase::Running;
-        // What came before the plan, in the order it came.
-        self.early_bytes = 0;
-        for (sub, payload, source) in std::mem::take(&mut self.early) {
-            let key = self.key_of(sub);
-            self.on_stream(
-                now,
-                sub,
-                &Msg {
-                    key: &key,
-                    payload: &payload,
-                    source: source.as_deref(),
-                },
-            );
-        }
-    }
-
-    fn key_of(&self, sub: Id) -> String {
-        let k = &self.cfg.keys;
-        match sub {
-            SUB_PLAN => k.plan(),
-            SUB_BATCH => k.imu_batch(),
-            SUB_IMU_EOR => k.end_of_run(keys::IMU),
-            SUB_TABLE_EOR => k.end_of_run(keys::TABLE),
-            _ => k.truth(),
-        }
     }
 
     /// A message on one of the streams while a plan is known.
@@ -489,6 +457,12 @@ impl Core for NavCore {
         }
     }
 
+    /// Before the plan only the plan is read: the streams' messages wait in their
+    /// queues (their publishers held back) until it has come, and nothing is lost.
+    fn accepts(&self, sub: Id) -> bool {
+        !matches!(self.phase, Phase::Plan(_)) || sub == SUB_PLAN
+    }
+
     fn handle(&mut self, now: Now, event: Event<'_>) {
         match event {
             Event::Alive { key, put } => {
@@ -508,25 +482,11 @@ impl Core for NavCore {
                 match self.phase {
                     Phase::Plan(_) if sub == SUB_PLAN => self.on_first_plan(now, &msg),
                     Phase::Plan(_) if sub == SUB_TRUTH => self.pipeline.on_truth(&msg),
-                    Phase::Plan(_) => {
-                        // Messages of two publishers are not ordered: the IMU's first
-                        // batches can come before the table's plan. Kept, bounded.
-                        if self.early.len() < MAX_EARLY_BATCHES
-                            && self.early_bytes.saturating_add(payload.len()) <= MAX_EARLY_BYTES
-                        {
-                            self.early_bytes += payload.len();
-                            self.early
-                                .push((sub, payload.to_vec(), source.map(<[u8]>::to_vec)));
-                        } else {
-                            self.pipeline.count_malformed(
-                                key,
-                                &format!(
-                                    "a message before the plan, beyond the {MAX_EARLY_BATCHES} \
-                                     ({MAX_EARLY_BYTES} bytes) kept until it comes"
-                                ),
-                            );
-                        }
-                    }
+                    // Not taken before the plan ([`Core::accepts`]): here only a
+                    // driver's mistake; counted, not lost silently.
+                    Phase::Plan(_) => self
+                        .pipeline
+                        .count_malformed(key, &"a message before the plan"),
                     _ => self.on_stream(now, sub, &msg),
                 }
             }

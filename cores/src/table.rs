@@ -294,12 +294,16 @@ impl TableCore {
     /// A command (command mode): applied and announced as the next revision, and
     /// answered either way.
     fn on_command(&mut self, now: Now, query: u64, payload: &[u8]) {
-        let reply = if self.phase != Phase::Streaming || !self.command_mode() {
+        if self.phase != Phase::Streaming {
+            // Not running yet (waiting for its peers): no answer, so that the operator's
+            // tool asks again rather than take a refusal for the table's word.
+            self.out.push_back(Action::Decline { query });
+            return;
+        }
+        let reply = if !self.command_mode() {
             v1::ControlReply {
                 accepted: false,
-                message:
-                    "the table is not running a plan in command mode yet (it waits for its peers)"
-                        .into(),
+                message: "the table runs its plan (plan mode): it takes no commands".into(),
                 revision: self.run.revision,
                 ..Default::default()
             }
@@ -871,6 +875,16 @@ pub(crate) mod tests {
         assert_eq!(shapes(&acts)[0], published(PUB_STATUS));
         assert_eq!(count(&acts, PUB_TRUTH), 7);
         assert_eq!(count(&acts, PUB_PLAN), 0);
+    }
+
+    #[test]
+    fn a_command_before_the_start_goes_unanswered_so_that_it_is_asked_again() {
+        // The operator's tool asks again when nobody answers; a refusal would be final.
+        let cfg = config(Pacing::Fast, Control::Command);
+        let mut h = Harness::new(TableCore::new(cfg));
+        h.run_until_wait();
+        h.query(Q_CONTROL, 5, &[]);
+        assert_eq!(shapes(&h.run_until_wait()), vec![Shape::Decline(5)]);
     }
 
     #[test]

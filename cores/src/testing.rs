@@ -14,6 +14,9 @@ pub struct Harness<C: Core> {
     outcome: Option<C::Outcome>,
     /// What it handed its service.
     pub outputs: Vec<C::Output>,
+    /// Messages of subscriptions it does not take yet ([`Core::accepts`]), as the
+    /// driver's queues keep them.
+    waiting: Vec<(Id, String, Vec<u8>, Option<Vec<u8>>)>,
 }
 
 /// What an action is, without its bytes (for comparing lists of actions).
@@ -22,6 +25,7 @@ pub enum Shape {
     Token,
     Pub(Id),
     Reply(u64),
+    Decline(u64),
     Get(Id),
     GetTokens(Id),
 }
@@ -31,6 +35,7 @@ pub fn shape(a: &Action) -> Shape {
         Action::DeclareToken(_) => Shape::Token,
         Action::Publish { publisher, .. } => Shape::Pub(*publisher),
         Action::Reply { query, .. } => Shape::Reply(*query),
+        Action::Decline { query } => Shape::Decline(*query),
         Action::Get { request, .. } => Shape::Get(*request),
         Action::GetTokens { request, .. } => Shape::GetTokens(*request),
     }
@@ -80,11 +85,36 @@ where
             last_wait: None,
             outcome: None,
             outputs: Vec::new(),
+            waiting: Vec::new(),
+        }
+    }
+
+    /// The waiting messages the core takes now, in order.
+    fn release(&mut self) {
+        loop {
+            let Some(i) = self
+                .waiting
+                .iter()
+                .position(|(sub, ..)| self.core.accepts(*sub))
+            else {
+                return;
+            };
+            let (sub, key, payload, source) = self.waiting.remove(i);
+            self.core.handle(
+                self.now,
+                Event::Message {
+                    sub,
+                    key: &key,
+                    payload: &payload,
+                    source: source.as_deref(),
+                },
+            );
         }
     }
 
     /// Steps until the core waits or is done; the actions it took, in order.
     pub fn run_until_wait(&mut self) -> Vec<Action> {
+        self.release();
         let mut acts = Vec::new();
         if self.outcome.is_some() {
             return acts;
@@ -147,6 +177,7 @@ where
 
     pub fn event(&mut self, e: Event<'_>) {
         self.core.handle(self.now, e);
+        self.release();
     }
 
     /// The clock moves on by `d`.
@@ -175,6 +206,12 @@ where
     }
 
     pub fn message(&mut self, sub: Id, key: &str, payload: &[u8], source: Option<&[u8]>) {
+        if !self.core.accepts(sub) {
+            let source = source.map(<[u8]>::to_vec);
+            self.waiting
+                .push((sub, key.to_string(), payload.to_vec(), source));
+            return;
+        }
         self.event(Event::Message {
             sub,
             key,
