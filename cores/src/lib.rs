@@ -11,7 +11,7 @@
 //! | [`imu`] | [`imu::ImuCore`] | start-up gate, the first plan and its revisions (the stream pipeline's source and revision rule), resume, batches and their pacing, ROS 2 messages |
 //! | [`nav`] | [`nav::NavCore`] | the stream pipeline, the navigator, the solutions, the report |
 //! | [`eval`] | [`eval::EvalCore`] | the stream pipeline, each algorithm's scoring, their reports |
-//! | [`rules`] | – | what the table and the IMU may produce now ([`rules::horizon_s`]), when a consumer's stream is over ([`rules::StreamEnd`]), which stream positions a restart may trust |
+//! | [`rules`] | – | what the table and the IMU may produce now ([`rules::horizon`]), when a consumer's stream is over ([`rules::StreamEnd`]), which stream positions a restart may trust |
 
 pub mod eval;
 pub mod imu;

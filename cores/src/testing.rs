@@ -16,8 +16,11 @@ pub struct Harness<C: Core> {
     pub outputs: Vec<C::Output>,
     /// Messages of subscriptions it does not take yet ([`Core::accepts`]), as the
     /// driver's queues keep them.
-    waiting: Vec<(Id, String, Vec<u8>, Option<Vec<u8>>)>,
+    waiting: Vec<Waiting>,
 }
+
+/// A message held as a subscription's queue holds it: sub, key, payload, source.
+type Waiting = (Id, String, Vec<u8>, Option<Vec<u8>>);
 
 /// What an action is, without its bytes (for comparing lists of actions).
 #[derive(Clone, Debug, PartialEq, Eq)]

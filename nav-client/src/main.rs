@@ -138,7 +138,7 @@ fn main() -> ExitCode {
         let (out, series_written) =
             nav_client::service::run(cfg, Some(&series_csv), &session, shutdown).await?;
         summary(&out.report);
-        let json = sinsbench_nav::report::write_report_json(&report_dir, &out.report)
+        let json = sinsbench_nav::report::write_report_json(report_dir, &out.report)
             .context("cannot write the report")?;
         match series_written {
             Some(Ok(csv)) => {
