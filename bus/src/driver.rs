@@ -35,7 +35,7 @@ pub const QUEUE: usize = 1024;
 pub const SUB_QUEUE: usize = 256;
 
 /// Messages an inbox subscription holds, at most.
-pub const INBOX: usize = sinsbench_nav::stream::MAX_TRUTH_INBOX;
+pub const INBOX: usize = sinsbench_stream::MAX_TRUTH_INBOX;
 
 /// Replies to one get, at most (the rest are not read).
 pub const MAX_REPLIES: usize = 1024;

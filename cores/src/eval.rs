@@ -15,11 +15,11 @@ use sinsbench_imu::OutputForm;
 use sinsbench_nav::report::{Ending, Identity, ImuStats, Report, SeriesPoint};
 use sinsbench_nav::session::NavOptions;
 use sinsbench_nav::solution::{OdometryFrames, Scored, solution_from_odometry};
-use sinsbench_nav::stream::{MAX_BATCH_SAMPLES, Msg, Pipeline};
 use sinsbench_proto::keys::{self, Keys};
 use sinsbench_proto::ros2::{self, Ros2Topic};
 use sinsbench_proto::v1;
 use sinsbench_proto::wire::decode;
+use sinsbench_stream::{MAX_BATCH_SAMPLES, Msg, Pipeline};
 use std::collections::VecDeque;
 use std::time::Duration;
 

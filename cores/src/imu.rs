@@ -14,10 +14,10 @@ use prost::Message;
 use sinsbench_imu::generator::{Imu, PlanUpdateError};
 use sinsbench_imu::wire::{BatchHeader, batch_to_wire};
 use sinsbench_imu::{ImuParams, ImuSample};
-use sinsbench_nav::stream::{Msg, Pipeline, decode_plan_bytes};
 use sinsbench_proto::keys::{self, Keys};
 use sinsbench_proto::ros2::{GID_LEN, Ros2Topic};
 use sinsbench_proto::v1;
+use sinsbench_stream::{Msg, Pipeline, decode_plan_bytes};
 use std::collections::{BTreeSet, VecDeque};
 use std::time::Duration;
 
@@ -208,8 +208,7 @@ impl ImuCore {
                 // to the resume point.
                 let last = if m.open {
                     sins_core::clock::SampleClock::new(self.cfg.params.rate_hz).last_index_at(
-                        sinsbench_motion::plan::MAX_PLAN_DURATION_S
-                            + sinsbench_nav::stream::MAX_TAIL_S,
+                        sinsbench_motion::plan::MAX_PLAN_DURATION_S + sinsbench_stream::MAX_TAIL_S,
                     )
                 } else {
                     self.cfg

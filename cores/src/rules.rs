@@ -3,9 +3,9 @@
 //! positions a restarted publisher may trust.
 
 use prost::Message;
-use sinsbench_nav::stream::{Pipeline, decode_plan_bytes};
 use sinsbench_proto::keys::Keys;
 use sinsbench_proto::v1;
+use sinsbench_stream::{Pipeline, decode_plan_bytes};
 use std::collections::BTreeSet;
 use std::time::Duration;
 

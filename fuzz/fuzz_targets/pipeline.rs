@@ -21,7 +21,7 @@ use sinsbench_motion::plan::Plan;
 use sinsbench_motion::wire::plan_to_wire;
 use sinsbench_nav::report::{Ending, Identity};
 use sinsbench_nav::session::{NavOptions, NavSession};
-use sinsbench_nav::stream::{MAX_HELD_SAMPLES, Msg, Pipeline};
+use sinsbench_stream::{MAX_HELD_SAMPLES, Msg, Pipeline};
 use sinsbench_proto::keys::Keys;
 use sinsbench_proto::v1;
 use std::sync::{Arc, OnceLock};

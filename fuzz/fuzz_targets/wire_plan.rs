@@ -5,7 +5,7 @@
 
 use libfuzzer_sys::fuzz_target;
 use sinsbench_motion::plan::{MAX_PLAN_DURATION_S, MAX_SEGMENTS};
-use sinsbench_nav::stream::decode_plan_bytes;
+use sinsbench_stream::decode_plan_bytes;
 
 fuzz_target!(|data: &[u8]| {
     let Ok((m, plan)) = decode_plan_bytes(data) else {

@@ -51,12 +51,16 @@ fn ros2_topic(cli: &Cli) -> Result<Option<sinsbench_proto::ros2::Ros2Topic>> {
     ))
 }
 
+/// The scenario's samples as the IMU log `nav-log` reads (bench_log's format: plan
+/// time in s, then the increments or the rates in body axes), to a file or stdout.
 fn write_csv(
     plan: Arc<sinsbench_motion::Plan>,
     params: ImuParams,
     tail_s: f64,
     dest: &str,
 ) -> Result<()> {
+    let form = params.form;
+    let rate_hz = params.rate_hz;
     let mut imu = Imu::new(plan.clone(), params);
     let last = imu.last_index_at(plan.duration_s() + tail_s);
     let out: Box<dyn Write> = if dest == "-" {
@@ -65,33 +69,11 @@ fn write_csv(
         Box::new(std::fs::File::create(dest).with_context(|| format!("cannot create {dest}"))?)
     };
     let mut out = BufWriter::new(out);
-    writeln!(
-        out,
-        "k,t_ns,dtheta_x_rad,dtheta_y_rad,dtheta_z_rad,dv_x_mps,dv_y_mps,dv_z_mps,omega_x_rad_s,omega_y_rad_s,omega_z_rad_s,f_x_mps2,f_y_mps2,f_z_mps2"
-    )?;
-    for _ in 0..last {
-        let s = imu.next_sample();
-        write!(out, "{},{}", s.index, s.t_ns)?;
-        match s.increments {
-            Some(x) => {
-                for v in x.dtheta_body_rad.iter().chain(x.dv_body_mps.iter()) {
-                    write!(out, ",{v:e}")?;
-                }
-            }
-            None => write!(out, ",,,,,,")?,
-        }
-        match s.rates {
-            Some(x) => {
-                for v in x.omega_body_rad_s.iter().chain(x.f_body_mps2.iter()) {
-                    write!(out, ",{v:e}")?;
-                }
-            }
-            None => write!(out, ",,,,,,")?,
-        }
-        writeln!(out)?;
-    }
+    let about = format!("sinsbench IMU log: {rate_hz} Hz, emulated by imu-emu");
+    let n = sinsbench_nav::bench_log::write_imu_log(&mut out, &mut imu, last, form, 0.0, &about)
+        .with_context(|| format!("cannot write {dest}"))?;
     out.flush()?;
-    eprintln!("imu-emu: {last} samples written");
+    eprintln!("imu-emu: {n} samples written");
     Ok(())
 }
 

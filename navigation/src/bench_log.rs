@@ -290,6 +290,36 @@ pub fn imu_csv_line(t_s: f64, s: &ImuSample, form: OutputForm) -> Option<String>
     ))
 }
 
+/// Writes the IMU log of the next samples of `imu` through sample `last`, in `form`:
+/// a comment line (`about`), the column line, then one line per sample stamped with
+/// its nominal time plus `origin_s` ([`SampleClock`]) — the format [`ImuLogReader`]
+/// reads, so that what `imu-emu --csv` writes `nav-log` takes as a bench log. Returns
+/// the samples written; a sample without `form`'s values is an error naming it.
+///
+/// [`SampleClock`]: sins_core::clock::SampleClock
+pub fn write_imu_log(
+    w: &mut impl std::io::Write,
+    imu: &mut sinsbench_imu::Imu,
+    last: u64,
+    form: OutputForm,
+    origin_s: f64,
+    about: &str,
+) -> std::io::Result<u64> {
+    let clock = imu.params().clock();
+    writeln!(w, "# {about}")?;
+    writeln!(w, "{}", imu_csv_header(form))?;
+    let mut n = 0;
+    while imu.next_index() <= last {
+        let s = imu.next_sample();
+        let line = imu_csv_line(clock.t_s(s.index) + origin_s, &s, form).ok_or_else(|| {
+            std::io::Error::other(format!("sample {} has no {form:?} values", s.index))
+        })?;
+        writeln!(w, "{line}")?;
+        n += 1;
+    }
+    Ok(n)
+}
+
 /// The table's log: time stamps and the angle of every axis.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct EncoderLog {

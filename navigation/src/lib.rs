@@ -28,11 +28,10 @@ pub mod linear_model;
 pub mod predictions;
 pub mod report;
 pub mod report_dir;
+pub mod scorer;
 pub mod session;
 pub mod solution;
 pub mod strapdown;
-pub mod stream;
-pub mod truth_check;
 
 pub use report::Report;
 pub use session::{KnownDelays, NavOptions, NavSession, run_in_process};

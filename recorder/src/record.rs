@@ -7,7 +7,7 @@
 
 use crate::{RECORDER, RecordError, Recorder};
 use sinsbench_bus::Keys;
-use sinsbench_nav::stream::{Msg, Pipeline};
+use sinsbench_stream::{Msg, Pipeline};
 use std::collections::BTreeSet;
 use std::path::PathBuf;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
@@ -35,7 +35,7 @@ pub struct RecordOutcome {
     pub missing_end: Vec<String>,
     pub interrupted: bool,
     /// The run's streams as recorded, counted by the shared consumer pipeline
-    /// (`sinsbench_nav::stream`): lost or out-of-order batches and truth messages
+    /// (`sinsbench_stream`): lost or out-of-order batches and truth messages
     /// are in the recording too, so they are reported, not hidden.
     pub stream: sinsbench_nav::report::StreamStats,
     /// IMU samples the run needed that are not in the recording.

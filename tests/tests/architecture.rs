@@ -6,13 +6,14 @@
 use std::process::Command;
 
 /// The science crates and the cores (ARCHITECTURE.md, "Crates": science, wire, cores).
-const SCIENCE: [&str; 7] = [
+const SCIENCE: [&str; 8] = [
     "sins-core",
     "sinsbench-motion",
     "sinsbench-imu",
     "sinsbench-nav",
     "sinsbench-scenario",
     "sinsbench-proto",
+    "sinsbench-stream",
     "sinsbench-cores",
 ];
 
@@ -91,15 +92,18 @@ fn no_science_crate_has_tokio_zenoh_or_a_service_in_its_tree() {
 
 #[test]
 fn the_science_crates_depend_on_each_other_one_way() {
-    // sins-core <- motion <- imu-model <- navigation <- scenario; proto beside them,
-    // below motion (the wire conversions live in the science crate that owns a type).
+    // sins-core <- motion <- imu-model <- navigation <- stream <- scenario <- cores;
+    // proto beside them, below motion (the wire conversions live in the science crate
+    // that owns a type).
     let order = [
         "sinsbench-proto",
         "sins-core",
         "sinsbench-motion",
         "sinsbench-imu",
         "sinsbench-nav",
+        "sinsbench-stream",
         "sinsbench-scenario",
+        "sinsbench-cores",
     ];
     for (i, package) in order.iter().enumerate() {
         let tree = normal_tree(package);

@@ -382,3 +382,53 @@ fn a_mount_known_only_to_arcseconds_is_fitted_with_the_delays() {
         assert!((v - want).abs() < 0.01, "{name}: {v} µrad, want {want}");
     }
 }
+
+/// One IMU log format: what `imu-emu --csv` writes is a bench log `nav-log` reads, and
+/// navigating it gives the networked run's numbers (the same samples, stamped with
+/// the sample clock, the same navigator): the Fig. 2 roll's East step equal to the
+/// last bit to `nav-client --in-process` (docs/physics.md#roll-step is what that step
+/// is; here only the two paths are compared, so the tolerance is zero).
+#[test]
+fn the_imu_emulators_csv_is_a_bench_log_nav_log_navigates() {
+    let dir = temp_dir("imu-emu-csv");
+    let sc = root().join("scenarios/fig2_roll_north.toml");
+    let csv = dir.join("imu.csv");
+    let out = Command::new(bin_dir().join("imu-emu"))
+        .args([s(&sc), "--csv", s(&csv)])
+        .output()
+        .expect("imu-emu");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    ok(&nav_log(&[
+        "run",
+        s(&sc),
+        "--imu",
+        s(&csv),
+        "--report-dir",
+        s(&dir.join("log")),
+    ]));
+    let inproc = Command::new(bin_dir().join("nav-client"))
+        .args([
+            s(&sc),
+            "--in-process",
+            "--report-dir",
+            s(&dir.join("in-process")),
+        ])
+        .output()
+        .expect("nav-client");
+    assert!(
+        inproc.status.success(),
+        "{}",
+        String::from_utf8_lossy(&inproc.stderr)
+    );
+    let (a, b) = (report(&dir.join("log")), report(&dir.join("in-process")));
+    assert_eq!(a["status"]["ok"], true, "{}", a["status"]);
+    assert_eq!(a["imu"]["samples"], b["imu"]["samples"]);
+    assert_eq!(
+        a["segments"][1]["dv_enu_mps"],
+        b["segments"][1]["dv_enu_mps"]
+    );
+}

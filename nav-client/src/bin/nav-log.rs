@@ -597,24 +597,17 @@ fn export(a: ExportArgs<'_>) -> Result<bool> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let mut emulator = Imu::new(plan.clone(), imu.clone());
     let last = emulator.last_index_at(end_s);
-    let clock = imu.clock();
     let imu_path = out.join("imu.csv");
     let mut w = BufWriter::new(
         std::fs::File::create(&imu_path)
             .with_context(|| format!("cannot create {}", imu_path.display()))?,
     );
-    writeln!(
-        w,
-        "# sinsbench IMU log: {} Hz, emulated from {}",
+    let about = format!(
+        "sinsbench IMU log: {} Hz, emulated from {}",
         imu.rate_hz, sc.path
-    )?;
-    writeln!(w, "{}", bench_log::imu_csv_header(imu.form))?;
-    for _ in 0..last {
-        let s = emulator.next_sample();
-        let line = bench_log::imu_csv_line(clock.t_s(s.index) + origin_s, &s, imu.form)
-            .with_context(|| format!("sample {} has no {:?} values", s.index, imu.form))?;
-        writeln!(w, "{line}")?;
-    }
+    );
+    bench_log::write_imu_log(&mut w, &mut emulator, last, imu.form, origin_s, &about)
+        .with_context(|| format!("cannot write {}", imu_path.display()))?;
     w.flush()?;
     if mcap {
         write_mcap(&out.join("imu.mcap"), plan.clone(), &imu, last)?;

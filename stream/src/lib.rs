@@ -8,17 +8,19 @@
 //! the announced publisher of each stream (liveliness) and which messages are foreign;
 //! the truth monitor; and the end-of-run accounting. Every number from the wire is
 //! bounded before it drives work or memory (docs/protocol.md, "What a consumer
-//! accepts"). What the counts mean for the run is [`crate::report::verdict`].
+//! accepts"). What the counts mean for the run is [`sinsbench_nav::report::verdict`].
 //!
 //! No clock is read here and nothing blocks: the time of every message is a parameter
 //! (time since the consumer started, from its driver's clock), and the back-pressure
 //! of a fast truth stream is the driver's (`sinsbench_bus::driver`).
 
-use crate::errors::LineFit;
-use crate::report::StreamStats;
+pub mod truth_check;
+
 use crate::truth_check::TruthCheck;
 use sinsbench_imu::wire::{BatchHeader, ImuBatch};
 use sinsbench_motion::Plan;
+use sinsbench_nav::errors::LineFit;
+use sinsbench_nav::report::StreamStats;
 use sinsbench_proto::keys::{self, Keys};
 use sinsbench_proto::v1;
 use sinsbench_proto::wire::{WireError, bad, decode};
