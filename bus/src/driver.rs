@@ -19,7 +19,7 @@ use sinsbench_cores::{
 use std::collections::HashMap;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
+use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
 use std::time::Instant;
 use tokio::sync::{Notify, watch};
 use zenoh::qos::CongestionControl;
@@ -81,9 +81,9 @@ impl Tx {
     }
 }
 
-/// What the driver declared for a core.
+/// What the driver declared for a core, and what it holds while the core runs.
 /// (Fields drop in this order: a matching listener before its publisher.)
-struct Declared {
+struct Driver {
     _listeners: Vec<zenoh::matching::MatchingListener<()>>,
     publishers: Vec<zenoh::pubsub::Publisher<'static>>,
     queues: Vec<(Id, Receiver<Sample>)>,
@@ -91,71 +91,113 @@ struct Declared {
     _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
     _queryables: Vec<zenoh::query::Queryable<()>>,
     tokens: Vec<zenoh::liveliness::LivelinessToken>,
+    session: zenoh::Session,
+    tx: Tx,
+    rx: Receiver<Incoming>,
+    queries: HashMap<u64, Query>,
+    origin: Instant,
 }
 
-async fn declare(
-    session: &zenoh::Session,
-    w: &Wiring,
-    tx: &Tx,
-    now: impl Fn() -> Now,
-    core: &mut impl Core,
-) -> Result<Declared, DriverError> {
-    let mut d = Declared {
-        _listeners: Vec::new(),
-        publishers: Vec::new(),
-        queues: Vec::new(),
-        inboxes: Vec::new(),
-        _subscribers: Vec::new(),
-        _queryables: Vec::new(),
-        tokens: Vec::new(),
-    };
-    for (id, s) in w.subscriptions.iter().enumerate() {
-        match s.kind {
+impl Driver {
+    fn now(&self) -> Now {
+        Now {
+            mono: self.origin.elapsed(),
+            unix_ns: crate::unix_now_ns(),
+        }
+    }
+
+    async fn declare(session: &zenoh::Session, w: &Wiring) -> Result<Self, DriverError> {
+        let (queue, rx) = sync_channel(QUEUE);
+        let mut d = Driver {
+            _listeners: Vec::new(),
+            publishers: Vec::new(),
+            queues: Vec::new(),
+            inboxes: Vec::new(),
+            _subscribers: Vec::new(),
+            _queryables: Vec::new(),
+            tokens: Vec::new(),
+            session: session.clone(),
+            tx: Tx {
+                queue,
+                wake: Arc::new(Notify::new()),
+            },
+            rx,
+            queries: HashMap::new(),
+            origin: Instant::now(),
+        };
+        for (id, s) in w.subscriptions.iter().enumerate() {
+            d.subscribe(id, &s.key, s.kind).await?;
+        }
+        for (id, p) in w.publishers.iter().enumerate() {
+            d.publisher(id, p).await?;
+        }
+        let next_query = Arc::new(AtomicU64::new(0));
+        for (id, key) in w.queryables.iter().enumerate() {
+            let (tx, next) = (d.tx.clone(), next_query.clone());
+            let q = session
+                .declare_queryable(key.clone())
+                .callback(move |query| {
+                    let n = next.fetch_add(1, Ordering::Relaxed);
+                    tx.send(Incoming::Query(id, n, query));
+                })
+                .await
+                .map_err(err(format!("answering on {key}")))?;
+            d._queryables.push(q);
+        }
+        Ok(d)
+    }
+
+    async fn subscribe(&mut self, id: Id, key: &str, kind: SubKind) -> Result<(), DriverError> {
+        let s = &self.session;
+        let what = || format!("subscribing to {key}");
+        let sub = match kind {
             SubKind::Queue => {
                 let (queue, rx) = sync_channel(SUB_QUEUE);
-                let wake = tx.wake.clone();
-                let sub = session
-                    .declare_subscriber(s.key.clone())
+                let wake = self.tx.wake.clone();
+                self.queues.push((id, rx));
+                s.declare_subscriber(key.to_string())
                     .callback(move |sample| {
                         if queue.send(sample).is_ok() {
                             wake.notify_one();
                         }
                     })
                     .await
-                    .map_err(err(format!("subscribing to {}", s.key)))?;
-                d._subscribers.push(sub);
-                d.queues.push((id, rx));
+                    .map_err(err(what()))?
             }
             SubKind::Inbox => {
                 let inbox = TruthInbox::new(INBOX, MAX_TRUTH_WAIT);
-                let (sink, wake) = (inbox.clone(), tx.wake.clone());
-                let sub = session
-                    .declare_subscriber(s.key.clone())
+                let (sink, wake) = (inbox.clone(), self.tx.wake.clone());
+                self.inboxes.push((id, key.to_string(), inbox));
+                s.declare_subscriber(key.to_string())
                     .callback(move |sample| {
                         let source = sample.attachment().map(|a| a.to_bytes().to_vec());
                         sink.push(sample.payload().to_bytes().to_vec(), source);
                         wake.notify_one();
                     })
                     .await
-                    .map_err(err(format!("subscribing to {}", s.key)))?;
-                d._subscribers.push(sub);
-                d.inboxes.push((id, s.key.clone(), inbox));
+                    .map_err(err(what()))?
             }
             SubKind::Liveliness => {
-                let tx = tx.clone();
-                let sub = session
-                    .liveliness()
-                    .declare_subscriber(s.key.clone())
+                let tx = self.tx.clone();
+                s.liveliness()
+                    .declare_subscriber(key.to_string())
                     .history(true)
                     .callback(move |sample| tx.send(Incoming::Alive(sample)))
                     .await
-                    .map_err(err(format!("subscribing to the tokens {}", s.key)))?;
-                d._subscribers.push(sub);
+                    .map_err(err(what()))?
             }
-        }
+        };
+        self._subscribers.push(sub);
+        Ok(())
     }
-    for (id, p) in w.publishers.iter().enumerate() {
-        let publisher = session
+
+    async fn publisher(
+        &mut self,
+        id: Id,
+        p: &sinsbench_cores::Publication,
+    ) -> Result<(), DriverError> {
+        let publisher = self
+            .session
             .declare_publisher(p.key.clone())
             .congestion_control(match p.congestion {
                 Congestion::Block => CongestionControl::Block,
@@ -165,42 +207,255 @@ async fn declare(
             .await
             .map_err(err(format!("publishing on {}", p.key)))?;
         if p.watch_matching {
-            let tx = tx.clone();
+            let tx = self.tx.clone();
             let listener = publisher
                 .matching_listener()
                 .callback(move |s| tx.send(Incoming::Matched(id, s.matching())))
                 .await
                 .map_err(err(format!("watching the subscribers of {}", p.key)))?;
-            d._listeners.push(listener);
-            // The listener reports changes; the state at its start comes from the status.
+            self._listeners.push(listener);
+            // The listener reports changes; the state at its start comes from the
+            // status, handed over as the first of them.
             let status = publisher
                 .matching_status()
                 .await
                 .map_err(err(format!("the subscribers of {}", p.key)))?;
-            core.handle(
-                now(),
-                Event::Matched {
-                    publisher: id,
-                    matched: status.matching(),
-                },
-            );
+            self.tx.send(Incoming::Matched(id, status.matching()));
         }
-        d.publishers.push(publisher);
+        self.publishers.push(publisher);
+        Ok(())
     }
-    let next_query = Arc::new(AtomicU64::new(0));
-    for (id, key) in w.queryables.iter().enumerate() {
-        let (tx, next) = (tx.clone(), next_query.clone());
-        let q = session
-            .declare_queryable(key.clone())
-            .callback(move |query| {
-                let n = next.fetch_add(1, Ordering::Relaxed);
-                tx.send(Incoming::Query(id, n, query));
-            })
-            .await
-            .map_err(err(format!("answering on {key}")))?;
-        d._queryables.push(q);
+
+    /// Everything that arrived, into the core: tokens, matches, queries and replies,
+    /// then each subscription's queue the core takes (in the wiring's order, at most
+    /// [`SUB_QUEUE`] from each), then each inbox.
+    fn feed<C: Core>(&mut self, core: &mut C) {
+        while let Ok(i) = self.rx.try_recv() {
+            self.incoming(core, i);
+        }
+        for (sub, rx) in &self.queues {
+            for _ in 0..SUB_QUEUE {
+                if !core.accepts(*sub) {
+                    break;
+                }
+                let Ok(s) = rx.try_recv() else { break };
+                let payload = s.payload().to_bytes();
+                let source = s.attachment().map(|a| a.to_bytes());
+                let event = Event::Message {
+                    sub: *sub,
+                    key: s.key_expr().as_str(),
+                    payload: &payload,
+                    source: source.as_deref(),
+                };
+                core.handle(self.now(), event);
+            }
+        }
+        for (sub, key, inbox) in &self.inboxes {
+            let (messages, dropped) = inbox.take();
+            for (payload, source) in messages {
+                let event = Event::Message {
+                    sub: *sub,
+                    key,
+                    payload: &payload,
+                    source: source.as_deref(),
+                };
+                core.handle(self.now(), event);
+            }
+            if dropped > 0 {
+                core.handle(
+                    self.now(),
+                    Event::Dropped {
+                        sub: *sub,
+                        n: dropped,
+                    },
+                );
+            }
+        }
     }
-    Ok(d)
+
+    fn incoming<C: Core>(&mut self, core: &mut C, i: Incoming) {
+        let now = self.now();
+        match i {
+            Incoming::Alive(s) => {
+                let put = s.kind() == SampleKind::Put;
+                core.handle(
+                    now,
+                    Event::Alive {
+                        key: s.key_expr().as_str(),
+                        put,
+                    },
+                )
+            }
+            Incoming::Matched(publisher, matched) => {
+                core.handle(now, Event::Matched { publisher, matched })
+            }
+            Incoming::Query(queryable, query, q) => {
+                let payload = q
+                    .payload()
+                    .map(|p| p.to_bytes().to_vec())
+                    .unwrap_or_default();
+                self.queries.insert(query, q);
+                let payload = &payload;
+                core.handle(
+                    now,
+                    Event::Query {
+                        queryable,
+                        query,
+                        payload,
+                    },
+                );
+            }
+            Incoming::Replies(request, replies) => {
+                core.handle(now, Event::Replies { request, replies })
+            }
+            Incoming::Tokens(request, keys) => {
+                for key in &keys {
+                    core.handle(now, Event::Alive { key, put: true });
+                }
+                let replies = Vec::new();
+                core.handle(now, Event::Replies { request, replies });
+            }
+        }
+    }
+
+    /// Carries out one action.
+    async fn act<C: Core>(&mut self, core: &mut C, a: Action) -> Result<(), DriverError> {
+        match a {
+            Action::DeclareToken(key) => {
+                let token = self
+                    .session
+                    .liveliness()
+                    .declare_token(key.clone())
+                    .await
+                    .map_err(err(format!("the token {key}")))?;
+                self.tokens.push(token);
+            }
+            Action::Publish {
+                publisher,
+                payload,
+                attachment,
+            } => {
+                if let Err(error) = self.publish(publisher, payload, attachment).await {
+                    core.handle(self.now(), Event::PutFailed { publisher, error });
+                }
+            }
+            Action::Reply {
+                query,
+                payload,
+                attachment,
+            } => self.reply(query, payload, attachment).await,
+            // Dropped: the querier's get ends without our reply.
+            Action::Decline { query } => drop(self.queries.remove(&query)),
+            Action::Get {
+                request,
+                key,
+                timeout,
+            } => self.get(request, key, timeout),
+            Action::GetTokens { request, key } => self.get_tokens(request, key),
+        }
+        Ok(())
+    }
+
+    async fn publish(
+        &self,
+        publisher: Id,
+        payload: Vec<u8>,
+        attachment: Option<Vec<u8>>,
+    ) -> Result<(), String> {
+        let p = self
+            .publishers
+            .get(publisher)
+            .ok_or_else(|| format!("no publisher {publisher} in the core's wiring"))?;
+        let put = p.put(payload);
+        match attachment {
+            Some(a) => put.attachment(a).await,
+            None => put.await,
+        }
+        .map_err(|e| e.to_string())
+    }
+
+    async fn reply(&mut self, query: u64, payload: Vec<u8>, attachment: Option<Vec<u8>>) {
+        let Some(q) = self.queries.remove(&query) else {
+            tracing::warn!("a reply to query {query}, which is not waiting");
+            return;
+        };
+        let reply = q.reply(q.key_expr().clone(), payload);
+        let result = match attachment {
+            Some(a) => reply.attachment(a).await,
+            None => reply.await,
+        };
+        if let Err(e) = result {
+            // The querier's loss (it may have timed out): said once, here.
+            tracing::warn!("could not answer a query on {}: {e}", q.key_expr());
+        }
+    }
+
+    /// A get in the background: its replies (at most [`MAX_REPLIES`], with the source
+    /// id each carries) come back as one [`Event::Replies`].
+    fn get(&self, request: Id, key: String, timeout: std::time::Duration) {
+        let (session, tx) = (self.session.clone(), self.tx.clone());
+        tokio::spawn(async move {
+            let mut out = Vec::new();
+            if let Ok(replies) = session.get(key).timeout(timeout).await {
+                while let Ok(r) = replies.recv_async().await {
+                    if let Ok(s) = r.result()
+                        && out.len() < MAX_REPLIES
+                    {
+                        let replier = s
+                            .attachment()
+                            .map(|a| String::from_utf8_lossy(&a.to_bytes()).into_owned());
+                        let payload = s.payload().to_bytes().to_vec();
+                        out.push(Reply { payload, replier });
+                    }
+                }
+            }
+            tx.send(Incoming::Replies(request, out));
+        });
+    }
+
+    /// The tokens on `key`, in the background: as [`Event::Alive`], then an empty
+    /// [`Event::Replies`].
+    fn get_tokens(&self, request: Id, key: String) {
+        let (session, tx) = (self.session.clone(), self.tx.clone());
+        tokio::spawn(async move {
+            let mut keys = Vec::new();
+            if let Ok(replies) = session.liveliness().get(key).await {
+                while let Ok(r) = replies.recv_async().await {
+                    if let Ok(s) = r.result()
+                        && keys.len() < MAX_REPLIES
+                    {
+                        keys.push(s.key_expr().as_str().to_string());
+                    }
+                }
+            }
+            tx.send(Incoming::Tokens(request, keys));
+        });
+    }
+
+    /// Waits for an event, the core's deadline or the next tick, whichever is first.
+    async fn wait(
+        &self,
+        until: Option<Deadline>,
+        shutdown: &mut watch::Receiver<bool>,
+        listen_signal: bool,
+    ) {
+        let origin = self.origin;
+        let sleep = async {
+            match until {
+                Some(Deadline { at, precise: true }) => {
+                    crate::sleep_until_precise(origin + at).await
+                }
+                Some(Deadline { at, .. }) => tokio::time::sleep_until((origin + at).into()).await,
+                None => std::future::pending().await,
+            }
+        };
+        tokio::select! {
+            biased;
+            _ = shutdown.changed(), if listen_signal => {}
+            _ = self.tx.wake.notified() => {}
+            _ = sleep => {}
+        }
+    }
 }
 
 /// Runs `core` (one that hands nothing to its service) over `session` until it is
@@ -222,284 +477,39 @@ pub async fn run_with<C: Core>(
     mut shutdown: watch::Receiver<bool>,
     mut output: impl FnMut(C::Output),
 ) -> Result<C::Outcome, DriverError> {
-    let origin = Instant::now();
-    let now = || Now {
-        mono: origin.elapsed(),
-        unix_ns: crate::unix_now_ns(),
-    };
     let wiring = core.wiring();
-    let (queue, rx) = sync_channel(QUEUE);
-    let tx = Tx {
-        queue,
-        wake: Arc::new(Notify::new()),
-    };
-    let mut d = declare(session, &wiring, &tx, now, &mut core).await?;
-    let mut queries: HashMap<u64, Query> = HashMap::new();
-    let mut shutdown_sent = false;
-    let mut next_tick = wiring.tick.map(|t| origin + t);
-    let mut busy = false;
+    let mut d = Driver::declare(session, &wiring).await?;
+    let (mut shutdown_sent, mut busy) = (false, false);
+    let mut next_tick = wiring.tick.map(|t| d.origin + t);
     loop {
         if !busy {
-            feed(&mut core, &rx, &d, &mut queries, &now);
+            d.feed(&mut core);
         }
         if !shutdown_sent && *shutdown.borrow() {
             shutdown_sent = true;
-            core.handle(now(), Event::Shutdown);
+            core.handle(d.now(), Event::Shutdown);
         }
         if let (Some(at), Some(period)) = (next_tick, wiring.tick)
             && !busy
             && Instant::now() >= at
         {
-            core.handle(now(), Event::Tick);
+            core.handle(d.now(), Event::Tick);
             next_tick = Some(Instant::now() + period);
         }
-        let step = core.step(now());
+        let step = core.step(d.now());
         busy = matches!(step, Step::Busy);
         match step {
-            Step::Act(a) => act(session, &mut core, &mut d, &mut queries, &tx, a, &now).await?,
+            Step::Act(a) => d.act(&mut core, a).await?,
             Step::Output(x) => output(x),
             Step::Yield | Step::Busy => tokio::task::yield_now().await,
             Step::Done(o) => return Ok(o),
             Step::Wait { until } => {
-                let tick = next_tick.map(|at| Deadline::coarse(at.duration_since(origin)));
+                let tick = next_tick.map(|at| Deadline::coarse(at.duration_since(d.origin)));
                 let until = sinsbench_cores::earliest(until, tick);
-                let sleep = async {
-                    match until {
-                        Some(Deadline { at, precise: true }) => {
-                            crate::sleep_until_precise(origin + at).await
-                        }
-                        Some(Deadline { at, .. }) => {
-                            tokio::time::sleep_until((origin + at).into()).await
-                        }
-                        None => std::future::pending().await,
-                    }
-                };
-                tokio::select! {
-                    biased;
-                    _ = shutdown.changed(), if !shutdown_sent => {}
-                    _ = tx.wake.notified() => {}
-                    _ = sleep => {}
-                }
+                d.wait(until, &mut shutdown, !shutdown_sent).await;
             }
         }
     }
-}
-
-/// Everything that arrived, into the core: tokens, matches, queries and replies, then
-/// each subscription's queue the core takes (in the wiring's order, at most
-/// [`SUB_QUEUE`] from each), then each inbox.
-fn feed<C: Core>(
-    core: &mut C,
-    rx: &Receiver<Incoming>,
-    d: &Declared,
-    queries: &mut HashMap<u64, Query>,
-    now: &impl Fn() -> Now,
-) {
-    loop {
-        let i = match rx.try_recv() {
-            Ok(i) => i,
-            Err(TryRecvError::Empty | TryRecvError::Disconnected) => break,
-        };
-        match i {
-            Incoming::Alive(s) => core.handle(
-                now(),
-                Event::Alive {
-                    key: s.key_expr().as_str(),
-                    put: s.kind() == SampleKind::Put,
-                },
-            ),
-            Incoming::Matched(publisher, matched) => {
-                core.handle(now(), Event::Matched { publisher, matched })
-            }
-            Incoming::Query(queryable, query, q) => {
-                let payload = q
-                    .payload()
-                    .map(|p| p.to_bytes().to_vec())
-                    .unwrap_or_default();
-                queries.insert(query, q);
-                core.handle(
-                    now(),
-                    Event::Query {
-                        queryable,
-                        query,
-                        payload: &payload,
-                    },
-                );
-            }
-            Incoming::Replies(request, replies) => {
-                core.handle(now(), Event::Replies { request, replies })
-            }
-            Incoming::Tokens(request, keys) => {
-                for key in &keys {
-                    core.handle(now(), Event::Alive { key, put: true });
-                }
-                core.handle(
-                    now(),
-                    Event::Replies {
-                        request,
-                        replies: Vec::new(),
-                    },
-                );
-            }
-        }
-    }
-    for (sub, rx) in &d.queues {
-        for _ in 0..SUB_QUEUE {
-            if !core.accepts(*sub) {
-                break;
-            }
-            let Ok(s) = rx.try_recv() else { break };
-            let payload = s.payload().to_bytes();
-            let source = s.attachment().map(|a| a.to_bytes());
-            core.handle(
-                now(),
-                Event::Message {
-                    sub: *sub,
-                    key: s.key_expr().as_str(),
-                    payload: &payload,
-                    source: source.as_deref(),
-                },
-            );
-        }
-    }
-    for (sub, key, inbox) in &d.inboxes {
-        let (messages, dropped) = inbox.take();
-        for (payload, source) in messages {
-            core.handle(
-                now(),
-                Event::Message {
-                    sub: *sub,
-                    key,
-                    payload: &payload,
-                    source: source.as_deref(),
-                },
-            );
-        }
-        if dropped > 0 {
-            core.handle(
-                now(),
-                Event::Dropped {
-                    sub: *sub,
-                    n: dropped,
-                },
-            );
-        }
-    }
-}
-
-/// Carries out one action.
-async fn act<C: Core>(
-    session: &zenoh::Session,
-    core: &mut C,
-    d: &mut Declared,
-    queries: &mut HashMap<u64, Query>,
-    tx: &Tx,
-    a: Action,
-    now: &impl Fn() -> Now,
-) -> Result<(), DriverError> {
-    match a {
-        Action::DeclareToken(key) => {
-            let token = session
-                .liveliness()
-                .declare_token(key.clone())
-                .await
-                .map_err(err(format!("the token {key}")))?;
-            d.tokens.push(token);
-        }
-        Action::Publish {
-            publisher,
-            payload,
-            attachment,
-        } => {
-            let Some(p) = d.publishers.get(publisher) else {
-                core.handle(
-                    now(),
-                    Event::PutFailed {
-                        publisher,
-                        error: format!("no publisher {publisher} in the core's wiring"),
-                    },
-                );
-                return Ok(());
-            };
-            let put = p.put(payload);
-            let result = match attachment {
-                Some(a) => put.attachment(a).await,
-                None => put.await,
-            };
-            if let Err(e) = result {
-                core.handle(
-                    now(),
-                    Event::PutFailed {
-                        publisher,
-                        error: e.to_string(),
-                    },
-                );
-            }
-        }
-        Action::Reply {
-            query,
-            payload,
-            attachment,
-        } => match queries.remove(&query) {
-            Some(q) => {
-                let reply = q.reply(q.key_expr().clone(), payload);
-                let result = match attachment {
-                    Some(a) => reply.attachment(a).await,
-                    None => reply.await,
-                };
-                if let Err(e) = result {
-                    // The querier's loss (it may have timed out): said once, here.
-                    tracing::warn!("could not answer a query on {}: {e}", q.key_expr());
-                }
-            }
-            None => tracing::warn!("a reply to query {query}, which is not waiting"),
-        },
-        // Dropped: the querier's get ends without our reply.
-        Action::Decline { query } => drop(queries.remove(&query)),
-        Action::Get {
-            request,
-            key,
-            timeout,
-        } => {
-            let (session, tx) = (session.clone(), tx.clone());
-            tokio::spawn(async move {
-                let mut out = Vec::new();
-                if let Ok(replies) = session.get(key).timeout(timeout).await {
-                    while let Ok(r) = replies.recv_async().await {
-                        if let Ok(s) = r.result()
-                            && out.len() < MAX_REPLIES
-                        {
-                            let replier = s
-                                .attachment()
-                                .map(|a| String::from_utf8_lossy(&a.to_bytes()).into_owned());
-                            out.push(Reply {
-                                payload: s.payload().to_bytes().to_vec(),
-                                replier,
-                            });
-                        }
-                    }
-                }
-                tx.send(Incoming::Replies(request, out));
-            });
-        }
-        Action::GetTokens { request, key } => {
-            let (session, tx) = (session.clone(), tx.clone());
-            tokio::spawn(async move {
-                let mut keys = Vec::new();
-                if let Ok(replies) = session.liveliness().get(key).await {
-                    while let Ok(r) = replies.recv_async().await {
-                        if let Ok(s) = r.result()
-                            && keys.len() < MAX_REPLIES
-                        {
-                            keys.push(s.key_expr().as_str().to_string());
-                        }
-                    }
-                }
-                tx.send(Incoming::Tokens(request, keys));
-            });
-        }
-    }
-    Ok(())
 }
 
 /// The driver itself, with a small core over an in-process session.

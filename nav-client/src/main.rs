@@ -100,58 +100,73 @@ fn main() -> ExitCode {
         Ok(d) => d,
         Err(e) => return sinsbench_bus::exit_code("nav-client", Err(e)),
     };
-    let finish = |report: Report, series: Vec<SeriesPoint>| -> Result<bool> {
-        summary(&report);
-        write_report(&report_dir, &report, &series)?;
-        Ok(report.status.ok)
+    let result = if cli.in_process {
+        in_process(&cli, &scenario, opts, &report_dir)
+    } else {
+        return sinsbench_bus::serve("nav-client", &cli.bus, |session, shutdown| {
+            serve(&cli, &scenario, opts, &report_dir, session, shutdown)
+        });
     };
-    if cli.in_process {
-        let result = (|| {
-            let plan = Arc::new(scenario.plan()?);
-            let imu = scenario.imu_params()?;
-            let id = Identity {
-                scenario: scenario.path.clone(),
-                run_id: "in-process".into(),
-                algorithm: cli.algorithm.clone(),
-            };
-            let (report, series) =
-                sinsbench_nav::run_in_process(plan, imu, opts, scenario.tail_s(), &id);
-            finish(report, series)
-        })();
-        return sinsbench_bus::exit_code("nav-client", result);
+    sinsbench_bus::exit_code("nav-client", result)
+}
+
+/// `--in-process`: the table, the IMU and the navigator in this process.
+fn in_process(
+    cli: &Cli,
+    scenario: &sinsbench_scenario::Scenario,
+    opts: sinsbench_nav::NavOptions,
+    report_dir: &Path,
+) -> Result<bool> {
+    let plan = Arc::new(scenario.plan()?);
+    let imu = scenario.imu_params()?;
+    let id = Identity {
+        scenario: scenario.path.clone(),
+        run_id: "in-process".into(),
+        algorithm: cli.algorithm.clone(),
+    };
+    let (report, series) = sinsbench_nav::run_in_process(plan, imu, opts, scenario.tail_s(), &id);
+    summary(&report);
+    write_report(report_dir, &report, &series)?;
+    Ok(report.status.ok)
+}
+
+/// The navigator over Zenoh: the core under the driver, the series written as it
+/// comes, the report written whole (and said when it could not also be published).
+async fn serve(
+    cli: &Cli,
+    scenario: &sinsbench_scenario::Scenario,
+    opts: sinsbench_nav::NavOptions,
+    report_dir: &Path,
+    session: zenoh::Session,
+    shutdown: tokio::sync::watch::Receiver<bool>,
+) -> Result<bool> {
+    let cfg = nav_client::service::NavConfig {
+        opts,
+        keys: cli.bus.keys()?,
+        algorithm: cli.algorithm.clone(),
+        scenario: scenario.path.clone(),
+        ready_timeout_s: scenario.run.ready_timeout_s,
+        silence_timeout_s: scenario.run.silence_timeout_s,
+        resume_window_s: scenario.run.resume_window_s,
+        publish_solution: cli.publish_solution,
+        stream_series: true,
+        zid: session.zid().to_string(),
+    };
+    let series_csv = report_dir.join("series.csv");
+    let (out, series_written) =
+        nav_client::service::run(cfg, Some(&series_csv), &session, shutdown).await?;
+    summary(&out.report);
+    let json = sinsbench_nav::report::write_report_json(report_dir, &out.report)
+        .context("cannot write the report")?;
+    match series_written {
+        Some(Ok(csv)) => eprintln!("nav-client: wrote {} and {}", json.display(), csv.display()),
+        Some(Err(e)) => anyhow::bail!("cannot write the series: {e}"),
+        None => eprintln!("nav-client: wrote {}", json.display()),
     }
-    let (cli, report_dir) = (&cli, &report_dir);
-    sinsbench_bus::serve("nav-client", &cli.bus, |session, shutdown| async move {
-        let cfg = nav_client::service::NavConfig {
-            opts,
-            keys: cli.bus.keys()?,
-            algorithm: cli.algorithm.clone(),
-            scenario: scenario.path.clone(),
-            ready_timeout_s: scenario.run.ready_timeout_s,
-            silence_timeout_s: scenario.run.silence_timeout_s,
-            resume_window_s: scenario.run.resume_window_s,
-            publish_solution: cli.publish_solution,
-            stream_series: true,
-            zid: session.zid().to_string(),
-        };
-        let series_csv = report_dir.join("series.csv");
-        let (out, series_written) =
-            nav_client::service::run(cfg, Some(&series_csv), &session, shutdown).await?;
-        summary(&out.report);
-        let json = sinsbench_nav::report::write_report_json(report_dir, &out.report)
-            .context("cannot write the report")?;
-        match series_written {
-            Some(Ok(csv)) => {
-                eprintln!("nav-client: wrote {} and {}", json.display(), csv.display());
-            }
-            Some(Err(e)) => anyhow::bail!("cannot write the series: {e}"),
-            None => eprintln!("nav-client: wrote {}", json.display()),
-        }
-        // Written whole, but not on the wire: the report's readers there did not get it.
-        if let Some(e) = &out.publish_error {
-            anyhow::bail!("{} is written, but {e}", json.display());
-        }
-        verdict(&out.report, &json);
-        Ok(out.report.status.ok)
-    })
+    // Written whole, but not on the wire: the report's readers there did not get it.
+    if let Some(e) = &out.publish_error {
+        anyhow::bail!("{} is written, but {e}", json.display());
+    }
+    verdict(&out.report, &json);
+    Ok(out.report.status.ok)
 }

@@ -133,52 +133,73 @@ fn main() -> ExitCode {
         Ok(d) => d,
         Err(e) => return sinsbench_bus::exit_code("nav-eval", Err(e)),
     };
-    let (cli, report_dir) = (&cli, &report_dir);
-    sinsbench_bus::serve("nav-eval", &cli.bus, |session, shutdown| async move {
-        let cfg = nav_eval::service::EvalConfig {
-            opts,
-            keys: cli.bus.keys()?,
-            algorithms: algorithms.clone(),
-            ros2_odometry: ros2.clone(),
-            scenario: scenario.path.clone(),
-            ready_timeout_s: scenario.run.ready_timeout_s,
-            silence_timeout_s: scenario.run.silence_timeout_s,
-            max_lag_s: cli.max_lag_s,
-        };
-        let out = nav_eval::service::run(cfg, &session, shutdown).await?;
-        let mut ok = true;
-        for e in &out.evaluations {
-            let r = &e.report;
-            let s = r.solution.as_ref().expect("the evaluator fills it");
-            let f = &r.final_errors;
-            eprintln!(
-                "nav-eval: {}: {} solutions scored of {}, skipped {}, refused {}, lag max {} samples; {}",
-                r.algorithm,
-                s.scored,
-                s.expected_last_index,
-                s.skipped,
-                s.bad_values,
-                s.lag_samples_max,
-                r.status.reason
-            );
-            eprintln!(
-                "nav-eval: {}: final t = {:.3} s, vel err ENU [{:+.6e}, {:+.6e}, {:+.6e}] m/s",
-                r.algorithm,
-                f.t_s,
-                f.vel_err_enu_mps[0],
-                f.vel_err_enu_mps[1],
-                f.vel_err_enu_mps[2]
-            );
-            let dir = report_dir.join(&r.algorithm);
-            let (json, _) = sinsbench_nav::report::write_report_files(&dir, r, &e.series)
-                .context("cannot write the report")?;
-            eprintln!("nav-eval: wrote {}", json.display());
-            ok &= r.status.ok;
-        }
-        // Written whole, but not on the wire: the reports' readers there did not get them.
-        if let Some(e) = &out.publish_error {
-            anyhow::bail!("the reports are written, but {e}");
-        }
-        Ok(ok)
+    let keys = match cli.bus.keys() {
+        Ok(k) => k,
+        Err(e) => return sinsbench_bus::exit_code("nav-eval", Err(e.into())),
+    };
+    let cfg = nav_eval::service::EvalConfig {
+        opts,
+        keys,
+        algorithms,
+        ros2_odometry: ros2,
+        scenario: scenario.path.clone(),
+        ready_timeout_s: scenario.run.ready_timeout_s,
+        silence_timeout_s: scenario.run.silence_timeout_s,
+        max_lag_s: cli.max_lag_s,
+    };
+    sinsbench_bus::serve("nav-eval", &cli.bus, |session, shutdown| {
+        serve(cfg, &report_dir, session, shutdown)
     })
+}
+
+/// The evaluator over Zenoh: the core under the driver, then each algorithm's report
+/// written (and said when the reports could not also be published).
+async fn serve(
+    cfg: nav_eval::service::EvalConfig,
+    report_dir: &std::path::Path,
+    session: zenoh::Session,
+    shutdown: tokio::sync::watch::Receiver<bool>,
+) -> Result<bool> {
+    let out = nav_eval::service::run(cfg, &session, shutdown).await?;
+    let mut ok = true;
+    for e in &out.evaluations {
+        ok &= write_evaluation(e, report_dir)?;
+    }
+    // Written whole, but not on the wire: the reports' readers there did not get them.
+    if let Some(e) = &out.publish_error {
+        anyhow::bail!("the reports are written, but {e}");
+    }
+    Ok(ok)
+}
+
+/// One algorithm's summary on stderr and its report files; whether it is ok.
+fn write_evaluation(
+    e: &nav_eval::service::Evaluation,
+    report_dir: &std::path::Path,
+) -> Result<bool> {
+    let r = &e.report;
+    let s = r
+        .solution
+        .as_ref()
+        .context("an evaluator report has a solution block")?;
+    let f = &r.final_errors;
+    eprintln!(
+        "nav-eval: {}: {} solutions scored of {}, skipped {}, refused {}, lag max {} samples; {}",
+        r.algorithm,
+        s.scored,
+        s.expected_last_index,
+        s.skipped,
+        s.bad_values,
+        s.lag_samples_max,
+        r.status.reason
+    );
+    eprintln!(
+        "nav-eval: {}: final t = {:.3} s, vel err ENU [{:+.6e}, {:+.6e}, {:+.6e}] m/s",
+        r.algorithm, f.t_s, f.vel_err_enu_mps[0], f.vel_err_enu_mps[1], f.vel_err_enu_mps[2]
+    );
+    let dir = report_dir.join(&r.algorithm);
+    let (json, _) = sinsbench_nav::report::write_report_files(&dir, r, &e.series)
+        .context("cannot write the report")?;
+    eprintln!("nav-eval: wrote {}", json.display());
+    Ok(r.status.ok)
 }
