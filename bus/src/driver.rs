@@ -31,8 +31,17 @@ use zenoh::sample::{Sample, SampleKind};
 pub const QUEUE: usize = 1024;
 
 /// Messages a subscription's queue holds, at most (then its callback waits:
-/// back-pressure), and the most read from it at one step.
+/// back-pressure).
 pub const SUB_QUEUE: usize = 256;
+
+/// The most messages read from one subscription's queue at a time: what they make the
+/// core do (puts) goes out before the next ones are read, so that a flood in never
+/// becomes a burst out (a display stream's puts are dropped under congestion).
+pub const FEED_CHUNK: usize = 8;
+
+/// While the core acts (puts), the events are read again after this many actions at
+/// the latest (a fast table's stream must still hear a command or a lost subscriber).
+pub const ACTS_BETWEEN_FEEDS: u32 = 32;
 
 /// Messages an inbox subscription holds, at most.
 pub const INBOX: usize = sinsbench_stream::MAX_TRUTH_INBOX;
@@ -228,13 +237,13 @@ impl Driver {
 
     /// Everything that arrived, into the core: tokens, matches, queries and replies,
     /// then each subscription's queue the core takes (in the wiring's order, at most
-    /// [`SUB_QUEUE`] from each), then each inbox.
+    /// [`FEED_CHUNK`] from each), then each inbox.
     fn feed<C: Core>(&mut self, core: &mut C) {
         while let Ok(i) = self.rx.try_recv() {
             self.incoming(core, i);
         }
         for (sub, rx) in &self.queues {
-            for _ in 0..SUB_QUEUE {
+            for _ in 0..FEED_CHUNK {
                 if !core.accepts(*sub) {
                     break;
                 }
@@ -481,9 +490,13 @@ pub async fn run_with<C: Core>(
     let mut d = Driver::declare(session, &wiring).await?;
     let (mut shutdown_sent, mut busy) = (false, false);
     let mut next_tick = wiring.tick.map(|t| d.origin + t);
+    // Actions since the events were last read: they are read when the core has done
+    // what the last ones asked (it stopped acting), or after ACTS_BETWEEN_FEEDS.
+    let mut acts = ACTS_BETWEEN_FEEDS;
     loop {
-        if !busy {
+        if !busy && acts >= ACTS_BETWEEN_FEEDS {
             d.feed(&mut core);
+            acts = 0;
         }
         if !shutdown_sent && *shutdown.borrow() {
             shutdown_sent = true;
@@ -498,6 +511,10 @@ pub async fn run_with<C: Core>(
         }
         let step = core.step(d.now());
         busy = matches!(step, Step::Busy);
+        acts = match step {
+            Step::Act(_) => acts + 1,
+            _ => ACTS_BETWEEN_FEEDS,
+        };
         match step {
             Step::Act(a) => d.act(&mut core, a).await?,
             Step::Output(x) => output(x),
