@@ -34,14 +34,10 @@ pub const QUEUE: usize = 1024;
 /// back-pressure).
 pub const SUB_QUEUE: usize = 256;
 
-/// The most messages read from one subscription's queue at a time: what they make the
-/// core do (puts) goes out before the next ones are read, so that a flood in never
-/// becomes a burst out (a display stream's puts are dropped under congestion).
+/// The most messages read from one subscription's queue at each step: a flood in is
+/// taken a few messages at a time, between the puts they cause (a core that has many
+/// puts waiting takes no more, [`Core::accepts`], and the flood waits in its queue).
 pub const FEED_CHUNK: usize = 8;
-
-/// While the core acts (puts), the events are read again after this many actions at
-/// the latest (a fast table's stream must still hear a command or a lost subscriber).
-pub const ACTS_BETWEEN_FEEDS: u32 = 32;
 
 /// Messages an inbox subscription holds, at most.
 pub const INBOX: usize = sinsbench_stream::MAX_TRUTH_INBOX;
@@ -490,13 +486,9 @@ pub async fn run_with<C: Core>(
     let mut d = Driver::declare(session, &wiring).await?;
     let (mut shutdown_sent, mut busy) = (false, false);
     let mut next_tick = wiring.tick.map(|t| d.origin + t);
-    // Actions since the events were last read: they are read when the core has done
-    // what the last ones asked (it stopped acting), or after ACTS_BETWEEN_FEEDS.
-    let mut acts = ACTS_BETWEEN_FEEDS;
     loop {
-        if !busy && acts >= ACTS_BETWEEN_FEEDS {
+        if !busy {
             d.feed(&mut core);
-            acts = 0;
         }
         if !shutdown_sent && *shutdown.borrow() {
             shutdown_sent = true;
@@ -511,10 +503,6 @@ pub async fn run_with<C: Core>(
         }
         let step = core.step(d.now());
         busy = matches!(step, Step::Busy);
-        acts = match step {
-            Step::Act(_) => acts + 1,
-            _ => ACTS_BETWEEN_FEEDS,
-        };
         match step {
             Step::Act(a) => d.act(&mut core, a).await?,
             Step::Output(x) => output(x),

@@ -605,7 +605,13 @@ impl Core for EvalCore {
 
     /// Before the plan only the plan is read: the streams' messages wait in their
     /// queues (their publishers held back) until it has come, and nothing is lost.
+    /// And while many puts wait ([`MAX_PENDING_ACTIONS`]), nothing more is read: a
+    /// flood in waits in its queue (its publisher held back) instead of piling up
+    /// here, and never leaves as a burst.
     fn accepts(&self, sub: Id) -> bool {
+        if self.out.len() >= crate::MAX_PENDING_ACTIONS {
+            return false;
+        }
         !matches!(self.phase, Phase::Plan(_)) || sub == SUB_PLAN
     }
 
@@ -650,8 +656,10 @@ impl Core for EvalCore {
                     .get_or_insert_with(|| format!("could not publish the {what}: {error}"));
             }
             Event::Tick => {
+                // Quiet only counts while we take the streams (see NavCore).
                 if self.phase == Phase::Running
                     && self.end.is_none()
+                    && self.out.len() < crate::MAX_PENDING_ACTIONS
                     && let Some(rules) = &mut self.rules
                 {
                     self.end = rules.check(now.mono, &self.pipeline, false, false);

@@ -250,6 +250,11 @@ pub trait Core {
     fn step(&mut self, now: Now) -> Step<Self::Outcome, Self::Output>;
 }
 
+/// A core that has this many actions waiting takes no more messages
+/// ([`Core::accepts`]): its memory stays bounded whatever floods in, and what it puts
+/// leaves in small groups.
+pub const MAX_PENDING_ACTIONS: usize = 256;
+
 /// The earlier of two optional deadlines.
 pub fn earliest(a: Option<Deadline>, b: Option<Deadline>) -> Option<Deadline> {
     match (a, b) {

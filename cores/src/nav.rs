@@ -300,7 +300,12 @@ impl NavCore {
 
     /// Whether the stream is over now, and why.
     fn check_end(&mut self, now: Now) {
-        if self.end.is_some() || self.phase != Phase::Running {
+        // Quiet only counts while we take the stream: held back behind our own puts
+        // (a slow subscriber of ours), the delay is ours, not the IMU's silence.
+        if self.end.is_some()
+            || self.phase != Phase::Running
+            || self.out.len() >= crate::MAX_PENDING_ACTIONS
+        {
             return;
         }
         let idle = self.idle();
@@ -459,7 +464,13 @@ impl Core for NavCore {
 
     /// Before the plan only the plan is read: the streams' messages wait in their
     /// queues (their publishers held back) until it has come, and nothing is lost.
+    /// And while many puts wait ([`MAX_PENDING_ACTIONS`]), nothing more is read: a
+    /// flood in waits in its queue (its publisher held back) instead of piling up
+    /// here, and never leaves as a burst.
     fn accepts(&self, sub: Id) -> bool {
+        if self.out.len() >= crate::MAX_PENDING_ACTIONS {
+            return false;
+        }
         !matches!(self.phase, Phase::Plan(_)) || sub == SUB_PLAN
     }
 

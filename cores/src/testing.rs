@@ -123,6 +123,8 @@ where
             return acts;
         }
         for _ in 0..10_000_000 {
+            // As the driver does: what waits is offered before every step.
+            self.release();
             match self.core.step(self.now) {
                 Step::Act(a) => acts.push(a),
                 Step::Output(x) => self.outputs.push(x),
