@@ -605,7 +605,7 @@ impl Core for EvalCore {
 
     /// Before the plan only the plan is read: the streams' messages wait in their
     /// queues (their publishers held back) until it has come, and nothing is lost.
-    /// And while many puts wait ([`MAX_PENDING_ACTIONS`]), nothing more is read: a
+    /// And while many puts wait ([`crate::MAX_PENDING_ACTIONS`]), nothing more is read: a
     /// flood in waits in its queue (its publisher held back) instead of piling up
     /// here, and never leaves as a burst.
     fn accepts(&self, sub: Id) -> bool {

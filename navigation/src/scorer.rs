@@ -40,7 +40,7 @@ struct Mark {
 /// Scores navigation solutions, one per IMU sample, against the truth of the plan:
 /// their errors, the linear error model beside them (stepped at every IMU sample, also
 /// where a solution is missing), the segment steps and drift fits, the series. Our own
-/// navigator feeds it (through [`NavSession`]) exactly as the evaluator feeds it the
+/// navigator feeds it (through [`NavSession`](crate::session::NavSession)) exactly as the evaluator feeds it the
 /// solutions of a foreign algorithm, so both give the same report for the same
 /// solutions.
 #[derive(Clone)]
