@@ -560,11 +560,8 @@ impl Core for ImuCore {
             Phase::Streaming => self.stream_step(now),
             Phase::Closing(deadline) => {
                 let k = &self.cfg.keys;
-                let present = self.cfg.consumers.iter().any(|c| {
-                    self.tokens
-                        .iter()
-                        .any(|t| k.alive_of(t).is_some_and(|(p, _)| p == c))
-                });
+                let consumers = self.cfg.consumers.iter().map(String::as_str);
+                let present = crate::rules::consumers_present(k, consumers, &self.tokens);
                 if !present || self.shutdown || now.mono >= deadline {
                     return Step::Done(Ok(self.outcome()));
                 }

@@ -319,29 +319,17 @@ impl NavCore {
     /// The stream is over: the wait for the table's end-of-run, when the truth is to
     /// be counted and it has not come.
     fn close(&mut self, now: Now) {
-        let truth_rate_hz = self
-            .pipeline
-            .first
-            .as_ref()
-            .map_or(0.0, |m| m.truth_rate_hz);
-        let s = &self.pipeline.stream;
-        let counted = truth_rate_hz > 0.0 && !self.interrupted && !s.imu_gone;
-        let bound = Duration::from_secs_f64(self.cfg.silence_timeout_s.max(1.0));
-        self.phase = Phase::Closing(if counted && !s.table_end_of_run {
-            now.mono + bound
-        } else {
-            now.mono
-        });
+        let wait = crate::rules::table_end_wait(
+            &self.pipeline,
+            self.interrupted,
+            self.cfg.silence_timeout_s,
+        );
+        self.phase = Phase::Closing(now.mono + wait);
     }
 
     /// The report, concluded with the pipeline's counts, and its messages.
     fn conclude(&mut self, now: Now) -> Result<(), NavError> {
-        let truth_rate_hz = self
-            .pipeline
-            .first
-            .as_ref()
-            .map_or(0.0, |m| m.truth_rate_hz);
-        let counted = truth_rate_hz > 0.0 && !self.interrupted && !self.pipeline.stream.imu_gone;
+        let counted = crate::rules::truth_counted(&self.pipeline, self.interrupted);
         let closing = self.pipeline.close(counted);
         self.series_out();
         let Some(ns) = &mut self.nav else {

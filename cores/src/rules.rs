@@ -144,6 +144,40 @@ impl StreamEnd {
     }
 }
 
+/// Whether the end-of-run accounting counts the truth the table sent that never came:
+/// the table streams truth, and the run was neither interrupted nor left by the IMU
+/// (then the table's stream was cut short with it).
+pub fn truth_counted(p: &Pipeline, interrupted: bool) -> bool {
+    let truth_rate_hz = p.first.as_ref().map_or(0.0, |m| m.truth_rate_hz);
+    truth_rate_hz > 0.0 && !interrupted && !p.stream.imu_gone
+}
+
+/// How long a consumer whose stream is over still waits for the table's end-of-run:
+/// it follows the table's last truth message on the same session, so once it has come
+/// every truth message sent has; the wait is bounded by the silence timeout (at least
+/// 1 s), and there is none when the truth is not counted or the end is already here.
+pub fn table_end_wait(p: &Pipeline, interrupted: bool, silence_timeout_s: f64) -> Duration {
+    if truth_counted(p, interrupted) && !p.stream.table_end_of_run {
+        Duration::from_secs_f64(silence_timeout_s.max(1.0))
+    } else {
+        Duration::ZERO
+    }
+}
+
+/// Whether a token of one of `consumers` is up (a publisher stays until they are gone,
+/// so that their reports are never cut short).
+pub fn consumers_present<'a>(
+    keys: &Keys,
+    mut consumers: impl Iterator<Item = &'a str>,
+    tokens: &BTreeSet<String>,
+) -> bool {
+    consumers.any(|c| {
+        tokens
+            .iter()
+            .any(|t| keys.alive_of(t).is_some_and(|(p, _)| p == c))
+    })
+}
+
 /// The most stream positions a restarted publisher reads (a forger's flood of
 /// replies is cut here).
 pub const MAX_POSITIONS: usize = 64;

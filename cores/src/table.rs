@@ -590,11 +590,8 @@ impl Core for TableCore {
             Phase::Streaming => self.stream_step(now),
             Phase::Closing(deadline) => {
                 let k = &self.cfg.keys;
-                let present = self.cfg.run.consumers().any(|c| {
-                    self.tokens
-                        .iter()
-                        .any(|t| k.alive_of(t).is_some_and(|(p, _)| p == c))
-                });
+                let present =
+                    crate::rules::consumers_present(k, self.cfg.run.consumers(), &self.tokens);
                 if !present || self.shutdown || now.mono >= deadline {
                     return Step::Done(Ok(self.outcome()));
                 }
