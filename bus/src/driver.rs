@@ -473,14 +473,14 @@ pub async fn run<C: Core<Output = std::convert::Infallible>>(
     run_with(session, core, shutdown, |never| match never {}).await
 }
 
-/// Runs `core` over `session` until it is done, handing what it outputs to `output`;
-/// its outcome. A declaration Zenoh refuses is the only error here: everything that
+/// Runs `core` over `session` until it is done, handing what it outputs to `output`
+/// (an error there goes back to the core as [`Event::OutputFailed`]); its outcome. A declaration Zenoh refuses is the only error here: everything that
 /// happens during the run is the core's to judge.
 pub async fn run_with<C: Core>(
     session: &zenoh::Session,
     mut core: C,
     mut shutdown: watch::Receiver<bool>,
-    mut output: impl FnMut(C::Output),
+    mut output: impl FnMut(C::Output) -> Result<(), String>,
 ) -> Result<C::Outcome, DriverError> {
     let wiring = core.wiring();
     let mut d = Driver::declare(session, &wiring).await?;
@@ -505,7 +505,11 @@ pub async fn run_with<C: Core>(
         busy = matches!(step, Step::Busy);
         match step {
             Step::Act(a) => d.act(&mut core, a).await?,
-            Step::Output(x) => output(x),
+            Step::Output(x) => {
+                if let Err(error) = output(x) {
+                    core.handle(d.now(), Event::OutputFailed { error });
+                }
+            }
             Step::Yield | Step::Busy => tokio::task::yield_now().await,
             Step::Done(o) => return Ok(o),
             Step::Wait { until } => {

@@ -1,5 +1,5 @@
 //! The run logic of every service, without IO: each role (the table, the IMU, the
-//! navigator, the evaluator) is a plain struct fed events (a message with its key,
+//! navigator, the evaluator, the recorder) is a plain struct fed events (a message with its key,
 //! bytes and source id; a liveliness token; a query; a publisher's match; the time)
 //! and asked for its next step (publish, reply, ask, wait until, stop with an outcome).
 //! No clock is read, nothing blocks, no thread is started here: `sinsbench_bus::driver`
@@ -11,11 +11,13 @@
 //! | [`imu`] | [`imu::ImuCore`] | start-up gate, the first plan and its revisions (the stream pipeline's source and revision rule), resume, batches and their pacing, ROS 2 messages |
 //! | [`nav`] | [`nav::NavCore`] | the stream pipeline, the navigator, the solutions, the report |
 //! | [`eval`] | [`eval::EvalCore`] | the stream pipeline, each algorithm's scoring, their reports |
+//! | [`record`] | [`record::RecordCore`] | every message of the run to its service in order, the streams counted, the drain after the awaited ends |
 //! | [`rules`] | – | what the table and the IMU may produce now ([`rules::horizon`]), when a consumer's stream is over ([`rules::StreamEnd`]), which stream positions a restart may trust |
 
 pub mod eval;
 pub mod imu;
 pub mod nav;
+pub mod record;
 pub mod rules;
 pub mod table;
 #[cfg(test)]
@@ -153,6 +155,9 @@ pub enum Event<'a> {
     Replies { request: Id, replies: Vec<Reply> },
     /// A put failed (the session is closing, or the transport broke).
     PutFailed { publisher: Id, error: String },
+    /// The service could not take what the core handed it ([`Step::Output`]), e.g. a
+    /// write that failed; `error` says why.
+    OutputFailed { error: String },
     /// The periodic tick ([`Wiring::tick`]).
     Tick,
     /// SIGINT or SIGTERM.

@@ -70,9 +70,11 @@ pub async fn run(
     let mut file = series_csv.map(SeriesFile::create);
     let core = NavCore::new(cfg);
     let out = sinsbench_bus::driver::run_with(session, core, shutdown, |points| {
+        // A failed series write is the file's to report (the run goes on).
         if let Some(f) = &mut file {
             f.write(&points);
         }
+        Ok(())
     })
     .await??;
     Ok((out, file.map(SeriesFile::finish)))

@@ -253,23 +253,18 @@ enum ImuInput<'a> {
     Mcap(Arc<Vec<Vec<u8>>>),
 }
 
-/// The `imu/batch` payloads of a recording (ours, or any MCAP with the same topics).
+/// The `imu/batch` payloads of a recording (ours, or any MCAP with the same layout),
+/// in log-time order.
 fn mcap_batches(path: &Path) -> Result<Vec<Vec<u8>>> {
     let mut bytes = Vec::new();
     std::io::Read::read_to_end(&mut open_bounded(path, MAX_ENCODER_LOG_BYTES)?, &mut bytes)
         .with_context(|| format!("cannot read {}", path.display()))?;
-    let mut batches = Vec::new();
-    let stream = mcap::MessageStream::new(&bytes)
-        .with_context(|| format!("{} is not an MCAP file", path.display()))?;
-    for m in stream {
-        let m = m.with_context(|| format!("{}: a damaged record", path.display()))?;
-        if m.channel.topic == "imu/batch" {
-            batches.push((m.log_time, m.data.into_owned()));
-        }
-    }
-    // In log-time order (the order of arrival at the recorder); stable for equal times.
-    batches.sort_by_key(|b| b.0);
-    let batches: Vec<Vec<u8>> = batches.into_iter().map(|b| b.1).collect();
+    let rec = sinsbench_recording::read_recording(&bytes)
+        .with_context(|| format!("{} is not a readable recording", path.display()))?;
+    let batches: Vec<Vec<u8>> = rec
+        .payloads(sinsbench_recording::IMU_BATCH)
+        .map(<[u8]>::to_vec)
+        .collect();
     if batches.is_empty() {
         bail!("{}: no imu/batch messages", path.display());
     }
@@ -626,33 +621,13 @@ fn export(a: ExportArgs<'_>) -> Result<bool> {
     Ok(true)
 }
 
-/// The emulated IMU samples 1..=`last` as an MCAP file of `imu/batch` messages, the
-/// layout of a recording (`sinsbench-record`): batches of 100, logged at their last
-/// sample's plan time.
+/// The emulated IMU samples 1..=`last` as an MCAP file of `imu/batch` messages in
+/// the layout of a recording (`sinsbench-record`, run `sinsbench/export`): batches of
+/// 100, logged at their last sample's plan time.
 fn write_mcap(path: &Path, plan: Arc<Plan>, imu: &ImuParams, last: u64) -> Result<()> {
-    use std::collections::BTreeMap;
     let file =
         std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-    let mut w = mcap::Writer::with_options(
-        BufWriter::new(file),
-        mcap::WriteOptions::new()
-            .compression(None)
-            .profile("sinsbench"),
-    )?;
-    w.write_metadata(&mcap::records::Metadata {
-        name: "sinsbench".into(),
-        metadata: BTreeMap::from([
-            ("prefix".to_string(), "sinsbench".to_string()),
-            ("run_id".to_string(), "export".to_string()),
-            ("schema_package".to_string(), "sinsbench.v1".to_string()),
-        ]),
-    })?;
-    let schema = w.add_schema(
-        "sinsbench.v1.ImuBatch",
-        "protobuf",
-        sinsbench_proto::FILE_DESCRIPTOR_SET,
-    )?;
-    let channel = w.add_channel(schema, "imu/batch", "protobuf", &BTreeMap::new())?;
+    let mut w = sinsbench_recording::Recorder::new(BufWriter::new(file), "sinsbench", "export")?;
     let mut emulator = Imu::new(plan, imu.clone());
     let (mut seq, mut left) = (0u64, last);
     while left > 0 {
@@ -670,15 +645,7 @@ fn write_mcap(path: &Path, plan: Arc<Plan>, imu: &ImuParams, last: u64) -> Resul
         let payload =
             prost::Message::encode_to_vec(&sinsbench_imu::wire::batch_to_wire(&header, &samples));
         let t = samples[samples.len() - 1].t_ns.max(0) as u64;
-        w.write_to_known_channel(
-            &mcap::records::MessageHeader {
-                channel_id: channel,
-                sequence: seq as u32,
-                log_time: t,
-                publish_time: t,
-            },
-            &payload,
-        )?;
+        w.write("sinsbench/export/imu/batch", &payload, t)?;
         seq += 1;
     }
     w.finish()?;

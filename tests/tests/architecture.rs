@@ -5,8 +5,9 @@
 
 use std::process::Command;
 
-/// The science crates and the cores (ARCHITECTURE.md, "Crates": science, wire, cores).
-const SCIENCE: [&str; 8] = [
+/// The science crates, the cores and the recording layout (ARCHITECTURE.md, "Crates":
+/// science, wire, cores).
+const SCIENCE: [&str; 9] = [
     "sins-core",
     "sinsbench-motion",
     "sinsbench-imu",
@@ -15,6 +16,7 @@ const SCIENCE: [&str; 8] = [
     "sinsbench-proto",
     "sinsbench-stream",
     "sinsbench-cores",
+    "sinsbench-recording",
 ];
 
 /// Crates that only the plumbing, the services and the tools may depend on.

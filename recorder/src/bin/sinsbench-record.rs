@@ -47,13 +47,14 @@ fn main() -> ExitCode {
             until: cli.until.clone(),
             timeout_s: cli.timeout_s,
         };
-        let o = sinsbench_record::record::run(cfg, session, shutdown).await?;
+        let r = sinsbench_record::record::run(cfg, session, shutdown).await?;
+        let o = &r.run;
         eprintln!(
             "sinsbench-record: {} messages to {}{}{}",
-            o.messages,
+            r.written,
             cli.out.display(),
-            if o.unknown > 0 {
-                format!(", {} on unknown keys not recorded", o.unknown)
+            if r.unknown > 0 {
+                format!(", {} on unknown keys not recorded", r.unknown)
             } else {
                 String::new()
             },
@@ -63,6 +64,12 @@ fn main() -> ExitCode {
                 format!("; no end-of-run from {:?}", o.missing_end)
             }
         );
+        if let Some(e) = &o.write_failed {
+            eprintln!(
+                "sinsbench-record: writing {} failed: {e}",
+                cli.out.display()
+            );
+        }
         let st = &o.stream;
         eprintln!(
             "sinsbench-record: {} batches ({} lost, {} out of order), {} IMU samples missing, {} truth messages ({} lost)",

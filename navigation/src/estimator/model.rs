@@ -1,0 +1,640 @@
+//! The estimator's model of one epoch: the linear error model's step as matrices, the
+//! sensor-error inputs and their derivatives along every parameter at the current
+//! estimate, and one pass of the normal equations over the record
+//! (docs/physics.md#model-fit).
+
+use super::*;
+/// The linear model's Runge–Kutta step as matrices:
+/// `x1 = A x + B0 u0 + Bm um + B1 u1` (the model is time-invariant).
+pub(super) struct Lti {
+    pub(super) a: Mat7,
+    pub(super) b0: Mat75,
+    pub(super) bm: Mat75,
+    pub(super) b1: Mat75,
+}
+
+pub(super) fn forcing_of(u: &SVector<f64, N_INPUT>) -> Forcing {
+    (
+        Vector3::new(u[0], u[1], 0.0),
+        Vector3::new(u[2], u[3], u[4]),
+    )
+}
+
+impl Lti {
+    pub(super) fn new(model: &LinearErrorModel, h: f64) -> Self {
+        let zero: Forcing = (Vector3::zeros(), Vector3::zeros());
+        let run = |x: [f64; N_STATE], f: [Forcing; 3]| {
+            let mut m = model.with_state(x);
+            m.step(h, &f[0], &f[1], &f[2]);
+            ErrorState::from(m.state())
+        };
+        let a = Mat7::from_fn(|r, c| {
+            let mut x = [0.0; N_STATE];
+            x[c] = 1.0;
+            run(x, [zero; 3])[r]
+        });
+        let b = |which: usize| {
+            Mat75::from_fn(|r, c| {
+                let mut u = SVector::<f64, N_INPUT>::zeros();
+                u[c] = 1.0;
+                let mut f = [zero; 3];
+                f[which] = forcing_of(&u);
+                run([0.0; N_STATE], f)[r]
+            })
+        };
+        Self {
+            a,
+            b0: b(0),
+            bm: b(1),
+            b1: b(2),
+        }
+    }
+}
+
+/// The sensor-error inputs at one time: column 0 the errors at the current
+/// parameters, then their derivative with respect to each parameter.
+pub(super) struct Inputs {
+    pub(super) u: DMatrix<f64>,
+    /// `nav_from_body` at that time (for the noise).
+    pub(super) c: Matrix3<f64>,
+    /// The Up component of column 0's `df` (the model has no vertical channel, the
+    /// second-order terms need it).
+    pub(super) df_up: f64,
+    /// The alignment parameters' turn axes at that time (`Model::turns_into`).
+    pub(super) turns: Vec<Vector3<f64>>,
+    /// Per parameter, the derivative of the IMU's own sensed values along its
+    /// alignment angle (`Model::sensed_turn_into`; zero for the others): at that time,
+    /// at each channel's delayed time, and a buffer.
+    pub(super) sens_now: Vec<[f64; 6]>,
+    pub(super) sens_delayed: Vec<[f64; 6]>,
+    pub(super) sens_tmp: Vec<[f64; 6]>,
+}
+
+impl Inputs {
+    pub(super) fn new(params: usize) -> Self {
+        Self {
+            u: DMatrix::zeros(N_INPUT, 1 + params),
+            c: Matrix3::identity(),
+            df_up: 0.0,
+            turns: Vec::with_capacity(params),
+            sens_now: Vec::with_capacity(params),
+            sens_delayed: vec![[0.0; 6]; params],
+            sens_tmp: Vec::with_capacity(params),
+        }
+    }
+}
+
+pub(super) struct Model<'a> {
+    pub(super) plan: &'a Plan,
+    /// With the alignment fitted, the plan as the IMU runs it at the current angles
+    /// (`Plan::aligned`): the sensed values, and the IMU's attitude, are its own.
+    pub(super) imu: Option<Plan>,
+    pub(super) params: &'a [Param],
+    pub(super) delays: bool,
+    /// Whether any parameter is an alignment angle.
+    pub(super) aligned: bool,
+    /// Whether any parameter is a misalignment.
+    pub(super) misaligned: bool,
+}
+
+impl Model<'_> {
+    /// Sensor errors and their sensitivities at `t` for parameters `theta` (SI), into
+    /// `out` (the buffers are reused: this runs three times per IMU interval).
+    pub(super) fn inputs_into(&self, t: f64, theta: &Theta, out: &mut Inputs) {
+        // docs/physics.md#alignment: the sensor errors are the IMU's own, from its own
+        // motion, and reach ENU through its own attitude.
+        let plan = self.imu.as_ref().unwrap_or(self.plan);
+        let truth = plan.truth(t);
+        let c = truth.kin.nav_from_body;
+        let now = six(&Sensed {
+            omega_ib_body_rad_s: truth.omega_ib_body_rad_s,
+            f_axis_mps2: truth.f_axis_mps2,
+        });
+        // Delayed values and their time derivatives, one evaluation per distinct delay.
+        let mut delayed = [0.0; 6];
+        let mut rate = [0.0; 6];
+        let mut done = [false; 6];
+        for ch in 0..6 {
+            if done[ch] {
+                continue;
+            }
+            let tau = theta.delay_s[ch];
+            let same: [bool; 6] = std::array::from_fn(|k| !done[k] && theta.delay_s[k] == tau);
+            let gyro = same[..3].contains(&true);
+            let accel = same[3..].contains(&true);
+            let (kin, sensed) = if tau == 0.0 {
+                (
+                    truth.kin,
+                    Sensed {
+                        omega_ib_body_rad_s: truth.omega_ib_body_rad_s,
+                        f_axis_mps2: truth.f_axis_mps2,
+                    },
+                )
+            } else {
+                let kin = plan.kinematics(t - tau);
+                (kin, plan.sensed_of(&kin, gyro, accel))
+            };
+            let d = six(&sensed);
+            if self.aligned {
+                self.sensed_turn_into(plan, &kin, &d, &mut out.sens_tmp);
+                for (dst, src) in out.sens_delayed.iter_mut().zip(&out.sens_tmp) {
+                    for k in (0..6).filter(|&k| same[k]) {
+                        dst[k] = src[k];
+                    }
+                }
+            }
+            // The time derivative, analytically where the plan has it, else a central
+            // difference over `DERIVATIVE_STEP_S`.
+            let r = if !self.delays {
+                [0.0; 6]
+            } else if let Some(r) = plan.sensed_rate_of(&kin, &sensed, gyro, accel) {
+                six(&r)
+            } else {
+                let hi = six(&plan.sensed(t - tau + 0.5 * DERIVATIVE_STEP_S, gyro, accel));
+                let lo = six(&plan.sensed(t - tau - 0.5 * DERIVATIVE_STEP_S, gyro, accel));
+                std::array::from_fn(|k| (hi[k] - lo[k]) / DERIVATIVE_STEP_S)
+            };
+            for k in (0..6).filter(|&k| same[k]) {
+                delayed[k] = d[k];
+                rate[k] = r[k];
+                done[k] = true;
+            }
+        }
+        let u = &mut out.u;
+        // The errors in body axes: gyro 0..3, accelerometer 3..6; the sensor matrix
+        // `M = I + diag(scale) + m` acts on the delayed values (docs/physics.md#misalignment).
+        let err: [f64; 6] = std::array::from_fn(|k| {
+            (delayed[k] - now[k])
+                + theta.scale[k] * delayed[k]
+                + theta.cross_of(k, &delayed)
+                + theta.bias_si[k]
+        });
+        let nu_b = Vector3::new(err[0], err[1], err[2]);
+        let df_b = Vector3::new(err[3], err[4], err[5]);
+        if self.aligned {
+            self.turns_into(&truth.kin, &mut out.turns);
+            self.sensed_turn_into(plan, &truth.kin, &now, &mut out.sens_now);
+        }
+        let df = c * df_b;
+        let nu = c * nu_b;
+        put(u, 0, &df, &nu);
+        for (j, p) in self.params.iter().enumerate() {
+            let ch = p.channel();
+            let d = match p.kind {
+                ParamKind::Delay if self.misaligned => {
+                    // A delayed channel reaches every axis of its triad through `M`'s
+                    // column: `d err_i / d tau_j = -M_ij rate_j`.
+                    let base = if p.triad == Triad::Gyro { 0 } else { 3 };
+                    let col = (0..3).fold(Vector3::zeros(), |acc, i| {
+                        let m = if i == p.axis {
+                            1.0 + theta.scale[ch]
+                        } else {
+                            theta.mis[base + i][p.axis]
+                        };
+                        acc + c.column(i) * (-m * rate[ch])
+                    });
+                    let zero = Vector3::zeros();
+                    match p.triad {
+                        Triad::Gyro => put(u, 1 + j, &zero, &col),
+                        Triad::Accel => put(u, 1 + j, &col, &zero),
+                    }
+                    continue;
+                }
+                ParamKind::Delay => -(1.0 + theta.scale[ch]) * rate[ch],
+                ParamKind::Bias => 1.0,
+                ParamKind::ScaleFactor => delayed[ch],
+                ParamKind::Misalignment(sensed) => {
+                    let base = if p.triad == Triad::Gyro { 0 } else { 3 };
+                    delayed[base + sensed]
+                }
+                ParamKind::Mount | ParamKind::AxisZero => {
+                    // The derivative of the IMU's own errors in ENU: turned with the
+                    // IMU, and changed with its sensed values (`M` on the delayed
+                    // ones, less the current ones). The turn of the truth itself is
+                    // applied at the epochs' ends (`turn`).
+                    let (g_d, g_n) = (&out.sens_delayed[j], &out.sens_now[j]);
+                    let de: [f64; 6] = std::array::from_fn(|k| {
+                        let base = if k < 3 { 0 } else { 3 };
+                        let m_g: f64 = (0..3)
+                            .map(|n| {
+                                let m = if base + n == k {
+                                    1.0 + theta.scale[k]
+                                } else {
+                                    theta.mis[k][n]
+                                };
+                                m * g_d[base + n]
+                            })
+                            .sum();
+                        m_g - g_n[k]
+                    });
+                    let a = out.turns[j];
+                    let dnu = a.cross(&nu) + c * Vector3::new(de[0], de[1], de[2]);
+                    let ddf = a.cross(&df) + c * Vector3::new(de[3], de[4], de[5]);
+                    put(u, 1 + j, &ddf, &dnu);
+                    continue;
+                }
+            };
+            let col = c.column(p.axis) * d;
+            let zero = Vector3::zeros();
+            match p.triad {
+                Triad::Gyro => put(u, 1 + j, &zero, &col),
+                Triad::Accel => put(u, 1 + j, &col, &zero),
+            }
+        }
+        out.c = c;
+        out.df_up = df.z;
+    }
+}
+
+impl Model<'_> {
+    /// Turns the attitude error in `x` between the truth's and the IMU's own at `t`
+    /// (docs/physics.md#alignment): `sign > 0` from the measured error to the IMU's,
+    /// else back. Column 0 exactly: `exp([psi x]) = E exp([phi x])`, `E` the IMU's
+    /// attitude times the truth's transposed. The derivative columns follow the same
+    /// map to first order in the errors (`J` the left Jacobian of the rotations,
+    /// `J(v) = I + [v x] / 2`), and an alignment angle that turns the IMU about `a`
+    /// adds `J^-1(psi) a` at the start and `-J^-1(phi) E^T a` at the end.
+    pub(super) fn turn(
+        &self,
+        t: f64,
+        x: &mut DMatrix<f64>,
+        sign: f64,
+        turns: &mut Vec<Vector3<f64>>,
+    ) {
+        let Some(imu) = &self.imu else { return };
+        let own = imu.kinematics(t);
+        let e = own.nav_from_body * self.plan.kinematics(t).nav_from_body.transpose();
+        let e = if sign > 0.0 { e } else { e.transpose() };
+        let before = Vector3::new(x[(4, 0)], x[(5, 0)], x[(6, 0)]);
+        // The log from the skew part with atan2: exact to rounding at the 1e-10 rad the
+        // record resolves (an acos of the trace is not).
+        let after = rotation_vector(&(e * Rotation3::new(before).matrix()));
+        let j_inv_after = Matrix3::identity() - 0.5 * after.cross_matrix();
+        let map = j_inv_after * e * (Matrix3::identity() + 0.5 * before.cross_matrix());
+        for r in 0..3 {
+            x[(4 + r, 0)] = after[r];
+        }
+        for col in 1..x.ncols() {
+            let d = map * Vector3::new(x[(4, col)], x[(5, col)], x[(6, col)]);
+            for r in 0..3 {
+                x[(4 + r, col)] = d[r];
+            }
+        }
+        self.turns_into(&own, turns);
+        for (j, (p, a)) in self.params.iter().zip(turns.iter()).enumerate() {
+            if p.is_alignment() {
+                let d = if sign > 0.0 {
+                    j_inv_after * a
+                } else {
+                    -(j_inv_after * e * a)
+                };
+                for r in 0..3 {
+                    x[(4 + r, 1 + j)] += d[r];
+                }
+            }
+        }
+    }
+
+    /// Per parameter, into `out`, the derivative of the IMU's own sensed values (body
+    /// axes: gyro 0..3, accelerometer 3..6) along its alignment angle, at the state
+    /// `kin` of `plan` (the IMU's own) where it senses `s` (zero for the other
+    /// parameters). Turning the IMU by `theta` about an ENU axis `a(t)` gives it the
+    /// rate `omega + theta da/dt` against the Earth and turns every vector by
+    /// `-theta a x` in its axes: `d omega_ib = -b x u_body + w x b` and `d f = -b x f`,
+    /// with `b = C^T a` and `w` the rate (body axes) of the frame that carries `a`: the
+    /// body's own for a mount angle, the parent gimbals' for a zero. (Only the Jacobian
+    /// uses it; a lever arm's share is left out.)
+    pub(super) fn sensed_turn_into(
+        &self,
+        plan: &Plan,
+        kin: &Kinematics,
+        s: &[f64; 6],
+        out: &mut Vec<[f64; 6]>,
+    ) {
+        let body_from_nav = kin.nav_from_body.transpose();
+        let dirs = plan.axis_directions_enu(kin);
+        let earth_body = body_from_nav * plan.table.earth_rate_enu_rad_s;
+        let f = Vector3::new(s[3], s[4], s[5]);
+        out.clear();
+        out.extend(self.params.iter().map(|p| {
+            let (b, w) = match p.kind {
+                ParamKind::Mount => (
+                    Vector3::ith(p.axis, 1.0),
+                    body_from_nav * kin.omega_eb_enu_rad_s,
+                ),
+                ParamKind::AxisZero => {
+                    let parents = (0..p.axis).fold(Vector3::zeros(), |acc, k| {
+                        acc + dirs[k] * kin.axis[k].rate_rad_s
+                    });
+                    (body_from_nav * dirs[p.axis], body_from_nav * parents)
+                }
+                _ => return [0.0; 6],
+            };
+            let dw = -b.cross(&earth_body) + w.cross(&b);
+            let df = -b.cross(&f);
+            [dw.x, dw.y, dw.z, df.x, df.y, df.z]
+        }));
+    }
+
+    /// Per parameter, into `out`, the ENU axis about which a unit alignment angle turns
+    /// the IMU in the truth's state `kin` (the body axis for a mount angle, the gimbal
+    /// axis for a zero; zero for the other parameters). `out` is reused: this runs
+    /// three times per IMU interval.
+    pub(super) fn turns_into(&self, kin: &Kinematics, out: &mut Vec<Vector3<f64>>) {
+        let zeros = self.plan.axis_directions_enu(kin);
+        out.clear();
+        out.extend(self.params.iter().map(|p| match p.kind {
+            ParamKind::Mount => kin.nav_from_body.column(p.axis).into_owned(),
+            ParamKind::AxisZero => zeros[p.axis],
+            _ => Vector3::zeros(),
+        }));
+    }
+}
+
+impl Param {
+    /// Whether this is an alignment angle (it turns the truth, not the sensed values).
+    pub fn is_alignment(&self) -> bool {
+        matches!(self.kind, ParamKind::Mount | ParamKind::AxisZero)
+    }
+}
+
+pub(super) fn six(s: &Sensed) -> [f64; 6] {
+    let (w, f) = (s.omega_ib_body_rad_s, s.f_axis_mps2);
+    [w.x, w.y, w.z, f.x, f.y, f.z]
+}
+
+pub(super) fn put(u: &mut DMatrix<f64>, col: usize, df: &Vector3<f64>, nu: &Vector3<f64>) {
+    u[(0, col)] = df.x;
+    u[(1, col)] = df.y;
+    u[(2, col)] = nu.x;
+    u[(3, col)] = nu.y;
+    u[(4, col)] = nu.z;
+}
+
+/// The current parameters per channel (gyro 0..3, accelerometer 3..6).
+#[derive(Clone, Copy, Debug, Default)]
+pub(super) struct Theta {
+    pub(super) delay_s: [f64; 6],
+    /// rad/s for the gyros, m/s² for the accelerometers.
+    pub(super) bias_si: [f64; 6],
+    /// Dimensionless.
+    pub(super) scale: [f64; 6],
+    /// Misalignments per channel (row, gyro 0..3 then accelerometer 3..6) and sensed
+    /// axis of its triad (column); the diagonal stays zero.
+    pub(super) mis: [[f64; 3]; 6],
+    /// Mount rotations about the instrument axes and gimbal zeros (rad).
+    pub(super) mount: [f64; 3],
+    pub(super) zero: [f64; MAX_ZEROS],
+}
+
+impl Theta {
+    pub(super) fn add(&mut self, params: &[Param], dx: &DVector<f64>) {
+        for (p, d) in params.iter().zip(dx.iter()) {
+            let ch = p.channel();
+            match p.kind {
+                ParamKind::Delay => self.delay_s[ch] += d,
+                ParamKind::Bias => self.bias_si[ch] += d,
+                ParamKind::ScaleFactor => self.scale[ch] += d,
+                ParamKind::Misalignment(j) => self.mis[ch][j] += d,
+                ParamKind::Mount => self.mount[p.axis] += d,
+                ParamKind::AxisZero => self.zero[p.axis] += d,
+            }
+        }
+    }
+
+    /// The plan as the IMU runs it at these alignment angles (docs/physics.md#alignment).
+    pub(super) fn imu_plan(&self, plan: &Plan) -> Plan {
+        let body_from_imu = Rotation3::new(Vector3::from(self.mount));
+        plan.aligned(body_from_imu.matrix(), &self.zero)
+    }
+
+    /// Channel `ch`'s misalignment terms applied to its triad's `values`.
+    pub(super) fn cross_of(&self, ch: usize, values: &[f64; 6]) -> f64 {
+        let base = if ch < 3 { 0 } else { 3 };
+        (0..3).map(|j| self.mis[ch][j] * values[base + j]).sum()
+    }
+
+    pub(super) fn get(&self, p: &Param) -> f64 {
+        let ch = p.channel();
+        match p.kind {
+            ParamKind::Delay => self.delay_s[ch],
+            ParamKind::Bias => self.bias_si[ch],
+            ParamKind::ScaleFactor => self.scale[ch],
+            ParamKind::Misalignment(j) => self.mis[ch][j],
+            ParamKind::Mount => self.mount[p.axis],
+            ParamKind::AxisZero => self.zero[p.axis],
+        }
+    }
+}
+
+/// The normal equations of one pass over the record.
+pub(super) struct Normal {
+    pub(super) n: DMatrix<f64>,
+    pub(super) y: DVector<f64>,
+    pub(super) chi2: f64,
+}
+
+/// One pass: propagates every epoch from its measured state with the sensor errors at
+/// `theta`, and sums the weighted residuals against the next measured state.
+pub(super) fn pass(
+    model: &Model<'_>,
+    lti: &Lti,
+    clock: SampleClock,
+    noise: &WhiteNoise,
+    points: &[(u64, ErrorState)],
+    theta: &Theta,
+) -> Normal {
+    let np = model.params.len();
+    let h = clock.interval_s();
+    let g = model.plan.table.gravity_mps2;
+    let mut normal = Normal {
+        n: DMatrix::zeros(np, np),
+        y: DVector::zeros(np),
+        chi2: 0.0,
+    };
+    let a = DMatrix::from_column_slice(N_STATE, N_STATE, lti.a.as_slice());
+    let b = [lti.b0, lti.bm, lti.b1]
+        .map(|m| DMatrix::from_column_slice(N_STATE, N_INPUT, m.as_slice()));
+    let floor = Mat7::from_diagonal(&ErrorState::from(FLOOR_SIGMA.map(|s| s * s)));
+    let kin = PositionKinematics::at(model.plan);
+    let mut x = DMatrix::zeros(N_STATE, 1 + np);
+    let mut next = DMatrix::zeros(N_STATE, 1 + np);
+    // The inputs at the start, middle and end of an interval; the end's are the next
+    // interval's start (the epochs follow each other).
+    let (mut u0, mut um, mut u1) = (Inputs::new(np), Inputs::new(np), Inputs::new(np));
+    if let Some((k, _)) = points.first() {
+        model.inputs_into(clock.t_s(*k), theta, &mut u0);
+    }
+    let aligned = model.aligned;
+    let mut turns = Vec::with_capacity(np);
+    for pair in points.windows(2) {
+        let ((k0, x0), (k1, x1)) = (pair[0], pair[1]);
+        x.fill(0.0);
+        x.set_column(0, &DVector::from_column_slice(x0.as_slice()));
+        // docs/physics.md#alignment: the IMU's actual attitude error is the measured
+        // one plus the truth's misalignment at the epoch's start, and the measured one
+        // at its end is the actual less the misalignment there.
+        if aligned {
+            model.turn(clock.t_s(k0), &mut x, 1.0, &mut turns);
+        }
+        let mut p = Mat7::zeros();
+        for j in k0 + 1..=k1 {
+            let t1 = clock.t_s(j);
+            model.inputs_into(t1 - 0.5 * h, theta, &mut um);
+            model.inputs_into(t1, theta, &mut u1);
+            next.gemm(1.0, &a, &x, 0.0);
+            next.gemm(1.0, &b[0], &u0.u, 1.0);
+            next.gemm(1.0, &b[1], &um.u, 1.0);
+            next.gemm(1.0, &b[2], &u1.u, 1.0);
+            // The second-order terms of the predicted errors themselves, with the
+            // attitude error at the start of the step.
+            let psi = Vector3::new(x[(4, 0)], x[(5, 0)], x[(6, 0)]);
+            let extra = lti.b0 * second_order(&u0, &psi, g)
+                + lti.bm * second_order(&um, &psi, g)
+                + lti.b1 * second_order(&u1, &psi, g);
+            for r in 0..N_STATE {
+                next[(r, 0)] += extra[r];
+            }
+            // The position error's own second-order kinematics (docs/physics.md#model-fit):
+            // the navigation moves in longitude at its own latitude's radius.
+            let (dve, dvn, drn) = (x[(2, 0)], x[(3, 0)], x[(1, 0)]);
+            for col in 0..=model.params.len() {
+                let d = if col == 0 {
+                    (dve * drn, dvn * drn)
+                } else {
+                    (
+                        dve * x[(1, col)] + drn * x[(2, col)],
+                        dvn * x[(1, col)] + drn * x[(3, col)],
+                    )
+                };
+                next[(0, col)] += h * kin.east * d.0;
+                next[(1, col)] += h * kin.north * d.1;
+            }
+            // An alignment angle moves the attitude error itself (`turn`): the
+            // second-order terms' derivative along it keeps Gauss–Newton's steps exact.
+            if aligned {
+                for (j, p) in model.params.iter().enumerate() {
+                    if !p.is_alignment() {
+                        continue;
+                    }
+                    let dpsi = Vector3::new(x[(4, 1 + j)], x[(5, 1 + j)], x[(6, 1 + j)]);
+                    let d = lti.b0 * second_order_along(&u0, &psi, &dpsi, g)
+                        + lti.bm * second_order_along(&um, &psi, &dpsi, g)
+                        + lti.b1 * second_order_along(&u1, &psi, &dpsi, g);
+                    for r in 0..N_STATE {
+                        next[(r, 1 + j)] += d[r];
+                    }
+                }
+            }
+            std::mem::swap(&mut x, &mut next);
+            p = lti.a * p * lti.a.transpose() + step_noise(&u1.c, noise, h);
+            std::mem::swap(&mut u0, &mut u1);
+        }
+        if aligned {
+            model.turn(clock.t_s(k1), &mut x, -1.0, &mut turns);
+        }
+        let r = x1 - ErrorState::from_iterator(x.column(0).iter().copied());
+        let w = match (p + floor).try_inverse() {
+            Some(w) => w,
+            None => continue,
+        };
+        let jac = x.columns(1, np);
+        let wj = DMatrix::from_column_slice(N_STATE, N_STATE, w.as_slice()) * jac;
+        normal.n += jac.transpose() * &wj;
+        let wr = w * r;
+        normal.y += jac.transpose() * DVector::from_column_slice(wr.as_slice());
+        normal.chi2 += r.dot(&wr);
+    }
+    normal
+}
+
+/// The second-order terms of the position error's kinematics. The errors are measured
+/// as `dr_E = dlon (R_E + h) cos(lat)` and `dr_N = dlat (R_N + h)` at the true latitude,
+/// while the navigation moves by its velocity over its own latitude's radii: so
+/// `dr_E' = dv_E (1 + east dr_N)` and `dr_N' = dv_N (1 + north dr_N)`, with `east` and
+/// `north` the relative derivatives of `1 / ((R_E + h) cos(lat))` and `1 / (R_N + h)`
+/// per metre north. A velocity error of 1 m/s and a position error of 200 m make the
+/// first 5e-5 m/s, far above an epoch's position noise (1e-6 m over 0.1 s).
+pub(super) struct PositionKinematics {
+    pub(super) east: f64,
+    pub(super) north: f64,
+}
+
+impl PositionKinematics {
+    pub(super) fn at(plan: &Plan) -> Self {
+        let site = &plan.table.site;
+        let (lat, h) = (site.latitude_rad, site.height_m);
+        let e2 = sins_core::earth::WGS84_E2;
+        let (s, c) = lat.sin_cos();
+        let w = 1.0 - e2 * s * s;
+        let r_n = sins_core::earth::meridian_radius_m(lat);
+        let r_e = sins_core::earth::prime_vertical_radius_m(lat);
+        // d/dlat of ln(R_E + h), ln(R_N + h) and ln(cos lat).
+        let dln_re = r_e * e2 * s * c / w / (r_e + h);
+        let dln_rn = 3.0 * r_n * e2 * s * c / w / (r_n + h);
+        let per_m_north = 1.0 / (r_n + h);
+        Self {
+            east: (lat.tan() - dln_re) * per_m_north,
+            north: -dln_rn * per_m_north,
+        }
+    }
+}
+
+/// The second-order part of the sensor errors' effect (docs/physics.md#model-fit): the
+/// computed frame is off by `psi`, so the velocity sees `-psi x df` and the attitude
+/// `+psi x nu / 2` beside the first-order `df` and `-nu`, and gravity in the tilted
+/// frame its second-order `psi x (psi x g) / 2`.
+pub(super) fn second_order(i: &Inputs, psi: &Vector3<f64>, g: f64) -> SVector<f64, N_INPUT> {
+    let u = &i.u;
+    let df = Vector3::new(u[(0, 0)], u[(1, 0)], i.df_up);
+    let nu = Vector3::new(u[(2, 0)], u[(3, 0)], u[(4, 0)]);
+    let g_up = Vector3::new(0.0, 0.0, g);
+    let ddf = -psi.cross(&df) + 0.5 * psi.cross(&psi.cross(&g_up));
+    let dnu = -0.5 * psi.cross(&nu);
+    SVector::<f64, N_INPUT>::from([ddf.x, ddf.y, dnu.x, dnu.y, dnu.z])
+}
+
+/// The derivative of [`second_order`] along `dpsi`.
+pub(super) fn second_order_along(
+    i: &Inputs,
+    psi: &Vector3<f64>,
+    dpsi: &Vector3<f64>,
+    g: f64,
+) -> SVector<f64, N_INPUT> {
+    let u = &i.u;
+    let df = Vector3::new(u[(0, 0)], u[(1, 0)], i.df_up);
+    let nu = Vector3::new(u[(2, 0)], u[(3, 0)], u[(4, 0)]);
+    let g_up = Vector3::new(0.0, 0.0, g);
+    let ddf =
+        -dpsi.cross(&df) + 0.5 * (dpsi.cross(&psi.cross(&g_up)) + psi.cross(&dpsi.cross(&g_up)));
+    let dnu = -0.5 * dpsi.cross(&nu);
+    SVector::<f64, N_INPUT>::from([ddf.x, ddf.y, dnu.x, dnu.y, dnu.z])
+}
+
+/// The state covariance that the white noise of one step adds: velocity random walk
+/// on `dv` (horizontal) and angle random walk on `psi`, rotated to ENU.
+pub(super) fn step_noise(c: &Matrix3<f64>, noise: &WhiteNoise, h: f64) -> Mat7 {
+    let qa =
+        c * Matrix3::from_diagonal(
+            &noise
+                .accel_mps_sqrt_s
+                .component_mul(&noise.accel_mps_sqrt_s),
+        ) * c.transpose()
+            * h;
+    let qg = c
+        * Matrix3::from_diagonal(&noise.gyro_rad_sqrt_s.component_mul(&noise.gyro_rad_sqrt_s))
+        * c.transpose()
+        * h;
+    let mut q = Mat7::zeros();
+    for r in 0..2 {
+        for k in 0..2 {
+            q[(2 + r, 2 + k)] = qa[(r, k)];
+        }
+    }
+    for r in 0..3 {
+        for k in 0..3 {
+            q[(4 + r, 4 + k)] = qg[(r, k)];
+        }
+    }
+    q
+}
