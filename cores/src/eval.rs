@@ -19,7 +19,7 @@ use sinsbench_proto::keys::{self, Keys};
 use sinsbench_proto::ros2::{self, Ros2Topic};
 use sinsbench_proto::v1;
 use sinsbench_proto::wire::decode;
-use sinsbench_stream::{MAX_BATCH_SAMPLES, Msg, Pipeline};
+use sinsbench_stream::{ExpectedPlan, MAX_BATCH_SAMPLES, Msg, Pipeline};
 use std::collections::VecDeque;
 use std::time::Duration;
 
@@ -73,6 +73,8 @@ pub struct EvalConfig {
     /// ROS 2 navigators' `nav_msgs/msg/Odometry` topics to score, each under its own
     /// algorithm name (which is also in `algorithms`).
     pub ros2_odometry: Vec<Ros2Odometry>,
+    /// The scenario's plan: no other is taken.
+    pub expected: ExpectedPlan,
 }
 
 /// One algorithm's result.
@@ -205,7 +207,7 @@ impl EvalCore {
             out: VecDeque::new(),
             failed: None,
             interrupted: false,
-            pipeline: Pipeline::new(&cfg.keys, "nav-eval", true),
+            pipeline: Pipeline::expecting(&cfg.keys, "nav-eval", cfg.expected.clone()),
             rules: None,
             end: None,
             start_unix_ns: None,
@@ -765,6 +767,7 @@ mod tests {
             silence_timeout_s: 3.0,
             max_lag_s: None,
             ros2_odometry: Vec::new(),
+            expected: ExpectedPlan::of(&hold_plan(1.0), false),
         }
     }
 
@@ -946,7 +949,10 @@ mod tests {
 
     #[test]
     fn an_open_plan_or_a_signal_before_the_plan_cannot_be_scored() {
-        let mut r = Run::new(config());
+        let mut r = Run::new(EvalConfig {
+            expected: ExpectedPlan::of(&hold_plan(1.0), true),
+            ..config()
+        });
         r.plan.open = true;
         r.plan();
         assert_eq!(r.h.done().map(|o| o.err()), Some(Some(EvalError::OpenPlan)));

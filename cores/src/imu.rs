@@ -17,7 +17,7 @@ use sinsbench_imu::{ImuParams, ImuSample};
 use sinsbench_proto::keys::{self, Keys};
 use sinsbench_proto::ros2::{GID_LEN, Ros2Topic};
 use sinsbench_proto::v1;
-use sinsbench_stream::{Msg, Pipeline, decode_plan_bytes};
+use sinsbench_stream::{ExpectedPlan, Msg, Pipeline, decode_plan_bytes};
 use std::collections::{BTreeSet, VecDeque};
 use std::time::Duration;
 
@@ -36,6 +36,8 @@ pub struct ImuConfig {
     pub ros2: Option<(Ros2Topic, [u8; GID_LEN])>,
     /// This session's Zenoh id (its token, and every batch's attachment).
     pub zid: String,
+    /// The scenario's plan: no other is taken, nor resumed.
+    pub expected: ExpectedPlan,
 }
 
 /// How the run ended.
@@ -151,7 +153,7 @@ impl ImuCore {
             tokens: BTreeSet::new(),
             matched: false,
             unmatched_since: None,
-            pipeline: Pipeline::new(&cfg.keys, "imu-emu", true),
+            pipeline: Pipeline::expecting(&cfg.keys, "imu-emu", cfg.expected.clone()),
             imu: None,
             realtime: false,
             start: Duration::ZERO,
@@ -188,8 +190,13 @@ impl ImuCore {
     }
 
     fn on_positions(&mut self, now: Now, replies: &[crate::Reply]) {
-        let (positions, ignored) =
-            trusted_positions(&self.cfg.keys, &self.cfg.consumers, &self.tokens, replies);
+        let (positions, ignored) = trusted_positions(
+            &self.cfg.keys,
+            &self.cfg.consumers,
+            &self.tokens,
+            &self.cfg.expected,
+            replies,
+        );
         for why in ignored {
             tracing::warn!("imu-emu: ignored {why}");
         }
@@ -635,6 +642,7 @@ mod tests {
             consumers: vec![keys::NAV.into()],
             ros2: None,
             zid: "1b".into(),
+            expected: ExpectedPlan::of(&hold_plan(1.0), false),
         }
     }
 
@@ -652,7 +660,18 @@ mod tests {
     /// An IMU whose batches are heard and whose table is announced, past its
     /// positions query (with these replies).
     fn asked(replies: Vec<crate::Reply>) -> Harness<ImuCore> {
-        let cfg = config();
+        asked_with(config(), replies)
+    }
+
+    /// Command mode: the plan is open, the scenario's setup only is checked.
+    fn commanded() -> ImuConfig {
+        ImuConfig {
+            expected: ExpectedPlan::of(&hold_plan(1.0), true),
+            ..config()
+        }
+    }
+
+    fn asked_with(cfg: ImuConfig, replies: Vec<crate::Reply>) -> Harness<ImuCore> {
         let k = cfg.keys.clone();
         let mut h = Harness::new(ImuCore::new(cfg));
         assert!(h.run_until_wait().is_empty());
@@ -823,7 +842,7 @@ mod tests {
 
     #[test]
     fn an_open_plan_is_sampled_as_far_as_it_goes_then_as_far_as_its_revision() {
-        let mut h = asked(Vec::new());
+        let mut h = asked_with(commanded(), Vec::new());
         h.run_until_wait();
         send_plan(&mut h, &plan_msg(true, 0), TABLE);
         let acts = h.run_until_wait();
@@ -860,7 +879,7 @@ mod tests {
     fn a_revision_that_changes_motion_already_sampled_fails_the_run() {
         // Realtime, open: the IMU samples the rest pose past the plan's end as the
         // wall clock goes; a segment commanded to start inside that is too late.
-        let mut h = asked(Vec::new());
+        let mut h = asked_with(commanded(), Vec::new());
         h.run_until_wait();
         let start = h.now.unix_ns;
         send_plan(&mut h, &plan_msg(true, start), TABLE);

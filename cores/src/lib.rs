@@ -23,7 +23,17 @@ pub mod table;
 #[cfg(test)]
 pub(crate) mod testing;
 
+pub use sinsbench_stream::ExpectedPlan;
 use std::time::Duration;
+
+/// The plan a process that loaded `scenario` takes, and no other
+/// ([`sinsbench_stream::expected`]).
+pub fn expected_plan(
+    scenario: &sinsbench_scenario::Scenario,
+) -> Result<ExpectedPlan, sinsbench_scenario::ScenarioError> {
+    let command_mode = scenario.run.control == sinsbench_scenario::Control::Command;
+    Ok(ExpectedPlan::of(&scenario.plan()?, command_mode))
+}
 
 /// The time an event happens or a step is asked for, on the driver's clocks read at
 /// the same moment: monotonic time since the driver started (every deadline a core

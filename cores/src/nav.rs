@@ -18,7 +18,7 @@ use sinsbench_nav::session::{NavOptions, NavSession};
 use sinsbench_nav::strapdown::NavState;
 use sinsbench_proto::keys::{self, Keys};
 use sinsbench_proto::v1;
-use sinsbench_stream::{Msg, Pipeline};
+use sinsbench_stream::{ExpectedPlan, Msg, Pipeline};
 use std::collections::VecDeque;
 use std::sync::Arc;
 use std::time::Duration;
@@ -44,6 +44,8 @@ pub struct NavConfig {
     pub stream_series: bool,
     /// This session's Zenoh id (its token; the attachment of its stream positions).
     pub zid: String,
+    /// The scenario's plan: no other is taken.
+    pub expected: ExpectedPlan,
 }
 
 /// The run's result.
@@ -145,7 +147,7 @@ impl NavCore {
             out: VecDeque::new(),
             failed: None,
             interrupted: false,
-            pipeline: Pipeline::new(&cfg.keys, "nav-client", true),
+            pipeline: Pipeline::expecting(&cfg.keys, "nav-client", cfg.expected.clone()),
             rules: None,
             end: None,
             nav: None,
@@ -707,6 +709,7 @@ mod tests {
             publish_solution: false,
             stream_series: false,
             zid: "ee".into(),
+            expected: ExpectedPlan::of(&hold_plan(1.0), false),
         }
     }
 
@@ -852,6 +855,39 @@ mod tests {
         assert_eq!(out.report.stream.truth_mismatches, 0);
         assert!(out.publish_error.is_none());
         assert!(!out.series.is_empty());
+    }
+
+    #[test]
+    fn a_plan_that_is_not_the_scenarios_is_refused_even_under_the_tables_own_id() {
+        let mut r = Run::new(config());
+        // A forger that copied the table's session id announces another site first.
+        let mut forged = r.plan.clone();
+        forged
+            .setup
+            .as_mut()
+            .unwrap()
+            .site
+            .as_mut()
+            .unwrap()
+            .latitude_rad = 0.17;
+        let m = forged.encode_to_vec();
+        r.send(SUB_PLAN, &m, TABLE);
+        r.plan();
+        r.truth();
+        r.batches(0..10);
+        r.imu_end(9, "plan complete");
+        r.table_end();
+        let out = r.report();
+        let st = &out.report.stream;
+        assert!(out.report.status.ok, "{}", out.report.status.reason);
+        assert_eq!(st.refused_messages, 1);
+        let why = st.first_refusal.as_deref().unwrap();
+        assert!(
+            why.contains("site") && why.contains("not the scenario's"),
+            "{why}"
+        );
+        assert_eq!(st.plan_hash.as_deref(), Some(config().expected.hash()));
+        assert_eq!(out.report.imu.samples, 100);
     }
 
     #[test]
@@ -1049,7 +1085,10 @@ mod tests {
 
     #[test]
     fn an_idle_open_plan_is_not_silence() {
-        let mut r = Run::new(config());
+        let mut r = Run::new(NavConfig {
+            expected: ExpectedPlan::of(&hold_plan(1.0), true),
+            ..config()
+        });
         r.plan.open = true;
         r.plan();
         r.batches(0..10);

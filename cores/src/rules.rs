@@ -5,7 +5,7 @@
 use prost::Message;
 use sinsbench_proto::keys::Keys;
 use sinsbench_proto::v1;
-use sinsbench_stream::{Pipeline, decode_plan_bytes};
+use sinsbench_stream::{ExpectedPlan, Pipeline, decode_plan_bytes};
 use std::collections::BTreeSet;
 use std::time::Duration;
 
@@ -190,6 +190,7 @@ pub fn trusted_positions(
     keys: &Keys,
     consumers: &[String],
     tokens: &BTreeSet<String>,
+    expected: &ExpectedPlan,
     replies: &[crate::Reply],
 ) -> (Vec<v1::StreamPosition>, Vec<String>) {
     let zids: BTreeSet<&str> = tokens
@@ -211,8 +212,11 @@ pub fn trusted_positions(
         match v1::StreamPosition::decode(&*r.payload) {
             Ok(p) => match &p.plan {
                 None => {} // a consumer that holds no plan: no run in progress for it
-                Some(m) => match decode_plan_bytes(&m.encode_to_vec()) {
-                    Ok(_) => ok.push(p),
+                Some(m) => match decode_plan_bytes(&m.encode_to_vec())
+                    .map_err(|e| e.to_string())
+                    .and_then(|(m, _)| expected.check(&m))
+                {
+                    Ok(()) => ok.push(p),
                     Err(e) => ignored.push(format!("the plan of {from}'s position: {e}")),
                 },
             },
@@ -274,6 +278,11 @@ mod tests {
         };
         let mut forged_plan = v1::StreamPosition::decode(&*position(5)).unwrap();
         forged_plan.plan.as_mut().unwrap().tail_s = -1.0;
+        // A valid plan, but not the scenario's: another site.
+        let mut elsewhere = v1::StreamPosition::decode(&*position(6)).unwrap();
+        let setup = elsewhere.plan.as_mut().unwrap().setup.as_mut().unwrap();
+        setup.site.as_mut().unwrap().latitude_rad = 0.17;
+        let expected = ExpectedPlan::of(&crate::table::tests::hold_plan(1.0), false);
         let replies = vec![
             reply(Some("aa"), position(11)),
             // The IMU's own session is no consumer; an unknown one neither; nor one
@@ -284,18 +293,20 @@ mod tests {
             // A consumer's reply that does not decode, or whose plan breaks a bound.
             reply(Some("aa"), vec![0xff, 0xff]),
             reply(Some("aa"), forged_plan.encode_to_vec()),
+            reply(Some("aa"), elsewhere.encode_to_vec()),
         ];
-        let (ok, ignored) = trusted_positions(&keys, &consumers, &tokens, &replies);
+        let (ok, ignored) = trusted_positions(&keys, &consumers, &tokens, &expected, &replies);
         assert_eq!(ok.len(), 1);
         assert_eq!(ok[0].next_index, 11);
-        assert_eq!(ignored.len(), 5, "{ignored:?}");
+        assert_eq!(ignored.len(), 6, "{ignored:?}");
         assert!(ignored[0].contains("bb"), "{ignored:?}");
         assert!(ignored[4].contains("tail_s"), "{ignored:?}");
+        assert!(ignored[5].contains("site"), "{ignored:?}");
         // A flood is cut at MAX_POSITIONS, and says so.
         let flood: Vec<_> = (0..MAX_POSITIONS + 5)
             .map(|_| reply(Some("aa"), position(11)))
             .collect();
-        let (ok, ignored) = trusted_positions(&keys, &consumers, &tokens, &flood);
+        let (ok, ignored) = trusted_positions(&keys, &consumers, &tokens, &expected, &flood);
         assert_eq!(ok.len(), MAX_POSITIONS);
         assert!(ignored.last().unwrap().contains("5 replies"), "{ignored:?}");
     }

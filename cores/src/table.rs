@@ -15,7 +15,7 @@ use sinsbench_proto::keys::{self, Keys};
 use sinsbench_proto::v1;
 use sinsbench_proto::wire::decode;
 use sinsbench_scenario::{Control, Pacing, RunConfig};
-use sinsbench_stream::decode_plan_bytes;
+use sinsbench_stream::{ExpectedPlan, decode_plan_bytes};
 use std::collections::{BTreeSet, VecDeque};
 use std::sync::Arc;
 use std::time::Duration;
@@ -107,6 +107,8 @@ pub struct TableCore {
     next_truth: u64,
     sent: u64,
     interrupted: bool,
+    /// The scenario's plan: a restart resumes no other.
+    expected: ExpectedPlan,
 }
 
 fn status(state: v1::RunState, t_s: f64, message: &str) -> Vec<u8> {
@@ -123,6 +125,7 @@ fn status(state: v1::RunState, t_s: f64, message: &str) -> Vec<u8> {
 impl TableCore {
     pub fn new(cfg: TableConfig) -> Self {
         let realtime = cfg.run.pacing == Pacing::Realtime;
+        let expected = ExpectedPlan::of(&cfg.plan, cfg.run.control == Control::Command);
         let run = CommandedPlan {
             plan: cfg.plan.clone(),
             revision: 0,
@@ -138,6 +141,7 @@ impl TableCore {
             unmatched_since: None,
             realtime,
             base: v1::TablePlan::default(),
+            expected,
             run,
             start: Duration::ZERO,
             next_truth: 0,
@@ -200,8 +204,13 @@ impl TableCore {
     /// The consumers' positions came: resume the run they hold, or start a new one.
     fn on_positions(&mut self, now: Now, replies: &[crate::Reply]) {
         let consumers: Vec<String> = self.cfg.run.consumers().map(str::to_string).collect();
-        let (positions, ignored) =
-            trusted_positions(&self.cfg.keys, &consumers, &self.tokens, replies);
+        let (positions, ignored) = trusted_positions(
+            &self.cfg.keys,
+            &consumers,
+            &self.tokens,
+            &self.expected,
+            replies,
+        );
         for why in ignored {
             tracing::warn!("table-sim: ignored {why}");
         }

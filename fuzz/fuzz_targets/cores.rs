@@ -170,6 +170,8 @@ fuzz_target!(|ops: Vec<Op>| {
         publish_solution: true,
         stream_series: false,
         zid: "44".into(),
+        // Command mode (below): the setup is the scenario's, the segments the commands'.
+        expected: sinsbench_cores::ExpectedPlan::of(&r.plan, true),
     };
     let run_cfg = RunConfig {
         pacing: Pacing::Fast,
@@ -193,6 +195,7 @@ fuzz_target!(|ops: Vec<Op>| {
         consumers: vec![keys::NAV.into()],
         ros2: None,
         zid: "11".into(),
+        expected: sinsbench_cores::ExpectedPlan::of(&r.plan, true),
     });
     let mut now = Now {
         mono: Duration::ZERO,

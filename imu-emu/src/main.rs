@@ -80,11 +80,12 @@ fn write_csv(
 async fn serve(
     cli: &Cli,
     params: ImuParams,
-    run: sinsbench_scenario::RunConfig,
+    scenario: &sinsbench_scenario::Scenario,
     session: zenoh::Session,
     shutdown: tokio::sync::watch::Receiver<bool>,
 ) -> Result<bool> {
     let ros2 = ros2_topic(cli)?.map(|t| (t, imu_emu::service::ros2_gid(&session)));
+    let run = &scenario.run;
     let cfg = imu_emu::service::ImuConfig {
         params,
         keys: cli.bus.keys()?,
@@ -93,6 +94,7 @@ async fn serve(
         consumers: run.consumers().map(String::from).collect(),
         ros2,
         zid: session.zid().to_string(),
+        expected: sinsbench_cores::expected_plan(scenario)?,
     };
     let outcome = imu_emu::service::run(cfg, &session, shutdown).await?;
     eprintln!(
@@ -127,7 +129,7 @@ fn main() -> ExitCode {
                 .map(|()| true),
         ),
         None => sinsbench_bus::serve("imu-emu", &cli.bus, |session, shutdown| {
-            serve(&cli, params, scenario.run.clone(), session, shutdown)
+            serve(&cli, params, &scenario, session, shutdown)
         }),
     }
 }

@@ -151,6 +151,7 @@ async fn serve(
         publish_solution: cli.publish_solution,
         stream_series: true,
         zid: session.zid().to_string(),
+        expected: sinsbench_cores::expected_plan(scenario)?,
     };
     let series_csv = report_dir.join("series.csv");
     let (out, series_written) =

@@ -137,7 +137,12 @@ fn main() -> ExitCode {
         Ok(k) => k,
         Err(e) => return sinsbench_bus::exit_code("nav-eval", Err(e.into())),
     };
+    let expected = match sinsbench_cores::expected_plan(&scenario) {
+        Ok(e) => e,
+        Err(e) => return sinsbench_bus::exit_code("nav-eval", Err(e.into())),
+    };
     let cfg = nav_eval::service::EvalConfig {
+        expected,
         opts,
         keys,
         algorithms,

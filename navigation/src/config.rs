@@ -8,6 +8,11 @@ use serde::Deserialize;
 use sins_core::units::deg_to_rad;
 use sinsbench_imu::config::SQRT_S_PER_SQRT_H;
 
+/// The longest tail past a plan's end (s), for `[nav] tail_s` and `[run] tail_s` alike
+/// and for what a plan message may announce: one day (each second of tail is work
+/// and, with a series, memory).
+pub const MAX_TAIL_S: f64 = 86_400.0;
+
 /// A rejected `[nav]` section.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum NavConfigError {
@@ -46,7 +51,8 @@ pub struct NavConfig {
     pub linear_model: Option<bool>,
     /// Window `[t0, t1]` (s) of the heading-drift fit (default: the whole run).
     pub drift_window_s: Option<[f64; 2]>,
-    /// Seconds to navigate past the end of the plan (default 0).
+    /// Seconds to navigate past the end of the plan (default 0, at most
+    /// [`MAX_TAIL_S`]).
     #[serde(default)]
     pub tail_s: f64,
     /// Fit the delays and instrument errors to the run's errors (docs/physics.md#model-fit).
@@ -197,10 +203,10 @@ impl NavConfig {
                 ));
             }
         };
-        if !(self.tail_s.is_finite() && self.tail_s >= 0.0) {
+        if !(0.0..=MAX_TAIL_S).contains(&self.tail_s) {
             return Err(field(
                 "nav.tail_s",
-                format!("must be >= 0, got {}", self.tail_s),
+                format!("must be in [0, {MAX_TAIL_S}] s, got {}", self.tail_s),
             ));
         }
         Ok(NavOptions {

@@ -118,6 +118,10 @@ pub fn verdict(c: &RunCounts) -> Status {
 /// Transport-level counts of the run (nav-client's view).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct StreamStats {
+    /// The hash of the plan taken (its setup and segments, the latest revision's):
+    /// the same for every process of the run (`sinsbench_stream::plan_hash`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plan_hash: Option<String>,
     pub batches: u64,
     pub lost_batches: u64,
     pub out_of_order_batches: u64,

@@ -123,7 +123,12 @@ impl RunConfig {
             1.0,
             100_000.0,
         )?;
-        check("tail_s", self.tail_s, 0.0, 86_400.0)?;
+        check(
+            "tail_s",
+            self.tail_s,
+            0.0,
+            sinsbench_nav::config::MAX_TAIL_S,
+        )?;
         check("start_delay_s", self.start_delay_s, 0.0, 60.0)?;
         check("ready_timeout_s", self.ready_timeout_s, 0.1, 3600.0)?;
         check("resume_window_s", self.resume_window_s, 0.0, 3600.0)?;

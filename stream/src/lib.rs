@@ -14,7 +14,10 @@
 //! (time since the consumer started, from its driver's clock), and the back-pressure
 //! of a fast truth stream is the driver's (`sinsbench_bus::driver`).
 
+pub mod expected;
 pub mod truth_check;
+
+pub use expected::{ExpectedPlan, plan_hash};
 
 use crate::truth_check::TruthCheck;
 use sinsbench_imu::wire::{BatchHeader, ImuBatch};
@@ -57,8 +60,8 @@ pub const MAX_GAP_SAMPLES: u64 = 200_000;
 pub const MAX_TRUTH_INBOX: usize = 1 << 16;
 
 /// The longest tail after a plan's end a message may announce (s): one day, as a
-/// scenario's `[run] tail_s`.
-pub const MAX_TAIL_S: f64 = 86_400.0;
+/// scenario's `[run]` and `[nav] tail_s`.
+pub use sinsbench_nav::config::MAX_TAIL_S;
 
 /// The fastest truth rate a plan message may announce (Hz), as a scenario's
 /// `[run] truth_rate_hz`.
@@ -127,6 +130,8 @@ pub struct Pipeline {
     /// Check every stream message's source against the announced publisher (off for a
     /// passive consumer, which records whatever is on the keys).
     check_sources: bool,
+    /// The scenario's plan: any other plan is refused ([`Pipeline::expect_plan`]).
+    expected: Option<ExpectedPlan>,
     sources: [Option<Source>; 2],
     /// The counts of the run so far.
     pub stream: StreamStats,
@@ -177,6 +182,7 @@ impl Pipeline {
             program,
             keys: keys.clone(),
             check_sources,
+            expected: None,
             sources: [None, None],
             stream: StreamStats::default(),
             plan: None,
@@ -201,6 +207,32 @@ impl Pipeline {
             newest_index: 0,
             imu_end: None,
             last_batch: Duration::ZERO,
+        }
+    }
+
+    /// The pipeline of a consumer that loaded the scenario: [`Pipeline::new`] checking
+    /// sources, and taking only the scenario's plan ([`Pipeline::expect_plan`]).
+    pub fn expecting(keys: &Keys, program: &'static str, e: ExpectedPlan) -> Self {
+        let mut p = Self::new(keys, program, true);
+        p.expect_plan(e);
+        p
+    }
+
+    /// From now on, only `e`'s plan is taken (the first one and every revision); any
+    /// other is refused and counted, whatever session sent it.
+    pub fn expect_plan(&mut self, e: ExpectedPlan) {
+        self.expected = Some(e);
+    }
+
+    /// Whether `m` is the plan this consumer expects (any plan, when it expects none);
+    /// refused and counted if not.
+    fn expected_plan(&mut self, key: &str, m: &v1::TablePlan) -> bool {
+        match self.expected.as_ref().map(|e| e.check(m)) {
+            Some(Err(why)) => {
+                self.refuse(format!("{key}: {why}"));
+                false
+            }
+            _ => true,
         }
     }
 
@@ -320,10 +352,11 @@ impl Pipeline {
             return false;
         }
         match decode_plan_bytes(msg.payload) {
-            Ok((m, p)) => {
+            Ok((m, p)) if self.expected_plan(msg.key, &m) => {
                 self.adopt_plan(m, p);
                 true
             }
+            Ok(_) => false,
             Err(e) => {
                 self.malformed(msg.key, &e);
                 false
@@ -337,6 +370,7 @@ impl Pipeline {
     /// judged against it.
     pub fn adopt_plan(&mut self, m: v1::TablePlan, p: Plan) {
         (self.revision, self.open, self.tail_s) = (m.revision, m.open, m.tail_s);
+        self.stream.plan_hash = Some(plan_hash(&m));
         self.plan = Some(Arc::new(p));
         self.latest = Some(m.clone());
         self.first = Some(m);
@@ -538,10 +572,14 @@ impl Pipeline {
             return Vec::new();
         }
         let (revision, open) = (self.revision, self.open);
+        let expected = self.expected.clone();
         let next = decode_plan_bytes(msg.payload)
             .map_err(|e| e.to_string())
             .and_then(|(m, p)| {
                 later_revision(revision, open, &m)?;
+                if let Some(e) = &expected {
+                    e.check(&m)?;
+                }
                 let p = Arc::new(p);
                 extend(&p)?;
                 Ok((m, p))
@@ -550,6 +588,7 @@ impl Pipeline {
             Ok((m, p)) => {
                 self.plan = Some(p);
                 (self.revision, self.open, self.tail_s) = (m.revision, m.open, m.tail_s);
+                self.stream.plan_hash = Some(plan_hash(&m));
                 self.latest = Some(m);
                 let mut released = Vec::new();
                 while self

@@ -308,6 +308,92 @@ fn forged_batches_from_another_session_are_foreign_and_change_nothing() {
     assert!((dv / want - 1.0).abs() < 5e-3, "{dv} vs {want}");
 }
 
+/// A forger that copied the table's session id from its liveliness token announces a
+/// plan at another site (latitude 10°) before the table does: nav-client and imu-emu
+/// take only the scenario's plan (docs/protocol.md, "The plan is the scenario's"), so
+/// the run ends ok on the scenario's own plan, its hash in the report, the forgery
+/// counted as refused with what differs. The table waits for the forger's token
+/// (`wait_for`), which it raises only after its forgeries are out: they come first.
+#[test]
+fn a_forged_first_plan_under_the_tables_copied_id_is_refused_and_the_run_is_the_scenarios() {
+    let run_id = "hostile-forged-plan";
+    let dir = temp_dir(run_id);
+    let body = plan().replace(
+        "[run]\n",
+        "[run]\nwait_for = [\"imu-emu\", \"nav-client\", \"forger\"]\n",
+    );
+    let sc = write_scenario(&dir, "forged_plan.toml", &body);
+    let scenario = sinsbench_scenario::Scenario::load(&sc).unwrap();
+    let own = sinsbench_motion::wire::plan_to_wire(&scenario.plan().unwrap());
+    let mut forged = own.clone();
+    forged
+        .setup
+        .as_mut()
+        .unwrap()
+        .site
+        .as_mut()
+        .unwrap()
+        .latitude_rad = 10f64.to_radians();
+    let (mut procs, ports) = start_services(&sc, &dir, run_id);
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let _forger = rt.block_on(async {
+        let bus = bus(&ports, run_id);
+        let keys = bus.keys().unwrap();
+        let s = bus.open().await.unwrap();
+        let (_stop, never) = tokio::sync::watch::channel(false);
+        sinsbench_bus::wait_for_peers(
+            &s,
+            &keys,
+            &["nav-client", "imu-emu", "table-sim"],
+            Duration::from_secs(15),
+            &never,
+        )
+        .await
+        .expect("the services reachable from the forger's session");
+        let tokens = s
+            .liveliness()
+            .get(keys.alive_any("table-sim"))
+            .await
+            .unwrap();
+        let mut table_zid = None;
+        while let Ok(r) = tokens.recv_async().await {
+            if let Ok(sample) = r.result() {
+                let key = sample.key_expr().as_str().to_string();
+                table_zid = keys.alive_of(&key).and_then(|(_, z)| z.map(str::to_string));
+            }
+        }
+        let table_zid = table_zid.expect("the table's token names its session");
+        for _ in 0..3 {
+            s.put(keys.plan(), forged.encode_to_vec())
+                .attachment(table_zid.clone().into_bytes())
+                .await
+                .unwrap();
+        }
+        let token = s
+            .liveliness()
+            .declare_token(keys.alive("forger"))
+            .await
+            .unwrap();
+        (s, token)
+    });
+    let status = wait_bounded(&mut procs.children[0].1, Duration::from_secs(40));
+    let r = report(&dir);
+    assert!(status.success(), "{}", r["status"]);
+    assert_complete(&r);
+    let st = &r["stream"];
+    assert_eq!(
+        st["plan_hash"].as_str(),
+        Some(sinsbench_stream::plan_hash(&own).as_str()),
+        "the run is the scenario's plan: {st}"
+    );
+    assert!(st["refused_messages"].as_u64() >= Some(1), "{st}");
+    let why = st["first_refusal"].as_str().unwrap_or_default();
+    assert!(
+        why.contains("site") && why.contains("not the scenario's"),
+        "{why}"
+    );
+}
+
 fn kill(child: &std::process::Child, signal: &str) {
     assert!(
         Command::new("kill")
@@ -400,6 +486,9 @@ fn configs_past_the_limits_are_refused_at_once_naming_the_field() {
             "[nav]\ncompensate_accel_delay_ns = [-9223372036854775808, 0, 0]\n[run]",
             "compensate_accel_delay_ns",
         ),
+        // A tail is work and, with a series, memory: bounded as `[run] tail_s`.
+        ("[run]", "[nav]\ntail_s = 1e9\n[run]", "nav.tail_s"),
+        ("[run]", "[nav]\ntail_s = inf\n[run]", "nav.tail_s"),
         ("rate_hz = 200", "rate_hz = 0", "imu.rate_hz"),
         ("rate_hz = 200", "rate_hz = 1000.5", "rate_hz"),
         ("rate_hz = 200", "rate_hz = nan", "rate_hz"),
