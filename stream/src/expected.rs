@@ -11,6 +11,9 @@ use sinsbench_motion::Plan;
 use sinsbench_motion::wire::plan_to_wire;
 use sinsbench_proto::v1;
 
+/// The field number of `TablePlan.segments`.
+const PLAN_SEGMENTS_FIELD: u32 = 2;
+
 /// What a plan message must hold to be the scenario's.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ExpectedPlan {
@@ -18,7 +21,15 @@ pub struct ExpectedPlan {
     /// `None` in command mode (the commands make the segments).
     segments: Option<Vec<v1::MotionSegment>>,
     hash: String,
+    /// The size of the plan message the table sends (plan mode), with room for its
+    /// scalars: a longer one is not the scenario's.
+    max_bytes: usize,
 }
+
+/// Room for a plan message's scalars (pacing, start, tail, revision, open, truth rate:
+/// at most 11 bytes each with their keys) and a start truth a little longer than the
+/// one computed here.
+const SCALAR_ROOM_BYTES: usize = 256;
 
 /// The canonical hash of a plan message's setup and segments (SHA-256 of their
 /// protobuf encoding, as a plan built from them encodes them), in hex: the same for
@@ -39,10 +50,36 @@ impl ExpectedPlan {
     pub fn of(plan: &Plan, command_mode: bool) -> Self {
         let w = plan_to_wire(plan);
         let hash = plan_hash(&w);
+        let max_bytes = w.encoded_len() + SCALAR_ROOM_BYTES;
         Self {
             setup: w.setup,
             segments: (!command_mode).then_some(w.segments),
             hash,
+            max_bytes,
+        }
+    }
+
+    /// Whether the plan message `bytes` can be the scenario's, judged from its size
+    /// and its number of segments read off the wire format, before it is decoded (a
+    /// forged plan of 100 000 segments is refused without building any of them).
+    pub fn precheck(&self, bytes: &[u8]) -> Result<(), String> {
+        let segments = sinsbench_proto::wire::count_field(bytes, PLAN_SEGMENTS_FIELD)
+            .ok_or("a plan message that is not well-formed protobuf")?;
+        match &self.segments {
+            Some(s) if segments != s.len() => Err(format!(
+                "a plan of {segments} segments, not the scenario's {} (not decoded)",
+                s.len()
+            )),
+            Some(_) if bytes.len() > self.max_bytes => Err(format!(
+                "a plan message of {} bytes, the scenario's is at most {} (not decoded)",
+                bytes.len(),
+                self.max_bytes
+            )),
+            None if segments > sinsbench_motion::plan::MAX_SEGMENTS => Err(format!(
+                "a plan of {segments} segments, at most {} (not decoded)",
+                sinsbench_motion::plan::MAX_SEGMENTS
+            )),
+            _ => Ok(()),
         }
     }
 
@@ -120,6 +157,32 @@ mod tests {
         assert_eq!(e.check(&m), Ok(()));
         assert_eq!(plan_hash(&m), e.hash());
         assert_eq!(e.hash().len(), 64);
+        assert_eq!(e.precheck(&m.encode_to_vec()), Ok(()));
+    }
+
+    #[test]
+    fn a_plan_of_other_length_or_size_is_refused_before_it_is_decoded() {
+        let p = plan(55.0, 2.0);
+        let e = ExpectedPlan::of(&p, false);
+        let mut big = plan_to_wire(&p);
+        let seg = big.segments[0].clone();
+        big.segments = vec![seg; 100_000];
+        let why = e.precheck(&big.encode_to_vec()).unwrap_err();
+        assert!(
+            why.contains("100000 segments") && why.contains("not decoded"),
+            "{why}"
+        );
+        // The right count, but padded far past the scenario's size.
+        let mut padded = plan_to_wire(&p);
+        padded.start_truth.as_mut().unwrap().axis_angle_rad = vec![0.0; 10_000];
+        let why = e.precheck(&padded.encode_to_vec()).unwrap_err();
+        assert!(why.contains("bytes"), "{why}");
+        assert!(e.precheck(&[0xff; 3]).is_err());
+        // Command mode: any number of segments up to the plan bound.
+        let c = ExpectedPlan::of(&p, true);
+        assert_eq!(c.precheck(&big.encode_to_vec()), Ok(()));
+        big.segments.push(big.segments[0].clone());
+        assert!(c.precheck(&big.encode_to_vec()).is_err());
     }
 
     #[test]

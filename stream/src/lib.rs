@@ -224,6 +224,19 @@ impl Pipeline {
         self.expected = Some(e);
     }
 
+    /// Whether a plan message may be the expected plan, from its size and segment
+    /// count, before it is decoded ([`ExpectedPlan::precheck`]); refused and counted
+    /// if not.
+    fn plan_may_be_expected(&mut self, msg: &Msg) -> bool {
+        match self.expected.as_ref().map(|e| e.precheck(msg.payload)) {
+            Some(Err(why)) => {
+                self.refuse(format!("{}: {why}", msg.key));
+                false
+            }
+            _ => true,
+        }
+    }
+
     /// Whether `m` is the plan this consumer expects (any plan, when it expects none);
     /// refused and counted if not.
     fn expected_plan(&mut self, key: &str, m: &v1::TablePlan) -> bool {
@@ -348,7 +361,7 @@ impl Pipeline {
     /// A message on the plan key while no plan is known: takes it when it is a valid
     /// plan from the announced table; returns whether it did.
     pub fn on_first_plan(&mut self, msg: &Msg) -> bool {
-        if !self.announced_source(Role::Table, msg) {
+        if !self.announced_source(Role::Table, msg) || !self.plan_may_be_expected(msg) {
             return false;
         }
         match decode_plan_bytes(msg.payload) {
@@ -568,7 +581,7 @@ impl Pipeline {
         msg: &Msg,
         extend: impl FnOnce(&Arc<Plan>) -> Result<(), String>,
     ) -> Vec<ImuBatch> {
-        if !self.announced_source(Role::Table, msg) {
+        if !self.announced_source(Role::Table, msg) || !self.plan_may_be_expected(msg) {
             return Vec::new();
         }
         let (revision, open) = (self.revision, self.open);

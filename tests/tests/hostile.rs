@@ -312,8 +312,10 @@ fn forged_batches_from_another_session_are_foreign_and_change_nothing() {
 /// plan at another site (latitude 10°) before the table does: nav-client and imu-emu
 /// take only the scenario's plan (docs/protocol.md, "The plan is the scenario's"), so
 /// the run ends ok on the scenario's own plan, its hash in the report, the forgery
-/// counted as refused with what differs. The table waits for the forger's token
-/// (`wait_for`), which it raises only after its forgeries are out: they come first.
+/// counted as refused with what differs. A second forgery, a plan of 100 000 segments
+/// (6 MB) under the same id, is refused from its segment count read off the wire,
+/// before it is decoded. The table waits for the forger's token (`wait_for`), which
+/// it raises only after its forgeries are out: they come first.
 #[test]
 fn a_forged_first_plan_under_the_tables_copied_id_is_refused_and_the_run_is_the_scenarios() {
     let run_id = "hostile-forged-plan";
@@ -363,8 +365,10 @@ fn a_forged_first_plan_under_the_tables_copied_id_is_refused_and_the_run_is_the_
             }
         }
         let table_zid = table_zid.expect("the table's token names its session");
-        for _ in 0..3 {
-            s.put(keys.plan(), forged.encode_to_vec())
+        let mut huge = own.clone();
+        huge.segments = vec![own.segments[0].clone(); 100_000];
+        for m in [&forged, &forged, &huge] {
+            s.put(keys.plan(), m.encode_to_vec())
                 .attachment(table_zid.clone().into_bytes())
                 .await
                 .unwrap();
@@ -377,10 +381,17 @@ fn a_forged_first_plan_under_the_tables_copied_id_is_refused_and_the_run_is_the_
         (s, token)
     });
     let status = wait_bounded(&mut procs.children[0].1, Duration::from_secs(40));
+    let mut log = String::new();
+    std::io::Read::read_to_string(procs.children[0].1.stderr.as_mut().unwrap(), &mut log).unwrap();
     let r = report(&dir);
     assert!(status.success(), "{}", r["status"]);
     assert_complete(&r);
     let st = &r["stream"];
+    assert!(
+        log.contains("a plan of 100000 segments, not the scenario's 3 (not decoded)"),
+        "{log}"
+    );
+    assert_eq!(st["refused_messages"], 3, "{st}");
     assert_eq!(
         st["plan_hash"].as_str(),
         Some(sinsbench_stream::plan_hash(&own).as_str()),
