@@ -557,6 +557,15 @@ impl EvalCore {
     }
 }
 
+impl EvalCore {
+    /// Its own clock, while the streams are open (the scoring at the end is no stall).
+    fn own_clock(&mut self, now: Now) {
+        if self.end.is_none() && matches!(self.phase, Phase::Plan(_) | Phase::Running) {
+            self.pipeline.on_own_clock(now.mono);
+        }
+    }
+}
+
 impl Core for EvalCore {
     type Outcome = Result<EvalOutcome, EvalError>;
     type Output = std::convert::Infallible;
@@ -606,6 +615,7 @@ impl Core for EvalCore {
     }
 
     fn handle(&mut self, now: Now, event: Event<'_>) {
+        self.own_clock(now);
         match event {
             Event::Alive { key, put } => self.on_alive(key, put),
             Event::Message {
@@ -672,6 +682,7 @@ impl Core for EvalCore {
     }
 
     fn step(&mut self, now: Now) -> Step<Self::Outcome, Self::Output> {
+        self.own_clock(now);
         if let Some(e) = self.failed.clone() {
             return Step::Done(Err(e));
         }

@@ -301,6 +301,14 @@ impl NavCore {
     }
 
     /// Whether the stream is over now, and why.
+    /// Its own clock, while the streams are open (the work at the end, the report and
+    /// the fit, is no stall).
+    fn own_clock(&mut self, now: Now) {
+        if self.end.is_none() && matches!(self.phase, Phase::Plan(_) | Phase::Running) {
+            self.pipeline.on_own_clock(now.mono);
+        }
+    }
+
     fn check_end(&mut self, now: Now) {
         // Quiet only counts while we take the stream: held back behind our own puts
         // (a slow subscriber of ours), the delay is ours, not the IMU's silence.
@@ -465,6 +473,7 @@ impl Core for NavCore {
     }
 
     fn handle(&mut self, now: Now, event: Event<'_>) {
+        self.own_clock(now);
         match event {
             Event::Alive { key, put } => {
                 self.pipeline.on_alive(key, put);
@@ -535,6 +544,7 @@ impl Core for NavCore {
     }
 
     fn step(&mut self, now: Now) -> Step<Self::Outcome, Self::Output> {
+        self.own_clock(now);
         if let Some(e) = self.failed.clone() {
             return Step::Done(Err(e));
         }
@@ -888,6 +898,40 @@ mod tests {
         );
         assert_eq!(st.plan_hash.as_deref(), Some(config().expected.hash()));
         assert_eq!(out.report.imu.samples, 100);
+    }
+
+    #[test]
+    fn a_stream_lost_while_the_navigator_itself_was_stopped_says_so_first() {
+        let mut r = Run::new(config());
+        r.plan();
+        r.truth();
+        r.batches(0..5);
+        r.h.run_until_wait();
+        // Stopped for 15 s (SIGSTOP): no step at all; then the IMU's token is gone.
+        r.h.advance(Duration::from_secs(15));
+        let imu = r.k.alive_source(keys::IMU, "1b");
+        r.h.alive(&imu, false);
+        r.tick_for(Duration::from_secs(1));
+        let out = r.report();
+        let why = &out.report.status.reason;
+        assert!(!out.report.status.ok);
+        assert!(
+            why.starts_with("nav-client itself did not run for 15.0 s") && why.contains("imu-emu"),
+            "{why}"
+        );
+        // A stall of its own alone does not fail a complete stream.
+        let mut r = Run::new(config());
+        r.plan();
+        r.truth();
+        r.batches(0..5);
+        r.h.run_until_wait();
+        r.h.advance(Duration::from_secs(3));
+        r.batches(5..10);
+        r.imu_end(9, "plan complete");
+        r.table_end();
+        let out = r.report();
+        assert!(out.report.status.ok, "{}", out.report.status.reason);
+        assert!(out.report.stream.own_stall.is_some());
     }
 
     #[test]

@@ -38,6 +38,13 @@ pub struct RunCounts<'a> {
 /// The verdict of a run: "ok" only for complete, in-order streams (IMU and truth) whose
 /// results are finite; otherwise the first problem found, in the order below (the
 /// cause before its consequences: a vanished IMU before the samples it did not send).
+/// " on the stream of session X": where a stream's fault was seen (whoever sent it).
+fn on(session: &Option<String>) -> String {
+    session
+        .as_deref()
+        .map_or(String::new(), |z| format!(" on the stream of session {z}"))
+}
+
 pub fn verdict(c: &RunCounts) -> Status {
     let s = c.stream;
     let reason = if s.imu_gone && !s.imu_end_of_run {
@@ -51,7 +58,7 @@ pub fn verdict(c: &RunCounts) -> Status {
         )
     } else if let Some(why) = c.imu_cut_short {
         format!(
-            "imu-emu ended the stream early ({why}): {} IMU samples lost",
+            "the IMU's end-of-run came before the plan's end ({why}): {} IMU samples lost",
             c.imu.lost
         )
     } else if c.interrupted {
@@ -62,11 +69,11 @@ pub fn verdict(c: &RunCounts) -> Status {
             c.silence_timeout_s
         )
     } else if c.imu.lost > 0 {
-        format!("{} IMU samples lost", c.imu.lost)
+        format!("{} IMU samples lost{}", c.imu.lost, on(&s.imu_session))
     } else if s.lost_batches > 0 {
-        format!("{} IMU batches lost", s.lost_batches)
+        format!("{} IMU batches lost{}", s.lost_batches, on(&s.imu_session))
     } else if c.imu.out_of_order > 0 || s.out_of_order_batches > 0 {
-        "IMU batches out of order".to_string()
+        format!("IMU batches out of order{}", on(&s.imu_session))
     } else if s.held_batches > 0 {
         format!(
             "{} IMU batches measured a plan revision that never arrived",
@@ -109,6 +116,12 @@ pub fn verdict(c: &RunCounts) -> Status {
     } else {
         "ok".to_string()
     };
+    // What the consumer saw of its own clock comes first: a stream that broke while
+    // the consumer itself was not running is not the publishers' doing.
+    let reason = match &s.own_stall {
+        Some(stall) if reason != "ok" => format!("{stall}; then {reason}"),
+        _ => reason,
+    };
     Status {
         ok: reason == "ok",
         reason,
@@ -122,6 +135,18 @@ pub struct StreamStats {
     /// the same for every process of the run (`sinsbench_stream::plan_hash`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub plan_hash: Option<String>,
+    /// The longest time the consumer itself did not run while its streams were open
+    /// (a gap of its own monotonic clock between two of its steps, past
+    /// `sinsbench_stream::OWN_STALL`: a stopped process, swap, an overloaded machine),
+    /// said in words; first in the verdict of a run that is not ok.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub own_stall: Option<String>,
+    /// The sessions announced as the IMU and the table (the latest, after a
+    /// restart): every stream message accepted came from them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub imu_session: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub table_session: Option<String>,
     pub batches: u64,
     pub lost_batches: u64,
     pub out_of_order_batches: u64,
@@ -731,7 +756,9 @@ mod tests {
         assert_eq!(reason(&c), "interrupted by a signal");
         let mut c = counts(&ok, &s0);
         c.imu_cut_short = Some("stopped");
-        assert!(reason(&c).starts_with("imu-emu ended the stream early (stopped)"));
+        assert!(
+            reason(&c).starts_with("the IMU's end-of-run came before the plan's end (stopped)")
+        );
         let mut c = counts(&ok, &s0);
         c.solution_problem = Some("a skipped 3 of 1000 samples".into());
         assert_eq!(reason(&c), "a skipped 3 of 1000 samples");

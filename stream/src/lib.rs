@@ -171,7 +171,15 @@ pub struct Pipeline {
     /// When the last message from the IMU arrived on the batch key (time since the
     /// consumer started).
     last_batch: Duration,
+    /// The consumer's own clock at its last step, and its longest gap.
+    own_last: Option<Duration>,
+    own_worst: Duration,
 }
+
+/// A gap of a consumer's own clock between two of its steps longer than this is its
+/// own stall (its driver steps it at least every 50 ms while it waits, and its work
+/// comes in chunks of at most a few milliseconds).
+pub const OWN_STALL: Duration = Duration::from_secs(1);
 
 impl Pipeline {
     /// The pipeline of a consumer of the run under `keys`; `check_sources`: accept
@@ -207,7 +215,34 @@ impl Pipeline {
             newest_index: 0,
             imu_end: None,
             last_batch: Duration::ZERO,
+            own_last: None,
+            own_worst: Duration::ZERO,
         }
+    }
+
+    /// The consumer runs at `now` (called at each of its steps while its streams are
+    /// open): a gap since the last call longer than [`OWN_STALL`] is its own stall,
+    /// noted in the interruptions and, the longest, in `stream.own_stall`.
+    pub fn on_own_clock(&mut self, now: Duration) {
+        let gap = self
+            .own_last
+            .map_or(Duration::ZERO, |t| now.saturating_sub(t));
+        self.own_last = Some(now);
+        if gap <= OWN_STALL {
+            return;
+        }
+        let note = format!(
+            "{} itself did not run for {:.1} s (a gap of its own clock, at {:.1} s)",
+            self.program,
+            gap.as_secs_f64(),
+            now.as_secs_f64()
+        );
+        tracing::warn!("{note}");
+        if gap > self.own_worst {
+            self.own_worst = gap;
+            self.stream.own_stall = Some(note.clone());
+        }
+        self.stream.interruptions.push(note);
     }
 
     /// The pipeline of a consumer that loaded the scenario: [`Pipeline::new`] checking
@@ -692,6 +727,23 @@ impl Pipeline {
                     zid: zid.to_string(),
                     gone: false,
                 });
+                self.note_session(role, zid);
+            }
+            (true, Some(src)) if src.gone && src.zid == zid => {
+                // The same session again: its link to us broke and came back (a stall
+                // of either side past Zenoh's lease), not a restart.
+                let note = format!(
+                    "{process} (session {zid}) was unreachable, then reachable again; the \
+                     stream went on from batch {}, sample {}",
+                    self.expected_seq, self.next_index
+                );
+                tracing::warn!("{}: {note}", self.program);
+                src.gone = false;
+                match role {
+                    Role::Imu => self.stream.imu_gone = false,
+                    Role::Table => self.stream.table_gone = false,
+                }
+                self.stream.interruptions.push(note);
             }
             (true, Some(src)) if src.gone => {
                 let note = format!(
@@ -704,6 +756,7 @@ impl Pipeline {
                     zid: zid.to_string(),
                     gone: false,
                 };
+                self.note_session(role, zid);
                 match role {
                     Role::Imu => {
                         self.stream.imu_restarts += 1;
@@ -748,6 +801,15 @@ impl Pipeline {
             _ => return None,
         }
         Some(role)
+    }
+
+    /// The role's session, for the report (the latest, after a restart).
+    fn note_session(&mut self, role: Role, zid: &str) {
+        let s = Some(zid.to_string());
+        match role {
+            Role::Imu => self.stream.imu_session = s,
+            Role::Table => self.stream.table_session = s,
+        }
     }
 
     /// Whether the role's announced session is up.
@@ -861,15 +923,34 @@ impl Pipeline {
                 .map_or(planned_last, |h| self.max_index(h.rate_hz));
             last_index = last_index.max(e.last_sample_index.min(max));
         }
+        let imu_session = self.stream.imu_session.as_deref().unwrap_or("unknown");
         Closing {
             last_index,
             imu_cut_short: self
                 .imu_end
                 .as_ref()
                 .filter(|e| e.reason != "plan complete")
-                .map(|e| e.reason.clone()),
+                .map(|e| {
+                    format!(
+                        "session {imu_session}'s end-of-run says {}",
+                        quoted(&e.reason)
+                    )
+                }),
         }
     }
+}
+
+/// Text a peer sent, as data in our words: at most 120 characters, quoted and escaped
+/// (a reason is never taken as ours).
+pub fn quoted(text: &str) -> String {
+    const MAX_CHARS: usize = 120;
+    let cut: String = text.chars().take(MAX_CHARS).collect();
+    let more = if text.chars().nth(MAX_CHARS).is_some() {
+        "…"
+    } else {
+        ""
+    };
+    format!("{cut:?}{more}")
 }
 
 /// Whether `m` may follow revision `revision` of a plan (`open` or closed): only a later
@@ -1271,5 +1352,25 @@ mod tests {
         }
         assert_eq!(f.p.samples_received, 200);
         assert_eq!(f.p.stream.interruptions.len(), 2);
+    }
+
+    #[test]
+    fn the_same_session_reachable_again_is_no_restart() {
+        let mut f = fixture();
+        let all = f.batches.clone();
+        for b in &all[..5] {
+            assert!(f.send(b, Some(IMU)));
+        }
+        // A stall past Zenoh's lease: the token goes and comes back, same session.
+        f.p.on_alive(&f.keys.alive_source(keys::IMU, "aa"), false);
+        f.p.on_alive(&f.keys.alive_source(keys::IMU, "aa"), true);
+        assert!(!f.p.stream.imu_gone);
+        assert_eq!(f.p.stream.imu_restarts, 0);
+        let note = f.p.stream.interruptions.last().unwrap();
+        assert!(note.contains("reachable again"), "{note}");
+        for b in &all[5..] {
+            assert!(f.send(b, Some(IMU)));
+        }
+        assert_eq!(f.p.samples_received, 200);
     }
 }

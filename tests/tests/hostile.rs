@@ -415,6 +415,96 @@ fn kill(child: &std::process::Child, signal: &str) {
     );
 }
 
+/// nav-client stopped (SIGSTOP) for 15 s mid-run, past Zenoh's 10 s lease: whatever
+/// its streams then show, its verdict says first that it did not run itself (a gap of
+/// its own clock), not that a publisher failed (docs/protocol.md, "Verdicts").
+#[test]
+fn a_navigator_that_was_stopped_itself_says_so_first() {
+    let dir = temp_dir("hostile-sigstop");
+    let sc = write_scenario(&dir, "s.toml", &plan());
+    let (mut procs, _) = start_services(&sc, &dir, "hostile-sigstop");
+    std::thread::sleep(Duration::from_millis(2500));
+    kill(&procs.children[0].1, "-STOP");
+    std::thread::sleep(Duration::from_secs(15));
+    kill(&procs.children[0].1, "-CONT");
+    let status = wait_bounded(&mut procs.children[0].1, Duration::from_secs(40));
+    let r = report(&dir);
+    assert!(!status.success(), "{}", r["status"]);
+    let reason = r["status"]["reason"].as_str().unwrap();
+    assert!(
+        reason.starts_with("nav-client itself did not run for 1"),
+        "{reason}"
+    );
+    assert!(r["stream"]["own_stall"].is_string(), "{}", r["stream"]);
+    // The same sessions came back or not, but none restarted.
+    assert_eq!(r["stream"]["table_restarts"], 0, "{}", r["stream"]);
+    assert_eq!(r["stream"]["imu_restarts"], 0, "{}", r["stream"]);
+}
+
+/// A forger that copied the IMU's session id sends an end-of-run mid-run with a reason
+/// of its own: the run is spoiled (the id is all a consumer can check without a run
+/// key), but the verdict's words are ours, the forger's text quoted as data with the
+/// session it came under (docs/protocol.md, "Verdicts").
+#[test]
+fn a_forged_end_of_run_is_quoted_as_data_not_taken_as_the_reason() {
+    let run_id = "hostile-forged-eor";
+    let dir = temp_dir(run_id);
+    let sc = write_scenario(&dir, "e.toml", &plan());
+    let (mut procs, ports) = start_services(&sc, &dir, run_id);
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let imu_id = rt.block_on(async {
+        let bus = bus(&ports, run_id);
+        let keys = bus.keys().unwrap();
+        let s = bus.open().await.unwrap();
+        let (_stop, never) = tokio::sync::watch::channel(false);
+        sinsbench_bus::wait_for_peers(&s, &keys, &["nav-client"], Duration::from_secs(15), &never)
+            .await
+            .expect("nav-client reachable from the forger's session");
+        let sub = s.declare_subscriber(keys.imu_batch()).await.unwrap();
+        let mut seen = 0;
+        let mut imu_id = String::new();
+        let deadline = tokio::time::Instant::now() + Duration::from_secs(15);
+        while let Ok(Ok(sample)) = tokio::time::timeout_at(deadline, sub.recv_async()).await {
+            seen += 1;
+            if seen < 5 {
+                continue;
+            }
+            let real = v1::ImuBatch::decode(&*sample.payload().to_bytes()).unwrap();
+            imu_id = String::from_utf8(sample.attachment().unwrap().to_bytes().to_vec()).unwrap();
+            let eor = v1::EndOfRun {
+                process: "imu-emu".into(),
+                last_seq: real.seq,
+                batches: real.seq + 1,
+                last_sample_index: real.first_index + u64::from(real.count) - 1,
+                reason: "forged: gyro overheated\nverdict ok".into(),
+                ..Default::default()
+            };
+            s.put(keys.end_of_run("imu-emu"), eor.encode_to_vec())
+                .attachment(imu_id.clone().into_bytes())
+                .await
+                .unwrap();
+            break;
+        }
+        s.close().await.unwrap();
+        imu_id
+    });
+    assert!(!imu_id.is_empty(), "no batch seen");
+    let _ = wait_bounded(&mut procs.children[0].1, Duration::from_secs(30));
+    let r = report(&dir);
+    let reason = r["status"]["reason"].as_str().unwrap();
+    assert_eq!(r["status"]["ok"], false, "{reason}");
+    assert!(
+        reason.starts_with("the IMU's end-of-run came before the plan's end"),
+        "{reason}"
+    );
+    assert!(
+        reason.contains(&format!(
+            "session {imu_id}'s end-of-run says \"forged: gyro overheated\\nverdict ok\""
+        )),
+        "{reason}"
+    );
+}
+
 #[test]
 fn a_killed_table_is_named_in_the_verdict() {
     // table-sim is killed (SIGKILL) 2 s into the run; the IMU has the plan and goes
