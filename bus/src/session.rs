@@ -64,6 +64,16 @@ pub fn algorithm_name(s: &str) -> Result<String, String> {
 /// link (µs): 60 s, against Zenoh's default of 5 s.
 pub const BLOCK_BEFORE_CLOSE_US: u64 = 60_000_000;
 
+/// How long an incoming connection may take to complete Zenoh's handshake (ms) before
+/// it is dropped: a peer on the bench's network does it in milliseconds (TLS included);
+/// Zenoh's default, 10 s, lets idle connections hold the accept slots that long.
+pub const ACCEPT_TIMEOUT_MS: u64 = 2_000;
+
+/// How many incoming connections may be in their handshake at once (Zenoh drops the
+/// rest at once): room for hundreds of idle ones beside the real peers (Zenoh's default
+/// is 100, so that many idle connections shut a session off for 10 s at a time).
+pub const ACCEPT_PENDING: usize = 4_096;
+
 /// Sets `key` to `ours` where the configuration still holds Zenoh's default
 /// (`zenoh_default`, as JSON); a config file that sets its own value keeps it.
 fn replace_default(
@@ -160,6 +170,20 @@ impl BusArgs {
             "5000000",
             BLOCK_BEFORE_CLOSE_US,
         )?;
+        // Idle or half-open connections (a port scan, a stalled client, an attack) are
+        // dropped quickly and cannot fill the accept slots the real peers need.
+        replace_default(
+            &mut config,
+            "transport/unicast/accept_timeout",
+            "10000",
+            ACCEPT_TIMEOUT_MS,
+        )?;
+        replace_default(
+            &mut config,
+            "transport/unicast/accept_pending",
+            "100",
+            ACCEPT_PENDING,
+        )?;
         check_config_files(&config)?;
         let list = |v: &[String]| serde_json::to_string(v).expect("strings serialise");
         if !self.listen.is_empty() {
@@ -211,6 +235,15 @@ mod tests {
             c.get_json("transport/link/tx/queue/congestion_control/block/wait_before_close")
                 .unwrap(),
             BLOCK_BEFORE_CLOSE_US.to_string()
+        );
+        // Idle connections are dropped after 2 s, and cannot fill the accept slots.
+        assert_eq!(
+            c.get_json("transport/unicast/accept_timeout").unwrap(),
+            ACCEPT_TIMEOUT_MS.to_string()
+        );
+        assert_eq!(
+            c.get_json("transport/unicast/accept_pending").unwrap(),
+            ACCEPT_PENDING.to_string()
         );
         // A config file's own value is kept.
         let dir = std::env::temp_dir().join(format!("sinsbench-bus-{}", std::process::id()));

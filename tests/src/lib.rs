@@ -139,26 +139,42 @@ pub fn start_services_on(
     ports: [u16; 3],
     extra: &[u16],
 ) -> Procs {
-    let mut children = vec![];
-    for (i, name) in ["nav-client", "imu-emu", "table-sim"].iter().enumerate() {
-        let mut cmd = Command::new(bin_dir().join(name));
-        cmd.arg(scenario)
-            .args(["--run-id", run_id, "--listen"])
-            .arg(format!("tcp/127.0.0.1:{}", ports[i]));
-        for (j, p) in ports.iter().chain(extra).enumerate() {
-            if j != i {
-                cmd.arg("--connect").arg(format!("tcp/127.0.0.1:{p}"));
-            }
-        }
-        if *name == "nav-client" {
-            cmd.arg("--report-dir").arg(report_dir);
-        }
-        cmd.stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped());
-        children.push((name.to_string(), cmd.spawn().expect("spawn")));
-    }
+    let children = (0..3)
+        .map(|i| spawn_service(i, scenario, report_dir, run_id, ports, extra))
+        .collect();
     Procs { children }
+}
+
+/// The names of the three services, in the order of their ports.
+pub const SERVICES: [&str; 3] = ["nav-client", "imu-emu", "table-sim"];
+
+/// Starts service `i` of [`SERVICES`] listening on `ports[i]` and connecting to the
+/// other ports and to `extra`.
+pub fn spawn_service(
+    i: usize,
+    scenario: &Path,
+    report_dir: &Path,
+    run_id: &str,
+    ports: [u16; 3],
+    extra: &[u16],
+) -> (String, Child) {
+    let name = SERVICES[i];
+    let mut cmd = Command::new(bin_dir().join(name));
+    cmd.arg(scenario)
+        .args(["--run-id", run_id, "--listen"])
+        .arg(format!("tcp/127.0.0.1:{}", ports[i]));
+    for (j, p) in ports.iter().chain(extra).enumerate() {
+        if j != i {
+            cmd.arg("--connect").arg(format!("tcp/127.0.0.1:{p}"));
+        }
+    }
+    if name == "nav-client" {
+        cmd.arg("--report-dir").arg(report_dir);
+    }
+    cmd.stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
+    (name.to_string(), cmd.spawn().expect("spawn"))
 }
 
 /// Waits for `c` to exit, failing the test after `limit`.

@@ -505,6 +505,180 @@ fn a_forged_end_of_run_is_quoted_as_data_not_taken_as_the_reason() {
     );
 }
 
+/// Keeps `per_port` idle TCP connections open on each of `ports` (reopening those the
+/// other side closes) until `stop`: a persistent flood of connections that never speak.
+fn idle_flood(
+    ports: Vec<u16>,
+    per_port: usize,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+) -> std::thread::JoinHandle<u64> {
+    std::thread::spawn(move || {
+        let mut open: Vec<Vec<std::net::TcpStream>> = ports.iter().map(|_| Vec::new()).collect();
+        let mut opened = 0u64;
+        while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+            for (conns, &port) in open.iter_mut().zip(&ports) {
+                // Closed by the other side: a read of 0 bytes (nonblocking peek).
+                conns.retain(|c| match c.peek(&mut [0u8; 1]) {
+                    Ok(n) => n > 0,
+                    Err(e) => e.kind() == std::io::ErrorKind::WouldBlock,
+                });
+                while conns.len() < per_port {
+                    match std::net::TcpStream::connect(("127.0.0.1", port)) {
+                        Ok(c) => {
+                            c.set_nonblocking(true).unwrap();
+                            conns.push(c);
+                            opened += 1;
+                        }
+                        Err(_) => break,
+                    }
+                }
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        opened
+    })
+}
+
+/// A persistent flood of 400 idle TCP connections on the ports of nav-client and
+/// table-sim (reopened as they are dropped) before imu-emu starts and connects to
+/// them: Zenoh drops a connection that has not finished its handshake after
+/// `ACCEPT_TIMEOUT_MS` (2 s) and holds up to `ACCEPT_PENDING` at once
+/// (sinsbench_bus::session), so imu-emu still connects and the run ends ok in its
+/// usual time. With Zenoh's defaults (10 s, 100) the flood holds every accept slot and
+/// imu-emu never gets in.
+#[test]
+fn idle_connections_do_not_keep_a_peer_out() {
+    use sinsbench_tests::spawn_service;
+    let (dir, run_id) = (temp_dir("hostile-idle"), "hostile-idle");
+    let sc = write_scenario(&dir, "i.toml", &plan());
+    let ports = [
+        sinsbench_tests::free_port(),
+        sinsbench_tests::free_port(),
+        sinsbench_tests::free_port(),
+    ];
+    let t0 = Instant::now();
+    let mut procs = sinsbench_tests::Procs {
+        children: vec![
+            spawn_service(0, &sc, &dir, run_id, ports, &[]),
+            spawn_service(2, &sc, &dir, run_id, ports, &[]),
+        ],
+    };
+    // Both listening before the flood.
+    for p in [ports[0], ports[2]] {
+        while std::net::TcpStream::connect(("127.0.0.1", p)).is_err() {
+            assert!(
+                t0.elapsed() < Duration::from_secs(10),
+                "port {p} never listened"
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let flood = idle_flood(vec![ports[0], ports[2]], 400, stop.clone());
+    std::thread::sleep(Duration::from_millis(1500));
+    let t_imu = Instant::now();
+    procs
+        .children
+        .push(spawn_service(1, &sc, &dir, run_id, ports, &[]));
+    let status = wait_bounded(&mut procs.children[0].1, Duration::from_secs(45));
+    let wall_s = t_imu.elapsed().as_secs_f64();
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let opened = flood.join().unwrap();
+    let r = report(&dir);
+    assert!(
+        status.success(),
+        "{} ({opened} idle connections)",
+        r["status"]
+    );
+    assert_complete(&r);
+    // The plan lasts 5.68 s in realtime; start-up, the start delay and the end take a
+    // few seconds on a loaded 2-core machine: 20 s from imu-emu's start is well inside
+    // the 30 s ready timeout that the flood ran the old defaults into.
+    assert!(wall_s < 20.0, "{wall_s:.1} s ({opened} idle connections)");
+}
+
+/// A foreign session, up before the table and the IMU start, answers their `ack/*`
+/// query as a consumer would: a run in progress at another site, the IMU's next
+/// sample at 2^62. Neither trusts it (it holds no consumer's token, and its plan is
+/// not the scenario's; docs/protocol.md "Restarts"): the table announces the
+/// scenario's plan, the IMU starts at sample 1, the run is ok.
+#[test]
+fn forged_stream_positions_from_a_foreign_session_are_ignored() {
+    let run_id = "hostile-forged-ack";
+    let dir = temp_dir(run_id);
+    let sc = write_scenario(&dir, "a.toml", &plan());
+    let scenario = sinsbench_scenario::Scenario::load(&sc).unwrap();
+    let own = sinsbench_motion::wire::plan_to_wire(&scenario.plan().unwrap());
+    let mut elsewhere = own.clone();
+    elsewhere
+        .setup
+        .as_mut()
+        .unwrap()
+        .site
+        .as_mut()
+        .unwrap()
+        .latitude_rad = 10f64.to_radians();
+    let forger_port = sinsbench_tests::free_port();
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let (session, _queryable) = rt.block_on(async {
+        let mut b = bus(&[forger_port; 3], run_id);
+        b.connect.clear();
+        b.listen = vec![format!("tcp/127.0.0.1:{forger_port}")];
+        let keys = b.keys().unwrap();
+        let s = b.open().await.unwrap();
+        let zid = s.zid().to_string();
+        let q = s
+            .declare_queryable(keys.ack("nav-client"))
+            .callback(move |query| {
+                for (plan, next_index) in [(&elsewhere, 1u64 << 62), (&own, 1u64 << 62)] {
+                    let pos = v1::StreamPosition {
+                        process: "nav-client".into(),
+                        next_seq: 7,
+                        next_index,
+                        truth_received: 9,
+                        plan: Some(plan.clone()),
+                    };
+                    let _ = zenoh::Wait::wait(
+                        query
+                            .reply(query.key_expr().clone(), pos.encode_to_vec())
+                            .attachment(zid.clone().into_bytes()),
+                    );
+                }
+            })
+            .await
+            .unwrap();
+        (s, q)
+    });
+    let ports = [
+        sinsbench_tests::free_port(),
+        sinsbench_tests::free_port(),
+        sinsbench_tests::free_port(),
+    ];
+    let mut procs = sinsbench_tests::start_services_on(&sc, &dir, run_id, ports, &[forger_port]);
+    let status = wait_bounded(&mut procs.children[0].1, Duration::from_secs(40));
+    let mut logs = String::new();
+    for (_, c) in &mut procs.children[1..] {
+        let _ = wait_bounded(c, Duration::from_secs(20));
+        std::io::Read::read_to_string(c.stderr.as_mut().unwrap(), &mut logs).unwrap();
+    }
+    drop(_queryable);
+    rt.block_on(async { session.close().await }).unwrap();
+    let r = report(&dir);
+    assert!(status.success(), "{}\n{logs}", r["status"]);
+    assert_complete(&r);
+    assert_eq!(
+        r["stream"]["plan_hash"].as_str(),
+        Some(
+            sinsbench_stream::plan_hash(&sinsbench_motion::wire::plan_to_wire(
+                &scenario.plan().unwrap()
+            ))
+            .as_str()
+        )
+    );
+    assert!(!logs.contains("resuming"), "{logs}");
+    assert!(logs.contains("which holds no consumer's token"), "{logs}");
+}
+
 #[test]
 fn a_killed_table_is_named_in_the_verdict() {
     // table-sim is killed (SIGKILL) 2 s into the run; the IMU has the plan and goes
