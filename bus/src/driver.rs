@@ -61,6 +61,25 @@ fn err(what: impl Into<String>) -> impl FnOnce(zenoh::Error) -> DriverError {
     }
 }
 
+/// With a run key ([`crate::auth`]), the attachment `id` signed for `payload` on
+/// `key_expr`; without one, as it is.
+fn signed(key_expr: &str, attachment: Option<Vec<u8>>, payload: &[u8]) -> Option<Vec<u8>> {
+    match (attachment, crate::auth::run_key()) {
+        (Some(id), Some(k)) => Some(k.sign(key_expr, &id, payload)),
+        (a, _) => a,
+    }
+}
+
+/// With a run key, the source id of a message only if its tag is valid (otherwise a
+/// source that names the claimed id and the missing or wrong tag, which matches no
+/// announced session); without one, the attachment as it came.
+fn verified(key_expr: &str, attachment: Option<Vec<u8>>, payload: &[u8]) -> Option<Vec<u8>> {
+    match (attachment, crate::auth::run_key()) {
+        (Some(a), Some(k)) => Some(k.verify(key_expr, &a, payload).unwrap_or_else(|bad| bad)),
+        (a, _) => a,
+    }
+}
+
 /// What a callback hands over.
 enum Incoming {
     Alive(Sample),
@@ -176,7 +195,9 @@ impl Driver {
                 s.declare_subscriber(key.to_string())
                     .callback(move |sample| {
                         let source = sample.attachment().map(|a| a.to_bytes().to_vec());
-                        sink.push(sample.payload().to_bytes().to_vec(), source);
+                        let payload = sample.payload().to_bytes().to_vec();
+                        let source = verified(sample.key_expr().as_str(), source, &payload);
+                        sink.push(payload, source);
                         wake.notify_one();
                     })
                     .await
@@ -245,7 +266,8 @@ impl Driver {
                 }
                 let Ok(s) = rx.try_recv() else { break };
                 let payload = s.payload().to_bytes();
-                let source = s.attachment().map(|a| a.to_bytes());
+                let source = s.attachment().map(|a| a.to_bytes().to_vec());
+                let source = verified(s.key_expr().as_str(), source, &payload);
                 let event = Event::Message {
                     sub: *sub,
                     key: s.key_expr().as_str(),
@@ -371,6 +393,7 @@ impl Driver {
             .publishers
             .get(publisher)
             .ok_or_else(|| format!("no publisher {publisher} in the core's wiring"))?;
+        let attachment = signed(p.key_expr().as_str(), attachment, &payload);
         let put = p.put(payload);
         match attachment {
             Some(a) => put.attachment(a).await,
@@ -384,6 +407,7 @@ impl Driver {
             tracing::warn!("a reply to query {query}, which is not waiting");
             return;
         };
+        let attachment = signed(q.key_expr().as_str(), attachment, &payload);
         let reply = q.reply(q.key_expr().clone(), payload);
         let result = match attachment {
             Some(a) => reply.attachment(a).await,
@@ -401,15 +425,23 @@ impl Driver {
         let (session, tx) = (self.session.clone(), self.tx.clone());
         tokio::spawn(async move {
             let mut out = Vec::new();
-            if let Ok(replies) = session.get(key).timeout(timeout).await {
+            // Every reply of every queryable: Zenoh's default consolidation keeps one
+            // reply per key expression, so two consumers answering on the same key
+            // (or a forger beside a consumer) would leave only one.
+            let get = session
+                .get(key)
+                .consolidation(zenoh::query::ConsolidationMode::None)
+                .target(zenoh::query::QueryTarget::All)
+                .timeout(timeout);
+            if let Ok(replies) = get.await {
                 while let Ok(r) = replies.recv_async().await {
                     if let Ok(s) = r.result()
                         && out.len() < MAX_REPLIES
                     {
-                        let replier = s
-                            .attachment()
-                            .map(|a| String::from_utf8_lossy(&a.to_bytes()).into_owned());
                         let payload = s.payload().to_bytes().to_vec();
+                        let replier = s.attachment().map(|a| a.to_bytes().to_vec());
+                        let replier = verified(s.key_expr().as_str(), replier, &payload)
+                            .map(|a| String::from_utf8_lossy(&a).into_owned());
                         out.push(Reply { payload, replier });
                     }
                 }

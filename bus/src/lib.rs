@@ -2,6 +2,7 @@
 //! ([`keys`]), and the session configuration ([`session`]).
 
 pub use sinsbench_proto::keys;
+pub mod auth;
 pub mod driver;
 pub mod inbox;
 pub mod ports;

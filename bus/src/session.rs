@@ -25,6 +25,11 @@ pub struct BusArgs {
     /// Zenoh mode when no config file is given: peer, client or router.
     #[arg(long, default_value = "peer")]
     pub mode: String,
+    /// Run key file (16 to 1024 bytes, shared by every process of the run): every
+    /// stream message carries an HMAC-SHA256 tag under it, and a message without a
+    /// valid tag is foreign whatever session id it copies (docs/protocol.md, "Run keys").
+    #[arg(long = "auth-key", value_name = "FILE")]
+    pub auth_key: Option<PathBuf>,
     /// Key prefix shared by the processes of a bench.
     #[arg(long, default_value = "sinsbench")]
     pub prefix: String,
@@ -202,6 +207,25 @@ impl BusArgs {
 
     /// Opens the Zenoh session.
     pub async fn open(&self) -> Result<zenoh::Session, BusError> {
+        if let Some(path) = &self.auth_key {
+            let key = crate::auth::RunKey::load(path).map_err(|e| BusError::Field {
+                field: "--auth-key".into(),
+                message: e.to_string(),
+            })?;
+            match crate::auth::run_key() {
+                Some(k) if *k == key => {}
+                Some(_) => {
+                    return Err(BusError::Field {
+                        field: "--auth-key".into(),
+                        message: "this process holds another run key already".into(),
+                    });
+                }
+                None => crate::auth::set_run_key(key).map_err(|message| BusError::Field {
+                    field: "--auth-key".into(),
+                    message,
+                })?,
+            }
+        }
         zenoh::open(self.zenoh_config()?)
             .await
             .map_err(|e| BusError::Zenoh(e.to_string()))
@@ -214,6 +238,7 @@ mod tests {
 
     fn args() -> BusArgs {
         BusArgs {
+            auth_key: None,
             connect: vec![],
             listen: vec![],
             zenoh_config: None,

@@ -176,6 +176,7 @@ pub async fn run_scenario(
 
     // Watch the run's status key.
     let bus = BusArgs {
+        auth_key: None,
         connect: ports.iter().map(|p| format!("tcp/127.0.0.1:{p}")).collect(),
         listen: vec!["tcp/127.0.0.1:0".into()],
         zenoh_config: None,

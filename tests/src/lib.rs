@@ -149,18 +149,20 @@ pub fn start_services_on(
 pub const SERVICES: [&str; 3] = ["nav-client", "imu-emu", "table-sim"];
 
 /// Starts service `i` of [`SERVICES`] listening on `ports[i]` and connecting to the
-/// other ports and to `extra`.
-pub fn spawn_service(
+/// other ports and to `extra`, with the extra flags `args`.
+pub fn spawn_service_with(
     i: usize,
     scenario: &Path,
     report_dir: &Path,
     run_id: &str,
     ports: [u16; 3],
     extra: &[u16],
+    args: &[String],
 ) -> (String, Child) {
     let name = SERVICES[i];
     let mut cmd = Command::new(bin_dir().join(name));
     cmd.arg(scenario)
+        .args(args)
         .args(["--run-id", run_id, "--listen"])
         .arg(format!("tcp/127.0.0.1:{}", ports[i]));
     for (j, p) in ports.iter().chain(extra).enumerate() {
@@ -175,6 +177,32 @@ pub fn spawn_service(
         .stdout(Stdio::null())
         .stderr(Stdio::piped());
     (name.to_string(), cmd.spawn().expect("spawn"))
+}
+
+/// [`spawn_service_with`] without extra flags.
+pub fn spawn_service(
+    i: usize,
+    scenario: &Path,
+    report_dir: &Path,
+    run_id: &str,
+    ports: [u16; 3],
+    extra: &[u16],
+) -> (String, Child) {
+    spawn_service_with(i, scenario, report_dir, run_id, ports, extra, &[])
+}
+
+/// [`start_services`], each service given the extra flags `args`.
+pub fn start_services_with(
+    scenario: &Path,
+    report_dir: &Path,
+    run_id: &str,
+    args: &[String],
+) -> (Procs, [u16; 3]) {
+    let ports = [free_port(), free_port(), free_port()];
+    let children = (0..3)
+        .map(|i| spawn_service_with(i, scenario, report_dir, run_id, ports, &[], args))
+        .collect();
+    (Procs { children }, ports)
 }
 
 /// Waits for `c` to exit, failing the test after `limit`.
@@ -247,6 +275,7 @@ pub fn wait_for_batches(ports: &[u16; 3], run_id: &str, batches: u64) -> u64 {
     let rt = tokio::runtime::Runtime::new().unwrap();
     rt.block_on(async {
         let bus = sinsbench_bus::BusArgs {
+            auth_key: None,
             connect: ports.iter().map(|p| format!("tcp/127.0.0.1:{p}")).collect(),
             listen: vec!["tcp/127.0.0.1:0".into()],
             zenoh_config: None,

@@ -225,6 +225,7 @@ fn foreign_and_malformed_messages_on_our_keys_are_counted_and_dropped() {
     let rt = tokio::runtime::Runtime::new().unwrap();
     let sent = rt.block_on(async {
         let bus = sinsbench_bus::BusArgs {
+            auth_key: None,
             connect: ports.iter().map(|p| format!("tcp/127.0.0.1:{p}")).collect(),
             listen: vec!["tcp/127.0.0.1:0".into()],
             zenoh_config: None,

@@ -176,6 +176,7 @@ fn skipped_repeated_and_bad_solutions_are_counted_and_named_not_interpolated() {
     let rt = tokio::runtime::Runtime::new().unwrap();
     rt.block_on(async {
         let bus = sinsbench_bus::BusArgs {
+            auth_key: None,
             connect: vec![],
             listen: vec![format!("tcp/127.0.0.1:{}", ports[0])],
             zenoh_config: None,

@@ -31,6 +31,7 @@ fn plan() -> String {
 
 fn bus(ports: &[u16; 3], run_id: &str) -> sinsbench_bus::BusArgs {
     sinsbench_bus::BusArgs {
+        auth_key: None,
         connect: ports.iter().map(|p| format!("tcp/127.0.0.1:{p}")).collect(),
         listen: vec!["tcp/127.0.0.1:0".into()],
         zenoh_config: None,
@@ -58,9 +59,28 @@ fn run_attacked(
     forgeries: &'static [Forgery],
     hijack: bool,
 ) -> (serde_json::Value, bool, f64) {
+    run_attacked_with(run_id, forgeries, hijack, false)
+}
+
+/// [`run_attacked`]; with `keyed`, the services share a run key (`--auth-key`, the
+/// attacker has none) and the attacker also forges an end-of-run under the IMU's
+/// copied attachment.
+fn run_attacked_with(
+    run_id: &str,
+    forgeries: &'static [Forgery],
+    hijack: bool,
+    keyed: bool,
+) -> (serde_json::Value, bool, f64) {
     let dir = temp_dir(run_id);
     let sc = write_scenario(&dir, "attacked.toml", &plan());
-    let (mut procs, ports) = start_services(&sc, &dir, run_id);
+    let key = dir.join("run.key");
+    std::fs::write(&key, b"a run key of thirty-two bytes!!!").unwrap();
+    let args = if keyed {
+        vec!["--auth-key".to_string(), key.display().to_string()]
+    } else {
+        Vec::new()
+    };
+    let (mut procs, ports) = sinsbench_tests::start_services_with(&sc, &dir, run_id, &args);
     let t0 = Instant::now();
     let rt = tokio::runtime::Runtime::new().unwrap();
     rt.block_on(async {
@@ -133,6 +153,16 @@ fn run_attacked(
             s.put(keys.end_of_run("imu-emu"), eor.encode_to_vec())
                 .await
                 .unwrap();
+            if keyed {
+                let early = v1::EndOfRun {
+                    reason: "forged: gyro overheated".into(),
+                    ..eor
+                };
+                s.put(keys.end_of_run("imu-emu"), early.encode_to_vec())
+                    .attachment(imu_id.clone())
+                    .await
+                    .unwrap();
+            }
             break;
         }
         s.close().await.unwrap();
@@ -249,6 +279,68 @@ fn forged_batches_with_the_imus_own_id_are_refused_and_the_run_completes() {
         r["stream"]
     );
     // The plan lasts 5.7 s; start-up and the end handshake take ~2 s more.
+    assert!(wall_s < 15.0, "took {wall_s} s");
+}
+
+/// With a run key shared by the services (`--auth-key`, docs/protocol.md "Run keys"),
+/// the forgeries that a copied session id could otherwise slip in (a seq gap, a
+/// zero-valued next batch, other delays mid-run, an index jump, seq u64::MAX, a
+/// hijacking first batch, an early end-of-run) carry no valid tag: every one is
+/// foreign, nothing is refused or lost, and the run is ok.
+#[test]
+fn with_a_run_key_every_copied_id_forgery_is_foreign_and_the_run_is_ok() {
+    static F: [Forgery; 5] = [
+        Forgery {
+            name: "seq gap of 5",
+            as_imu: true,
+            edit: |m| {
+                m.seq += 5;
+                m.first_index += 5 * u64::from(m.count);
+            },
+        },
+        Forgery {
+            name: "the next batch, all values zero",
+            as_imu: true,
+            edit: |m| {
+                m.seq += 1;
+                m.first_index += u64::from(m.count);
+                m.dv_body_mps.iter_mut().for_each(|x| *x = 0.0);
+                m.dtheta_body_rad.iter_mut().for_each(|x| *x = 0.0);
+            },
+        },
+        Forgery {
+            name: "other delays mid-run",
+            as_imu: true,
+            edit: |m| {
+                m.seq += 1;
+                m.first_index += u64::from(m.count);
+                m.accel_delay_ns[0] = 0;
+            },
+        },
+        Forgery {
+            name: "index jump +1e12",
+            as_imu: true,
+            edit: |m| {
+                m.seq += 1;
+                m.first_index += 1_000_000_000_000;
+            },
+        },
+        Forgery {
+            name: "seq u64::MAX",
+            as_imu: true,
+            edit: |m| m.seq = u64::MAX,
+        },
+    ];
+    let (r, ok, wall_s) = run_attacked_with("hostile-keyed", &F, true, true);
+    let st = &r["stream"];
+    assert!(ok, "{} {st}", r["status"]);
+    assert_complete(&r);
+    assert_eq!(st["refused_messages"], 0, "{st}");
+    assert_eq!(st["malformed_messages"], 0, "{st}");
+    // 5 batches, 2 hijacking first batches, 2 end-of-runs.
+    assert!(st["foreign_messages"].as_u64().unwrap() >= 9, "{st}");
+    let first = st["first_foreign"].as_str().unwrap();
+    assert!(first.contains("run-key tag"), "{first}");
     assert!(wall_s < 15.0, "took {wall_s} s");
 }
 
@@ -606,7 +698,13 @@ fn idle_connections_do_not_keep_a_peer_out() {
 fn forged_stream_positions_from_a_foreign_session_are_ignored() {
     let run_id = "hostile-forged-ack";
     let dir = temp_dir(run_id);
-    let sc = write_scenario(&dir, "a.toml", &plan());
+    // The table waits for the forger's token: its query comes once the forger's link
+    // is up, so the forged positions are surely among its replies.
+    let body = plan().replace(
+        "[run]\n",
+        "[run]\nwait_for = [\"imu-emu\", \"nav-client\", \"forger\"]\n",
+    );
+    let sc = write_scenario(&dir, "a.toml", &body);
     let scenario = sinsbench_scenario::Scenario::load(&sc).unwrap();
     let own = sinsbench_motion::wire::plan_to_wire(&scenario.plan().unwrap());
     let mut elsewhere = own.clone();
@@ -620,7 +718,7 @@ fn forged_stream_positions_from_a_foreign_session_are_ignored() {
         .latitude_rad = 10f64.to_radians();
     let forger_port = sinsbench_tests::free_port();
     let rt = tokio::runtime::Runtime::new().unwrap();
-    let (session, _queryable) = rt.block_on(async {
+    let (session, queryable, token) = rt.block_on(async {
         let mut b = bus(&[forger_port; 3], run_id);
         b.connect.clear();
         b.listen = vec![format!("tcp/127.0.0.1:{forger_port}")];
@@ -647,7 +745,12 @@ fn forged_stream_positions_from_a_foreign_session_are_ignored() {
             })
             .await
             .unwrap();
-        (s, q)
+        let token = s
+            .liveliness()
+            .declare_token(keys.alive("forger"))
+            .await
+            .unwrap();
+        (s, q, token)
     });
     let ports = [
         sinsbench_tests::free_port(),
@@ -656,13 +759,15 @@ fn forged_stream_positions_from_a_foreign_session_are_ignored() {
     ];
     let mut procs = sinsbench_tests::start_services_on(&sc, &dir, run_id, ports, &[forger_port]);
     let status = wait_bounded(&mut procs.children[0].1, Duration::from_secs(40));
+    // The table and the IMU stay up until the run's consumers, the forger among them,
+    // are gone.
+    drop((queryable, token));
+    rt.block_on(async { session.close().await }).unwrap();
     let mut logs = String::new();
     for (_, c) in &mut procs.children[1..] {
         let _ = wait_bounded(c, Duration::from_secs(20));
         std::io::Read::read_to_string(c.stderr.as_mut().unwrap(), &mut logs).unwrap();
     }
-    drop(_queryable);
-    rt.block_on(async { session.close().await }).unwrap();
     let r = report(&dir);
     assert!(status.success(), "{}\n{logs}", r["status"]);
     assert_complete(&r);

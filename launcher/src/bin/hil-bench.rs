@@ -91,6 +91,7 @@ async fn main() -> Result<()> {
     let run_id = format!("hil-bench-{}", std::process::id());
     let port = sinsbench_bus::ports::free_local_port()?;
     let bus = sinsbench_bus::BusArgs {
+        auth_key: None,
         connect: vec![],
         listen: vec![format!("tcp/127.0.0.1:{port}")],
         zenoh_config: None,
