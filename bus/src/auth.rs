@@ -85,8 +85,10 @@ impl RunKey {
         let mut out = Vec::with_capacity(id.len() + 1 + 2 * TAG_BYTES);
         out.extend_from_slice(id);
         out.push(b':');
+        const HEX: &[u8; 16] = b"0123456789abcdef";
         for b in tag {
-            out.extend_from_slice(format!("{b:02x}").as_bytes());
+            out.push(HEX[usize::from(b >> 4)]);
+            out.push(HEX[usize::from(b & 15)]);
         }
         out
     }
