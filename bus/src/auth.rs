@@ -139,6 +139,15 @@ pub fn set_run_key(key: RunKey) -> Result<(), String> {
         .map_err(|_| "a run key is already set for this process".to_string())
 }
 
+/// The attachment of a message on `key_expr` from session `id`: signed with this
+/// process's run key when it has one ([`RunKey::sign`]), the id alone otherwise.
+pub fn attachment(key_expr: &str, id: &[u8], payload: &[u8]) -> Vec<u8> {
+    match run_key() {
+        Some(k) => k.sign(key_expr, id, payload),
+        None => id.to_vec(),
+    }
+}
+
 /// This process's run key, if it has one.
 pub fn run_key() -> Option<&'static RunKey> {
     RUN_KEY.get()

@@ -64,10 +64,7 @@ fn err(what: impl Into<String>) -> impl FnOnce(zenoh::Error) -> DriverError {
 /// With a run key ([`crate::auth`]), the attachment `id` signed for `payload` on
 /// `key_expr`; without one, as it is.
 fn signed(key_expr: &str, attachment: Option<Vec<u8>>, payload: &[u8]) -> Option<Vec<u8>> {
-    match (attachment, crate::auth::run_key()) {
-        (Some(id), Some(k)) => Some(k.sign(key_expr, &id, payload)),
-        (a, _) => a,
-    }
+    attachment.map(|id| crate::auth::attachment(key_expr, &id, payload))
 }
 
 /// With a run key, the source id of a message only if its tag is valid (otherwise a

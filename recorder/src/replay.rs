@@ -133,8 +133,12 @@ pub async fn run(
                 Err(e) => return Err(RecordError::Other(format!("{}: {e}", m.topic))),
             }
         }
+        // Signed when the replay holds the run's key (`--auth-key`), as the driver
+        // signs the services' messages.
+        let attachment =
+            sinsbench_bus::auth::attachment(p.key_expr().as_str(), &source, &m.payload);
         p.put(m.payload.clone())
-            .attachment(source.clone())
+            .attachment(attachment)
             .await
             .map_err(z)?;
         published += 1;
