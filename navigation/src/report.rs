@@ -58,7 +58,7 @@ pub fn verdict(c: &RunCounts) -> Status {
         )
     } else if let Some(why) = c.imu_cut_short {
         format!(
-            "the IMU's end-of-run came before the plan's end ({why}): {} IMU samples lost",
+            "imu-emu's end-of-run came before the plan's end ({why}): {} IMU samples lost",
             c.imu.lost
         )
     } else if c.interrupted {
@@ -128,6 +128,21 @@ pub fn verdict(c: &RunCounts) -> Status {
     }
 }
 
+/// A session heard on a role's keys (the plan, the truth, the batches, the end-of-run),
+/// as the consumer saw it.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SessionSeen {
+    /// Its id as it came (with a run key, the id and what was wrong with its tag);
+    /// empty: no id at all.
+    pub session: String,
+    /// The role whose keys it sent on (`table-sim`, `imu-emu`).
+    pub role: String,
+    /// It was the role's announced session (its messages were judged as the role's;
+    /// the others were foreign).
+    pub announced: bool,
+    pub messages: u64,
+}
+
 /// Transport-level counts of the run (nav-client's view).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct StreamStats {
@@ -147,6 +162,10 @@ pub struct StreamStats {
     pub imu_session: Option<String>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub table_session: Option<String>,
+    /// Every session heard on the table's and the IMU's keys (at most 64, the rest
+    /// together): who sent what, whether it was the role's announced session.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub sessions: Vec<SessionSeen>,
     pub batches: u64,
     pub lost_batches: u64,
     pub out_of_order_batches: u64,
@@ -757,7 +776,7 @@ mod tests {
         let mut c = counts(&ok, &s0);
         c.imu_cut_short = Some("stopped");
         assert!(
-            reason(&c).starts_with("the IMU's end-of-run came before the plan's end (stopped)")
+            reason(&c).starts_with("imu-emu's end-of-run came before the plan's end (stopped)")
         );
         let mut c = counts(&ok, &s0);
         c.solution_problem = Some("a skipped 3 of 1000 samples".into());

@@ -171,6 +171,8 @@ pub struct Pipeline {
     /// When the last message from the IMU arrived on the batch key (time since the
     /// consumer started).
     last_batch: Duration,
+    /// Every session heard on the streams' keys.
+    sessions: Vec<SessionSeen>,
     /// The consumer's own clock at its last step, and its longest gap.
     own_last: Option<Duration>,
     own_worst: Duration,
@@ -180,6 +182,15 @@ pub struct Pipeline {
 /// own stall (its driver steps it at least every 50 ms while it waits, and its work
 /// comes in chunks of at most a few milliseconds).
 pub const OWN_STALL: Duration = Duration::from_secs(1);
+
+/// Sessions named in a report's `stream.sessions`, at most (a flood of forged ids is
+/// counted under [`OTHER_SESSIONS`]).
+pub const MAX_SESSIONS: usize = 64;
+
+/// The name the sessions past [`MAX_SESSIONS`] are counted under.
+pub const OTHER_SESSIONS: &str = "(other sessions)";
+
+pub use sinsbench_nav::report::SessionSeen;
 
 impl Pipeline {
     /// The pipeline of a consumer of the run under `keys`; `check_sources`: accept
@@ -217,6 +228,7 @@ impl Pipeline {
             last_batch: Duration::ZERO,
             own_last: None,
             own_worst: Duration::ZERO,
+            sessions: Vec::new(),
         }
     }
 
@@ -829,7 +841,12 @@ impl Pipeline {
     /// Whether `msg` comes from the role's announced session; a message that does not
     /// is counted as foreign (and the first one named in the report).
     fn announced_source(&mut self, role: Role, msg: &Msg) -> bool {
-        if !self.check_sources || self.is_source(role, msg.source) {
+        if !self.check_sources {
+            return true;
+        }
+        let announced = self.is_source(role, msg.source);
+        self.count_session(role, msg.source, announced);
+        if announced {
             return true;
         }
         self.stream.foreign_messages += 1;
@@ -857,6 +874,39 @@ impl Pipeline {
         false
     }
 
+    /// One more message on `role`'s keys from `source`, per session (at most
+    /// [`MAX_SESSIONS`] named, the rest counted together).
+    fn count_session(&mut self, role: Role, source: Option<&[u8]>, announced: bool) {
+        let id = source.unwrap_or(b"");
+        let hit = self
+            .sessions
+            .iter_mut()
+            .find(|s| s.role == role.process() && s.session.as_bytes() == id);
+        if let Some(s) = hit {
+            s.messages += 1;
+            s.announced |= announced;
+            return;
+        }
+        let session = if self.sessions.len() < MAX_SESSIONS {
+            String::from_utf8_lossy(id).into_owned()
+        } else {
+            OTHER_SESSIONS.to_string()
+        };
+        match self
+            .sessions
+            .iter_mut()
+            .find(|s| s.session == session && s.role == role.process())
+        {
+            Some(s) => s.messages += 1,
+            None => self.sessions.push(SessionSeen {
+                session,
+                role: role.process().to_string(),
+                announced,
+                messages: 1,
+            }),
+        }
+    }
+
     /// How long the IMU's batch stream has been quiet at `now` (since the consumer
     /// started, when it never spoke).
     pub fn quiet(&self, now: Duration) -> Duration {
@@ -869,6 +919,7 @@ impl Pipeline {
     /// never came (`count_truth`: the run was not cut short), batches the IMU announced
     /// that never came, and the last sample the run needed.
     pub fn close(&mut self, count_truth: bool) -> Closing {
+        self.stream.sessions = self.sessions.clone();
         self.stream.held_batches = self.held_batches.len() as u64;
         // Truth that came with no plan after it matches no plan.
         self.stream.truth_mismatches += self.early_truth.len() as u64;
@@ -1372,5 +1423,34 @@ mod tests {
             assert!(f.send(b, Some(IMU)));
         }
         assert_eq!(f.p.samples_received, 200);
+    }
+
+    #[test]
+    fn every_session_heard_is_listed_with_its_role_and_count_and_a_flood_is_bounded() {
+        let mut f = fixture();
+        let all = f.batches.clone();
+        assert!(f.send(&all[0], Some(IMU)));
+        assert!(!f.send(&all[1], Some(b"cc")));
+        assert!(!f.send(&all[1], Some(b"cc")));
+        assert!(!f.send(&all[1], None));
+        for i in 0..200u32 {
+            assert!(!f.send(&all[1], Some(format!("z{i}").as_bytes())));
+        }
+        f.p.close(false);
+        let s = &f.p.stream.sessions;
+        assert_eq!(s.len(), MAX_SESSIONS + 1, "{s:?}");
+        let imu = String::from_utf8_lossy(IMU).into_owned();
+        assert!(
+            s.iter()
+                .any(|x| x.session == imu && x.announced && x.messages == 1)
+        );
+        assert!(
+            s.iter()
+                .any(|x| x.session == "cc" && !x.announced && x.messages == 2)
+        );
+        assert!(s.iter().any(|x| x.session.is_empty() && x.messages == 1));
+        let other = s.iter().find(|x| x.session == OTHER_SESSIONS).unwrap();
+        let named = s.iter().filter(|x| x.session.starts_with('z')).count() as u64;
+        assert_eq!(other.messages + named, 200);
     }
 }

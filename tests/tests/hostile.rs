@@ -382,6 +382,20 @@ fn forged_batches_from_another_session_are_foreign_and_change_nothing() {
     let (r, ok, _) = run_attacked("hostile-foreign", &F, true);
     assert!(ok, "{}", r["status"]);
     assert_complete(&r);
+    // The report lists who sent what: the IMU's announced session, and the forger's
+    // session and the messages without an id as foreign senders on the IMU's keys.
+    let sessions = r["stream"]["sessions"].as_array().expect("stream.sessions");
+    let on_imu = |announced: bool| {
+        sessions
+            .iter()
+            .filter(|x| x["role"] == "imu-emu" && x["announced"] == announced)
+            .count()
+    };
+    assert_eq!(on_imu(true), 1, "{sessions:?}");
+    assert!(
+        on_imu(false) >= 2,
+        "the forger and the id-less sender: {sessions:?}"
+    );
     // Three batches and the end-of-run.
     assert!(
         r["stream"]["foreign_messages"].as_u64().unwrap() >= 4,
@@ -586,7 +600,7 @@ fn a_forged_end_of_run_is_quoted_as_data_not_taken_as_the_reason() {
     let reason = r["status"]["reason"].as_str().unwrap();
     assert_eq!(r["status"]["ok"], false, "{reason}");
     assert!(
-        reason.starts_with("the IMU's end-of-run came before the plan's end"),
+        reason.starts_with("imu-emu's end-of-run came before the plan's end"),
         "{reason}"
     );
     assert!(
