@@ -68,6 +68,7 @@ fn physics(r: &serde_json::Value) -> serde_json::Value {
     // Identities, not results: a replay's streams come from the replay's session.
     stream.as_object_mut().unwrap().remove("imu_session");
     stream.as_object_mut().unwrap().remove("table_session");
+    stream.as_object_mut().unwrap().remove("sessions");
     serde_json::json!({
         "status": r["status"], "imu": r["imu"], "final": r["final"],
         "heading_drift_deg_h": r["heading_drift_deg_h"], "segments": r["segments"],
