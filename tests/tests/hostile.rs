@@ -422,9 +422,12 @@ fn forged_batches_from_another_session_are_foreign_and_change_nothing() {
 /// (6 MB) under the same id, is refused from its segment count read off the wire,
 /// before it is decoded. The table waits for the forger's token (`wait_for`), which
 /// it raises only after its forgeries are out: they come first.
-#[test]
-fn a_forged_first_plan_under_the_tables_copied_id_is_refused_and_the_run_is_the_scenarios() {
-    let run_id = "hostile-forged-plan";
+/// The forgeries of the test below, under `run_id`; with `keyed`, the services share a
+/// run key. nav-client's exit, its log, its report and the scenario's plan message.
+fn forge_first_plans(
+    run_id: &str,
+    keyed: bool,
+) -> (bool, String, serde_json::Value, v1::TablePlan) {
     let dir = temp_dir(run_id);
     let body = plan().replace(
         "[run]\n",
@@ -442,7 +445,14 @@ fn a_forged_first_plan_under_the_tables_copied_id_is_refused_and_the_run_is_the_
         .as_mut()
         .unwrap()
         .latitude_rad = 10f64.to_radians();
-    let (mut procs, ports) = start_services(&sc, &dir, run_id);
+    let key = dir.join("run.key");
+    std::fs::write(&key, b"a run key of thirty-two bytes!!!").unwrap();
+    let args = if keyed {
+        vec!["--auth-key".to_string(), key.display().to_string()]
+    } else {
+        Vec::new()
+    };
+    let (mut procs, ports) = sinsbench_tests::start_services_with(&sc, &dir, run_id, &args);
     let rt = tokio::runtime::Runtime::new().unwrap();
     let _forger = rt.block_on(async {
         let bus = bus(&ports, run_id);
@@ -489,8 +499,13 @@ fn a_forged_first_plan_under_the_tables_copied_id_is_refused_and_the_run_is_the_
     let status = wait_bounded(&mut procs.children[0].1, Duration::from_secs(40));
     let mut log = String::new();
     std::io::Read::read_to_string(procs.children[0].1.stderr.as_mut().unwrap(), &mut log).unwrap();
-    let r = report(&dir);
-    assert!(status.success(), "{}", r["status"]);
+    (status.success(), log, report(&dir), own)
+}
+
+#[test]
+fn a_forged_first_plan_under_the_tables_copied_id_is_refused_and_the_run_is_the_scenarios() {
+    let (ok, log, r, own) = forge_first_plans("hostile-forged-plan", false);
+    assert!(ok, "{}", r["status"]);
     assert_complete(&r);
     let st = &r["stream"];
     assert!(
@@ -508,6 +523,30 @@ fn a_forged_first_plan_under_the_tables_copied_id_is_refused_and_the_run_is_the_
     assert!(
         why.contains("site") && why.contains("not the scenario's"),
         "{why}"
+    );
+}
+
+/// The same forged plans (another site; 100 000 segments) under the table's copied id,
+/// with a run key shared by the services: they carry no valid tag, so they are
+/// foreign, not even refused, and the run is the scenario's.
+#[test]
+fn with_a_run_key_a_forged_first_plan_is_foreign() {
+    let (ok, _, r, own) = forge_first_plans("hostile-forged-plan-keyed", true);
+    let st = &r["stream"];
+    assert!(ok, "{} {st}", r["status"]);
+    assert_complete(&r);
+    assert_eq!(st["refused_messages"], 0, "{st}");
+    assert!(st["foreign_messages"].as_u64() >= Some(3), "{st}");
+    assert!(
+        st["first_foreign"]
+            .as_str()
+            .unwrap_or_default()
+            .contains("run-key tag"),
+        "{st}"
+    );
+    assert_eq!(
+        st["plan_hash"].as_str(),
+        Some(sinsbench_stream::plan_hash(&own).as_str())
     );
 }
 
