@@ -29,6 +29,44 @@ fn plan() -> String {
     format!("{}{IMU_AND_RUN}", sinsbench_tests::ROTATE_90_PLAN)
 }
 
+/// The plan with the table also waiting for the token `alive/forger`, which a forger
+/// raises once its forgeries are out: they surely come before the table starts.
+fn plan_waiting_for_forger() -> String {
+    plan().replace(
+        "[run]\n",
+        "[run]\nwait_for = [\"imu-emu\", \"nav-client\", \"forger\"]\n",
+    )
+}
+
+/// The services' flags for a run key in `dir` (a fixed 32-byte key) when `keyed`.
+fn run_key_args(dir: &Path, keyed: bool) -> Vec<String> {
+    if !keyed {
+        return Vec::new();
+    }
+    let key = dir.join("run.key");
+    std::fs::write(&key, b"a run key of thirty-two bytes!!!").unwrap();
+    vec!["--auth-key".to_string(), key.display().to_string()]
+}
+
+/// An attacker's session on the run's network (connected to every service, no run
+/// key), once `peers` are reachable from it. Peers do not relay (peer mode, no
+/// gossip): a forgery reaches a service only over a connection of ours to it, which a
+/// loaded machine may open late; their tokens, seen here, show those connections up.
+async fn attacker(
+    ports: &[u16; 3],
+    run_id: &str,
+    peers: &[&str],
+) -> (zenoh::Session, sinsbench_bus::Keys) {
+    let bus = bus(ports, run_id);
+    let keys = bus.keys().unwrap();
+    let s = bus.open().await.unwrap();
+    let (_stop, never) = tokio::sync::watch::channel(false);
+    sinsbench_bus::wait_for_peers(&s, &keys, peers, Duration::from_secs(15), &never)
+        .await
+        .expect("the services reachable from the attacker's session");
+    (s, keys)
+}
+
 fn bus(ports: &[u16; 3], run_id: &str) -> sinsbench_bus::BusArgs {
     sinsbench_bus::BusArgs {
         auth_key: None,
@@ -73,13 +111,7 @@ fn run_attacked_with(
 ) -> (serde_json::Value, bool, f64) {
     let dir = temp_dir(run_id);
     let sc = write_scenario(&dir, "attacked.toml", &plan());
-    let key = dir.join("run.key");
-    std::fs::write(&key, b"a run key of thirty-two bytes!!!").unwrap();
-    let args = if keyed {
-        vec!["--auth-key".to_string(), key.display().to_string()]
-    } else {
-        Vec::new()
-    };
+    let args = run_key_args(&dir, keyed);
     let (mut procs, ports) = sinsbench_tests::start_services_with(&sc, &dir, run_id, &args);
     let t0 = Instant::now();
     let rt = tokio::runtime::Runtime::new().unwrap();
@@ -429,10 +461,7 @@ fn forge_first_plans(
     keyed: bool,
 ) -> (bool, String, serde_json::Value, v1::TablePlan) {
     let dir = temp_dir(run_id);
-    let body = plan().replace(
-        "[run]\n",
-        "[run]\nwait_for = [\"imu-emu\", \"nav-client\", \"forger\"]\n",
-    );
+    let body = plan_waiting_for_forger();
     let sc = write_scenario(&dir, "forged_plan.toml", &body);
     let scenario = sinsbench_scenario::Scenario::load(&sc).unwrap();
     let own = sinsbench_motion::wire::plan_to_wire(&scenario.plan().unwrap());
@@ -445,29 +474,11 @@ fn forge_first_plans(
         .as_mut()
         .unwrap()
         .latitude_rad = 10f64.to_radians();
-    let key = dir.join("run.key");
-    std::fs::write(&key, b"a run key of thirty-two bytes!!!").unwrap();
-    let args = if keyed {
-        vec!["--auth-key".to_string(), key.display().to_string()]
-    } else {
-        Vec::new()
-    };
+    let args = run_key_args(&dir, keyed);
     let (mut procs, ports) = sinsbench_tests::start_services_with(&sc, &dir, run_id, &args);
     let rt = tokio::runtime::Runtime::new().unwrap();
     let _forger = rt.block_on(async {
-        let bus = bus(&ports, run_id);
-        let keys = bus.keys().unwrap();
-        let s = bus.open().await.unwrap();
-        let (_stop, never) = tokio::sync::watch::channel(false);
-        sinsbench_bus::wait_for_peers(
-            &s,
-            &keys,
-            &["nav-client", "imu-emu", "table-sim"],
-            Duration::from_secs(15),
-            &never,
-        )
-        .await
-        .expect("the services reachable from the forger's session");
+        let (s, keys) = attacker(&ports, run_id, &["nav-client", "imu-emu", "table-sim"]).await;
         let tokens = s
             .liveliness()
             .get(keys.alive_any("table-sim"))
@@ -567,8 +578,21 @@ fn kill(child: &std::process::Child, signal: &str) {
 fn a_navigator_that_was_stopped_itself_says_so_first() {
     let dir = temp_dir("hostile-sigstop");
     let sc = write_scenario(&dir, "s.toml", &plan());
-    let (mut procs, _) = start_services(&sc, &dir, "hostile-sigstop");
-    std::thread::sleep(Duration::from_millis(2500));
+    let (mut procs, ports) = start_services(&sc, &dir, "hostile-sigstop");
+    // Stopped mid-stream: once the IMU's batches flow (a loaded machine can take
+    // longer than the plan's first second to start the run).
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let _watcher = rt.block_on(async {
+        let (s, keys) = attacker(&ports, "hostile-sigstop", &["imu-emu"]).await;
+        let batches = s.declare_subscriber(keys.imu_batch()).await.unwrap();
+        for _ in 0..5 {
+            tokio::time::timeout(Duration::from_secs(20), batches.recv_async())
+                .await
+                .expect("the IMU's batches flow")
+                .unwrap();
+        }
+        (s, batches)
+    });
     kill(&procs.children[0].1, "-STOP");
     std::thread::sleep(Duration::from_secs(15));
     kill(&procs.children[0].1, "-CONT");
@@ -598,13 +622,7 @@ fn a_forged_end_of_run_is_quoted_as_data_not_taken_as_the_reason() {
     let (mut procs, ports) = start_services(&sc, &dir, run_id);
     let rt = tokio::runtime::Runtime::new().unwrap();
     let imu_id = rt.block_on(async {
-        let bus = bus(&ports, run_id);
-        let keys = bus.keys().unwrap();
-        let s = bus.open().await.unwrap();
-        let (_stop, never) = tokio::sync::watch::channel(false);
-        sinsbench_bus::wait_for_peers(&s, &keys, &["nav-client"], Duration::from_secs(15), &never)
-            .await
-            .expect("nav-client reachable from the forger's session");
+        let (s, keys) = attacker(&ports, run_id, &["nav-client"]).await;
         let sub = s.declare_subscriber(keys.imu_batch()).await.unwrap();
         let mut seen = 0;
         let mut imu_id = String::new();
@@ -753,10 +771,7 @@ fn forged_stream_positions_from_a_foreign_session_are_ignored() {
     let dir = temp_dir(run_id);
     // The table waits for the forger's token: its query comes once the forger's link
     // is up, so the forged positions are surely among its replies.
-    let body = plan().replace(
-        "[run]\n",
-        "[run]\nwait_for = [\"imu-emu\", \"nav-client\", \"forger\"]\n",
-    );
+    let body = plan_waiting_for_forger();
     let sc = write_scenario(&dir, "a.toml", &body);
     let scenario = sinsbench_scenario::Scenario::load(&sc).unwrap();
     let own = sinsbench_motion::wire::plan_to_wire(&scenario.plan().unwrap());
