@@ -69,6 +69,10 @@ pub fn algorithm_name(s: &str) -> Result<String, String> {
 /// link (µs): 60 s, against Zenoh's default of 5 s.
 pub const BLOCK_BEFORE_CLOSE_US: u64 = 60_000_000;
 
+/// Batches a link's queue of data messages holds (Zenoh's most; its default is 2): the
+/// room a credit-paced stream's window is half of ([`sinsbench_cores::flow`]).
+pub const DATA_QUEUE_BATCHES: u64 = 16;
+
 /// How long an incoming connection may take to complete Zenoh's handshake (ms) before
 /// it is dropped: a peer on the bench's network does it in milliseconds (TLS included);
 /// Zenoh's default, 10 s, lets idle connections hold the accept slots that long.
@@ -175,6 +179,13 @@ impl BusArgs {
             "5000000",
             BLOCK_BEFORE_CLOSE_US,
         )?;
+        // Room for a paced stream's window (half the queue) towards each consumer.
+        replace_default(
+            &mut config,
+            "transport/link/tx/queue/size/data",
+            "2",
+            DATA_QUEUE_BATCHES,
+        )?;
         // Idle or half-open connections (a port scan, a stalled client, an attack) are
         // dropped quickly and cannot fill the accept slots the real peers need.
         replace_default(
@@ -198,6 +209,25 @@ impl BusArgs {
             set(&mut config, "connect/endpoints", &list(&self.connect))?;
         }
         Ok(config)
+    }
+
+    /// The window of a credit-paced stream published through this configuration:
+    /// half of its links' queue of data messages ([`sinsbench_cores::flow::window_bytes`]).
+    pub fn flow_window_bytes(&self) -> Result<u64, BusError> {
+        let c = self.zenoh_config()?;
+        let read = |key: &str| {
+            c.get_json(key)
+                .ok()
+                .and_then(|v| v.trim_matches('"').parse::<u64>().ok())
+                .ok_or_else(|| BusError::Field {
+                    field: key.into(),
+                    message: "not a number in the Zenoh configuration".into(),
+                })
+        };
+        Ok(sinsbench_cores::flow::window_bytes(
+            read("transport/link/tx/queue/size/data")?,
+            read("transport/link/tx/batch_size")?,
+        ))
     }
 
     /// The run's key space.
@@ -261,6 +291,12 @@ mod tests {
                 .unwrap(),
             BLOCK_BEFORE_CLOSE_US.to_string()
         );
+        // A paced stream's window: half of 16 batches of 64 KiB.
+        assert_eq!(
+            c.get_json("transport/link/tx/queue/size/data").unwrap(),
+            DATA_QUEUE_BATCHES.to_string()
+        );
+        assert_eq!(args().flow_window_bytes().unwrap(), 16 * 65_535 / 2);
         // Idle connections are dropped after 2 s, and cannot fill the accept slots.
         assert_eq!(
             c.get_json("transport/unicast/accept_timeout").unwrap(),

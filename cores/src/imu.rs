@@ -7,6 +7,7 @@
 //! later revision of an open plan, the plan bounds) is the stream pipeline's rule
 //! ([`Pipeline`]), the same as every consumer's.
 
+use crate::flow::{FlowGate, Stream};
 use crate::rules::{Horizon, horizon, trusted_positions};
 use crate::{Action, Congestion, Core, Deadline, Event, Id, Now, Publication, Step, SubKind};
 use crate::{Subscription, Wiring};
@@ -38,6 +39,9 @@ pub struct ImuConfig {
     pub zid: String,
     /// The scenario's plan: no other is taken, nor resumed.
     pub expected: ExpectedPlan,
+    /// The batches in flight towards the slowest consumer, at most, once every
+    /// consumer reports where it stands ([`crate::flow`]).
+    pub flow_window_bytes: u64,
 }
 
 /// How the run ended.
@@ -75,15 +79,24 @@ pub enum ImuError {
 
 pub const SUB_ALIVE: Id = 0;
 pub const SUB_PLAN: Id = 1;
+pub const SUB_FLOW: Id = 2;
 pub const PUB_BATCH: Id = 0;
 /// The same key, express (realtime: each batch leaves at its instant).
 pub const PUB_BATCH_EXPRESS: Id = 1;
 pub const PUB_EOR: Id = 2;
-pub const PUB_ROS2: Id = 3;
-const PUB_NAMES: [&str; 4] = [
+/// The batches once paced by the consumers' reports ([`crate::flow`]): a subscriber
+/// that is not a consumer cannot hold them.
+pub const PUB_BATCH_DROP: Id = 3;
+pub const PUB_BATCH_EXPRESS_DROP: Id = 4;
+pub const PUB_ROS2: Id = 5;
+pub const PUB_ROS2_DROP: Id = 6;
+const PUB_NAMES: [&str; 7] = [
     "IMU batches",
     "IMU batches",
     "end-of-run",
+    "IMU batches",
+    "IMU batches",
+    "ROS 2 IMU messages",
     "ROS 2 IMU messages",
 ];
 pub const REQ_POSITIONS: Id = 0;
@@ -132,6 +145,8 @@ pub struct ImuCore {
     samples: u64,
     interrupted: bool,
     ros2: Option<Ros2>,
+    /// The batches' window towards the consumers that report.
+    flow: FlowGate,
 }
 
 impl ImuCore {
@@ -163,6 +178,13 @@ impl ImuCore {
             samples: 0,
             interrupted: false,
             ros2: None,
+            flow: FlowGate::new(
+                &cfg.keys,
+                Stream::Batches,
+                &cfg.consumers,
+                cfg.flow_window_bytes,
+                1,
+            ),
             cfg,
         }
     }
@@ -269,6 +291,7 @@ impl ImuCore {
         self.imu = Some(Imu::new(plan, self.cfg.params.clone()));
         (self.header.seq, self.header.first_index) = self.resume;
         self.header.plan_revision = self.pipeline.revision;
+        self.flow.restart_at(self.header.first_index);
         self.phase = Phase::Skipping;
     }
 
@@ -329,6 +352,13 @@ impl ImuCore {
             }
             .into(),
         };
+        if self.flow.held > Duration::ZERO || self.flow.refused > 0 {
+            tracing::warn!(
+                "imu-emu: the consumers' window held the batches {:.3} s in all; {} flow reports ignored",
+                self.flow.held.as_secs_f64(),
+                self.flow.refused
+            );
+        }
         self.out.push_back(Action::Publish {
             publisher: PUB_EOR,
             payload: eor.encode_to_vec(),
@@ -392,15 +422,25 @@ impl ImuCore {
         self.header.first_index = self.batch[0].index;
         self.header.plan_revision = self.pipeline.revision;
         let payload = batch_to_wire(&self.header, &self.batch).encode_to_vec();
-        self.ros2_messages(now);
+        if !self.flow.admits(now.mono, payload.len()) {
+            // The slowest consumer has a window's worth still to take: its next report.
+            return Step::Wait {
+                until: self.flow.recheck_at().map(Deadline::coarse),
+            };
+        }
+        let paced = self.flow.paced();
+        let end = self.batch.last().map_or(0, |s| s.index).saturating_add(1);
+        self.flow.published(end, payload.len());
+        self.ros2_messages(now, paced);
         self.samples += self.batch.len() as u64;
         self.header.seq += 1;
         self.batch.clear();
         Step::Act(Action::Publish {
-            publisher: if self.realtime {
-                PUB_BATCH_EXPRESS
-            } else {
-                PUB_BATCH
+            publisher: match (self.realtime, paced) {
+                (true, false) => PUB_BATCH_EXPRESS,
+                (false, false) => PUB_BATCH,
+                (true, true) => PUB_BATCH_EXPRESS_DROP,
+                (false, true) => PUB_BATCH_DROP,
             },
             payload,
             attachment: Some(self.source()),
@@ -409,7 +449,7 @@ impl ImuCore {
 
     /// The batch's samples as ROS 2 messages, after it (one publication time for them
     /// all: they leave together).
-    fn ros2_messages(&mut self, now: Now) {
+    fn ros2_messages(&mut self, now: Now, paced: bool) {
         let Some(r) = &mut self.ros2 else { return };
         for s in &self.batch {
             let stamp_ns = r.origin_ns.saturating_add(s.t_ns);
@@ -417,7 +457,7 @@ impl ImuCore {
             r.sequence += 1;
             let attachment = sinsbench_proto::ros2::attachment(r.sequence, now.unix_ns, &r.gid);
             self.out.push_back(Action::Publish {
-                publisher: PUB_ROS2,
+                publisher: if paced { PUB_ROS2_DROP } else { PUB_ROS2 },
                 payload: msg.to_cdr(),
                 attachment: Some(attachment),
             });
@@ -431,19 +471,24 @@ impl Core for ImuCore {
 
     fn wiring(&self) -> Wiring {
         let k = &self.cfg.keys;
-        let block = |key: String, express: bool, watch_matching: bool| Publication {
-            key,
-            congestion: Congestion::Block,
-            express,
-            watch_matching,
-        };
+        let publication =
+            |key: String, congestion, express: bool, watch_matching: bool| Publication {
+                key,
+                congestion,
+                express,
+                watch_matching,
+            };
+        let (block, drop) = (Congestion::Block, Congestion::Drop);
         let mut publishers = vec![
-            block(k.imu_batch(), false, true),
-            block(k.imu_batch(), true, false),
-            block(k.end_of_run(keys::IMU), false, false),
+            publication(k.imu_batch(), block, false, true),
+            publication(k.imu_batch(), block, true, false),
+            publication(k.end_of_run(keys::IMU), block, false, false),
+            publication(k.imu_batch(), drop, false, false),
+            publication(k.imu_batch(), drop, true, false),
         ];
         if let Some((t, _)) = &self.cfg.ros2 {
-            publishers.push(block(t.imu_key(), false, false));
+            publishers.push(publication(t.imu_key(), block, false, false));
+            publishers.push(publication(t.imu_key(), drop, false, false));
         }
         Wiring {
             subscriptions: vec![
@@ -453,6 +498,10 @@ impl Core for ImuCore {
                 },
                 Subscription {
                     key: k.plan(),
+                    kind: SubKind::Queue,
+                },
+                Subscription {
+                    key: k.flow_all(),
                     kind: SubKind::Queue,
                 },
             ],
@@ -471,7 +520,14 @@ impl Core for ImuCore {
                     self.tokens.remove(key);
                 }
                 self.pipeline.on_alive(key, put);
+                self.flow.on_alive(key, put);
             }
+            Event::Message {
+                sub: SUB_FLOW,
+                key,
+                payload,
+                source,
+            } => self.flow.on_report(key, payload, source, &self.tokens),
             Event::Matched {
                 publisher: PUB_BATCH,
                 matched,
@@ -643,6 +699,7 @@ mod tests {
             ros2: None,
             zid: "1b".into(),
             expected: ExpectedPlan::of(&hold_plan(1.0), false),
+            flow_window_bytes: crate::flow::MIN_WINDOW_BYTES,
         }
     }
 
@@ -731,6 +788,73 @@ mod tests {
                 rejected_plans: 1
             }))
         );
+    }
+
+    #[test]
+    fn once_the_consumer_reports_the_batches_leave_without_blocking_within_its_window() {
+        // docs/protocol.md#flow: 20 s at 100 Hz in batches of 10 (200 batches of a few
+        // hundred bytes), far more than the 64 KiB window.
+        let plan = hold_plan(20.0);
+        let cfg = ImuConfig {
+            expected: ExpectedPlan::of(&plan, false),
+            ..config()
+        };
+        let mut h = asked_with(cfg, Vec::new());
+        let k = h.core.cfg.keys.clone();
+        let report = |next_index: u64| {
+            v1::StreamPosition {
+                process: keys::NAV.into(),
+                next_index,
+                ..Default::default()
+            }
+            .encode_to_vec()
+        };
+        // A report under a session that holds no token of nav-client changes nothing.
+        h.message(SUB_FLOW, &k.flow(keys::NAV), &report(1), Some(b"99"));
+        assert!(!h.core.flow.paced());
+        h.message(SUB_FLOW, &k.flow(keys::NAV), &report(1), Some(b"ee"));
+        assert!(h.core.flow.paced());
+        send_plan(&mut h, &plan_to_wire(&plan), TABLE);
+        let acts = h.run_until_wait();
+        assert_eq!(
+            count(&acts, PUB_BATCH),
+            0,
+            "nothing on the blocking publisher"
+        );
+        let sent = batches(&acts, PUB_BATCH_DROP);
+        let bytes: u64 = payloads(&acts, PUB_BATCH_DROP)
+            .iter()
+            .map(|p| p.len() as u64 + crate::flow::MESSAGE_OVERHEAD)
+            .sum();
+        assert!(
+            (10..200).contains(&sent.len()) && bytes <= crate::flow::MIN_WINDOW_BYTES,
+            "held by the window: {} batches, {bytes} bytes",
+            sent.len()
+        );
+        // Held: it looks again only to name the consumer it waits for.
+        assert_eq!(
+            h.wait_until(),
+            Some(Deadline::coarse(crate::flow::HELD_WARN))
+        );
+        // As the consumer takes them, the rest follows, to the end.
+        let mut next = sent.last().unwrap().first_index + 10;
+        let mut all = sent.len();
+        for _ in 0..100 {
+            h.message(SUB_FLOW, &k.flow(keys::NAV), &report(next), Some(b"ee"));
+            let acts = h.run_until_wait();
+            let more = batches(&acts, PUB_BATCH_DROP);
+            all += more.len();
+            if let Some(b) = more.last() {
+                next = b.first_index + 10;
+            }
+            if count(&acts, PUB_EOR) == 1 {
+                break;
+            }
+        }
+        assert_eq!(all, 200);
+        // A consumer whose token went no longer paces: the blocking publisher again.
+        h.alive(&k.alive_source(keys::NAV, "ee"), false);
+        assert!(!h.core.flow.paced());
     }
 
     #[test]

@@ -12,9 +12,11 @@
 //! | [`nav`] | [`nav::NavCore`] | the stream pipeline, the navigator, the solutions, the report |
 //! | [`eval`] | [`eval::EvalCore`] | the stream pipeline, each algorithm's scoring, their reports |
 //! | [`record`] | [`record::RecordCore`] | every message of the run to its service in order, the streams counted, the drain after the awaited ends |
+//! | [`flow`] | – | the credit pacing of the streams: a consumer's reports, a publisher's window |
 //! | [`rules`] | – | what the table and the IMU may produce now ([`rules::horizon`]), when a consumer's stream is over ([`rules::StreamEnd`]), which stream positions a restart may trust |
 
 pub mod eval;
+pub mod flow;
 pub mod imu;
 pub mod nav;
 pub mod record;

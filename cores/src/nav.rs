@@ -6,6 +6,7 @@
 //! ([`StreamEnd`]), waits (bounded) for the table's end-of-run so that the truth is
 //! counted whole, and concludes the report with the pipeline's counts.
 
+use crate::flow::FlowReport;
 use crate::rules::{End, StreamEnd};
 use crate::{Action, Congestion, Core, Deadline, Event, Id, Now, Publication, Step, SubKind};
 use crate::{Subscription, Wiring};
@@ -83,13 +84,16 @@ pub const PUB_ERRORS: Id = 2;
 pub const PUB_EOR: Id = 3;
 pub const PUB_SOLUTION: Id = 4;
 pub const PUB_SOLUTION_EOR: Id = 5;
-const PUB_NAMES: [&str; 6] = [
+/// Where the streams stand, for the publishers' windows ([`crate::flow`]).
+pub const PUB_FLOW: Id = 6;
+const PUB_NAMES: [&str; 7] = [
     "status",
     "report",
     "error series",
     "end-of-run",
     "solution",
     "solution end-of-run",
+    "flow report",
 ];
 pub const Q_ACK: Id = 0;
 
@@ -135,6 +139,8 @@ pub struct NavCore {
     solution_matched: bool,
     last_status: Option<Duration>,
     publish_error: Option<String>,
+    /// When to tell the publishers where the streams stand.
+    flow: FlowReport,
     report: Option<Report>,
     /// The series handed out as it came, waiting for the next output step.
     pending_series: Vec<SeriesPoint>,
@@ -157,6 +163,7 @@ impl NavCore {
             solution_matched: false,
             last_status: None,
             publish_error: None,
+            flow: FlowReport::default(),
             report: None,
             pending_series: Vec::new(),
             cfg,
@@ -210,12 +217,31 @@ impl NavCore {
                     self.navigate(&b, now.unix_ns);
                     self.status(now);
                 }
+                self.flow.consumed(msg.payload.len());
+                self.report_flow(false);
             }
             SUB_IMU_EOR => self.pipeline.on_imu_end(msg),
             SUB_TABLE_EOR => {
                 self.pipeline.on_table_end(msg);
             }
-            _ => self.pipeline.on_truth(msg),
+            _ => {
+                self.pipeline.on_truth(msg);
+                self.flow.consumed(msg.payload.len());
+                self.report_flow(false);
+            }
+        }
+    }
+
+    /// Where the streams stand, to the publishers, when a report is due
+    /// ([`crate::flow::FlowReport`]).
+    fn report_flow(&mut self, tick: bool) {
+        let position = self.pipeline.flow_position(keys::NAV);
+        if let Some(payload) = self.flow.due(&position, tick) {
+            self.out.push_back(Action::Publish {
+                publisher: PUB_FLOW,
+                payload,
+                attachment: Some(self.cfg.zid.clone().into_bytes()),
+            });
         }
     }
 
@@ -454,6 +480,7 @@ impl Core for NavCore {
                 publication(k.end_of_run(keys::NAV), Congestion::Block, false),
                 publication(k.nav_solution(alg), Congestion::Block, true),
                 publication(k.nav_end_of_run(alg), Congestion::Block, false),
+                publication(k.flow(keys::NAV), Congestion::Block, false),
             ],
             queryables: vec![k.ack(keys::NAV)],
             tick: Some(Duration::from_millis(50)),
@@ -527,7 +554,10 @@ impl Core for NavCore {
                 self.publish_error
                     .get_or_insert_with(|| format!("could not publish the {what}: {error}"));
             }
-            Event::Tick => self.check_end(now),
+            Event::Tick => {
+                self.check_end(now);
+                self.report_flow(true);
+            }
             Event::Shutdown => match self.phase {
                 Phase::Plan(_) => self.failed = Some(NavError::Shutdown),
                 Phase::Running => {
@@ -558,9 +588,12 @@ impl Core for NavCore {
             Phase::Plan(deadline) => {
                 if deadline == Duration::ZERO {
                     self.phase = Phase::Plan(now.mono + secs(self.cfg.ready_timeout_s));
-                    // Subscribed first, then the token: the table starts once it is up.
+                    // Subscribed first, then where we stand (the publishers pace their
+                    // streams on it), then the token: the table starts once it is up.
+                    self.report_flow(false);
                     let token = self.cfg.keys.alive_source(keys::NAV, &self.cfg.zid);
-                    return Step::Act(Action::DeclareToken(token));
+                    self.out.push_back(Action::DeclareToken(token));
+                    return Step::Yield;
                 }
                 if now.mono >= deadline {
                     return Step::Done(Err(NavError::NoPlan(self.cfg.ready_timeout_s)));
@@ -737,10 +770,14 @@ mod tests {
             let k = cfg.keys.clone();
             let mut h = Harness::new(NavCore::new(cfg));
             let first = h.run_until_wait();
+            // Where it stands (the start), then its token (docs/protocol.md#flow).
+            assert_eq!(shapes(&first), vec![published(PUB_FLOW), Shape::Token]);
             assert_eq!(
-                first,
-                vec![Action::DeclareToken(k.alive_source(keys::NAV, "ee"))]
+                first[1],
+                Action::DeclareToken(k.alive_source(keys::NAV, "ee"))
             );
+            let start = v1::StreamPosition::decode(&payloads(&first, PUB_FLOW)[0][..]).unwrap();
+            assert_eq!((start.next_seq, start.next_index, start.plan), (0, 1, None));
             h.alive(&k.alive_source(keys::TABLE, "7a"), true);
             h.alive(&k.alive_source(keys::IMU, "1b"), true);
             let p = Arc::new(hold_plan(1.0));

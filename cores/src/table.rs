@@ -4,6 +4,7 @@
 //! whole plan), streams its truth at `truth_rate_hz` (paced against the plan's
 //! wall-clock start in realtime), ends the run, and stays until its consumers are gone.
 
+use crate::flow::{FlowGate, Stream};
 use crate::rules::{horizon, trusted_positions};
 use crate::{Action, Congestion, Core, Deadline, Event, Id, Now, Publication, Step, SubKind};
 use crate::{Subscription, Wiring};
@@ -29,6 +30,9 @@ pub struct TableConfig {
     /// This session's Zenoh id: its token names it, and every plan, truth and
     /// end-of-run message carries it as its attachment.
     pub zid: String,
+    /// The truth in flight towards the slowest consumer, at most, once every
+    /// consumer reports where it stands ([`crate::flow`]).
+    pub flow_window_bytes: u64,
 }
 
 /// How the run ended.
@@ -67,8 +71,12 @@ pub const PUB_PLAN: Id = 0;
 pub const PUB_TRUTH: Id = 1;
 pub const PUB_STATUS: Id = 2;
 pub const PUB_EOR: Id = 3;
-const PUB_NAMES: [&str; 4] = ["plan", "truth", "status", "end-of-run"];
+/// The truth once paced by the consumers' reports ([`crate::flow`]): a subscriber
+/// that is not a consumer cannot hold it.
+pub const PUB_TRUTH_DROP: Id = 4;
+const PUB_NAMES: [&str; 5] = ["plan", "truth", "status", "end-of-run", "truth"];
 pub const SUB_ALIVE: Id = 0;
+pub const SUB_FLOW: Id = 1;
 pub const Q_CONTROL: Id = 0;
 pub const REQ_POSITIONS: Id = 0;
 
@@ -94,7 +102,7 @@ pub struct TableCore {
     failed: Option<TableError>,
     shutdown: bool,
     tokens: BTreeSet<String>,
-    matched: [bool; 4],
+    matched: [bool; 5],
     /// Since when the truth has had no subscriber (mid-run).
     unmatched_since: Option<Duration>,
     realtime: bool,
@@ -109,6 +117,8 @@ pub struct TableCore {
     interrupted: bool,
     /// The scenario's plan: a restart resumes no other.
     expected: ExpectedPlan,
+    /// The truth's window towards the consumers that report.
+    flow: FlowGate,
 }
 
 fn status(state: v1::RunState, t_s: f64, message: &str) -> Vec<u8> {
@@ -137,11 +147,18 @@ impl TableCore {
             failed: None,
             shutdown: false,
             tokens: BTreeSet::new(),
-            matched: [false; 4],
+            matched: [false; 5],
             unmatched_since: None,
             realtime,
             base: v1::TablePlan::default(),
             expected,
+            flow: FlowGate::new(
+                &cfg.keys,
+                Stream::Truth,
+                &cfg.run.consumers().map(str::to_string).collect::<Vec<_>>(),
+                cfg.flow_window_bytes,
+                0,
+            ),
             run,
             start: Duration::ZERO,
             next_truth: 0,
@@ -246,6 +263,7 @@ impl TableCore {
         };
         self.base = m;
         self.next_truth = pos.truth_received;
+        self.flow.restart_at(self.next_truth);
         self.streaming();
     }
 
@@ -448,10 +466,18 @@ impl TableCore {
         }
         let truth = self.run.plan.truth(t);
         let m = truth_to_wire(&self.run.plan, &truth).encode_to_vec();
+        if !self.flow.admits(now.mono, m.len()) {
+            // The slowest consumer has a window's worth still to take: its next report.
+            return Step::Wait {
+                until: self.flow.recheck_at().map(Deadline::coarse),
+            };
+        }
+        let paced = self.flow.paced();
         self.next_truth += 1;
         self.sent += 1;
+        self.flow.published(self.next_truth, m.len());
         Step::Act(Action::Publish {
-            publisher: PUB_TRUTH,
+            publisher: if paced { PUB_TRUTH_DROP } else { PUB_TRUTH },
             payload: m,
             attachment: self.source(),
         })
@@ -471,15 +497,25 @@ impl Core for TableCore {
             watch_matching,
         };
         Wiring {
-            subscriptions: vec![Subscription {
-                key: k.alive_all(),
-                kind: SubKind::Liveliness,
-            }],
+            subscriptions: vec![
+                Subscription {
+                    key: k.alive_all(),
+                    kind: SubKind::Liveliness,
+                },
+                Subscription {
+                    key: k.flow_all(),
+                    kind: SubKind::Queue,
+                },
+            ],
             publishers: vec![
                 block(k.plan(), true),
                 block(k.truth(), true),
                 block(k.status(keys::TABLE), false),
                 block(k.end_of_run(keys::TABLE), false),
+                Publication {
+                    congestion: Congestion::Drop,
+                    ..block(k.truth(), false)
+                },
             ],
             queryables: if self.command_mode() {
                 vec![k.control()]
@@ -498,7 +534,14 @@ impl Core for TableCore {
                 } else {
                     self.tokens.remove(key);
                 }
+                self.flow.on_alive(key, put);
             }
+            Event::Message {
+                sub: SUB_FLOW,
+                key,
+                payload,
+                source,
+            } => self.flow.on_report(key, payload, source, &self.tokens),
             Event::Matched { publisher, matched } => {
                 if let Some(m) = self.matched.get_mut(publisher) {
                     *m = matched;
@@ -649,6 +692,7 @@ pub(crate) mod tests {
             },
             keys: Keys::new("t", "r").unwrap(),
             zid: "ab".into(),
+            flow_window_bytes: crate::flow::MIN_WINDOW_BYTES,
         }
     }
 

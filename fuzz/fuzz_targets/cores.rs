@@ -186,6 +186,7 @@ fuzz_target!(|ops: Vec<Op>| {
         run: run_cfg,
         keys: k.clone(),
         zid: "22".into(),
+        flow_window_bytes: sinsbench_cores::flow::MIN_WINDOW_BYTES,
     });
     let mut imu = ImuCore::new(ImuConfig {
         params: ImuParams::ideal(RATE_HZ, OutputForm::Increments),
@@ -196,6 +197,7 @@ fuzz_target!(|ops: Vec<Op>| {
         ros2: None,
         zid: "11".into(),
         expected: sinsbench_cores::ExpectedPlan::of(&r.plan, true),
+        flow_window_bytes: sinsbench_cores::flow::MIN_WINDOW_BYTES,
     });
     let mut now = Now {
         mono: Duration::ZERO,

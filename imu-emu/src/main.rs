@@ -95,6 +95,7 @@ async fn serve(
         ros2,
         zid: session.zid().to_string(),
         expected: sinsbench_cores::expected_plan(scenario)?,
+        flow_window_bytes: cli.bus.flow_window_bytes()?,
     };
     let outcome = imu_emu::service::run(cfg, &session, shutdown).await?;
     eprintln!(

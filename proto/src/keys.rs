@@ -15,6 +15,7 @@
 //! | `{p}/{r}/nav/{algorithm}/report` | `ErrorReport` | nav-client (its own), nav-eval (each algorithm it scores) |
 //! | `{p}/{r}/nav/{algorithm}/errors` | `ErrorSample` | nav-client, as its error series is produced (not lossless) |
 //! | `{p}/{r}/ack/{process}` | queryable: `StreamPosition` out | nav-client, nav-eval (where the streams stand, for a restarted publisher) |
+//! | `{p}/{r}/flow/{process}` | `StreamPosition` (no plan) | nav-client: where its streams stand, for the publishers' windows |
 //! | `{p}/{r}/status/{process}` | `RunStatus` | table-sim, nav-client |
 //! | `{p}/{r}/eor/{process}` | `EndOfRun` | table-sim, imu-emu, nav-client |
 //! | `{p}/{r}/alive/{process}` | liveliness token | every other process while it runs |
@@ -186,6 +187,15 @@ impl Keys {
     /// Every consumer's position queryable.
     pub fn ack_all(&self) -> String {
         self.key(format_args!("ack/*"))
+    }
+    /// Where consumer `process` reports how far it has taken the streams (the
+    /// publishers' windows).
+    pub fn flow(&self, process: &str) -> String {
+        self.key(format_args!("flow/{process}"))
+    }
+    /// Every consumer's flow reports.
+    pub fn flow_all(&self) -> String {
+        self.key(format_args!("flow/*"))
     }
     /// Every key of the run.
     pub fn all(&self) -> String {

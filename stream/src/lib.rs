@@ -600,11 +600,19 @@ impl Pipeline {
     /// plan revision.
     pub fn position(&self, process: &str) -> v1::StreamPosition {
         v1::StreamPosition {
+            plan: self.latest.clone(),
+            ..self.flow_position(process)
+        }
+    }
+
+    /// Where the streams stand, without the plan (a flow report).
+    pub fn flow_position(&self, process: &str) -> v1::StreamPosition {
+        v1::StreamPosition {
             process: process.into(),
             next_seq: self.expected_seq,
             next_index: self.next_index,
             truth_received: self.truth_check.messages + self.held_truth.len() as u64,
-            plan: self.latest.clone(),
+            plan: None,
         }
     }
 

@@ -70,6 +70,7 @@ async fn serve(
         run,
         keys: cli.bus.keys()?,
         zid: session.zid().to_string(),
+        flow_window_bytes: cli.bus.flow_window_bytes()?,
     };
     let outcome = table_sim::service::run(cfg, &session, shutdown).await?;
     eprintln!(

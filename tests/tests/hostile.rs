@@ -952,3 +952,95 @@ fn configs_past_the_limits_are_refused_at_once_naming_the_field() {
     let (code, err, _) = check(&dir, "ok.toml", &plan());
     assert_eq!(code, Some(0), "{err}");
 }
+
+/// 1200 s at 1 kHz in fast pacing, in batches of 100: 1.2 M samples, tens of MB of
+/// batches, far more than the socket buffers and Zenoh's queues towards a peer can
+/// hold.
+fn long_fast_plan() -> String {
+    let site_and_table = sinsbench_tests::ROTATE_90_PLAN
+        .split("[[plan.segment]]")
+        .next()
+        .unwrap();
+    format!(
+        r#"{site_and_table}
+[[plan.segment]]
+kind = "hold"
+duration_s = 1200.0
+[imu]
+rate_hz = 1000
+[run]
+batch_samples = 100
+silence_timeout_s = 5.0
+ready_timeout_s = 10.0
+"#
+    )
+}
+
+/// A peer subscribed to the batches that never reads (its callback never returns
+/// while the run lasts), up before the services start and known to each of them from
+/// its first connection. It is no required consumer: imu-emu paces the batches on
+/// nav-client's flow reports and publishes them without blocking
+/// (docs/protocol.md#flow), so the peer loses its own messages and the fast run
+/// completes, whole, in its usual time. Before, imu-emu blocked on the peer's full
+/// queue until Zenoh closed its link (60 s) and nav-client ended on the silence
+/// timeout with the rest of the stream lost.
+#[test]
+fn a_subscriber_that_never_reads_cannot_hold_a_fast_run() {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    let (dir, run_id) = (temp_dir("hostile-nonreader"), "hostile-nonreader");
+    let sc = write_scenario(&dir, "nonreader.toml", &long_fast_plan());
+    let peer_port = sinsbench_tests::free_port();
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let got = std::sync::Arc::new(AtomicU64::new(0));
+    let (release, held) = std::sync::mpsc::channel::<()>();
+    let (peer, _sub) = rt.block_on(async {
+        let bus = sinsbench_bus::BusArgs {
+            connect: Vec::new(),
+            listen: vec![format!("tcp/127.0.0.1:{peer_port}")],
+            ..bus(&[0, 0, 0], run_id)
+        };
+        let keys = bus.keys().unwrap();
+        let s = bus.open().await.unwrap();
+        let (g, held) = (got.clone(), std::sync::Mutex::new(held));
+        let sub = s
+            .declare_subscriber(keys.imu_batch())
+            .callback(move |_| {
+                g.fetch_add(1, Ordering::Relaxed);
+                // Blocks this session's reading until the test lets it go.
+                let _ = held.lock().unwrap().recv();
+            })
+            .await
+            .unwrap();
+        (s, sub)
+    });
+    let ports = [
+        sinsbench_tests::free_port(),
+        sinsbench_tests::free_port(),
+        sinsbench_tests::free_port(),
+    ];
+    let t0 = Instant::now();
+    let mut procs = sinsbench_tests::Procs {
+        children: (0..3)
+            .map(|i| sinsbench_tests::spawn_service(i, &sc, &dir, run_id, ports, &[peer_port]))
+            .collect(),
+    };
+    // The run takes a few seconds on a loaded 2-core machine; held by the peer, it
+    // took over 60 s (Zenoh's close of the blocked link) and failed.
+    let status = wait_bounded(&mut procs.children[0].1, Duration::from_secs(120));
+    let wall_s = t0.elapsed().as_secs_f64();
+    drop(release);
+    rt.block_on(async { peer.close().await.unwrap() });
+    let r = report(&dir);
+    assert!(
+        got.load(Ordering::Relaxed) >= 1,
+        "the peer was sent batches"
+    );
+    assert!(status.success(), "{} after {wall_s:.1} s", r["status"]);
+    assert_eq!(r["status"]["ok"], true, "{}", r["status"]);
+    assert_eq!(r["imu"]["samples"], 1_200_000, "{}", r["stream"]);
+    assert_eq!(r["imu"]["lost"], 0);
+    assert_eq!(r["stream"]["lost_batches"], 0);
+    // Its usual time: well under the 60 s a blocked link was held before Zenoh closed
+    // it (what the peer cost before), with room for a slow machine.
+    assert!(wall_s < 45.0, "{wall_s:.1} s");
+}
