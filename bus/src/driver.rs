@@ -17,9 +17,9 @@ use sinsbench_cores::{
     Action, Congestion, Core, Deadline, Event, Id, Now, Reply, Step, SubKind, Wiring,
 };
 use std::collections::HashMap;
-use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
+use std::sync::{Arc, Condvar, Mutex};
 use std::time::Instant;
 use tokio::sync::{Notify, watch};
 use zenoh::qos::CongestionControl;
@@ -33,6 +33,11 @@ pub const QUEUE: usize = 1024;
 /// Messages a subscription's queue holds, at most (then its callback waits:
 /// back-pressure).
 pub const SUB_QUEUE: usize = 256;
+
+/// Bytes of payload a subscription's queue holds, at most (one message always fits):
+/// counted in messages alone, [`SUB_QUEUE`] messages of the largest size a peer may
+/// send ([`crate::session::MAX_MESSAGE_BYTES`]) would be 16 GiB.
+pub const SUB_QUEUE_BYTES: usize = 64 << 20;
 
 /// The most messages read from one subscription's queue at each step: a flood in is
 /// taken a few messages at a time, between the puts they cause (a core that has many
@@ -77,6 +82,67 @@ fn verified(key_expr: &str, attachment: Option<Vec<u8>>, payload: &[u8]) -> Opti
     }
 }
 
+/// The bytes in a subscription's queue, shared by its callback (which waits for room)
+/// and the driver (which frees them as it reads).
+struct ByteGate {
+    /// The bytes held, and whether the driver is gone.
+    used: Mutex<(usize, bool)>,
+    freed: Condvar,
+    limit: usize,
+}
+
+impl ByteGate {
+    fn new(limit: usize) -> Arc<Self> {
+        Arc::new(Self {
+            used: Mutex::new((0, false)),
+            freed: Condvar::new(),
+            limit,
+        })
+    }
+
+    /// Room for `n` more bytes: waits while the queue holds something and `n` more
+    /// would pass the limit; false when the driver is gone.
+    fn acquire(&self, n: usize) -> bool {
+        let g = self.used.lock().unwrap_or_else(|e| e.into_inner());
+        let mut g = self
+            .freed
+            .wait_while(g, |(used, closed)| {
+                !*closed && *used > 0 && used.saturating_add(n) > self.limit
+            })
+            .unwrap_or_else(|e| e.into_inner());
+        if g.1 {
+            return false;
+        }
+        g.0 = g.0.saturating_add(n);
+        true
+    }
+
+    fn release(&self, n: usize) {
+        let mut g = self.used.lock().unwrap_or_else(|e| e.into_inner());
+        g.0 = g.0.saturating_sub(n);
+        drop(g);
+        self.freed.notify_all();
+    }
+
+    fn close(&self) {
+        self.used.lock().unwrap_or_else(|e| e.into_inner()).1 = true;
+        self.freed.notify_all();
+    }
+}
+
+/// A subscription's queue on the driver's side; dropped, it lets a waiting callback go.
+struct SubQueue {
+    id: Id,
+    rx: Receiver<Sample>,
+    gate: Arc<ByteGate>,
+}
+
+impl Drop for SubQueue {
+    fn drop(&mut self) {
+        self.gate.close();
+    }
+}
+
 /// What a callback hands over.
 enum Incoming {
     Alive(Sample),
@@ -107,7 +173,7 @@ impl Tx {
 struct Driver {
     _listeners: Vec<zenoh::matching::MatchingListener<()>>,
     publishers: Vec<zenoh::pubsub::Publisher<'static>>,
-    queues: Vec<(Id, Receiver<Sample>)>,
+    queues: Vec<SubQueue>,
     inboxes: Vec<(Id, String, TruthInbox)>,
     _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
     _queryables: Vec<zenoh::query::Queryable<()>>,
@@ -174,12 +240,22 @@ impl Driver {
         let sub = match kind {
             SubKind::Queue => {
                 let (queue, rx) = sync_channel(SUB_QUEUE);
-                let wake = self.tx.wake.clone();
-                self.queues.push((id, rx));
+                let (wake, gate) = (self.tx.wake.clone(), ByteGate::new(SUB_QUEUE_BYTES));
+                self.queues.push(SubQueue {
+                    id,
+                    rx,
+                    gate: gate.clone(),
+                });
                 s.declare_subscriber(key.to_string())
                     .callback(move |sample| {
+                        let n = sample.payload().len();
+                        if !gate.acquire(n) {
+                            return; // the driver is gone
+                        }
                         if queue.send(sample).is_ok() {
                             wake.notify_one();
+                        } else {
+                            gate.release(n);
                         }
                     })
                     .await
@@ -251,17 +327,24 @@ impl Driver {
 
     /// Everything that arrived, into the core: tokens, matches, queries and replies,
     /// then each subscription's queue the core takes (in the wiring's order, at most
-    /// [`FEED_CHUNK`] from each), then each inbox.
-    fn feed<C: Core>(&mut self, core: &mut C) {
+    /// [`FEED_CHUNK`] from each), then each inbox. True when a queue the core still
+    /// takes may hold more (its chunk was used up): the driver must not sleep on them,
+    /// their wake-ups were spent.
+    fn feed<C: Core>(&mut self, core: &mut C) -> bool {
+        let mut more = false;
         while let Ok(i) = self.rx.try_recv() {
             self.incoming(core, i);
         }
-        for (sub, rx) in &self.queues {
-            for _ in 0..FEED_CHUNK {
+        for q in &self.queues {
+            let sub = &q.id;
+            for i in 0..FEED_CHUNK {
                 if !core.accepts(*sub) {
                     break;
                 }
-                let Ok(s) = rx.try_recv() else { break };
+                let Ok(s) = q.rx.try_recv() else { break };
+                // The chunk's last: more may wait behind it.
+                more |= i + 1 == FEED_CHUNK;
+                q.gate.release(s.payload().len());
                 let payload = s.payload().to_bytes();
                 let source = s.attachment().map(|a| a.to_bytes().to_vec());
                 let source = verified(s.key_expr().as_str(), source, &payload);
@@ -295,6 +378,7 @@ impl Driver {
                 );
             }
         }
+        more
     }
 
     fn incoming<C: Core>(&mut self, core: &mut C, i: Incoming) {
@@ -516,9 +600,7 @@ pub async fn run_with<C: Core>(
     let (mut shutdown_sent, mut busy) = (false, false);
     let mut next_tick = wiring.tick.map(|t| d.origin + t);
     loop {
-        if !busy {
-            d.feed(&mut core);
-        }
+        let more = !busy && d.feed(&mut core);
         if !shutdown_sent && *shutdown.borrow() {
             shutdown_sent = true;
             core.handle(d.now(), Event::Shutdown);
@@ -541,6 +623,8 @@ pub async fn run_with<C: Core>(
             }
             Step::Yield | Step::Busy => tokio::task::yield_now().await,
             Step::Done(o) => return Ok(o),
+            // Messages are still queued: the core sees them before it sleeps.
+            Step::Wait { .. } if more => tokio::task::yield_now().await,
             Step::Wait { until } => {
                 let tick = next_tick.map(|at| Deadline::coarse(at.duration_since(d.origin)));
                 let until = sinsbench_cores::earliest(until, tick);
@@ -617,6 +701,96 @@ mod tests {
                 until: Some(Deadline::coarse(self.deadline)),
             }
         }
+    }
+
+    /// A core that only waits and counts what comes, until `n` or its deadline.
+    struct Count {
+        key: String,
+        n: usize,
+        got: usize,
+        deadline: Duration,
+    }
+
+    impl Core for Count {
+        type Outcome = usize;
+        type Output = std::convert::Infallible;
+        fn wiring(&self) -> Wiring {
+            Wiring {
+                subscriptions: vec![Subscription {
+                    key: self.key.clone(),
+                    kind: SubKind::Queue,
+                }],
+                ..Wiring::default()
+            }
+        }
+        fn handle(&mut self, _now: Now, e: Event<'_>) {
+            if matches!(e, Event::Message { .. }) {
+                self.got += 1;
+            }
+        }
+        fn step(&mut self, now: Now) -> Step<usize> {
+            if self.got == self.n || now.mono > self.deadline {
+                return Step::Done(self.got);
+            }
+            Step::Wait {
+                until: Some(Deadline::coarse(self.deadline)),
+            }
+        }
+    }
+
+    /// A burst that comes while the core waits is read to its end, though the driver
+    /// reads a queue [`FEED_CHUNK`] messages at a time and the burst's wake-ups
+    /// collapse into one: it does not sleep while a queue may hold more.
+    #[test]
+    fn a_burst_that_comes_while_the_core_waits_is_read_to_its_end() {
+        let rt = tokio::runtime::Runtime::new().unwrap();
+        rt.block_on(async {
+            let mut c = zenoh::Config::default();
+            c.insert_json5("listen/endpoints", r#"["tcp/127.0.0.1:0"]"#)
+                .unwrap();
+            c.insert_json5("scouting/multicast/enabled", "false")
+                .unwrap();
+            let session = zenoh::open(c).await.unwrap();
+            let key = "driver-test/burst";
+            let (_tx, rx) = watch::channel(false);
+            let core = Count {
+                key: key.into(),
+                n: 200,
+                got: 0,
+                deadline: Duration::from_secs(5),
+            };
+            let publisher = session.clone();
+            let burst = tokio::spawn(async move {
+                tokio::time::sleep(Duration::from_millis(300)).await;
+                for _ in 0..200 {
+                    publisher.put(key, vec![0u8; 8]).await.unwrap();
+                }
+            });
+            let got = run(&session, core, rx).await.unwrap();
+            burst.await.unwrap();
+            assert_eq!(got, 200);
+            session.close().await.unwrap();
+        });
+    }
+
+    #[test]
+    fn a_queue_holds_at_most_its_bytes_but_always_one_message() {
+        let gate = ByteGate::new(100);
+        assert!(gate.acquire(1000), "one message always fits");
+        gate.release(1000);
+        assert!(gate.acquire(60) && gate.acquire(40));
+        // Full: a callback waits until the driver reads, or is gone.
+        let (g, t0) = (gate.clone(), std::time::Instant::now());
+        let waiting = std::thread::spawn(move || (g.acquire(1), t0.elapsed()));
+        std::thread::sleep(Duration::from_millis(100));
+        gate.release(60);
+        let (got, waited) = waiting.join().unwrap();
+        assert!(got && waited >= Duration::from_millis(100));
+        let g = gate.clone();
+        let waiting = std::thread::spawn(move || g.acquire(100));
+        std::thread::sleep(Duration::from_millis(50));
+        gate.close();
+        assert!(!waiting.join().unwrap(), "the driver is gone");
     }
 
     #[test]

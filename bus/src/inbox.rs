@@ -13,6 +13,10 @@ use std::time::Duration;
 /// The longest a truth callback waits for room in the inbox.
 pub const MAX_TRUTH_WAIT: Duration = Duration::from_secs(2);
 
+/// Bytes of payload an inbox holds, at most (one message always fits): its count alone
+/// would let messages of the largest size a peer may send fill gigabytes.
+pub const MAX_INBOX_BYTES: usize = 64 << 20;
+
 /// A message's payload and the source id it carried.
 pub type Raw = (Vec<u8>, Option<Vec<u8>>);
 
@@ -32,6 +36,8 @@ struct Shared {
 #[derive(Default)]
 struct State {
     messages: Vec<Raw>,
+    /// Bytes of payload held.
+    bytes: usize,
     /// Messages dropped since the last [`TruthInbox::take`].
     dropped: u64,
     /// A wait timed out and the inbox has not been emptied since: do not wait again.
@@ -58,20 +64,24 @@ impl TruthInbox {
     /// counted.
     pub fn push(&self, payload: Vec<u8>, source: Option<Vec<u8>>) {
         let sh = &*self.shared;
+        let n = payload.len();
+        let full = |q: &State| {
+            q.messages.len() >= sh.capacity
+                || (q.bytes > 0 && q.bytes.saturating_add(n) > MAX_INBOX_BYTES)
+        };
         let mut q = sh.queue.lock().unwrap_or_else(|e| e.into_inner());
-        if q.messages.len() >= sh.capacity && !q.stalled && !q.closed {
+        if full(&q) && !q.stalled && !q.closed {
             let (guard, wait) = sh
                 .emptied
-                .wait_timeout_while(q, sh.max_wait, |q| {
-                    q.messages.len() >= sh.capacity && !q.closed
-                })
+                .wait_timeout_while(q, sh.max_wait, |q| full(q) && !q.closed)
                 .unwrap_or_else(|e| e.into_inner());
             q = guard;
             if wait.timed_out() {
                 q.stalled = true;
             }
         }
-        if q.messages.len() < sh.capacity {
+        if !full(&q) {
+            q.bytes += n;
             q.messages.push((payload, source));
         } else {
             q.dropped += 1;
@@ -83,6 +93,7 @@ impl TruthInbox {
     pub fn take(&self) -> (Vec<Raw>, u64) {
         let mut q = self.shared.queue.lock().unwrap_or_else(|e| e.into_inner());
         q.stalled = false;
+        q.bytes = 0;
         let out = (
             std::mem::take(&mut q.messages),
             std::mem::take(&mut q.dropped),
@@ -126,6 +137,19 @@ mod tests {
         assert_eq!((first.len(), dropped), (100, 0));
         let (second, dropped) = inbox.take();
         assert_eq!((second, dropped), (vec![(msg(255), None)], 0));
+    }
+
+    #[test]
+    fn an_inbox_holds_at_most_its_bytes_but_always_one_message() {
+        let inbox = TruthInbox::new(100, Duration::from_millis(20));
+        inbox.push(vec![0; MAX_INBOX_BYTES + 1], None);
+        inbox.push(vec![1], None);
+        let (kept, dropped) = inbox.take();
+        assert_eq!((kept.len(), dropped), (1, 1));
+        inbox.push(vec![0; MAX_INBOX_BYTES / 2], None);
+        inbox.push(vec![0; MAX_INBOX_BYTES / 2], None);
+        inbox.push(vec![2], None);
+        assert_eq!(inbox.take().1, 1);
     }
 
     #[test]

@@ -1044,3 +1044,78 @@ fn a_subscriber_that_never_reads_cannot_hold_a_fast_run() {
     // it (what the peer cost before), with room for a slow machine.
     assert!(wall_s < 45.0, "{wall_s:.1} s");
 }
+
+/// The peak resident set size of process `pid` so far (KiB), while it runs.
+fn peak_rss_kib(pid: u32) -> Option<u64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+}
+
+/// Before the plan, nav-client takes no batch: they wait in its queue, their
+/// publisher held back. A peer that floods the batch key then with the largest
+/// messages a session accepts (60 MiB each, under its own id) for 2 s fills that queue
+/// by its bytes (`sinsbench_bus::driver::SUB_QUEUE_BYTES`, 64 MiB), not by its count
+/// (256 messages, 15 GiB of them): nav-client's peak memory stays under the bound
+/// docs/protocol.md states (512 MiB), and once the plan comes the flood is foreign and
+/// the run ends ok.
+#[test]
+fn a_flood_of_the_largest_messages_before_the_plan_keeps_memory_bounded() {
+    use zenoh::qos::CongestionControl;
+    let run_id = "hostile-big-flood";
+    let dir = temp_dir(run_id);
+    let sc = write_scenario(&dir, "flood.toml", &plan_waiting_for_forger());
+    let (mut procs, ports) = start_services(&sc, &dir, run_id);
+    let nav_pid = procs.get("nav-client").id();
+    // Read all along (the flood and the run are over within the 5 s ready timeout).
+    let watching = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true));
+    let watch = {
+        let watching = watching.clone();
+        std::thread::spawn(move || {
+            let mut peak = 0;
+            while watching.load(std::sync::atomic::Ordering::Relaxed) {
+                peak = peak.max(peak_rss_kib(nav_pid).unwrap_or(0));
+                std::thread::sleep(Duration::from_millis(10));
+            }
+            peak
+        })
+    };
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let (s, sent) = rt.block_on(async {
+        let (s, keys) = attacker(&ports, run_id, &["nav-client"]).await;
+        let big = vec![0x5au8; 60 << 20];
+        let own = s.zid().to_string().into_bytes();
+        let (mut sent, t0) = (0u64, Instant::now());
+        while t0.elapsed() < Duration::from_secs(2) {
+            // Without blocking: what the held-back transport cannot take is the
+            // attacker's own loss.
+            s.put(keys.imu_batch(), big.clone())
+                .attachment(own.clone())
+                .congestion_control(CongestionControl::Drop)
+                .await
+                .unwrap();
+            sent += 1;
+        }
+        let token = s
+            .liveliness()
+            .declare_token(keys.alive("forger"))
+            .await
+            .unwrap();
+        std::mem::forget(token); // up until the session closes
+        (s, sent)
+    });
+    let status = wait_bounded(procs.get("nav-client"), Duration::from_secs(60));
+    watching.store(false, std::sync::atomic::Ordering::Relaxed);
+    let peak = watch.join().unwrap();
+    rt.block_on(async { s.close().await.unwrap() });
+    eprintln!("nav-client's peak RSS {peak} KiB after {sent} puts of 60 MiB");
+    let r = report(&dir);
+    assert!(status.success(), "{}", r["status"]);
+    assert_complete(&r);
+    assert!(
+        peak < 512 * 1024,
+        "nav-client's peak RSS {peak} KiB after {sent} puts of 60 MiB"
+    );
+}
