@@ -52,6 +52,21 @@ const FLOOR_SIGMA: [f64; N_STATE] = [1e-8, 1e-8, 1e-9, 1e-9, 1e-10, 1e-10, 1e-10
 /// the record sees to 2 µs moves by `tau (2 µs / 10 ms)^2`, below 1e-4 ns.
 pub const DELAY_PRIOR_S: f64 = 0.01;
 
+/// 1σ of the broad prior each other kind of parameter is judged against (SI): a
+/// parameter or combination is observed where the record, not this prior, sets it
+/// (docs/physics.md#model-fit). Far beyond any instrument of the field: 1 m/s² (0.1 g)
+/// of accelerometer bias, 0.01 rad/s (2 000 deg/h) of gyro bias, 10 % of scale factor,
+/// 0.1 rad of misalignment, mount or axis zero.
+pub const ACCEL_BIAS_PRIOR_MPS2: f64 = 1.0;
+pub const GYRO_BIAS_PRIOR_RAD_S: f64 = 0.01;
+pub const SCALE_FACTOR_PRIOR: f64 = 0.1;
+pub const ANGLE_PRIOR_RAD: f64 = 0.1;
+
+/// A direction is observed when the record's information on it is at least this many
+/// times its prior's: its posterior variance at most a quarter of its prior variance
+/// (its 1σ halved by the record).
+pub const OBSERVED_GAIN: f64 = 3.0;
+
 /// Relative eigenvalue (of the normalised information matrix) below which a
 /// direction of the parameters counts as unobservable. A true null direction comes out
 /// at rounding, ~1e-16 of the largest; the weakest real one met (a cross-roll gyro's
@@ -159,6 +174,19 @@ pub struct Param {
 }
 
 impl Param {
+    /// The 1σ of the prior it is judged against (SI; a delay's also enters the fit).
+    pub fn prior_sigma(&self) -> f64 {
+        match (self.kind, self.triad) {
+            (ParamKind::Delay, _) => DELAY_PRIOR_S,
+            (ParamKind::Bias, Triad::Accel) => ACCEL_BIAS_PRIOR_MPS2,
+            (ParamKind::Bias, Triad::Gyro) => GYRO_BIAS_PRIOR_RAD_S,
+            (ParamKind::ScaleFactor, _) => SCALE_FACTOR_PRIOR,
+            (ParamKind::Misalignment(_) | ParamKind::Mount | ParamKind::AxisZero, _) => {
+                ANGLE_PRIOR_RAD
+            }
+        }
+    }
+
     /// The name in reports: `tau_a1`, `b_g2`, `k_a3`...
     pub fn name(&self) -> String {
         let k = match self.kind {
@@ -437,6 +465,7 @@ pub fn fit(
             .iter()
             .any(|p| matches!(p.kind, ParamKind::Misalignment(_))),
     };
+    let prior_var = DVector::from_fn(np, |i, _| params[i].prior_sigma().powi(2));
     let mut theta = Theta::default();
     let mut iterations = 0;
     let mut converged = false;
@@ -458,7 +487,7 @@ pub fn fit(
             return Err(EstimateError::NotFinite(iterations));
         }
         // What the record observes: rank, conditioning, the unobserved directions.
-        let solved = solve(&normal.n);
+        let solved = solve(&normal.n, &prior_var, OBSERVED_GAIN);
         null = solved.null;
         scale = solved.scale;
         rank = solved.rank;
@@ -474,7 +503,8 @@ pub fn fit(
                 y[i] -= theta.get(p) / (DELAY_PRIOR_S * DELAY_PRIOR_S);
             }
         }
-        cov = solve(&n).cov;
+        // (The prior is in `n` here: every direction it holds is solved for.)
+        cov = solve(&n, &prior_var, 0.0).cov;
         let dx = &cov * &y;
         theta.add(&params, &dx);
         converged = params.iter().enumerate().all(|(i, p)| {
@@ -494,17 +524,15 @@ pub fn fit(
     }
     // `a . theta` is observed when `a` lies in the range of the information matrix:
     // in the normalised coordinates `S a` is orthogonal to every unobserved direction.
-    // A delay combination is observed only where the record, not the prior, sets it:
-    // its 1σ at most half the prior's.
+    // And only where the record, not the prior, sets it: its 1σ at most half the
+    // prior's (docs/physics.md#model-fit).
     let data_bound = |a: &DVector<f64>| -> bool {
-        let delays = a
+        let prior = a
             .iter()
-            .zip(&params)
-            .filter(|(c, p)| **c != 0.0 && p.kind == ParamKind::Delay)
-            .map(|(c, _)| c * c)
+            .zip(prior_var.iter())
+            .map(|(c, v)| c * c * v)
             .sum::<f64>();
-        delays == 0.0
-            || (a.transpose() * &cov * a)[(0, 0)].max(0.0) <= 0.25 * DELAY_PRIOR_S.powi(2) * delays
+        (a.transpose() * &cov * a)[(0, 0)].max(0.0) * (1.0 + OBSERVED_GAIN) <= prior
     };
     let estimable = |a: &DVector<f64>| -> bool {
         if !data_bound(a)
@@ -565,11 +593,15 @@ pub fn fit(
                     v[i]
                 }
             });
-            let m = v.amax();
+            // Its largest component +1 (an eigenvector's sign is arbitrary).
+            let m = v
+                .iter()
+                .copied()
+                .fold(0.0_f64, |m, c| if c.abs() > m.abs() { c } else { m });
             params
                 .iter()
                 .zip(v.iter())
-                .filter(|(_, c)| c.abs() > 1e-3 * m)
+                .filter(|(_, c)| c.abs() > 1e-3 * m.abs())
                 .map(|(p, c)| (*p, c / m))
                 .collect()
         })
@@ -597,17 +629,32 @@ struct Solved {
     /// Unobserved directions (unit vectors), in the normalised coordinates
     /// `theta_n = S^-1 theta`.
     null: Vec<DVector<f64>>,
-    /// `S`: the inverse square roots of the information's diagonal (0: none).
+    /// `S`: the inverse square roots of the diagonal the information is normalised
+    /// by (0: none).
     scale: DVector<f64>,
     rank: usize,
     condition: f64,
 }
 
-fn solve(n: &DMatrix<f64>) -> Solved {
+/// The pseudo-inverse of the information `n` over the directions it observes, judged
+/// against the parameters' prior variances `prior_var` (docs/physics.md#model-fit).
+///
+/// The parameters' units span many decades, so `n` is normalised first, each
+/// parameter by the larger of its information and its prior's (`1 / prior_var`): a
+/// parameter the record sees normalises to unit diagonal, and one it sees only at
+/// rounding stays at rounding, instead of being scaled up to look observed. A
+/// direction (an eigenvector) is observed when its eigenvalue is above rounding of the
+/// largest and its information is at least `gain` times its prior's
+/// ([`OBSERVED_GAIN`] to judge the record alone).
+fn solve(n: &DMatrix<f64>, prior_var: &DVector<f64>, gain: f64) -> Solved {
     let np = n.nrows();
-    // Normalise to unit diagonal: the parameters' units span many decades.
     let scale = DVector::from_fn(np, |i, _| {
-        let d = n[(i, i)];
+        let prior_info = if prior_var[i] > 0.0 {
+            1.0 / prior_var[i]
+        } else {
+            0.0
+        };
+        let d = n[(i, i)].max(0.0) + prior_info;
         if d > 0.0 { 1.0 / d.sqrt() } else { 0.0 }
     });
     let nn = DMatrix::from_fn(np, np, |i, j| scale[i] * n[(i, j)] * scale[j]);
@@ -618,7 +665,13 @@ fn solve(n: &DMatrix<f64>) -> Solved {
     let (mut rank, mut min) = (0, f64::INFINITY);
     for (k, &l) in eig.eigenvalues.iter().enumerate() {
         let v = eig.eigenvectors.column(k).into_owned();
-        if max > 0.0 && l > RANK_THRESHOLD * max {
+        // The prior's information on this direction (`a = S v` in SI): `l` is the
+        // record's.
+        let prior_info: f64 = (0..np)
+            .filter(|&i| prior_var[i] > 0.0)
+            .map(|i| (v[i] * scale[i]).powi(2) / prior_var[i])
+            .sum();
+        if max > 0.0 && l > RANK_THRESHOLD * max && l >= gain * prior_info {
             inv += &v * v.transpose() / l;
             rank += 1;
             min = min.min(l);
@@ -787,6 +840,56 @@ mod tests {
         // (7e-5 rad/s): observed, but a thousand times less well than the others.
         let s1 = param(&f, "tau_g1").sigma.unwrap();
         assert!(s1 > 1e3 * param(&f, "tau_g2").sigma.unwrap(), "{s1}");
+    }
+
+    /// The single roll about North of [`ROLL`] with the IMU mounted turned 90° about
+    /// its axis 1, so that its axis 3 lies along the roll axis: the turn is not exact in
+    /// floating point (cos 90° = 6e-17), the rolled axis keeps a component across the
+    /// roll at rounding, and its accelerometer's delay gets information at rounding. It
+    /// is as unobservable as on an exact axis (docs/physics.md#model-fit: a direction is
+    /// observed where the record, not the prior, sets it).
+    fn turned_roll() -> String {
+        ROLL.replace(
+            "[table]\n",
+            "[table]\n        [table.mount]\n        euler_zyx_deg = [0.0, 0.0, 90.0]\n",
+        )
+    }
+
+    #[test]
+    fn a_roll_axis_reached_by_a_turn_is_as_unobservable_as_an_exact_one() {
+        let plan = Arc::new(
+            BenchConfig::from_toml(&turned_roll())
+                .unwrap()
+                .to_plan()
+                .unwrap(),
+        );
+        let imu = ImuConfig::from_toml(
+            "rate_hz = 500\naccel_delay_ns = [600000, -200000, 0]\ngyro_delay_ns = [0, 0, 150000]",
+        )
+        .unwrap()
+        .to_params()
+        .unwrap();
+        let opts = NavOptions {
+            estimate: Some(EstimatorOptions::default()),
+            ..NavOptions::default()
+        };
+        let (report, _) = run_in_process(plan, imu, opts, 0.0, &Identity::default());
+        let f = report.predicted.model_fit.expect("asked for");
+        assert!(f.error.is_none() && f.converged, "{f:?}");
+        assert_eq!(f.rank, 11, "{f:?}");
+        assert_eq!(f.unobservable, vec!["+1.000 tau_a3".to_string()], "{f:?}");
+        assert!(!param(&f, "tau_a3").observable);
+        for (name, truth_ns) in [
+            ("tau_a1", 600_000.0),
+            ("tau_a2", -200_000.0),
+            ("tau_g3", 150_000.0),
+        ] {
+            let v = param(&f, name).value.unwrap();
+            assert!(
+                (v - truth_ns).abs() < 1.0,
+                "{name}: {v} ns against {truth_ns}"
+            );
+        }
     }
 
     /// docs/physics.md#model-fit: with white noise the weights are the noise's, so the
