@@ -50,6 +50,10 @@ pub const INBOX: usize = sinsbench_stream::MAX_TRUTH_INBOX;
 /// Replies to one get, at most (the rest are not read).
 pub const MAX_REPLIES: usize = 1024;
 
+/// How often a waiting core's unmatched publishers are looked at again
+/// ([`Driver::recheck_matching`]).
+pub const MATCH_RECHECK: std::time::Duration = std::time::Duration::from_millis(250);
+
 /// A declaration the driver could not make.
 #[derive(Debug, thiserror::Error)]
 #[error("zenoh: {what}: {error}")]
@@ -172,6 +176,10 @@ impl Tx {
 /// (Fields drop in this order: a matching listener before its publisher.)
 struct Driver {
     _listeners: Vec<zenoh::matching::MatchingListener<()>>,
+    /// The watched publishers and whether the core was last told they match.
+    watched: Vec<(Id, bool)>,
+    /// When the unmatched ones were last looked at again.
+    rechecked: Instant,
     publishers: Vec<zenoh::pubsub::Publisher<'static>>,
     queues: Vec<SubQueue>,
     inboxes: Vec<(Id, String, TruthInbox)>,
@@ -197,6 +205,8 @@ impl Driver {
         let (queue, rx) = sync_channel(QUEUE);
         let mut d = Driver {
             _listeners: Vec::new(),
+            watched: Vec::new(),
+            rechecked: Instant::now(),
             publishers: Vec::new(),
             queues: Vec::new(),
             inboxes: Vec::new(),
@@ -320,6 +330,7 @@ impl Driver {
                 .await
                 .map_err(err(format!("the subscribers of {}", p.key)))?;
             self.tx.send(Incoming::Matched(id, status.matching()));
+            self.watched.push((id, false));
         }
         self.publishers.push(publisher);
         Ok(())
@@ -395,6 +406,9 @@ impl Driver {
                 )
             }
             Incoming::Matched(publisher, matched) => {
+                if let Some(w) = self.watched.iter_mut().find(|(id, _)| *id == publisher) {
+                    w.1 = matched;
+                }
                 core.handle(now, Event::Matched { publisher, matched })
             }
             Incoming::Query(queryable, query, q) => {
@@ -550,6 +564,36 @@ impl Driver {
         });
     }
 
+    /// Asks Zenoh again whether each watched publisher that does not match now does,
+    /// and tells the core when it does: a match its listener did not report (seen at
+    /// start-up, rarely: the table then waits its whole ready timeout for a consumer
+    /// that is there) is caught within [`MATCH_RECHECK`].
+    async fn recheck_matching<C: Core>(&mut self, core: &mut C) {
+        if self.rechecked.elapsed() < MATCH_RECHECK {
+            return;
+        }
+        self.rechecked = Instant::now();
+        for k in 0..self.watched.len() {
+            let (id, matched) = self.watched[k];
+            if matched {
+                continue;
+            }
+            let Some(p) = self.publishers.get(id) else {
+                continue;
+            };
+            if p.matching_status().await.is_ok_and(|s| s.matching()) {
+                self.watched[k].1 = true;
+                core.handle(
+                    self.now(),
+                    Event::Matched {
+                        publisher: id,
+                        matched: true,
+                    },
+                );
+            }
+        }
+    }
+
     /// Waits for an event, the core's deadline or the next tick, whichever is first.
     async fn wait(
         &self,
@@ -627,8 +671,16 @@ pub async fn run_with<C: Core>(
             Step::Wait { .. } if more => tokio::task::yield_now().await,
             Step::Wait { until } => {
                 let tick = next_tick.map(|at| Deadline::coarse(at.duration_since(d.origin)));
-                let until = sinsbench_cores::earliest(until, tick);
+                let mut until = sinsbench_cores::earliest(until, tick);
+                let unmatched = d.watched.iter().any(|(_, m)| !m);
+                if unmatched {
+                    let at = (d.rechecked + MATCH_RECHECK).duration_since(d.origin);
+                    until = sinsbench_cores::earliest(until, Some(Deadline::coarse(at)));
+                }
                 d.wait(until, &mut shutdown, !shutdown_sent).await;
+                if unmatched {
+                    d.recheck_matching(&mut core).await;
+                }
             }
         }
     }

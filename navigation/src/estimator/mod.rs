@@ -62,9 +62,9 @@ pub const GYRO_BIAS_PRIOR_RAD_S: f64 = 0.01;
 pub const SCALE_FACTOR_PRIOR: f64 = 0.1;
 pub const ANGLE_PRIOR_RAD: f64 = 0.1;
 
-/// A direction is observed when the record's information on it is at least this many
-/// times its prior's: its posterior variance at most a quarter of its prior variance
-/// (its 1σ halved by the record).
+/// A parameter or combination is reported (observable) when the record's information
+/// on it is at least this many times its prior's: its variance at most a quarter of its
+/// prior variance (its 1σ halved by the record).
 pub const OBSERVED_GAIN: f64 = 3.0;
 
 /// Relative eigenvalue (of the normalised information matrix) below which a
@@ -487,7 +487,7 @@ pub fn fit(
             return Err(EstimateError::NotFinite(iterations));
         }
         // What the record observes: rank, conditioning, the unobserved directions.
-        let solved = solve(&normal.n, &prior_var, OBSERVED_GAIN);
+        let solved = solve(&normal.n, &prior_var);
         null = solved.null;
         scale = solved.scale;
         rank = solved.rank;
@@ -503,8 +503,7 @@ pub fn fit(
                 y[i] -= theta.get(p) / (DELAY_PRIOR_S * DELAY_PRIOR_S);
             }
         }
-        // (The prior is in `n` here: every direction it holds is solved for.)
-        cov = solve(&n, &prior_var, 0.0).cov;
+        cov = solve(&n, &prior_var).cov;
         let dx = &cov * &y;
         theta.add(&params, &dx);
         converged = params.iter().enumerate().all(|(i, p)| {
@@ -643,10 +642,10 @@ struct Solved {
 /// parameter by the larger of its information and its prior's (`1 / prior_var`): a
 /// parameter the record sees normalises to unit diagonal, and one it sees only at
 /// rounding stays at rounding, instead of being scaled up to look observed. A
-/// direction (an eigenvector) is observed when its eigenvalue is above rounding of the
-/// largest and its information is at least `gain` times its prior's
-/// ([`OBSERVED_GAIN`] to judge the record alone).
-fn solve(n: &DMatrix<f64>, prior_var: &DVector<f64>, gain: f64) -> Solved {
+/// direction (an eigenvector) is unobserved when its eigenvalue is below
+/// [`RANK_THRESHOLD`] of the largest: the record's information on it is at rounding,
+/// or below that fraction of its prior's.
+fn solve(n: &DMatrix<f64>, prior_var: &DVector<f64>) -> Solved {
     let np = n.nrows();
     let scale = DVector::from_fn(np, |i, _| {
         let prior_info = if prior_var[i] > 0.0 {
@@ -654,7 +653,7 @@ fn solve(n: &DMatrix<f64>, prior_var: &DVector<f64>, gain: f64) -> Solved {
         } else {
             0.0
         };
-        let d = n[(i, i)].max(0.0) + prior_info;
+        let d = n[(i, i)].max(prior_info);
         if d > 0.0 { 1.0 / d.sqrt() } else { 0.0 }
     });
     let nn = DMatrix::from_fn(np, np, |i, j| scale[i] * n[(i, j)] * scale[j]);
@@ -665,13 +664,7 @@ fn solve(n: &DMatrix<f64>, prior_var: &DVector<f64>, gain: f64) -> Solved {
     let (mut rank, mut min) = (0, f64::INFINITY);
     for (k, &l) in eig.eigenvalues.iter().enumerate() {
         let v = eig.eigenvectors.column(k).into_owned();
-        // The prior's information on this direction (`a = S v` in SI): `l` is the
-        // record's.
-        let prior_info: f64 = (0..np)
-            .filter(|&i| prior_var[i] > 0.0)
-            .map(|i| (v[i] * scale[i]).powi(2) / prior_var[i])
-            .sum();
-        if max > 0.0 && l > RANK_THRESHOLD * max && l >= gain * prior_info {
+        if max > 0.0 && l > RANK_THRESHOLD * max {
             inv += &v * v.transpose() / l;
             rank += 1;
             min = min.min(l);
