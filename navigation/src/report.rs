@@ -322,7 +322,8 @@ pub struct ModelFit {
     /// model describes the IMU; far below 1 without noise, where the 1σ are floors).
     pub chi2_per_dof: f64,
     /// Rank of the information matrix among `parameters.len()`, and its condition
-    /// number (normalised to unit diagonal) over the observed directions.
+    /// number over the observed directions (each parameter normalised by the larger of
+    /// its information and its prior's: docs/physics.md#model-fit).
     pub rank: usize,
     pub condition_number: Option<f64>,
     pub parameters: Vec<FittedParameter>,
