@@ -573,6 +573,10 @@ impl Driver {
             return;
         }
         self.rechecked = Instant::now();
+        // What the listeners did report first.
+        while let Ok(i) = self.rx.try_recv() {
+            self.incoming(core, i);
+        }
         for k in 0..self.watched.len() {
             let (id, matched) = self.watched[k];
             if matched {
@@ -582,6 +586,10 @@ impl Driver {
                 continue;
             };
             if p.matching_status().await.is_ok_and(|s| s.matching()) {
+                tracing::warn!(
+                    "{} has a subscriber its matching listener did not report (seen on a re-check)",
+                    p.key_expr()
+                );
                 self.watched[k].1 = true;
                 core.handle(
                     self.now(),
