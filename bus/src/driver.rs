@@ -50,8 +50,8 @@ pub const INBOX: usize = sinsbench_stream::MAX_TRUTH_INBOX;
 /// Replies to one get, at most (the rest are not read).
 pub const MAX_REPLIES: usize = 1024;
 
-/// How often a waiting core's unmatched publishers are looked at again
-/// ([`Driver::recheck_matching`]).
+/// How often a waiting core's unmatched publishers are looked at again: a match their
+/// listener did not report is then told to the core all the same.
 pub const MATCH_RECHECK: std::time::Duration = std::time::Duration::from_millis(250);
 
 /// A declaration the driver could not make.
