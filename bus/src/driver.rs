@@ -763,6 +763,16 @@ mod tests {
         }
     }
 
+    /// A session of its own on `tcp/127.0.0.1:0`, no scouting.
+    async fn local_session() -> zenoh::Session {
+        let mut c = zenoh::Config::default();
+        c.insert_json5("listen/endpoints", r#"["tcp/127.0.0.1:0"]"#)
+            .unwrap();
+        c.insert_json5("scouting/multicast/enabled", "false")
+            .unwrap();
+        zenoh::open(c).await.unwrap()
+    }
+
     /// A core that only waits and counts what comes, until `n` or its deadline.
     struct Count {
         key: String,
@@ -805,12 +815,7 @@ mod tests {
     fn a_burst_that_comes_while_the_core_waits_is_read_to_its_end() {
         let rt = tokio::runtime::Runtime::new().unwrap();
         rt.block_on(async {
-            let mut c = zenoh::Config::default();
-            c.insert_json5("listen/endpoints", r#"["tcp/127.0.0.1:0"]"#)
-                .unwrap();
-            c.insert_json5("scouting/multicast/enabled", "false")
-                .unwrap();
-            let session = zenoh::open(c).await.unwrap();
+            let session = local_session().await;
             let key = "driver-test/burst";
             let (_tx, rx) = watch::channel(false);
             let core = Count {
@@ -857,12 +862,7 @@ mod tests {
     fn a_core_publishes_and_hears_its_own_messages_in_order_over_zenoh() {
         let rt = tokio::runtime::Runtime::new().unwrap();
         rt.block_on(async {
-            let mut c = zenoh::Config::default();
-            c.insert_json5("listen/endpoints", r#"["tcp/127.0.0.1:0"]"#)
-                .unwrap();
-            c.insert_json5("scouting/multicast/enabled", "false")
-                .unwrap();
-            let session = zenoh::open(c).await.unwrap();
+            let session = local_session().await;
             let (_tx, rx) = watch::channel(false);
             let core = Echo {
                 key: "driver-test/echo".into(),

@@ -872,6 +872,8 @@ mod tests {
         assert_eq!(f.rank, 11, "{f:?}");
         assert_eq!(f.unobservable, vec!["+1.000 tau_a3".to_string()], "{f:?}");
         assert!(!param(&f, "tau_a3").observable);
+        // 1 ns, as on the exact axis above: the fit's target without noise (the linear
+        // model agrees with the full SINS to ~1e-7 relative, 0.1 ns at these delays).
         for (name, truth_ns) in [
             ("tau_a1", 600_000.0),
             ("tau_a2", -200_000.0),
