@@ -1,7 +1,7 @@
 # Secure topology, added on top of compose.yaml:
 #   docker compose -f compose.yaml -f compose.secure.yaml up --exit-code-from nav-client
-# A Zenoh router (a session in router mode) is the only listener: it serves TLS,
-# authenticates every process by user/password (HMAC challenge, inside TLS) and
+# A Zenoh router (a session in router mode) is the only listener: it serves QUIC (TLS
+# 1.3), authenticates every process by user/password (HMAC challenge, inside TLS) and
 # enforces an access-control list (Zenoh enforces ACLs at routers). The services are
 # clients of the router, so every message crosses it. SECURE_CONFIG is a host folder
 # holding the per-process Zenoh configs, the test certificate, its key and the password

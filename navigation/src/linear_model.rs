@@ -25,8 +25,9 @@
 //! whose first-order term is docs/physics.md#delay-model's `-T_a d/dt f_p`, `-T_g d/dt omega_p`.
 //! Integration: classical Runge–Kutta at the IMU interval.
 
-use nalgebra::{SVector, Vector3};
+use nalgebra::{Rotation3, SVector, Vector3};
 use sins_core::earth::{self, EARTH_RATE_RAD_S};
+use sins_core::rotation::rotation_vector;
 use sinsbench_motion::truth::Sensed;
 use sinsbench_motion::{Plan, Truth};
 
@@ -347,20 +348,36 @@ impl LinearErrorModel {
         }
     }
 
+    /// The position angle `dtheta = [-dr_N/R_N, dr_E/R_E, dr_E tan(lat)/R_E]` of a
+    /// position error: the ENU frame at the computed position is the true one turned
+    /// by `-dtheta`.
+    fn position_angle(&self, de: f64, dn: f64) -> Vector3<f64> {
+        Vector3::new(
+            -dn / self.r_north,
+            de / self.r_east,
+            de * self.tan_lat / self.r_east,
+        )
+    }
+
     /// The state matching measured errors against the truth: position and horizontal
-    /// velocity as they are, `psi = phi - dtheta` (the inverse of
-    /// [`Self::att_err_enu_rad`]).
+    /// velocity as they are, and `psi` from `exp([phi x]) = exp([dtheta x]) exp([psi x])`
+    /// (the inverse of [`Self::att_err_enu_rad`]), exactly: the sum `psi = phi - dtheta`
+    /// leaves out `dtheta x phi / 2`, whose change over an epoch is half the sensor
+    /// error's turn into the computed frame, 1e-10 rad over 0.1 s at 60 m and 300 ppm
+    /// of gyro scale factor.
     pub fn state_of(&self, e: &crate::errors::NavErrors) -> [f64; 7] {
         let (de, dn) = (e.pos_err_enu_m.x, e.pos_err_enu_m.y);
-        let a = e.att_err_enu_rad;
+        let dth = self.position_angle(de, dn);
+        let psi =
+            rotation_vector((Rotation3::new(-dth) * Rotation3::new(e.att_err_enu_rad)).matrix());
         [
             de,
             dn,
             e.vel_err_enu_mps.x,
             e.vel_err_enu_mps.y,
-            a.x + dn / self.r_north,
-            a.y - de / self.r_east,
-            a.z - de * self.tan_lat / self.r_east,
+            psi.x,
+            psi.y,
+            psi.z,
         ]
     }
 
@@ -374,14 +391,12 @@ impl LinearErrorModel {
         Vector3::new(self.x[0], self.x[1], 0.0)
     }
 
-    /// Predicted attitude error against the true ENU frame, `psi + dtheta`.
+    /// Predicted attitude error against the true ENU frame: `phi` with
+    /// `exp([phi x]) = exp([dtheta x]) exp([psi x])` (to first order `psi + dtheta`).
     pub fn att_err_enu_rad(&self) -> Vector3<f64> {
-        let (de, dn) = (self.x[0], self.x[1]);
-        Vector3::new(
-            self.x[4] - dn / self.r_north,
-            self.x[5] + de / self.r_east,
-            self.x[6] + de * self.tan_lat / self.r_east,
-        )
+        let dth = self.position_angle(self.x[0], self.x[1]);
+        let psi = Vector3::new(self.x[4], self.x[5], self.x[6]);
+        rotation_vector((Rotation3::new(dth) * Rotation3::new(psi)).matrix())
     }
 }
 

@@ -234,14 +234,21 @@ fn secure_material(dir: &Path) -> String {
         0,
         "router.key readable by others"
     );
+    // The default link is QUIC (TLS 1.3 through quinn): Zenoh 1.10's TLS-over-TCP link
+    // is unsound under load (docs/deployment.md, "Known defect of the TLS link").
+    let router = std::fs::read_to_string(dir.join("router.json5")).unwrap();
+    assert!(
+        router.contains("\"quic/0.0.0.0:7447\""),
+        "the secure router does not listen on QUIC:\n{router}"
+    );
     format!("{}:{}", meta.uid(), meta.gid())
 }
 
 #[test]
 #[ignore = "needs a Docker engine; .ci/run runs it with --ignored"]
 fn tls_and_acl_keep_a_forged_imu_publisher_out() {
-    // The secure topology (compose.yaml + compose.secure.yaml): TLS router, user/password
-    // per process, ACL. An intruder in its own container, with valid credentials and
+    // The secure topology (compose.yaml + compose.secure.yaml): a router on QUIC (TLS
+    // 1.3), user/password per process, ACL. An intruder in its own container, with valid credentials and
     // network access but no rights, puts forged IMU batches on the run's IMU key for
     // the whole run. The router must drop them: nav-client sees no foreign message, and
     // its report is the undisturbed one — the same numbers, to the last digit, as the
@@ -281,9 +288,8 @@ fn tls_and_acl_keep_a_forged_imu_publisher_out() {
         c.args(["-f", "compose.yaml", "-f", "compose.secure.yaml"])
             .env("SECURE_CONFIG", &config)
             .env("SINSBENCH_USER", &user)
-            // Each process's link events (opened, closed, why): Zenoh's TLS link is
-            // unsound under load (docs/deployment.md, "Known defect of the TLS link"),
-            // and a failure here must show which link went and why.
+            // Each process's link events (opened, closed, why): a failure here must
+            // show which link went and why.
             .env(
                 "RUST_LOG",
                 "warn,zenoh_transport::unicast::manager=debug,zenoh_transport::unicast::universal=debug",

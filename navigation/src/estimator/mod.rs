@@ -914,6 +914,83 @@ mod tests {
         }
     }
 
+    /// The plan of scenarios/model_fit_three_roll.toml: three rolls, each about one
+    /// instrument axis, between holds.
+    fn three_roll_plan() -> Arc<Plan> {
+        let text = include_str!("../../../scenarios/model_fit_three_roll.toml");
+        let (bench, _) = text.split_once("\n[imu]\n").unwrap();
+        Arc::new(BenchConfig::from_toml(bench).unwrap().to_plan().unwrap())
+    }
+
+    fn fit_three_roll(imu: &str, est: EstimatorOptions) -> crate::report::ModelFit {
+        let imu = ImuConfig::from_toml(imu).unwrap().to_params().unwrap();
+        let opts = NavOptions {
+            estimate: Some(est),
+            ..NavOptions::default()
+        };
+        let (report, _) = run_in_process(three_roll_plan(), imu, opts, 0.0, &Identity::default());
+        report.predicted.model_fit.expect("asked for")
+    }
+
+    /// Scale-factor errors of a few hundred ppm on both triads, no noise, the six
+    /// scale factors fitted with the delays and biases: the gyros' scale factors turn
+    /// the attitude error by ~2 mrad a turn and the accelerometers' put ~3e-3 m/s² on
+    /// gravity, so the second-order terms of docs/physics.md#model-fit carry both. The
+    /// record is the full nonlinear SINS; the fit must find every delay to 1 ns (its
+    /// no-noise target) and end near its noise-free residual (chi2/dof <= 1: without
+    /// noise the weights are the floors of `FLOOR_SIGMA`, which bound what the model
+    /// leaves out).
+    #[test]
+    fn scale_factors_on_both_triads_are_fitted_with_the_delays() {
+        let imu = "rate_hz = 1000\naccel_delay_ns = [640000, -180000, 1250000]\n\
+                   gyro_delay_ns = [-90000, 270000, 40000]\n\
+                   [accel_errors]\nscale_factor_ppm = [300.0, -250.0, 420.0]\n\
+                   bias_mps2 = [1e-4, -1e-4, 5e-5]\n\
+                   [gyro_errors]\nscale_factor_ppm = [-350.0, 280.0, 310.0]\n\
+                   bias_deg_h = [0.01, -0.01, 0.005]";
+        let f = fit_three_roll(
+            imu,
+            EstimatorOptions {
+                scale_factors: true,
+                max_iterations: 20,
+                ..EstimatorOptions::default()
+            },
+        );
+        assert!(f.error.is_none() && f.converged, "{f:?}");
+        assert_eq!((f.rank, f.parameters.len()), (18, 18), "{f:?}");
+        assert!(f.chi2_per_dof <= 1.0, "chi2/dof {}: {f:?}", f.chi2_per_dof);
+        for (name, truth_ns) in [
+            ("tau_a1", 640_000.0),
+            ("tau_a2", -180_000.0),
+            ("tau_a3", 1_250_000.0),
+            ("tau_g1", -90_000.0),
+            ("tau_g2", 270_000.0),
+            ("tau_g3", 40_000.0),
+        ] {
+            let v = param(&f, name).value.unwrap();
+            assert!(
+                (v - truth_ns).abs() < 1.0,
+                "{name}: {v} ns against {truth_ns}: {f:?}"
+            );
+        }
+        // The scale factors, in ppm: within 3 of their reported 1σ (the floors').
+        for (name, truth) in [
+            ("k_a1", 300.0),
+            ("k_a2", -250.0),
+            ("k_a3", 420.0),
+            ("k_g1", -350.0),
+            ("k_g2", 280.0),
+            ("k_g3", 310.0),
+        ] {
+            let p = param(&f, name);
+            let (v, s) = (p.value.unwrap(), p.sigma.unwrap());
+            assert!(
+                (v - truth).abs() < 3.0 * s,
+                "{name}: {v} ± {s} ppm against {truth}"
+            );
+        }
+    }
+
     #[test]
     fn a_record_is_bounded_and_skips_missing_samples() {
         let mut r = ErrorRecord::new(0, 10);

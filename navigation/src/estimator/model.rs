@@ -57,9 +57,9 @@ pub(super) struct Inputs {
     pub(super) u: DMatrix<f64>,
     /// `nav_from_body` at that time (for the noise).
     pub(super) c: Matrix3<f64>,
-    /// The Up component of column 0's `df` (the model has no vertical channel, the
-    /// second-order terms need it).
-    pub(super) df_up: f64,
+    /// The Up component of each column's `df` (the model has no vertical channel, the
+    /// second-order terms and their derivatives need it).
+    pub(super) df_up: Vec<f64>,
     /// The alignment parameters' turn axes at that time (`Model::turns_into`).
     pub(super) turns: Vec<Vector3<f64>>,
     /// Per parameter, the derivative of the IMU's own sensed values along its
@@ -75,7 +75,7 @@ impl Inputs {
         Self {
             u: DMatrix::zeros(N_INPUT, 1 + params),
             c: Matrix3::identity(),
-            df_up: 0.0,
+            df_up: vec![0.0; 1 + params],
             turns: Vec::with_capacity(params),
             sens_now: Vec::with_capacity(params),
             sens_delayed: vec![[0.0; 6]; params],
@@ -161,6 +161,7 @@ impl Model<'_> {
             }
         }
         let u = &mut out.u;
+        let up = &mut out.df_up;
         // The errors in body axes: gyro 0..3, accelerometer 3..6; the sensor matrix
         // `M = I + diag(scale) + m` acts on the delayed values (docs/physics.md#misalignment).
         let err: [f64; 6] = std::array::from_fn(|k| {
@@ -177,7 +178,7 @@ impl Model<'_> {
         }
         let df = c * df_b;
         let nu = c * nu_b;
-        put(u, 0, &df, &nu);
+        put(u, up, 0, &df, &nu);
         for (j, p) in self.params.iter().enumerate() {
             let ch = p.channel();
             let d = match p.kind {
@@ -195,8 +196,8 @@ impl Model<'_> {
                     });
                     let zero = Vector3::zeros();
                     match p.triad {
-                        Triad::Gyro => put(u, 1 + j, &zero, &col),
-                        Triad::Accel => put(u, 1 + j, &col, &zero),
+                        Triad::Gyro => put(u, up, 1 + j, &zero, &col),
+                        Triad::Accel => put(u, up, 1 + j, &col, &zero),
                     }
                     continue;
                 }
@@ -230,19 +231,18 @@ impl Model<'_> {
                     let a = out.turns[j];
                     let dnu = a.cross(&nu) + c * Vector3::new(de[0], de[1], de[2]);
                     let ddf = a.cross(&df) + c * Vector3::new(de[3], de[4], de[5]);
-                    put(u, 1 + j, &ddf, &dnu);
+                    put(u, up, 1 + j, &ddf, &dnu);
                     continue;
                 }
             };
             let col = c.column(p.axis) * d;
             let zero = Vector3::zeros();
             match p.triad {
-                Triad::Gyro => put(u, 1 + j, &zero, &col),
-                Triad::Accel => put(u, 1 + j, &col, &zero),
+                Triad::Gyro => put(u, up, 1 + j, &zero, &col),
+                Triad::Accel => put(u, up, 1 + j, &col, &zero),
             }
         }
         out.c = c;
-        out.df_up = df.z;
     }
 }
 
@@ -363,7 +363,15 @@ pub(super) fn six(s: &Sensed) -> [f64; 6] {
     [w.x, w.y, w.z, f.x, f.y, f.z]
 }
 
-pub(super) fn put(u: &mut DMatrix<f64>, col: usize, df: &Vector3<f64>, nu: &Vector3<f64>) {
+/// Writes column `col` of the inputs (`df` horizontal, `nu`) and `df`'s Up component.
+pub(super) fn put(
+    u: &mut DMatrix<f64>,
+    up: &mut [f64],
+    col: usize,
+    df: &Vector3<f64>,
+    nu: &Vector3<f64>,
+) {
+    up[col] = df.z;
     u[(0, col)] = df.x;
     u[(1, col)] = df.y;
     u[(2, col)] = nu.x;
@@ -486,44 +494,74 @@ pub(super) fn pass(
             next.gemm(1.0, &b[0], &u0.u, 1.0);
             next.gemm(1.0, &b[1], &um.u, 1.0);
             next.gemm(1.0, &b[2], &u1.u, 1.0);
-            // The second-order terms of the predicted errors themselves, with the
-            // attitude error at the start of the step.
-            let psi = Vector3::new(x[(4, 0)], x[(5, 0)], x[(6, 0)]);
-            let extra = lti.b0 * second_order(&u0, &psi, g)
-                + lti.bm * second_order(&um, &psi, g)
-                + lti.b1 * second_order(&u1, &psi, g);
+            // The second-order terms of the predicted errors themselves, each input
+            // with the attitude error at its own time: at the step's start, at its end
+            // as the first-order step predicts it, and their mean in the middle (the
+            // attitude error moves by `nu h`, 2e-7 rad a step at 30 deg/s and 300 ppm;
+            // taken at the start, `psi x (psi x g)` would be off by 2e-9 m/s² a step).
+            let psi_at =
+                |m: &DMatrix<f64>, col: usize| Vector3::new(m[(4, col)], m[(5, col)], m[(6, col)]);
+            let (psi0, psi1) = (psi_at(&x, 0), psi_at(&next, 0));
+            let psim = 0.5 * (psi0 + psi1);
+            let (th0, th1) = (kin.position_angle(&x, 0), kin.position_angle(&next, 0));
+            let thm = 0.5 * (th0 + th1);
+            let extra = lti.b0 * second_order(&u0, &psi0, &th0, g)
+                + lti.bm * second_order(&um, &psim, &thm, g)
+                + lti.b1 * second_order(&u1, &psi1, &th1, g);
             for r in 0..N_STATE {
                 next[(r, 0)] += extra[r];
             }
             // The position error's own second-order kinematics (docs/physics.md#model-fit):
-            // the navigation moves in longitude at its own latitude's radius.
+            // the navigation moves in longitude at its own latitude's radius; and the
+            // computed frame turns at the transport rate of the velocity error,
+            // `rho = [-dv_N / R_N, dv_E / R_E, dv_E tan(lat) / R_E]`, which adds
+            // `-rho x dv` to the velocity and `-rho x psi` to the attitude error.
             let (dve, dvn, drn) = (x[(2, 0)], x[(3, 0)], x[(1, 0)]);
+            let rho = kin.transport_rate(dve, dvn);
             for col in 0..=model.params.len() {
-                let d = if col == 0 {
-                    (dve * drn, dvn * drn)
-                } else {
+                let psi_c = psi_at(&x, col);
+                let (d, dv, dpsi) = if col == 0 {
                     (
-                        dve * x[(1, col)] + drn * x[(2, col)],
-                        dvn * x[(1, col)] + drn * x[(3, col)],
+                        (dve * drn, dvn * drn),
+                        (rho.z * dvn, -rho.z * dve),
+                        -rho.cross(&psi_c),
+                    )
+                } else {
+                    let (e, n) = (x[(2, col)], x[(3, col)]);
+                    let drho = kin.transport_rate(e, n);
+                    (
+                        (dve * x[(1, col)] + drn * e, dvn * x[(1, col)] + drn * n),
+                        (drho.z * dvn + rho.z * n, -drho.z * dve - rho.z * e),
+                        -drho.cross(&psi0) - rho.cross(&psi_c),
                     )
                 };
                 next[(0, col)] += h * kin.east * d.0;
                 next[(1, col)] += h * kin.north * d.1;
+                next[(2, col)] += h * dv.0;
+                next[(3, col)] += h * dv.1;
+                for r in 0..3 {
+                    next[(4 + r, col)] += h * dpsi[r];
+                }
             }
-            // An alignment angle moves the attitude error itself (`turn`): the
-            // second-order terms' derivative along it keeps Gauss–Newton's steps exact.
-            if aligned {
-                for (j, p) in model.params.iter().enumerate() {
-                    if !p.is_alignment() {
-                        continue;
-                    }
-                    let dpsi = Vector3::new(x[(4, 1 + j)], x[(5, 1 + j)], x[(6, 1 + j)]);
-                    let d = lti.b0 * second_order_along(&u0, &psi, &dpsi, g)
-                        + lti.bm * second_order_along(&um, &psi, &dpsi, g)
-                        + lti.b1 * second_order_along(&u1, &psi, &dpsi, g);
-                    for r in 0..N_STATE {
-                        next[(r, 1 + j)] += d[r];
-                    }
+            // The second-order terms' derivative along every parameter: through the
+            // attitude error it moves (`dpsi`, the column's own) and through the sensor
+            // errors it moves (the inputs' column). Without it a combination seen only
+            // at second order (a scale factor common to the three accelerometers puts
+            // its error on the vertical, which reaches the horizontal channels only
+            // through `psi`) would look unobservable while the prediction carries it.
+            for j in 0..model.params.len() {
+                let (d0, d1) = (psi_at(&x, 1 + j), psi_at(&next, 1 + j));
+                let dm = 0.5 * (d0 + d1);
+                let (e0, e1) = (
+                    kin.position_angle(&x, 1 + j),
+                    kin.position_angle(&next, 1 + j),
+                );
+                let em = 0.5 * (e0 + e1);
+                let d = lti.b0 * second_order_along(&u0, 1 + j, (&psi0, &d0), (&th0, &e0), g)
+                    + lti.bm * second_order_along(&um, 1 + j, (&psim, &dm), (&thm, &em), g)
+                    + lti.b1 * second_order_along(&u1, 1 + j, (&psi1, &d1), (&th1, &e1), g);
+                for r in 0..N_STATE {
+                    next[(r, 1 + j)] += d[r];
                 }
             }
             std::mem::swap(&mut x, &mut next);
@@ -558,6 +596,10 @@ pub(super) fn pass(
 pub(super) struct PositionKinematics {
     pub(super) east: f64,
     pub(super) north: f64,
+    /// `1 / (R_N + h)`, `1 / (R_E + h)` and `tan(lat) / (R_E + h)` at the site (1/m).
+    inv_r_n: f64,
+    inv_r_e: f64,
+    tan_r_e: f64,
 }
 
 impl PositionKinematics {
@@ -576,38 +618,79 @@ impl PositionKinematics {
         Self {
             east: (lat.tan() - dln_re) * per_m_north,
             north: -dln_rn * per_m_north,
+            inv_r_n: per_m_north,
+            inv_r_e: 1.0 / (r_e + h),
+            tan_r_e: lat.tan() / (r_e + h),
         }
+    }
+
+    /// The position angle of column `col` of `x` (its position error): the turn from
+    /// the ENU frame at the computed position to the true one,
+    /// `[-dr_N / R_N, dr_E / R_E, dr_E tan(lat) / R_E]`.
+    pub(super) fn position_angle(&self, x: &DMatrix<f64>, col: usize) -> Vector3<f64> {
+        self.transport_rate(x[(0, col)], x[(1, col)])
+    }
+
+    /// The transport rate of a horizontal velocity `(dv_E, dv_N)` at the site (rad/s,
+    /// ENU).
+    pub(super) fn transport_rate(&self, dv_e: f64, dv_n: f64) -> Vector3<f64> {
+        Vector3::new(
+            -dv_n * self.inv_r_n,
+            dv_e * self.inv_r_e,
+            dv_e * self.tan_r_e,
+        )
     }
 }
 
-/// The second-order part of the sensor errors' effect (docs/physics.md#model-fit): the
-/// computed frame is off by `psi`, so the velocity sees `-psi x df` and the attitude
-/// `+psi x nu / 2` beside the first-order `df` and `-nu`, and gravity in the tilted
-/// frame its second-order `psi x (psi x g) / 2`.
-pub(super) fn second_order(i: &Inputs, psi: &Vector3<f64>, g: f64) -> SVector<f64, N_INPUT> {
-    let u = &i.u;
-    let df = Vector3::new(u[(0, 0)], u[(1, 0)], i.df_up);
-    let nu = Vector3::new(u[(2, 0)], u[(3, 0)], u[(4, 0)]);
-    let g_up = Vector3::new(0.0, 0.0, g);
-    let ddf = -psi.cross(&df) + 0.5 * psi.cross(&psi.cross(&g_up));
-    let dnu = -0.5 * psi.cross(&nu);
-    SVector::<f64, N_INPUT>::from([ddf.x, ddf.y, dnu.x, dnu.y, dnu.z])
-}
-
-/// The derivative of [`second_order`] along `dpsi`.
-pub(super) fn second_order_along(
+/// The part of the errors' effect beyond the linear model's first order
+/// (docs/physics.md#model-fit). The computed frame is off by `psi`, `E = exp(-[psi x])`:
+/// the velocity sees `E (g + df) - g` where the linear model has `df - psi x g`, so
+/// this adds `E (g + df) - g - df + psi x g`, exactly (Rodrigues' formula; its third-
+/// order part, `|psi|^2 / 6` of `psi x g`, is 1e-8 m/s² at the 2 mrad a gyro scale
+/// factor of 300 ppm leaves after a turn). The attitude sees `-J_r^-1 nu`, the
+/// rotation vector's own kinematics: `+psi x nu / 2 - psi x (psi x nu) / 12` beside
+/// the first-order `-nu` (the next term is of fourth order).
+pub(super) fn second_order(
     i: &Inputs,
     psi: &Vector3<f64>,
-    dpsi: &Vector3<f64>,
+    dth: &Vector3<f64>,
     g: f64,
 ) -> SVector<f64, N_INPUT> {
     let u = &i.u;
-    let df = Vector3::new(u[(0, 0)], u[(1, 0)], i.df_up);
+    let df = Vector3::new(u[(0, 0)], u[(1, 0)], i.df_up[0]);
     let nu = Vector3::new(u[(2, 0)], u[(3, 0)], u[(4, 0)]);
     let g_up = Vector3::new(0.0, 0.0, g);
-    let ddf =
-        -dpsi.cross(&df) + 0.5 * (dpsi.cross(&psi.cross(&g_up)) + psi.cross(&dpsi.cross(&g_up)));
-    let dnu = -0.5 * dpsi.cross(&nu);
+    let to_computed = Rotation3::new(-dth);
+    let sensed = to_computed * (g_up + df);
+    let ddf = (Rotation3::new(-psi) * sensed - g_up - df) + (psi + dth).cross(&g_up);
+    let nu_c = to_computed * nu;
+    let dnu = (nu_c - nu) - 0.5 * psi.cross(&nu_c) + psi.cross(&psi.cross(&nu_c)) / 12.0;
+    SVector::<f64, N_INPUT>::from([ddf.x, ddf.y, dnu.x, dnu.y, dnu.z])
+}
+
+/// The derivative of [`second_order`] along one parameter: `dpsi` the attitude
+/// error's derivative along it, column `col` of the inputs the sensor errors'.
+pub(super) fn second_order_along(
+    i: &Inputs,
+    col: usize,
+    (psi, dpsi): (&Vector3<f64>, &Vector3<f64>),
+    (dth, ddth): (&Vector3<f64>, &Vector3<f64>),
+    g: f64,
+) -> SVector<f64, N_INPUT> {
+    let u = &i.u;
+    let df = Vector3::new(u[(0, 0)], u[(1, 0)], i.df_up[0]);
+    let nu = Vector3::new(u[(2, 0)], u[(3, 0)], u[(4, 0)]);
+    let d_df = Vector3::new(u[(0, col)], u[(1, col)], i.df_up[col]);
+    let d_nu = Vector3::new(u[(2, col)], u[(3, col)], u[(4, col)]);
+    let g_up = Vector3::new(0.0, 0.0, g);
+    let (pg, dg) = (psi.cross(&g_up), dth.cross(&g_up));
+    let ddf = -dpsi.cross(&df) - psi.cross(&d_df)
+        + 0.5 * (dpsi.cross(&pg) + psi.cross(&dpsi.cross(&g_up)))
+        + dpsi.cross(&dg)
+        + psi.cross(&ddth.cross(&g_up))
+        + 0.5 * (ddth.cross(&dg) + dth.cross(&ddth.cross(&g_up)));
+    let ddf = ddf - ddth.cross(&df) - dth.cross(&d_df);
+    let dnu = -0.5 * (dpsi.cross(&nu) + psi.cross(&d_nu)) - ddth.cross(&nu) - dth.cross(&d_nu);
     SVector::<f64, N_INPUT>::from([ddf.x, ddf.y, dnu.x, dnu.y, dnu.z])
 }
 
