@@ -33,6 +33,9 @@ pub struct RunCounts<'a> {
     pub finite: bool,
     /// What is wrong with a foreign algorithm's solution stream (the evaluator's).
     pub solution_problem: Option<String>,
+    /// What is wrong with the model fit the run asked for: it failed, or it does not
+    /// describe its record (`ModelFit::consistent`).
+    pub model_fit_problem: Option<String>,
 }
 
 /// The verdict of a run: "ok" only for complete, in-order streams (IMU and truth) whose
@@ -113,6 +116,8 @@ pub fn verdict(c: &RunCounts) -> Status {
         "the results are not finite (NaN or infinite errors)".to_string()
     } else if c.imu.samples == 0 {
         "no IMU sample was navigated".to_string()
+    } else if let Some(p) = &c.model_fit_problem {
+        p.clone()
     } else {
         "ok".to_string()
     };
@@ -317,10 +322,26 @@ pub struct ModelFit {
     pub epoch_s: f64,
     pub epochs: usize,
     pub iterations: u32,
+    /// The iteration stopped on its criterion (the step below 1e-3 of every 1σ): not
+    /// by itself a sign the fit is right; `consistent` is.
     pub converged: bool,
     /// Weighted residual sum of squares per degree of freedom (about 1 when the noise
-    /// model describes the IMU; far below 1 without noise, where the 1σ are floors).
+    /// model describes the IMU, over the degrees of freedom the noise weighs; at most 1
+    /// without noise, where the floors weigh and the 1σ are floors).
     pub chi2_per_dof: f64,
+    /// The fit describes its record (docs/physics.md#model-fit): converged, `chi2_per_dof`
+    /// within `chi2_band`, and with noise its residuals white (`lag1_correlation`
+    /// within its bound). A run whose fit is not consistent is not ok.
+    #[serde(default)]
+    pub consistent: bool,
+    /// The gate's figures, or why it failed.
+    #[serde(default)]
+    pub consistency: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub chi2_band: Option<[f64; 2]>,
+    /// The lag-1 correlation of the normalised residuals and its bound (with noise).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lag1_correlation: Option<[f64; 2]>,
     /// Rank of the information matrix among `parameters.len()`, and its condition
     /// number over the observed directions (each parameter normalised by the larger of
     /// its information and its prior's: docs/physics.md#model-fit).
@@ -333,6 +354,10 @@ pub struct ModelFit {
     /// A basis of the combinations the plan does not observe (coefficients in SI units:
     /// s, rad/s, m/s², 1), e.g. `1 tau_g1 + 1 tau_g2`.
     pub unobservable: Vec<String>,
+    /// The covariance of the parameters in their report units (`parameters` order,
+    /// row by row; null where either parameter is not observable).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub covariance: Vec<Vec<Option<f64>>>,
 }
 
 /// One fitted parameter, in its report unit.
@@ -502,7 +527,22 @@ impl Report {
             silence_timeout_s: ending.silence_timeout_s,
             finite: self.is_finite(),
             solution_problem: ending.solution_problem.clone(),
+            model_fit_problem: self.model_fit_problem(),
         });
+    }
+
+    /// What is wrong with the model fit the run asked for, if anything: "ok" is said
+    /// only of a fit that describes its record.
+    pub fn model_fit_problem(&self) -> Option<String> {
+        let fit = self.predicted.model_fit.as_ref()?;
+        match &fit.error {
+            Some(e) => Some(format!("the model fit failed: {e}")),
+            None if !fit.consistent => Some(format!(
+                "the model fit is not consistent: {}",
+                fit.consistency
+            )),
+            None => None,
+        }
     }
 
     /// Whether every number of the results is finite, measured and predicted (a run
@@ -719,6 +759,7 @@ mod tests {
             silence_timeout_s: 2.0,
             finite: true,
             solution_problem: None,
+            model_fit_problem: None,
         }
     }
 

@@ -193,9 +193,38 @@ fn every_shipped_scenario_gives_the_fixture_report_and_series() {
         .collect();
     names.sort();
     assert!(names.len() >= 10, "shipped scenarios: {names:?}");
+    // After a change of behaviour made on purpose (and stated above), the fixtures are
+    // rewritten with `SINSBENCH_WRITE_FIXTURES=1`; the test then prints what differed
+    // and passes.
+    let write = std::env::var_os("SINSBENCH_WRITE_FIXTURES").is_some();
     for name in &names {
         let (report, csv) = run(name);
         let (want_report, want_csv) = fixture(name);
+        if write {
+            let mut diff = Vec::new();
+            report_diff(
+                &serde_json::from_str(&report).unwrap(),
+                &serde_json::from_str(&want_report).unwrap(),
+                "",
+                "",
+                &mut diff,
+            );
+            let series = series_diff(&csv, &want_csv);
+            println!(
+                "{name}: {} report fields and {} series cells differ",
+                diff.len(),
+                series.len()
+            );
+            for d in diff.iter().chain(&series) {
+                println!("  {d}");
+            }
+            let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("fixtures/in-process")
+                .join(name);
+            std::fs::write(dir.join("report.json"), &report).unwrap();
+            std::fs::write(dir.join("series.csv"), &csv).unwrap();
+            continue;
+        }
         let mut diff = Vec::new();
         report_diff(
             &serde_json::from_str(&report).unwrap(),

@@ -396,10 +396,126 @@ pub struct Estimate {
     pub iterations: u32,
     pub converged: bool,
     /// Weighted residual sum of squares per degree of freedom: about 1 when the noise
-    /// model describes the IMU.
+    /// model describes the IMU (the degrees of freedom the noise weighs), at most 1
+    /// without noise (where the floors weigh).
     pub chi2_per_dof: f64,
     /// The covariance of the observed parameters (SI), `params` order.
     pub covariance: DMatrix<f64>,
+    /// Whether the fit describes its record ([`Consistency`]).
+    pub consistency: Consistency,
+}
+
+/// The consistency gate of a fit (docs/physics.md#model-fit): the iteration stopped
+/// on its criterion, the weighted residual lies in the band its degrees of freedom
+/// allow, and, with noise, the residuals are white.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Consistency {
+    pub consistent: bool,
+    /// Why not, with the figures; or the figures that passed.
+    pub reason: String,
+    /// The band `chi2_per_dof` had to lie in.
+    pub chi2_band: (f64, f64),
+    /// With noise: the lag-1 correlation of the normalised residuals between
+    /// consecutive epochs, and the bound it had to stay within.
+    pub lag1_correlation: Option<(f64, f64)>,
+}
+
+/// Half-width of the gate's bands in standard deviations of their statistic: with a
+/// few thousand epochs, a consistent fit falls outside one in 1.7 million times (a
+/// normal tail beyond 5σ, both sides).
+pub const GATE_SIGMAS: f64 = 5.0;
+
+/// The weighted noise is "present" when it weighs at least this share of the states
+/// per epoch (`sum tr(W P) / epochs`): below it the floors set the weights.
+const NOISY_SHARE: f64 = 0.5;
+
+impl Consistency {
+    /// The gate over a fit's figures: `chi2` the weighted residual, `chi2_noise` what
+    /// the white noise alone gives (`sum tr(W P)`), `states` the residuals in all
+    /// (7 a epoch), `rank` the parameters fitted, `lag1` and `zz` the normalised
+    /// residuals' lag-1 and zero-lag sums over `pairs` consecutive pairs.
+    #[allow(clippy::too_many_arguments)]
+    fn judge(
+        converged: bool,
+        iterations: u32,
+        chi2: f64,
+        chi2_noise: f64,
+        states: usize,
+        epochs: usize,
+        rank: usize,
+        (lag1, zz, pairs): (f64, f64, usize),
+    ) -> (f64, Self) {
+        let noisy = chi2_noise >= NOISY_SHARE * epochs as f64;
+        // The degrees of freedom: with noise those it weighs (a state weighed by its
+        // floor alone adds nothing to the expectation), each fitted parameter taking
+        // one; without, every state's.
+        let dof = if noisy { chi2_noise } else { states as f64 } - rank as f64;
+        let dof = dof.max(1.0);
+        let chi2_per_dof = chi2 / dof;
+        // chi² of `dof` degrees of freedom: mean `dof`, variance `2 dof`, so per
+        // degree of freedom 1 ± sqrt(2 / dof). Without noise the floors bound what
+        // the model leaves out: a residual above them is a record the model does not
+        // describe.
+        let chi2_band = if noisy {
+            let w = GATE_SIGMAS * (2.0 / dof).sqrt();
+            ((1.0 - w).max(0.0), 1.0 + w)
+        } else {
+            (0.0, 1.0)
+        };
+        // White residuals: consecutive epochs share no noise (each starts from the
+        // measured state), so the lag-1 correlation of the normalised residuals is 0
+        // with a standard deviation of at most `1 / sqrt(pairs)` (the seven states of
+        // an epoch correlated or not).
+        let lag1_correlation = (noisy && pairs > 0 && zz > 0.0).then(|| {
+            let bound = GATE_SIGMAS / (pairs as f64).sqrt();
+            (lag1 / zz, bound)
+        });
+        let figures = format!(
+            "chi²/dof {chi2_per_dof:.4} over {dof:.0} degrees of freedom (band {:.4}..{:.4}{})",
+            chi2_band.0,
+            chi2_band.1,
+            if noisy {
+                ", the noise's"
+            } else {
+                ", no noise: the floors'"
+            }
+        );
+        let reason = if !chi2_per_dof.is_finite() {
+            Some(format!(
+                "the weighted residual is not finite ({chi2_per_dof})"
+            ))
+        } else if !converged {
+            Some(format!(
+                "the iteration did not converge in {iterations} iterations; {figures}"
+            ))
+        } else if chi2_per_dof < chi2_band.0 || chi2_per_dof > chi2_band.1 {
+            Some(format!(
+                "{figures}: the record is not what the model and its noise densities describe"
+            ))
+        } else if let Some((rho, bound)) = lag1_correlation.filter(|(r, b)| r.abs() > *b) {
+            Some(format!(
+                "the residuals are not white: lag-1 correlation {rho:.4} beyond ±{bound:.4} ({figures})"
+            ))
+        } else {
+            None
+        };
+        let consistent = reason.is_none();
+        let reason = reason.unwrap_or_else(|| match lag1_correlation {
+            Some((rho, bound)) => {
+                format!("{figures}; lag-1 correlation {rho:.4} within ±{bound:.4}")
+            }
+            None => figures,
+        });
+        (
+            chi2_per_dof,
+            Self {
+                consistent,
+                reason,
+                chi2_band,
+                lag1_correlation,
+            },
+        )
+    }
 }
 
 mod model;
@@ -411,6 +527,7 @@ use model::{Lti, Model, Theta, pass};
 /// covariance is the inverse of the plan's information (with the delays' prior) for an
 /// IMU of `imu`'s rate and the noise densities of `opts` (or of `imu`): the predicted
 /// 1σ of every parameter, the rank, the condition number and what the plan cannot see.
+/// Its [`Consistency`] says nothing (there is no record to be consistent with).
 pub fn predict(
     plan: &Plan,
     imu: &ImuParams,
@@ -477,6 +594,7 @@ pub fn fit(
         f64::INFINITY,
         0.0,
     );
+    let mut residuals = (0.0, (0.0, 0.0, 0));
     while iterations < opts.max_iterations.max(1) {
         if model.aligned {
             model.imu = Some(theta.imu_plan(plan));
@@ -493,6 +611,7 @@ pub fn fit(
         rank = solved.rank;
         cond = solved.condition;
         chi2 = normal.chi2;
+        residuals = (normal.chi2_noise, (normal.lag1, normal.zz, normal.pairs));
         // The step and the covariance with the delays' prior (zero mean, 1σ
         // `DELAY_PRIOR_S`): a delay the record barely sees stays near it instead of
         // wandering where the model's nonlinearity stalls the iteration.
@@ -606,7 +725,16 @@ pub fn fit(
         })
         .collect();
     let epochs = points.len() - 1;
-    let dof = (N_STATE * epochs).saturating_sub(rank).max(1);
+    let (chi2_per_dof, consistency) = Consistency::judge(
+        converged,
+        iterations,
+        chi2,
+        residuals.0,
+        N_STATE * epochs,
+        epochs,
+        rank,
+        residuals.1,
+    );
     Ok(Estimate {
         params: estimates,
         delay_differences,
@@ -617,8 +745,9 @@ pub fn fit(
         epoch_s: opts.epoch_s,
         iterations,
         converged,
-        chi2_per_dof: chi2 / dof as f64,
+        chi2_per_dof,
         covariance: cov,
+        consistency,
     })
 }
 
@@ -703,11 +832,16 @@ pub fn model_fit_report(
                 iterations: 0,
                 converged: false,
                 chi2_per_dof: 0.0,
+                consistent: false,
+                consistency: format!("no fit: {err}"),
+                chi2_band: None,
+                lag1_correlation: None,
                 rank: 0,
                 condition_number: None,
                 parameters: Vec::new(),
                 delay_differences: Vec::new(),
                 unobservable: Vec::new(),
+                covariance: Vec::new(),
             };
         }
     };
@@ -719,6 +853,10 @@ pub fn model_fit_report(
         iterations: e.iterations,
         converged: e.converged,
         chi2_per_dof: e.chi2_per_dof,
+        consistent: e.consistency.consistent,
+        consistency: e.consistency.reason.clone(),
+        chi2_band: Some([e.consistency.chi2_band.0, e.consistency.chi2_band.1]),
+        lag1_correlation: e.consistency.lag1_correlation.map(|(r, b)| [r, b]),
         rank: e.rank,
         condition_number: e.condition_number.is_finite().then_some(e.condition_number),
         parameters: e
@@ -750,6 +888,21 @@ pub fn model_fit_report(
                     .map(|(p, c)| format!("{c:+.3} {}", p.name()))
                     .collect::<Vec<_>>()
                     .join(" ")
+            })
+            .collect(),
+        covariance: e
+            .params
+            .iter()
+            .enumerate()
+            .map(|(i, pi)| {
+                e.params
+                    .iter()
+                    .enumerate()
+                    .map(|(j, pj)| {
+                        (pi.value.is_some() && pj.value.is_some())
+                            .then(|| pi.param.in_unit(pj.param.in_unit(e.covariance[(i, j)])))
+                    })
+                    .collect()
             })
             .collect(),
     }
@@ -790,14 +943,125 @@ mod tests {
     "#;
 
     fn fit_roll(imu: &str) -> crate::report::ModelFit {
+        run_roll(imu, EstimatorOptions::default())
+            .predicted
+            .model_fit
+            .expect("asked for")
+    }
+
+    /// The run of [`ROLL`] with `imu` and the fit `est`, its verdict included.
+    fn run_roll(imu: &str, est: EstimatorOptions) -> crate::report::Report {
         let plan = Arc::new(BenchConfig::from_toml(ROLL).unwrap().to_plan().unwrap());
         let imu = ImuConfig::from_toml(imu).unwrap().to_params().unwrap();
         let opts = NavOptions {
-            estimate: Some(EstimatorOptions::default()),
+            estimate: Some(est),
             ..NavOptions::default()
         };
-        let (report, _) = run_in_process(plan, imu, opts, 0.0, &Identity::default());
-        report.predicted.model_fit.expect("asked for")
+        run_in_process(plan, imu, opts, 0.0, &Identity::default()).0
+    }
+
+    /// White noise of a navigation-grade IMU on [`ROLL`]'s delays (seeded).
+    const NOISY: &str = "rate_hz = 500\naccel_delay_ns = [600000, 0, -200000]\n\
+                         gyro_delay_ns = [0, 150000, 0]\n\
+                         [accel_errors]\nvrw_mps_sqrt_h = [0.003, 0.003, 0.003]\n\
+                         [gyro_errors]\narw_deg_sqrt_h = [0.002, 0.002, 0.002]";
+
+    /// The noise densities of [`NOISY`] times `factor`, as a fit would be told them.
+    fn noisy_densities(factor: f64) -> WhiteNoise {
+        let arw = 0.002_f64.to_radians() / 60.0; // deg/sqrt(h) -> rad/sqrt(s)
+        let vrw = 0.003 / 60.0; // m/s/sqrt(h) -> m/s/sqrt(s)
+        WhiteNoise {
+            gyro_rad_sqrt_s: Vector3::repeat(arw * factor),
+            accel_mps_sqrt_s: Vector3::repeat(vrw * factor),
+        }
+    }
+
+    /// docs/physics.md#model-fit, the consistency gate: the same noisy record fitted
+    /// with the IMU's own noise densities passes (chi²/dof within 1 ± 5 sqrt(2/dof),
+    /// the residuals white) and the run is ok; told densities half as large, the
+    /// weighted residual is four times its degrees of freedom, far outside the band
+    /// (±0.24 at ~900 epochs), and the run's verdict names the fit.
+    #[test]
+    fn a_fit_told_the_wrong_noise_density_is_not_consistent_and_the_run_not_ok() {
+        for seed in [3, 4] {
+            let imu = format!("seed = {seed}\n{NOISY}");
+            let right = run_roll(&imu, EstimatorOptions::default());
+            let f = right.predicted.model_fit.as_ref().unwrap();
+            assert!(f.consistent, "seed {seed}: {}", f.consistency);
+            assert!(right.status.ok, "{}", right.status.reason);
+            let wrong = run_roll(
+                &imu,
+                EstimatorOptions {
+                    noise: Some(noisy_densities(0.5)),
+                    ..EstimatorOptions::default()
+                },
+            );
+            let f = wrong.predicted.model_fit.as_ref().unwrap();
+            assert!(!f.consistent && f.converged, "seed {seed}: {f:?}");
+            // 4 ± 0.24: the residual is the noise's, weighed by a quarter of its variance.
+            assert!((f.chi2_per_dof - 4.0).abs() < 0.3, "{}", f.chi2_per_dof);
+            assert!(!wrong.status.ok);
+            assert!(
+                wrong
+                    .status
+                    .reason
+                    .starts_with("the model fit is not consistent: chi²/dof"),
+                "{}",
+                wrong.status.reason
+            );
+        }
+    }
+
+    /// An error the fit does not model, no noise: accelerometer scale factors of 300
+    /// ppm with the scale factors left out. The delays and biases cannot take up
+    /// `k f` on a roll (it turns with the body, a delay's error with its rate), so
+    /// the residual stays far above the floors that bound what the model leaves out
+    /// (chi²/dof <= 1 without noise, docs/physics.md#model-fit), and the run is not ok.
+    /// Fitting the scale factors, the same record is consistent again.
+    #[test]
+    fn an_unmodelled_error_makes_the_fit_inconsistent() {
+        let imu = "rate_hz = 500\naccel_delay_ns = [600000, 0, -200000]\n\
+                   [accel_errors]\nscale_factor_ppm = [300.0, -200.0, 250.0]";
+        let r = run_roll(imu, EstimatorOptions::default());
+        let f = r.predicted.model_fit.as_ref().unwrap();
+        assert!(!f.consistent && f.chi2_per_dof > 1.0, "{f:?}");
+        assert!(
+            !r.status.ok && r.status.reason.contains("model fit"),
+            "{}",
+            r.status.reason
+        );
+        let r = run_roll(
+            imu,
+            EstimatorOptions {
+                scale_factors: true,
+                ..EstimatorOptions::default()
+            },
+        );
+        let f = r.predicted.model_fit.as_ref().unwrap();
+        assert!(f.consistent, "{f:?}");
+        assert!(r.status.ok, "{}", r.status.reason);
+    }
+
+    /// A fit that stops on its iteration limit is not consistent, whatever its
+    /// residual: one Gauss–Newton step from zero on delays of hundreds of µs leaves
+    /// steps far above 1e-3 of a 1σ.
+    #[test]
+    fn a_fit_that_did_not_converge_is_not_consistent() {
+        let r = run_roll(
+            "rate_hz = 500\naccel_delay_ns = [600000, 0, -200000]\ngyro_delay_ns = [0, 150000, 0]",
+            EstimatorOptions {
+                max_iterations: 1,
+                ..EstimatorOptions::default()
+            },
+        );
+        let f = r.predicted.model_fit.as_ref().unwrap();
+        assert!(!f.converged && !f.consistent, "{f:?}");
+        assert!(
+            f.consistency.contains("did not converge in 1 iterations"),
+            "{}",
+            f.consistency
+        );
+        assert!(!r.status.ok);
     }
 
     fn param<'a>(f: &'a crate::report::ModelFit, name: &str) -> &'a crate::report::FittedParameter {
@@ -899,6 +1163,7 @@ mod tests {
              [gyro_errors]\narw_deg_sqrt_h = [0.002, 0.002, 0.002]",
         );
         assert!((f.chi2_per_dof - 1.0).abs() < 0.15, "{}", f.chi2_per_dof);
+        assert!(f.consistent, "{}", f.consistency);
         for (name, truth_ns) in [
             ("tau_a1", 600_000.0),
             ("tau_a3", -200_000.0),
@@ -956,7 +1221,7 @@ mod tests {
                 ..EstimatorOptions::default()
             },
         );
-        assert!(f.error.is_none() && f.converged, "{f:?}");
+        assert!(f.error.is_none() && f.converged && f.consistent, "{f:?}");
         assert_eq!((f.rank, f.parameters.len()), (18, 18), "{f:?}");
         assert!(f.chi2_per_dof <= 1.0, "chi2/dof {}: {f:?}", f.chi2_per_dof);
         for (name, truth_ns) in [
@@ -988,6 +1253,186 @@ mod tests {
                 (v - truth).abs() < 3.0 * s,
                 "{name}: {v} ± {s} ppm against {truth}"
             );
+        }
+    }
+
+    /// The two-sided bounds of a chi² of `k` degrees of freedom at standard normal
+    /// quantile `z` (Wilson–Hilferty: `chi²/k` is nearly normal in its cube root, to
+    /// 1e-3 relative for `k` above 100).
+    fn chi2_bounds(k: f64, z: f64) -> (f64, f64) {
+        let c = |z: f64| k * (1.0 - 2.0 / (9.0 * k) + z * (2.0 / (9.0 * k)).sqrt()).powi(3);
+        (c(-z), c(z))
+    }
+
+    /// Calibration by Monte Carlo (docs/physics.md#model-fit): 40 seeds of white noise
+    /// on [`ROLL`] (the delays of [`NOISY`]). For each observed delay the spread of its
+    /// error over the seeds is within 30 % of its mean reported 1σ (the sample standard
+    /// deviation of 40 draws has a relative standard error of 1/sqrt(78) = 11 %: 30 %
+    /// is 2.6 of those), its mean within 3 standard errors of the truth, and the
+    /// normalised estimation error squared `e^T P^-1 e` of the observed delays, summed
+    /// over the seeds, within the 99.9 % two-sided bounds of its chi² (40 times the
+    /// number of observed delays). Every fit is consistent.
+    #[test]
+    fn the_reported_sigmas_are_the_spread_of_the_delays_over_seeds() {
+        const SEEDS: u64 = 40;
+        let truth = [
+            ("tau_a1", 600_000.0),
+            ("tau_a2", 0.0),
+            ("tau_a3", -200_000.0),
+            ("tau_g1", 0.0),
+            ("tau_g2", 150_000.0),
+            ("tau_g3", 0.0),
+        ];
+        let fits: Vec<crate::report::ModelFit> = (1..=SEEDS)
+            .map(|seed| fit_roll(&format!("seed = {seed}\n{NOISY}")))
+            .collect();
+        let index = |f: &crate::report::ModelFit, name: &str| {
+            f.parameters.iter().position(|p| p.name == name).unwrap()
+        };
+        let observed: Vec<(&str, f64)> = truth
+            .iter()
+            .copied()
+            .filter(|(n, _)| param(&fits[0], n).observable)
+            .collect();
+        // tau_a2 lies along the roll axis (unobservable), and the gyros across it see
+        // only the Earth rate turning (docs/physics.md#model-fit): with this noise their
+        // 1σ is above half the prior's, so the record does not set them.
+        assert_eq!(observed.len(), 3, "{:?}", fits[0].parameters);
+        let mut nees = 0.0;
+        for f in &fits {
+            assert!(f.consistent, "{}", f.consistency);
+            let d = observed.len();
+            let idx: Vec<usize> = observed.iter().map(|(n, _)| index(f, n)).collect();
+            let p = DMatrix::from_fn(d, d, |i, j| f.covariance[idx[i]][idx[j]].unwrap());
+            let e = DVector::from_fn(d, |i, _| {
+                param(f, observed[i].0).value.unwrap() - observed[i].1
+            });
+            let inv = p
+                .clone()
+                .try_inverse()
+                .expect("a covariance of observed delays");
+            nees += (e.transpose() * inv * &e)[(0, 0)];
+        }
+        for (name, t) in &observed {
+            let errs: Vec<f64> = fits
+                .iter()
+                .map(|f| param(f, name).value.unwrap() - t)
+                .collect();
+            let n = errs.len() as f64;
+            let mean = errs.iter().sum::<f64>() / n;
+            let sd = (errs.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+            let sigma = fits
+                .iter()
+                .map(|f| param(f, name).sigma.unwrap())
+                .sum::<f64>()
+                / n;
+            println!(
+                "{name}: spread/σ {:.3}, mean {:.2} standard errors",
+                sd / sigma,
+                mean / (sd / n.sqrt())
+            );
+            assert!(
+                (sd / sigma - 1.0).abs() < 0.3,
+                "{name}: spread {sd} ns against a reported 1σ of {sigma} ns"
+            );
+            assert!(
+                mean.abs() < 3.0 * sd / n.sqrt(),
+                "{name}: mean error {mean} ns, standard error {} ns",
+                sd / n.sqrt()
+            );
+        }
+        let k = (SEEDS as usize * observed.len()) as f64;
+        let (lo, hi) = chi2_bounds(k, 3.29);
+        println!("NEES {nees:.1} over {k} degrees of freedom (bounds {lo:.1}..{hi:.1})");
+        assert!(
+            (lo..=hi).contains(&nees),
+            "NEES {nees} outside {lo}..{hi} ({k} dof)"
+        );
+    }
+
+    /// The fit over random truths, no noise (docs/physics.md#model-fit): 20 sets of
+    /// delays (±1.5 ms), biases, scale factors on both triads (±500 ppm) and
+    /// misalignments (±500 µrad) drawn from a fixed seed, on the three-roll plan at 500
+    /// Hz, all 30 parameters fitted. The plan observes all of them; every delay comes out
+    /// within 1 ns (the no-noise target) and every other parameter within 3 of its
+    /// reported 1σ (the floors'), and every fit is consistent.
+    #[test]
+    fn random_truths_on_the_three_roll_plan_are_recovered() {
+        use proptest::strategy::{Just, Strategy, ValueTree};
+        use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
+        let mut runner = TestRunner::new_with_rng(
+            Config::default(),
+            TestRng::deterministic_rng(RngAlgorithm::ChaCha),
+        );
+        let v3 = |r: f64| proptest::array::uniform3(-r..r);
+        let m3 = |r: f64| proptest::array::uniform3(proptest::array::uniform3(-r..r));
+        let strategy = (
+            v3(1.5e6),
+            v3(1.5e6),
+            v3(2e-4),
+            v3(0.05),
+            v3(500.0),
+            v3(500.0),
+        )
+            .prop_flat_map(move |t| (Just(t), m3(500.0), m3(500.0)));
+        let est = EstimatorOptions {
+            scale_factors: true,
+            misalignments: true,
+            max_iterations: 20,
+            ..EstimatorOptions::default()
+        };
+        for case in 0..20 {
+            let ((ta, tg, ba, bg, ka, kg), mut ma, mut mg) =
+                strategy.new_tree(&mut runner).unwrap().current();
+            for i in 0..3 {
+                ma[i][i] = 0.0;
+                mg[i][i] = 0.0;
+            }
+            let i64s = |v: [f64; 3]| v.map(|x| x.round() as i64);
+            let imu = format!(
+                "rate_hz = 500\naccel_delay_ns = {:?}\ngyro_delay_ns = {:?}\n\
+                 [accel_errors]\nbias_mps2 = {ba:?}\nscale_factor_ppm = {ka:?}\n\
+                 misalignment_urad = {ma:?}\n\
+                 [gyro_errors]\nbias_deg_h = {bg:?}\nscale_factor_ppm = {kg:?}\n\
+                 misalignment_urad = {mg:?}",
+                i64s(ta),
+                i64s(tg)
+            );
+            let f = fit_three_roll(&imu, est);
+            assert!(f.consistent, "case {case}: {}\n{imu}", f.consistency);
+            assert_eq!(
+                (f.rank, f.parameters.len()),
+                (30, 30),
+                "case {case}: {:?}",
+                f.unobservable
+            );
+            let mut truth: Vec<(String, f64)> = Vec::new();
+            for i in 0..3 {
+                truth.push((format!("tau_a{}", i + 1), i64s(ta)[i] as f64));
+                truth.push((format!("tau_g{}", i + 1), i64s(tg)[i] as f64));
+                truth.push((format!("b_a{}", i + 1), ba[i]));
+                // deg/h: the report's unit of a gyro bias, as the config gives it.
+                truth.push((format!("b_g{}", i + 1), bg[i]));
+                truth.push((format!("k_a{}", i + 1), ka[i]));
+                truth.push((format!("k_g{}", i + 1), kg[i]));
+                for j in (0..3).filter(|&j| j != i) {
+                    truth.push((format!("m_a{}{}", i + 1, j + 1), ma[i][j]));
+                    truth.push((format!("m_g{}{}", i + 1, j + 1), mg[i][j]));
+                }
+            }
+            for (name, t) in &truth {
+                let p = param(&f, name);
+                let (v, s) = (p.value.unwrap(), p.sigma.unwrap());
+                let tol = if name.starts_with("tau") {
+                    1.0
+                } else {
+                    3.0 * s
+                };
+                assert!(
+                    (v - t).abs() <= tol,
+                    "case {case}: {name} = {v} ± {s} against {t}\n{imu}"
+                );
+            }
         }
     }
 

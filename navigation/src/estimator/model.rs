@@ -435,11 +435,21 @@ impl Theta {
     }
 }
 
-/// The normal equations of one pass over the record.
+/// The normal equations of one pass over the record, and what the consistency gate
+/// reads of its residuals (docs/physics.md#model-fit).
 pub(super) struct Normal {
     pub(super) n: DMatrix<f64>,
     pub(super) y: DVector<f64>,
     pub(super) chi2: f64,
+    /// `sum_k tr(W_k P_k)`: the weighted residual the white noise alone would give
+    /// (zero without noise, where the floors weigh).
+    pub(super) chi2_noise: f64,
+    /// Residuals normalised per state by their standard deviation (noise and floor):
+    /// the sums of `z_k . z_(k+1)` over consecutive epochs and of `z_k . z_k`, and the
+    /// number of consecutive pairs.
+    pub(super) lag1: f64,
+    pub(super) zz: f64,
+    pub(super) pairs: usize,
 }
 
 /// One pass: propagates every epoch from its measured state with the sensor errors at
@@ -459,7 +469,12 @@ pub(super) fn pass(
         n: DMatrix::zeros(np, np),
         y: DVector::zeros(np),
         chi2: 0.0,
+        chi2_noise: 0.0,
+        lag1: 0.0,
+        zz: 0.0,
+        pairs: 0,
     };
+    let mut prev_z: Option<ErrorState> = None;
     let a = DMatrix::from_column_slice(N_STATE, N_STATE, lti.a.as_slice());
     let b = [lti.b0, lti.bm, lti.b1]
         .map(|m| DMatrix::from_column_slice(N_STATE, N_INPUT, m.as_slice()));
@@ -574,8 +589,19 @@ pub(super) fn pass(
         let r = x1 - ErrorState::from_iterator(x.column(0).iter().copied());
         let w = match (p + floor).try_inverse() {
             Some(w) => w,
-            None => continue,
+            None => {
+                prev_z = None;
+                continue;
+            }
         };
+        normal.chi2_noise += (w * p).trace();
+        let z = ErrorState::from_fn(|i, _| r[i] / (p[(i, i)] + floor[(i, i)]).sqrt());
+        if let Some(z0) = prev_z {
+            normal.lag1 += z0.dot(&z);
+            normal.pairs += 1;
+        }
+        normal.zz += z.dot(&z);
+        prev_z = Some(z);
         let jac = x.columns(1, np);
         let wj = DMatrix::from_column_slice(N_STATE, N_STATE, w.as_slice()) * jac;
         normal.n += jac.transpose() * &wj;
