@@ -8,7 +8,7 @@
 //! the run id and the wall-clock fields may differ; an in-process run has neither (run
 //! id "in-process", no arrival rate), so nothing is masked.
 //!
-//! Five changes of behaviour were made on purpose since, and the fixtures' fields they
+//! Six changes of behaviour were made on purpose since, and the fixtures' fields they
 //! touch were updated then and nothing else: each segment's `heading_drift_deg_h` is
 //! fitted over its steady part only (docs/physics.md#rocking-j1: the ramps bias it),
 //! precession segments report `attitude_drift_enu_deg_h`, the model fit predicts the
@@ -25,6 +25,20 @@
 //! the series moved by at most 4.9e-15 m/s and 7.2e-15 deg/h; the linear model's
 //! prediction by at most 2.6e-11 m/s and 1.7e-8 m (the 1 h run's final errors,
 //! 0.04 m/s and 103 m), the model fit's delays by 2.1e-8 ns.
+//!
+//! Sixth, the model fit's prediction carries the second-order terms it lacked (the
+//! sensor errors turned into the computed frame, the transport rate of the velocity
+//! error, gravity through the exact rotation, every parameter's derivative of them) and
+//! the attitude state is taken from the measured error by exact composition with the
+//! position angle, in the record and in the linear model's reported attitude error
+//! (docs/physics.md#model-fit); the fit reports its consistency gate and its covariance.
+//! The fixtures were rewritten (`SINSBENCH_WRITE_FIXTURES=1`): model_fit_three_roll's
+//! delays moved by at most 0.22 ns, each towards the emulated value (the worst error
+//! from 0.23 to 0.03 ns), its biases by at most 0.7e-6 deg/h and 1.2e-9 m/s² (each now
+//! within 0.05 of its floor 1σ), chi²/dof from 0.082 to 0.073; the linear model's
+//! attitude errors by the second-order composition, 1.4e-13 rad at most, and its heading
+//! drift by 2e-5 relative at most (model_fit_three_roll's, whose position errors are
+//! the largest with attitude errors); nothing else.
 //!
 //! The linear model's prediction (`predicted.linear_model`, the series' `lin_*`
 //! columns) reads the delayed motion from the samples around the delayed time
