@@ -341,17 +341,27 @@ fn a_mount_known_only_to_arcseconds_is_fitted_with_the_delays() {
         let path = dir.join(format!("{name}.toml"));
         std::fs::write(&path, scenario).unwrap();
         let rep = dir.join(name);
-        ok(&nav_log(&[
+        let out = nav_log(&[
             "run",
             s(&path),
             "--imu",
             s(&dir.join("imu.csv")),
             "--report-dir",
             s(&rep),
-        ]));
-        report(&rep)
+        ]);
+        (out, report(&rep))
     };
-    let blind = run("blind", off.clone());
+    // The fit without the alignment does not describe the record: its residual is
+    // far above the floors (docs/physics.md#model-fit, the consistency gate), so the
+    // run is not ok (exit 1) and says why, though its delays are still reported.
+    let (out, blind) = run("blind", off.clone());
+    assert_eq!(out.status.code(), Some(1));
+    let reason = blind["status"]["reason"].as_str().unwrap();
+    assert!(
+        reason.starts_with("the model fit is not consistent: chi²/dof"),
+        "{reason}"
+    );
+    assert_eq!(blind["predicted"]["model_fit"]["consistent"], false);
     let worst = delays(&blind)
         .iter()
         .zip(TRUE_DELAYS_NS)
@@ -367,8 +377,10 @@ fn a_mount_known_only_to_arcseconds_is_fitted_with_the_delays() {
         1,
     );
     assert_ne!(aligned, off);
-    let r = run("aligned", aligned);
+    let (out, r) = run("aligned", aligned);
+    ok(&out);
     assert_eq!(r["predicted"]["model_fit"]["converged"], true);
+    assert_eq!(r["predicted"]["model_fit"]["consistent"], true);
     for ((name, v, _, _), want) in delays(&r).iter().zip(TRUE_DELAYS_NS) {
         assert!((v - want).abs() < 1.0, "{name}: {v} ns, emulated {want} ns");
     }

@@ -70,13 +70,21 @@ pub(crate) const REAL_TABLE_MOUNT_OFF_DEG: [f64; 3] = [2e-3, -1e-3, 5e-4];
 /// What `nav-log run` gave for a case: per delay (name, fitted, fit 1σ, total 1σ).
 pub(crate) type LogFit = Vec<(String, f64, f64, Option<f64>)>;
 
+/// A case's fit and whether it passed the consistency gate (docs/physics.md#model-fit),
+/// with the gate's figures.
+pub(crate) struct LogOutcome {
+    pub(crate) fit: LogFit,
+    pub(crate) consistent: bool,
+    pub(crate) consistency: String,
+}
+
 /// Exports the case's emulated run as CSV logs and runs `nav-log run` on them.
 pub(crate) fn bench_log_case(
     bin: &std::path::Path,
     dir: &std::path::Path,
     sc: &Scenario,
     c: &LogCase,
-) -> Result<LogFit> {
+) -> Result<LogOutcome> {
     std::fs::create_dir_all(dir)?;
     let scenario = dir.join("scenario.toml");
     std::fs::write(&scenario, sc.toml())?;
@@ -86,8 +94,9 @@ pub(crate) fn bench_log_case(
             .args(&args)
             .output()
             .with_context(|| format!("cannot run {}", nav_log.display()))?;
+        // Exit 1 is a completed run whose verdict is not ok: read below.
         anyhow::ensure!(
-            out.status.success(),
+            out.status.success() || out.status.code() == Some(1),
             "nav-log {} failed: {}",
             args.join(" "),
             String::from_utf8_lossy(&out.stderr)
@@ -142,12 +151,20 @@ pub(crate) fn bench_log_case(
     ])?;
     let r = sinsbench_nav::Report::read(&dir.join("report").join("report.json"))
         .map_err(|e| anyhow::anyhow!("{e}"))?;
-    anyhow::ensure!(r.status.ok, "case {}: {}", c.name, r.status.reason);
     let fit = r
         .predicted
         .model_fit
         .as_ref()
         .context("no model fit in the report")?;
+    // The encoders' rounding is not in the fit's noise model: a record whose truth it
+    // spoils beyond the weights is reported inconsistent, which the table shows. Any
+    // other reason not to be ok is a failure of the case.
+    anyhow::ensure!(
+        r.status.ok || (fit.error.is_none() && !fit.consistent),
+        "case {}: {}",
+        c.name,
+        r.status.reason
+    );
     let total = r.encoder_truth.as_ref().map(|e| &e.total_sigma);
     let mut v = Vec::new();
     for (i, q) in fit.parameters.iter().enumerate() {
@@ -160,7 +177,11 @@ pub(crate) fn bench_log_case(
         let t = total.and_then(|t| t.get(i)).and_then(|t| t.sigma);
         v.push((q.name.clone(), x, s, t));
     }
-    Ok(v)
+    Ok(LogOutcome {
+        fit: v,
+        consistent: fit.consistent,
+        consistency: fit.consistency.clone(),
+    })
 }
 
 pub(crate) async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
@@ -227,7 +248,7 @@ pub(crate) async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
     let out = ctx.sweep.out.join("bench_log");
     let bin = ctx.sweep.bin_dir.clone();
     let jobs = ctx.sweep.jobs.max(1);
-    let mut results: Vec<Option<LogFit>> = (0..cases.len()).map(|_| None).collect();
+    let mut results: Vec<Option<LogOutcome>> = (0..cases.len()).map(|_| None).collect();
     let cases = std::sync::Arc::new(cases);
     for start in (0..cases.len()).step_by(jobs) {
         let mut handles = Vec::new();
@@ -261,10 +282,11 @@ pub(crate) async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
             results[i] = Some(r.with_context(|| format!("bench-log case {}", cases[i].name))?);
         }
     }
-    let results: Vec<LogFit> = results
+    let outcomes: Vec<LogOutcome> = results
         .into_iter()
         .map(|r| r.expect("every case ran"))
         .collect();
+    let results: Vec<&LogFit> = outcomes.iter().map(|o| &o.fit).collect();
     let mut o = Outcome {
         id: "bench_log",
         title: "8. Bench logs: the truth from the table's encoders".into(),
@@ -273,11 +295,11 @@ pub(crate) async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
     };
     let truth = |name: &str| fit_truth(name, &da, &dg, false);
     let mut table = String::from(
-        "| case | encoder count (deg) | zero (counts off the plan) | encoder rate (Hz) | servo error (deg RMS) | mount taken | alignment fitted | IMU noise | worst delay error (ns) | of | its encoder share 1σ (ns) | worst error / total 1σ |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| case | encoder count (deg) | zero (counts off the plan) | encoder rate (Hz) | servo error (deg RMS) | mount taken | alignment fitted | IMU noise | worst delay error (ns) | of | its encoder share 1σ (ns) | worst error / total 1σ | fit consistent |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     let mut points = Vec::new();
     let mut shares = Vec::new();
-    for (c, fit) in cases.iter().zip(&results) {
+    for ((c, fit), out) in cases.iter().zip(results.iter().copied()).zip(&outcomes) {
         let mut worst = (0.0f64, String::new(), None::<f64>);
         let mut worst_ratio: Option<f64> = None;
         for (name, v, sd, total) in fit {
@@ -312,8 +334,21 @@ pub(crate) async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
                 ));
             }
         }
+        if c.name == "exact" || c.noisy {
+            o.checks.push(Check::absolute(
+                format!("{}: the fit is consistent (1 = yes)", c.name),
+                if out.consistent { 1.0 } else { 0.0 },
+                1.0,
+                0.0,
+                format!(
+                    "docs/physics.md#model-fit, the consistency gate: without rounding the truth is the plan's; \
+                     with the IMU's noise the rounding stays below its weights ({})",
+                    out.consistency
+                ),
+            ));
+        }
         table.push_str(&format!(
-            "| {} | {} | {:?} | {} | {} | {} | {} | {} | {:+.1} | {} | {} | {} |\n",
+            "| {} | {} | {:?} | {} | {} | {} | {} | {} | {:+.1} | {} | {} | {} | {} |\n",
             c.name,
             if c.lsb_deg > 0.0 {
                 format!("{:e}", c.lsb_deg)
@@ -341,6 +376,7 @@ pub(crate) async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
             worst.1,
             worst.2.map_or("–".into(), |s| format!("{s:.1}")),
             worst_ratio.map_or("–".into(), |r| format!("{r:.2}")),
+            if out.consistent { "yes" } else { "no" },
         ));
         if !c.noisy
             && c.rate_hz == 500.0
@@ -401,7 +437,7 @@ pub(crate) async fn bench_log(ctx: &Ctx) -> Result<Outcome> {
     let ratio = |name: &str| -> Option<f64> {
         let k = cases.iter().position(|c| c.name == name)?;
         let mut worst: Option<f64> = None;
-        for (n, v, _, total) in &results[k] {
+        for (n, v, _, total) in results[k].iter() {
             let t = (*total)?;
             let r = (v - truth(n).ok()?).abs() / t;
             worst = Some(worst.map_or(r, |w: f64| w.max(r)));

@@ -452,13 +452,15 @@ impl Consistency {
         let dof = if noisy { chi2_noise } else { states as f64 } - rank as f64;
         let dof = dof.max(1.0);
         let chi2_per_dof = chi2 / dof;
-        // chi² of `dof` degrees of freedom: mean `dof`, variance `2 dof`, so per
-        // degree of freedom 1 ± sqrt(2 / dof). Without noise the floors bound what
-        // the model leaves out: a residual above them is a record the model does not
-        // describe.
+        // With noise: chi² of `dof` degrees of freedom has mean `dof` and variance
+        // `2 dof`, so per degree of freedom 1 ± sqrt(2 / dof); above it, the states the
+        // floors weigh may add up to one each (`states - chi2_noise`: the floors bound
+        // what the model leaves out). Without noise that is the whole band: a residual
+        // above the floors is a record the model does not describe.
         let chi2_band = if noisy {
             let w = GATE_SIGMAS * (2.0 / dof).sqrt();
-            ((1.0 - w).max(0.0), 1.0 + w)
+            let floors = (states as f64 - chi2_noise).max(0.0) / dof;
+            ((1.0 - w).max(0.0), 1.0 + floors + w)
         } else {
             (0.0, 1.0)
         };

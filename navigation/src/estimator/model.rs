@@ -435,6 +435,10 @@ impl Theta {
     }
 }
 
+/// A state enters the whiteness test where its noise variance is at least this many
+/// times its floor's: the floor's share of its normalised residual is then below 1 %.
+const NOISE_OVER_FLOOR: f64 = 100.0;
+
 /// The normal equations of one pass over the record, and what the consistency gate
 /// reads of its residuals (docs/physics.md#model-fit).
 pub(super) struct Normal {
@@ -478,7 +482,7 @@ pub(super) fn pass(
     let a = DMatrix::from_column_slice(N_STATE, N_STATE, lti.a.as_slice());
     let b = [lti.b0, lti.bm, lti.b1]
         .map(|m| DMatrix::from_column_slice(N_STATE, N_INPUT, m.as_slice()));
-    let floor = Mat7::from_diagonal(&ErrorState::from(FLOOR_SIGMA.map(|s| s * s)));
+    let rounding = PositionRounding::at(model.plan);
     let kin = PositionKinematics::at(model.plan);
     let mut x = DMatrix::zeros(N_STATE, 1 + np);
     let mut next = DMatrix::zeros(N_STATE, 1 + np);
@@ -587,6 +591,7 @@ pub(super) fn pass(
             model.turn(clock.t_s(k1), &mut x, -1.0, &mut turns);
         }
         let r = x1 - ErrorState::from_iterator(x.column(0).iter().copied());
+        let floor = rounding.floor(k1 - k0);
         let w = match (p + floor).try_inverse() {
             Some(w) => w,
             None => {
@@ -595,7 +600,17 @@ pub(super) fn pass(
             }
         };
         normal.chi2_noise += (w * p).trace();
-        let z = ErrorState::from_fn(|i, _| r[i] / (p[(i, i)] + floor[(i, i)]).sqrt());
+        // The whiteness test reads the states the noise weighs (its variance at least
+        // a hundred times the floor's): a state weighed by its floor carries the
+        // model's own smooth misfit, which is correlated from epoch to epoch.
+        let z = ErrorState::from_fn(|i, _| {
+            let (v, f) = (p[(i, i)], floor[(i, i)]);
+            if v >= NOISE_OVER_FLOOR * f {
+                r[i] / (v + f).sqrt()
+            } else {
+                0.0
+            }
+        });
         if let Some(z0) = prev_z {
             normal.lag1 += z0.dot(&z);
             normal.pairs += 1;
@@ -610,6 +625,39 @@ pub(super) fn pass(
         normal.chi2 += r.dot(&wr);
     }
     normal
+}
+
+/// The navigator's own rounding of its position: it keeps latitude and longitude in
+/// radians, so each step's update is rounded to an ulp of them (1.1e-16 rad, 0.7 nm
+/// North at mid latitudes). Over an epoch of `n` steps that is at most `n` half-ulps,
+/// which the position floor covers: 7e-8 m over 0.1 s at 2 kHz, above
+/// `FLOOR_SIGMA`'s 1e-8 m (a noise-free rocking record at 2 kHz showed 1.5e-8 m).
+pub(super) struct PositionRounding {
+    east_m: f64,
+    north_m: f64,
+}
+
+impl PositionRounding {
+    pub(super) fn at(plan: &Plan) -> Self {
+        let site = &plan.table.site;
+        let (lat, lon, h) = (site.latitude_rad, site.longitude_rad, site.height_m);
+        let ulp = |x: f64| x.abs().next_up() - x.abs();
+        let r_n = sins_core::earth::meridian_radius_m(lat) + h;
+        let r_e = (sins_core::earth::prime_vertical_radius_m(lat) + h) * lat.cos();
+        Self {
+            east_m: 0.5 * ulp(lon) * r_e,
+            north_m: 0.5 * ulp(lat) * r_n,
+        }
+    }
+
+    /// The floor of an epoch of `steps` IMU intervals (variances on the diagonal).
+    pub(super) fn floor(&self, steps: u64) -> Mat7 {
+        let n = steps as f64;
+        let mut sigma = FLOOR_SIGMA;
+        sigma[0] = sigma[0].max(n * self.east_m);
+        sigma[1] = sigma[1].max(n * self.north_m);
+        Mat7::from_diagonal(&ErrorState::from(sigma.map(|s| s * s)))
+    }
 }
 
 /// The second-order terms of the position error's kinematics. The errors are measured
