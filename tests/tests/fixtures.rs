@@ -31,11 +31,13 @@
 //! error, gravity through the exact rotation, every parameter's derivative of them) and
 //! the attitude state is taken from the measured error by exact composition with the
 //! position angle, in the record and in the linear model's reported attitude error
-//! (docs/physics.md#model-fit); the fit reports its consistency gate and its covariance.
+//! (docs/physics.md#model-fit); the position floor covers the navigator's own rounding
+//! of latitude and longitude (3.5e-8 m over an epoch of 100 steps); the fit reports its
+//! consistency gate and its covariance.
 //! The fixtures were rewritten (`SINSBENCH_WRITE_FIXTURES=1`): model_fit_three_roll's
 //! delays moved by at most 0.22 ns, each towards the emulated value (the worst error
 //! from 0.23 to 0.03 ns), its biases by at most 0.7e-6 deg/h and 1.2e-9 m/s² (each now
-//! within 0.05 of its floor 1σ), chi²/dof from 0.082 to 0.073; the linear model's
+//! within 0.05 of its floor 1σ), chi²/dof from 0.082 to 0.011; the linear model's
 //! attitude errors by the second-order composition, 1.4e-13 rad at most, and its heading
 //! drift by 2e-5 relative at most (model_fit_three_roll's, whose position errors are
 //! the largest with attitude errors); nothing else.
