@@ -97,8 +97,9 @@ fn bench_logs_give_the_delays_back_through_the_csv_files() {
     let o = experiment("bench_log");
     // Exact encoders: six delays within 1 ns; a noisy IMU behind 1e-4 deg encoders, and
     // the same on a real table (servo error, mount off, alignment fitted): six delays
-    // within 3 total 1σ each.
-    assert_eq!(o.checks.len(), 6 + 6 + 6);
+    // within 3 total 1σ each; and the exact encoders' fit consistent
+    // (docs/physics.md#model-fit, the gate).
+    assert_eq!(o.checks.len(), 6 + 1 + 6 + 6);
 }
 
 #[test]
