@@ -485,6 +485,22 @@ fn the_readme_container_commands_work_verbatim_on_a_fresh_checkout() {
         remove_images(&tag);
         let checkout = fresh_copy(&format!("docker-readme-{}", flavour.replace(' ', "-")));
         assert!(!checkout.join("reports").exists());
+        // What a native run before it leaves (the README's first command, as the host
+        // user, root in CI): each scenario's folder under ./reports, owned by that user
+        // and not writable by the containers' uid 10001. docker/bench must run anyway.
+        for block in &blocks {
+            for w in block.split_whitespace() {
+                if let Some(stem) = w
+                    .strip_prefix("scenarios/")
+                    .and_then(|f| f.strip_suffix(".toml"))
+                {
+                    let dir = checkout.join("reports").join(stem);
+                    std::fs::create_dir_all(&dir).unwrap();
+                    use std::os::unix::fs::PermissionsExt;
+                    std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o755)).unwrap();
+                }
+            }
+        }
         for (i, block) in blocks.iter().enumerate() {
             let before = reports_by_scenario(&checkout);
             let mut sh = Command::new("bash");
