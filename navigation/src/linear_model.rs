@@ -282,6 +282,20 @@ pub fn midpoint_forcing(u: [&Forcing; 6]) -> Forcing {
     (a, b)
 }
 
+/// How the local ENU frame turns for a horizontal displacement or velocity `(e, n)`
+/// (m, or m/s) at the radii `R_E + h`, `R_N + h` (m) and `tan(lat)`:
+/// `[-n / R_N, e / R_E, e tan(lat) / R_E]` (rad, or rad/s). Of a position error, the
+/// position angle `dtheta`; of a velocity error, its transport rate `rho`.
+pub(crate) fn local_frame_turn(
+    e: f64,
+    n: f64,
+    r_east_m: f64,
+    r_north_m: f64,
+    tan_lat: f64,
+) -> Vector3<f64> {
+    Vector3::new(-n / r_north_m, e / r_east_m, e * tan_lat / r_east_m)
+}
+
 /// The 7-state model at a site.
 #[derive(Clone, Debug)]
 pub struct LinearErrorModel {
@@ -348,15 +362,11 @@ impl LinearErrorModel {
         }
     }
 
-    /// The position angle `dtheta = [-dr_N/R_N, dr_E/R_E, dr_E tan(lat)/R_E]` of a
-    /// position error: the ENU frame at the computed position is the true one turned
-    /// by `-dtheta`.
-    fn position_angle(&self, de: f64, dn: f64) -> Vector3<f64> {
-        Vector3::new(
-            -dn / self.r_north,
-            de / self.r_east,
-            de * self.tan_lat / self.r_east,
-        )
+    /// The position angle `dtheta` of a position error `(de_m, dn_m)` (rad,
+    /// [`local_frame_turn`]): the ENU frame at the computed position is the true one
+    /// turned by `-dtheta`.
+    fn position_angle_rad(&self, de_m: f64, dn_m: f64) -> Vector3<f64> {
+        local_frame_turn(de_m, dn_m, self.r_east, self.r_north, self.tan_lat)
     }
 
     /// The state matching measured errors against the truth: position and horizontal
@@ -367,7 +377,7 @@ impl LinearErrorModel {
     /// of gyro scale factor.
     pub fn state_of(&self, e: &crate::errors::NavErrors) -> [f64; 7] {
         let (de, dn) = (e.pos_err_enu_m.x, e.pos_err_enu_m.y);
-        let dth = self.position_angle(de, dn);
+        let dth = self.position_angle_rad(de, dn);
         let psi =
             rotation_vector((Rotation3::new(-dth) * Rotation3::new(e.att_err_enu_rad)).matrix());
         [
@@ -394,7 +404,7 @@ impl LinearErrorModel {
     /// Predicted attitude error against the true ENU frame: `phi` with
     /// `exp([phi x]) = exp([dtheta x]) exp([psi x])` (to first order `psi + dtheta`).
     pub fn att_err_enu_rad(&self) -> Vector3<f64> {
-        let dth = self.position_angle(self.x[0], self.x[1]);
+        let dth = self.position_angle_rad(self.x[0], self.x[1]);
         let psi = Vector3::new(self.x[4], self.x[5], self.x[6]);
         rotation_vector((Rotation3::new(dth) * Rotation3::new(psi)).matrix())
     }

@@ -241,6 +241,32 @@ fn secure_material(dir: &Path) -> String {
         router.contains("\"quic/0.0.0.0:7447\""),
         "the secure router does not listen on QUIC:\n{router}"
     );
+    // `--link tls` writes the same material for TLS over TCP, and a link it does not
+    // know is refused, naming the two it takes.
+    let tls = temp_dir("docker-secure-tls").join("config");
+    let _ = std::fs::remove_dir_all(&tls);
+    let _ = std::fs::remove_dir_all(format!("{}-ca-key", tls.display()));
+    run_ok(
+        Command::new(root().join("docker/bench"))
+            .args(["secure-config", "--link", "tls"])
+            .arg(&tls),
+        "docker/bench secure-config --link tls",
+    );
+    let tls_router = std::fs::read_to_string(tls.join("router.json5")).unwrap();
+    assert!(tls_router.contains("\"tls/0.0.0.0:7447\""), "{tls_router}");
+    let nav = std::fs::read_to_string(tls.join("nav-client.json5")).unwrap();
+    assert!(nav.contains("\"tls/router:7447\""), "{nav}");
+    let out = Command::new(root().join("docker/bench"))
+        .args(["secure-config", "--link", "udp"])
+        .arg(temp_dir("docker-secure-udp"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("it must be quic"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     format!("{}:{}", meta.uid(), meta.gid())
 }
 

@@ -40,7 +40,9 @@
 //! within 0.05 of its floor 1σ), chi²/dof from 0.082 to 0.011; the linear model's
 //! attitude errors by the second-order composition, 1.4e-13 rad at most, and its heading
 //! drift by 2e-5 relative at most (model_fit_three_roll's, whose position errors are
-//! the largest with attitude errors); nothing else.
+//! the largest with attitude errors); nothing else. (When the fit's position angle and
+//! transport rate came to share the linear model's function, ten of
+//! model_fit_three_roll's numbers moved in their last digit, 1e-15 relative.)
 //!
 //! The linear model's prediction (`predicted.linear_model`, the series' `lin_*`
 //! columns) reads the delayed motion from the samples around the delayed time
@@ -216,16 +218,16 @@ fn every_shipped_scenario_gives_the_fixture_report_and_series() {
     for name in &names {
         let (report, csv) = run(name);
         let (want_report, want_csv) = fixture(name);
+        let mut diff = Vec::new();
+        report_diff(
+            &serde_json::from_str(&report).unwrap(),
+            &serde_json::from_str(&want_report).unwrap(),
+            "",
+            "",
+            &mut diff,
+        );
+        let series = series_diff(&csv, &want_csv);
         if write {
-            let mut diff = Vec::new();
-            report_diff(
-                &serde_json::from_str(&report).unwrap(),
-                &serde_json::from_str(&want_report).unwrap(),
-                "",
-                "",
-                &mut diff,
-            );
-            let series = series_diff(&csv, &want_csv);
             println!(
                 "{name}: {} report fields and {} series cells differ",
                 diff.len(),
@@ -241,23 +243,14 @@ fn every_shipped_scenario_gives_the_fixture_report_and_series() {
             std::fs::write(dir.join("series.csv"), &csv).unwrap();
             continue;
         }
-        let mut diff = Vec::new();
-        report_diff(
-            &serde_json::from_str(&report).unwrap(),
-            &serde_json::from_str(&want_report).unwrap(),
-            "",
-            "",
-            &mut diff,
-        );
         assert!(
             diff.is_empty(),
             "{name}: report.json differs from the fixture: {diff:#?}"
         );
-        let diff = series_diff(&csv, &want_csv);
         assert!(
-            diff.is_empty(),
+            series.is_empty(),
             "{name}: series.csv differs from the fixture: {:#?}",
-            &diff[..diff.len().min(10)]
+            &series[..series.len().min(10)]
         );
     }
 }

@@ -1159,11 +1159,7 @@ mod tests {
     /// within a few of the fit's own 1σ.
     #[test]
     fn with_noise_the_residual_matches_the_noise_model() {
-        let f = fit_roll(
-            "rate_hz = 500\naccel_delay_ns = [600000, 0, -200000]\ngyro_delay_ns = [0, 150000, 0]\n\
-             seed = 3\n[accel_errors]\nvrw_mps_sqrt_h = [0.003, 0.003, 0.003]\n\
-             [gyro_errors]\narw_deg_sqrt_h = [0.002, 0.002, 0.002]",
-        );
+        let f = fit_roll(&format!("seed = 3\n{NOISY}"));
         assert!((f.chi2_per_dof - 1.0).abs() < 0.15, "{}", f.chi2_per_dof);
         assert!(f.consistent, "{}", f.consistency);
         for (name, truth_ns) in [

@@ -4,6 +4,7 @@
 //! (docs/physics.md#model-fit).
 
 use super::*;
+use crate::linear_model::local_frame_turn;
 /// The linear model's Runge–Kutta step as matrices:
 /// `x1 = A x + B0 u0 + Bm um + B1 u1` (the model is time-invariant).
 pub(super) struct Lti {
@@ -522,7 +523,10 @@ pub(super) fn pass(
                 |m: &DMatrix<f64>, col: usize| Vector3::new(m[(4, col)], m[(5, col)], m[(6, col)]);
             let (psi0, psi1) = (psi_at(&x, 0), psi_at(&next, 0));
             let psim = 0.5 * (psi0 + psi1);
-            let (th0, th1) = (kin.position_angle(&x, 0), kin.position_angle(&next, 0));
+            let (th0, th1) = (
+                kin.position_angle_rad(&x, 0),
+                kin.position_angle_rad(&next, 0),
+            );
             let thm = 0.5 * (th0 + th1);
             let extra = lti.b0 * second_order(&u0, &psi0, &th0, g)
                 + lti.bm * second_order(&um, &psim, &thm, g)
@@ -536,7 +540,7 @@ pub(super) fn pass(
             // `rho = [-dv_N / R_N, dv_E / R_E, dv_E tan(lat) / R_E]`, which adds
             // `-rho x dv` to the velocity and `-rho x psi` to the attitude error.
             let (dve, dvn, drn) = (x[(2, 0)], x[(3, 0)], x[(1, 0)]);
-            let rho = kin.transport_rate(dve, dvn);
+            let rho = kin.transport_rate_rad_s(dve, dvn);
             for col in 0..=model.params.len() {
                 let psi_c = psi_at(&x, col);
                 let (d, dv, dpsi) = if col == 0 {
@@ -547,7 +551,7 @@ pub(super) fn pass(
                     )
                 } else {
                     let (e, n) = (x[(2, col)], x[(3, col)]);
-                    let drho = kin.transport_rate(e, n);
+                    let drho = kin.transport_rate_rad_s(e, n);
                     (
                         (dve * x[(1, col)] + drn * e, dvn * x[(1, col)] + drn * n),
                         (drho.z * dvn + rho.z * n, -drho.z * dve - rho.z * e),
@@ -572,8 +576,8 @@ pub(super) fn pass(
                 let (d0, d1) = (psi_at(&x, 1 + j), psi_at(&next, 1 + j));
                 let dm = 0.5 * (d0 + d1);
                 let (e0, e1) = (
-                    kin.position_angle(&x, 1 + j),
-                    kin.position_angle(&next, 1 + j),
+                    kin.position_angle_rad(&x, 1 + j),
+                    kin.position_angle_rad(&next, 1 + j),
                 );
                 let em = 0.5 * (e0 + e1);
                 let d = lti.b0 * second_order_along(&u0, 1 + j, (&psi0, &d0), (&th0, &e0), g)
@@ -670,10 +674,10 @@ impl PositionRounding {
 pub(super) struct PositionKinematics {
     pub(super) east: f64,
     pub(super) north: f64,
-    /// `1 / (R_N + h)`, `1 / (R_E + h)` and `tan(lat) / (R_E + h)` at the site (1/m).
-    inv_r_n: f64,
-    inv_r_e: f64,
-    tan_r_e: f64,
+    /// `R_E + h`, `R_N + h` (m) and `tan(lat)` at the site.
+    r_east_m: f64,
+    r_north_m: f64,
+    tan_lat: f64,
 }
 
 impl PositionKinematics {
@@ -692,26 +696,32 @@ impl PositionKinematics {
         Self {
             east: (lat.tan() - dln_re) * per_m_north,
             north: -dln_rn * per_m_north,
-            inv_r_n: per_m_north,
-            inv_r_e: 1.0 / (r_e + h),
-            tan_r_e: lat.tan() / (r_e + h),
+            r_east_m: r_e + h,
+            r_north_m: r_n + h,
+            tan_lat: lat.tan(),
         }
     }
 
-    /// The position angle of column `col` of `x` (its position error): the turn from
-    /// the ENU frame at the computed position to the true one,
-    /// `[-dr_N / R_N, dr_E / R_E, dr_E tan(lat) / R_E]`.
-    pub(super) fn position_angle(&self, x: &DMatrix<f64>, col: usize) -> Vector3<f64> {
-        self.transport_rate(x[(0, col)], x[(1, col)])
+    /// The position angle of column `col` of `x` (its position error, rad): the turn
+    /// from the ENU frame at the computed position to the true one.
+    pub(super) fn position_angle_rad(&self, x: &DMatrix<f64>, col: usize) -> Vector3<f64> {
+        local_frame_turn(
+            x[(0, col)],
+            x[(1, col)],
+            self.r_east_m,
+            self.r_north_m,
+            self.tan_lat,
+        )
     }
 
-    /// The transport rate of a horizontal velocity `(dv_E, dv_N)` at the site (rad/s,
-    /// ENU).
-    pub(super) fn transport_rate(&self, dv_e: f64, dv_n: f64) -> Vector3<f64> {
-        Vector3::new(
-            -dv_n * self.inv_r_n,
-            dv_e * self.inv_r_e,
-            dv_e * self.tan_r_e,
+    /// The transport rate of a horizontal velocity (rad/s, ENU).
+    pub(super) fn transport_rate_rad_s(&self, dv_e_mps: f64, dv_n_mps: f64) -> Vector3<f64> {
+        local_frame_turn(
+            dv_e_mps,
+            dv_n_mps,
+            self.r_east_m,
+            self.r_north_m,
+            self.tan_lat,
         )
     }
 }
