@@ -387,7 +387,7 @@ fn shard(spec: &str) -> Result<(usize, usize)> {
 
 async fn run(cli: Cli) -> Result<bool> {
     let dir = sinsbench::bin_dir()?;
-    sinsbench::ensure_binaries(&dir)?;
+    sinsbench::ensure_binaries(&dir, &["nav-log"])?;
     let mut opts = sweep::SweepOptions::new(dir, PathBuf::new());
     if let Some(j) = cli.jobs {
         anyhow::ensure!(j >= 1, "--jobs must be at least 1");

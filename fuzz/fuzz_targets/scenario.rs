@@ -1,21 +1,4 @@
-//! Any text as a scenario file: parsing and validating every section never panics and
-//! never runs long; a scenario that validates has a bounded plan and a valid IMU.
+//! libFuzzer on the `scenario` target (sinsbench-fuzz-targets, docs/fuzzing.md).
 #![no_main]
 
-use libfuzzer_sys::fuzz_target;
-use sinsbench_motion::plan::MAX_PLAN_DURATION_S;
-
-fuzz_target!(|data: &[u8]| {
-    let Ok(text) = std::str::from_utf8(data) else {
-        return;
-    };
-    let Ok(sc) = sinsbench_scenario::Scenario::parse("fuzz.toml", text) else {
-        return;
-    };
-    if let Ok((plan, imu, _nav)) = sc.check() {
-        assert!(plan.duration_s() <= MAX_PLAN_DURATION_S);
-        if let Some(p) = imu {
-            assert!(p.rate_hz >= 1);
-        }
-    }
-});
+libfuzzer_sys::fuzz_target!(|data: &[u8]| sinsbench_fuzz_targets::scenario::check(data));

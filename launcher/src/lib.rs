@@ -72,15 +72,40 @@ fn is_cargo_set_var(name: &str) -> bool {
     EXACT.contains(&name) || name.starts_with("CARGO_PKG_") || name.starts_with("CARGO_BIN_EXE_")
 }
 
-/// `cargo build [--release] --workspace --bins` in the workspace of this source tree,
-/// with `cargo` as the command and none of the variables cargo set for the caller: the
-/// same build as every other command of the workspace (with the workspace-hack crate
-/// every selection of packages has the same dependency features), so it compiles no
-/// dependency again and is a no-op when nothing changed.
+/// The default run id of a run started at `t`: its UTC time to the second,
+/// `YYYYMMDDThhmmssZ` (what docker/bench uses, `date -u +%Y%m%dT%H%M%SZ`), a valid key
+/// chunk and folder name that sorts in time order.
+pub fn utc_run_id(t: std::time::SystemTime) -> String {
+    humantime::format_rfc3339_seconds(t)
+        .to_string()
+        .chars()
+        .filter(|c| !matches!(c, '-' | ':'))
+        .collect()
+}
+
+/// `cargo build [--release] --workspace --bins` in the workspace of this source tree:
+/// every binary of the workspace (the integration tests run them all). See
+/// [`build_binaries`].
 pub fn build_workspace_binaries(cargo: &std::ffi::OsStr, release: bool) -> Result<()> {
+    build_binaries(cargo, release, &[])
+}
+
+/// `cargo build [--release] --workspace --bin NAME...` (every binary when `bins` is
+/// empty) in the workspace of this source tree, with `cargo` as the command and none of
+/// the variables cargo set for the caller: the same build as every other command of the
+/// workspace (with the workspace-hack crate every selection of packages has the same
+/// dependency features), so it compiles no dependency again and is a no-op when nothing
+/// changed.
+pub fn build_binaries(cargo: &std::ffi::OsStr, release: bool, bins: &[&str]) -> Result<()> {
     let mut cmd = std::process::Command::new(cargo);
     cmd.current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
-        .args(["build", "--workspace", "--bins"]);
+        .args(["build", "--workspace"]);
+    if bins.is_empty() {
+        cmd.arg("--bins");
+    }
+    for b in bins {
+        cmd.args(["--bin", b]);
+    }
     if release {
         cmd.arg("--release");
     }
@@ -91,23 +116,41 @@ pub fn build_workspace_binaries(cargo: &std::ffi::OsStr, release: bool) -> Resul
     }
     let status = cmd.status().context("cannot run cargo")?;
     if !status.success() {
-        bail!("building the workspace's binaries failed");
+        bail!(
+            "building {} failed",
+            if bins.is_empty() {
+                "the workspace's binaries".to_string()
+            } else {
+                bins.join(", ")
+            }
+        );
     }
     Ok(())
 }
 
-/// Makes sure the service binaries in `dir` are current. Started through `cargo run`
-/// (which sets `$CARGO`), it builds every binary of the workspace
-/// ([`build_workspace_binaries`]); started directly, the binaries must be there.
-pub fn ensure_binaries(dir: &Path) -> Result<()> {
+/// Makes sure the binaries a run needs, the three [`SERVICES`] and `extra`, are
+/// current in `dir`. Started through `cargo run` (which sets `$CARGO`), it builds those
+/// and nothing else ([`build_binaries`]: the first run of a fresh clone builds what it
+/// runs, every other binary builds on first use from the same artifacts); started
+/// directly, they must be there.
+pub fn ensure_binaries(dir: &Path, extra: &[&str]) -> Result<()> {
+    let needed: Vec<&str> = SERVICES
+        .iter()
+        .copied()
+        .chain(extra.iter().copied())
+        .collect();
     if let Some(cargo) = std::env::var_os("CARGO") {
-        build_workspace_binaries(&cargo, dir.ends_with("release"))?;
+        build_binaries(&cargo, dir.ends_with("release"), &needed)?;
     }
-    let missing: Vec<_> = SERVICES.iter().filter(|n| !dir.join(n).exists()).collect();
+    let missing: Vec<_> = needed.iter().filter(|n| !dir.join(n).exists()).collect();
     if !missing.is_empty() {
         bail!(
-            "{missing:?} not found in {} (build the workspace first: cargo build --release --workspace --bins)",
-            dir.display()
+            "{missing:?} not found in {} (build them first: cargo build --release{})",
+            dir.display(),
+            needed
+                .iter()
+                .map(|n| format!(" --bin {n}"))
+                .collect::<String>()
         );
     }
     Ok(())
@@ -261,3 +304,17 @@ fn log_tail(path: &Path) -> String {
 }
 
 pub use sinsbench_bus::exit_code;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_default_run_id_is_the_utc_time_as_docker_bench_writes_it() {
+        // 2026-12-24 21:35:14 UTC is 1 798 148 114 s after the epoch (`date -u -d
+        // @1798148114`).
+        let t = std::time::UNIX_EPOCH + Duration::from_secs(1_798_148_114);
+        assert_eq!(utc_run_id(t), "20261224T213514Z");
+        assert_eq!(utc_run_id(std::time::UNIX_EPOCH), "19700101T000000Z");
+    }
+}

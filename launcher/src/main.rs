@@ -8,10 +8,12 @@ use anyhow::Result;
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
 use sinsbench_nav::Report;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 const DEFAULT_SCENARIO: &str = "scenarios/fig2_roll_north.toml";
+/// The reports root of native runs, as docker/bench's `$REPORTS` default.
+const REPORTS: &str = "reports";
 
 #[derive(Parser)]
 #[command(
@@ -21,10 +23,13 @@ const DEFAULT_SCENARIO: &str = "scenarios/fig2_roll_north.toml";
 struct Cli {
     /// Scenario file (default: the paper's Fig. 2, a 2π roll about North, tau_a = 1 ms).
     scenario: Option<PathBuf>,
-    /// Where report.json and series.csv go (default: `reports/<scenario name>`).
+    /// Where report.json and series.csv go (default: `reports/<scenario file
+    /// stem>/<run id>/`, or `<run id>-2`, `-3`, ... when that holds a report already: the
+    /// layout of every run, native or in containers).
     #[arg(long)]
     report_dir: Option<PathBuf>,
-    /// Run id on the Zenoh network (default: derived from the process id).
+    /// Run id on the Zenoh network and name of the report folder (default: the UTC start
+    /// time, `20261224T213514Z`, as docker/bench names its runs).
     #[arg(long)]
     run_id: Option<String>,
     /// Give up (and stop every process) after this many seconds.
@@ -116,21 +121,16 @@ async fn run(cli: Cli) -> Result<bool> {
     let sc = sinsbench_scenario::Scenario::load(&scenario)?;
     let plan = sc.plan()?;
     let total_s = plan.duration_s() + sc.run.tail_s;
-    let stem = scenario
-        .file_stem()
-        .and_then(|s| s.to_str())
-        .unwrap_or("run")
-        .to_string();
-    let report_dir = cli
-        .report_dir
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("reports").join(&stem));
-    let run_id = cli
-        .run_id
-        .clone()
-        .unwrap_or_else(|| format!("{stem}-{}", std::process::id()));
+    let run_id = match &cli.run_id {
+        Some(id) => id.clone(),
+        None => sinsbench::utc_run_id(std::time::SystemTime::now()),
+    };
+    let report_dir = match &cli.report_dir {
+        Some(d) => d.clone(),
+        None => sinsbench_nav::report_dir::per_run(Path::new(REPORTS), &scenario, &run_id)?,
+    };
     let dir = sinsbench::bin_dir()?;
-    sinsbench::ensure_binaries(&dir)?;
+    sinsbench::ensure_binaries(&dir, &[])?;
     let req = sinsbench::RunRequest {
         scenario: scenario.clone(),
         report_dir: report_dir.clone(),

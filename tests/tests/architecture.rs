@@ -7,7 +7,7 @@ use std::process::Command;
 
 /// The science crates, the cores and the recording layout (ARCHITECTURE.md, "Crates":
 /// science, wire, cores).
-const SCIENCE: [&str; 9] = [
+const SCIENCE: [&str; 10] = [
     "sins-core",
     "sinsbench-motion",
     "sinsbench-imu",
@@ -17,6 +17,7 @@ const SCIENCE: [&str; 9] = [
     "sinsbench-stream",
     "sinsbench-cores",
     "sinsbench-recording",
+    "sinsbench-fuzz-targets",
 ];
 
 /// Crates that only the plumbing, the services and the tools may depend on.
@@ -193,4 +194,108 @@ fn no_code_converts_a_sample_index_to_time_but_the_clock() {
         found.is_empty(),
         "index-to-time conversions outside sins_core::clock (use SampleClock::t_s / t_ns): {found:#?}"
     );
+}
+
+/// Every `.rs` file of a target: a binary's own file; a library's `src/` tree without
+/// the package's binaries (`main.rs`, `bin/`).
+fn target_files(kind: &str, src_path: &std::path::Path) -> Vec<std::path::PathBuf> {
+    if kind != "lib" {
+        return vec![src_path.to_path_buf()];
+    }
+    let dir = src_path.parent().unwrap();
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                if !(d == dir && p.ends_with("bin")) {
+                    stack.push(p);
+                }
+            } else if p.extension().is_some_and(|x| x == "rs")
+                && !(d == dir && p.ends_with("main.rs"))
+            {
+                out.push(p);
+            }
+        }
+    }
+    out
+}
+
+/// The workspace's targets built without a test harness (`test = false`: no unit-test
+/// binary of their own, each of which would link zenoh) hold no test that would then
+/// never run, and the libraries without doc-tests (`doctest = false`) hold no code
+/// block rustdoc would have compiled (only fences tagged `text`, `toml`, `sh`, `json`).
+#[test]
+fn targets_without_a_test_harness_hold_no_tests() {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let out = Command::new(cargo)
+        .current_dir(sinsbench_tests::root())
+        .args([
+            "metadata",
+            "--no-deps",
+            "--offline",
+            "--format-version",
+            "1",
+        ])
+        .output()
+        .expect("cargo metadata runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let meta: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let (mut without_harness, mut offences) = (0, Vec::new());
+    for package in meta["packages"].as_array().unwrap() {
+        for target in package["targets"].as_array().unwrap() {
+            let kind = target["kind"][0].as_str().unwrap();
+            if !matches!(kind, "lib" | "bin") {
+                continue;
+            }
+            let src = std::path::PathBuf::from(target["src_path"].as_str().unwrap());
+            let name = format!("{} {kind} {}", package["name"], target["name"]);
+            let no_test = target["test"] == false;
+            let no_doctest = kind == "lib" && target["doctest"] == false;
+            without_harness += usize::from(no_test);
+            for file in target_files(kind, &src) {
+                let text = std::fs::read_to_string(&file).unwrap();
+                if no_test
+                    && (text.contains("#[test]")
+                        || text.contains("proptest!")
+                        || text.contains("#[cfg(test)]"))
+                {
+                    offences.push(format!(
+                        "{name}: test = false, yet {} has tests",
+                        file.display()
+                    ));
+                }
+                if no_doctest {
+                    let mut open = false;
+                    for line in text.lines() {
+                        let l = line.trim_start();
+                        let Some(fence) = l
+                            .strip_prefix("//! ```")
+                            .or_else(|| l.strip_prefix("/// ```"))
+                        else {
+                            continue;
+                        };
+                        if !open && !matches!(fence.trim(), "text" | "toml" | "sh" | "json") {
+                            offences.push(format!(
+                                "{name}: doctest = false, yet {} has a ```{fence} block",
+                                file.display()
+                            ));
+                        }
+                        open = !open;
+                    }
+                }
+            }
+        }
+    }
+    // The check sees the targets it is meant to: every service binary is one.
+    assert!(
+        without_harness >= 19,
+        "only {without_harness} targets without a harness"
+    );
+    assert!(offences.is_empty(), "{offences:#?}");
 }

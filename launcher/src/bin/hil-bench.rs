@@ -84,6 +84,7 @@ fn print(who: &str, s: &Option<LatencyStats>) {
 async fn main() -> Result<()> {
     let cli = Cli::parse();
     let dir = sinsbench::bin_dir()?;
+    sinsbench::ensure_binaries(&dir, &[])?;
     let tmp = std::env::temp_dir().join(format!("hil-bench-{}", std::process::id()));
     std::fs::create_dir_all(&tmp)?;
     let path: PathBuf = tmp.join("hil.toml");

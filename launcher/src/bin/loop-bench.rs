@@ -123,16 +123,19 @@ fn main() -> Result<()> {
         .parent()
         .context("exe dir")?
         .to_path_buf();
+    sinsbench::ensure_binaries(&dir, &["sinsbench"])?;
     let run = sinsbench_scenario::Scenario::load(&cli.scenario)?.run;
     let report_dir = std::env::temp_dir().join(format!("loop-bench-{}", std::process::id()));
     let t0 = Instant::now();
     let status = std::process::Command::new(dir.join("sinsbench"))
+        // Built above: no nested `cargo build` inside the measured run.
+        .env_remove("CARGO")
         .arg(&cli.scenario)
         .args(["--quiet", "--report-dir"])
         .arg(&report_dir)
         .stdout(std::process::Stdio::null())
         .status()
-        .context("cannot start sinsbench (build the workspace with --release)")?;
+        .context("cannot start sinsbench")?;
     let wall = t0.elapsed().as_secs_f64();
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(report_dir.join("report.json"))?)?;
@@ -155,7 +158,7 @@ fn main() -> Result<()> {
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
         .status()
-        .context("cannot start nav-client (build the workspace with --release)")?;
+        .context("cannot start nav-client")?;
     let in_wall = t1.elapsed().as_secs_f64();
     let in_report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(in_dir.join("report.json"))?)?;

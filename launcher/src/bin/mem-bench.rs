@@ -41,13 +41,15 @@ fn repeated(text: &str, times: u32) -> Result<String> {
 /// Runs the loop on `scenario`; returns the samples and each process's peak RSS (KiB).
 fn run(dir: &Path, scenario: &Path, report_dir: &Path) -> Result<(u64, BTreeMap<String, u64>)> {
     let out = std::process::Command::new(dir.join("sinsbench"))
+        // Built above: no nested `cargo build` inside the measured run.
+        .env_remove("CARGO")
         .arg(scenario)
         .arg("--report-dir")
         .arg(report_dir)
         .env(sinsbench_bus::run::PEAK_RSS_ENV, "1")
         .stdout(std::process::Stdio::null())
         .output()
-        .context("cannot start sinsbench (build the workspace with --release)")?;
+        .context("cannot start sinsbench")?;
     let mut rss = BTreeMap::new();
     for line in String::from_utf8_lossy(&out.stderr).lines() {
         if let Some((program, rest)) = line.split_once(": peak RSS ")
@@ -75,6 +77,7 @@ fn main() -> Result<()> {
         .parent()
         .context("exe dir")?
         .to_path_buf();
+    sinsbench::ensure_binaries(&dir, &["sinsbench"])?;
     let tmp = std::env::temp_dir().join(format!("mem-bench-{}", std::process::id()));
     std::fs::create_dir_all(&tmp)?;
     let text = std::fs::read_to_string(&cli.scenario)?;
