@@ -14,8 +14,11 @@ pub mod wire_batch;
 pub mod wire_messages;
 pub mod wire_plan;
 
+/// A target's check: one input, as libFuzzer hands it over.
+pub type Check = fn(&[u8]);
+
 /// Every target, by the name of its fuzz binary and its corpus folder.
-pub const TARGETS: [(&str, fn(&[u8])); 7] = [
+pub const TARGETS: [(&str, Check); 7] = [
     ("control", control::check),
     ("cores", cores::check),
     ("pipeline", pipeline::check),

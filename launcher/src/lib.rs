@@ -72,24 +72,6 @@ fn is_cargo_set_var(name: &str) -> bool {
     EXACT.contains(&name) || name.starts_with("CARGO_PKG_") || name.starts_with("CARGO_BIN_EXE_")
 }
 
-/// The default run id of a run started at `t`: its UTC time to the second,
-/// `YYYYMMDDThhmmssZ` (what docker/bench uses, `date -u +%Y%m%dT%H%M%SZ`), a valid key
-/// chunk and folder name that sorts in time order.
-pub fn utc_run_id(t: std::time::SystemTime) -> String {
-    humantime::format_rfc3339_seconds(t)
-        .to_string()
-        .chars()
-        .filter(|c| !matches!(c, '-' | ':'))
-        .collect()
-}
-
-/// `cargo build [--release] --workspace --bins` in the workspace of this source tree:
-/// every binary of the workspace (the integration tests run them all). See
-/// [`build_binaries`].
-pub fn build_workspace_binaries(cargo: &std::ffi::OsStr, release: bool) -> Result<()> {
-    build_binaries(cargo, release, &[])
-}
-
 /// `cargo build [--release] --workspace --bin NAME...` (every binary when `bins` is
 /// empty) in the workspace of this source tree, with `cargo` as the command and none of
 /// the variables cargo set for the caller: the same build as every other command of the
@@ -304,17 +286,3 @@ fn log_tail(path: &Path) -> String {
 }
 
 pub use sinsbench_bus::exit_code;
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_default_run_id_is_the_utc_time_as_docker_bench_writes_it() {
-        // 2026-12-24 21:35:14 UTC is 1 798 148 114 s after the epoch (`date -u -d
-        // @1798148114`).
-        let t = std::time::UNIX_EPOCH + Duration::from_secs(1_798_148_114);
-        assert_eq!(utc_run_id(t), "20261224T213514Z");
-        assert_eq!(utc_run_id(std::time::UNIX_EPOCH), "19700101T000000Z");
-    }
-}

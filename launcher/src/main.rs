@@ -123,7 +123,7 @@ async fn run(cli: Cli) -> Result<bool> {
     let total_s = plan.duration_s() + sc.run.tail_s;
     let run_id = match &cli.run_id {
         Some(id) => id.clone(),
-        None => sinsbench::utc_run_id(std::time::SystemTime::now()),
+        None => sinsbench_nav::report_dir::utc_run_id(std::time::SystemTime::now()),
     };
     let report_dir = match &cli.report_dir {
         Some(d) => d.clone(),

@@ -12,6 +12,17 @@ pub const MAX_RUNS_PER_ID: u32 = 10_000;
 /// The sub-folder of a run's folder where nav-eval puts its reports (one per algorithm).
 pub const EVAL_DIR: &str = "nav-eval";
 
+/// The default run id of a run started at `t` (the launcher's): its UTC time to the
+/// second, `YYYYMMDDThhmmssZ`, as docker/bench names its runs (`date -u
+/// +%Y%m%dT%H%M%SZ`); a valid key chunk and folder name that sorts in time order.
+pub fn utc_run_id(t: std::time::SystemTime) -> String {
+    humantime::format_rfc3339_seconds(t)
+        .to_string()
+        .chars()
+        .filter(|c| !matches!(c, '-' | ':'))
+        .collect()
+}
+
 /// A report folder that cannot be used.
 #[derive(Debug, thiserror::Error)]
 pub enum ReportDirError {
@@ -123,6 +134,15 @@ fn current_uid() -> Option<(u32, u32)> {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn the_default_run_id_is_the_utc_time_as_docker_bench_writes_it() {
+        // 2026-12-24 21:35:14 UTC is 1 798 148 114 s after the epoch (`date -u -d
+        // @1798148114`).
+        let t = std::time::UNIX_EPOCH + std::time::Duration::from_secs(1_798_148_114);
+        assert_eq!(super::utc_run_id(t), "20261224T213514Z");
+        assert_eq!(super::utc_run_id(std::time::UNIX_EPOCH), "19700101T000000Z");
+    }
+
     use super::*;
 
     fn temp(name: &str) -> PathBuf {

@@ -38,10 +38,29 @@ pub fn plan_error(toml: &str) -> String {
     }
 }
 
+/// Every binary the integration tests run (the bench binaries `loop-bench`, `mem-bench`
+/// and `hil-bench` are no test's: they build on first use).
+pub const TESTED_BINARIES: [&str; 14] = [
+    "table-sim",
+    "imu-emu",
+    "nav-client",
+    "nav-eval",
+    "table-ctl",
+    "sinsbench",
+    "sinsbench-record",
+    "sinsbench-replay",
+    "sinsbench-live",
+    "nav-log",
+    "sinsbench-experiments",
+    "example-subscriber",
+    "zenoh-router",
+    "zenoh-put",
+];
+
 /// The directory of the workspace's binaries for the profile these tests were built
 /// with (`target/<profile>`). `cargo test` does not rebuild other packages' binaries,
-/// so the first call builds every binary of the workspace (a no-op when they are up to
-/// date): the processes under test are always the current code.
+/// so the first call builds [`TESTED_BINARIES`] (a no-op when they are up to date):
+/// the processes under test are always the current code.
 pub fn bin_dir() -> std::path::PathBuf {
     static BUILT: std::sync::OnceLock<std::path::PathBuf> = std::sync::OnceLock::new();
     BUILT
@@ -54,7 +73,7 @@ pub fn bin_dir() -> std::path::PathBuf {
                 .expect("target dir")
                 .to_path_buf();
             let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-            sinsbench::build_workspace_binaries(&cargo, dir.ends_with("release"))
+            sinsbench::build_binaries(&cargo, dir.ends_with("release"), &TESTED_BINARIES)
                 .expect("building the service binaries");
             dir
         })

@@ -577,7 +577,15 @@ fn kill(child: &std::process::Child, signal: &str) {
 #[test]
 fn a_navigator_that_was_stopped_itself_says_so_first() {
     let dir = temp_dir("hostile-sigstop");
-    let sc = write_scenario(&dir, "s.toml", &plan());
+    // The last hold long enough (16 s of plan in all) that the IMU still publishes
+    // when its 10 s lease of the stopped navigator runs out: the navigator's stream is
+    // then surely broken. With a plan that ends within the lease the whole stream can
+    // wait in the navigator's socket and arrive complete after SIGCONT, and "ok" with
+    // the stall noted is the right verdict (a stall of its own alone does not fail a
+    // complete stream: the NavCore unit tests).
+    let long = plan().replacen("duration_s = 2.0", "duration_s = 14.0", 1);
+    assert_ne!(long, plan());
+    let sc = write_scenario(&dir, "s.toml", &long);
     let (mut procs, ports) = start_services(&sc, &dir, "hostile-sigstop");
     // Stopped mid-stream: once the IMU's batches flow (a loaded machine can take
     // longer than the plan's first second to start the run).
