@@ -11,8 +11,11 @@
 //!   IMU, the errors beside the predictions, the reports, the status).
 
 pub mod live;
+pub mod live_main;
 pub mod record;
+pub mod record_main;
 pub mod replay;
+pub mod replay_main;
 pub mod view;
 
 pub use sinsbench_cores::record::RECORDER;
