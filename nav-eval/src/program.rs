@@ -11,7 +11,7 @@ use std::process::ExitCode;
     version,
     about = "Score the navigation solutions published by any algorithm against the table's truth"
 )]
-pub struct Cli {
+struct Cli {
     /// Scenario file (TOML; `[nav]` gives the scoring options: linear model, drift
     /// window; `[run]` the timeouts and the series decimation).
     scenario: PathBuf,

@@ -10,7 +10,7 @@ use std::process::ExitCode;
     version,
     about = "Serve a run live to Foxglove over its WebSocket protocol"
 )]
-pub struct Cli {
+struct Cli {
     /// Address the WebSocket server binds (0.0.0.0 to be reached from other hosts).
     #[arg(long, default_value = "127.0.0.1")]
     host: String,

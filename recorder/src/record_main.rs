@@ -8,7 +8,7 @@ use std::process::ExitCode;
 /// `sinsbench-record`'s flags.
 #[derive(Parser)]
 #[command(version, about = "Record a run's Zenoh streams to MCAP")]
-pub struct Cli {
+struct Cli {
     /// Scenario file (only `[run]` is read: its timeouts).
     scenario: PathBuf,
     /// The MCAP file to write.

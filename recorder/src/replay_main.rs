@@ -8,7 +8,7 @@ use std::process::ExitCode;
 /// `sinsbench-replay`'s flags.
 #[derive(Parser)]
 #[command(version, about = "Replay a recorded run into the loop")]
-pub struct Cli {
+struct Cli {
     /// The MCAP recording (made by sinsbench-record).
     recording: PathBuf,
     /// Pace the messages as recorded instead of as fast as the subscribers allow.
