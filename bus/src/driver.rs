@@ -86,6 +86,23 @@ fn verified(key_expr: &str, attachment: Option<Vec<u8>>, payload: &[u8]) -> Opti
     }
 }
 
+/// A query's source as [`verified`] gives it, and whether its run-key tag is valid
+/// (`None` without a run key in this process).
+fn checked(
+    key_expr: &str,
+    attachment: Option<Vec<u8>>,
+    payload: &[u8],
+) -> (Option<Vec<u8>>, Option<bool>) {
+    match (attachment, crate::auth::run_key()) {
+        (Some(a), Some(k)) => match k.verify(key_expr, &a, payload) {
+            Ok(id) => (Some(id), Some(true)),
+            Err(bad) => (Some(bad), Some(false)),
+        },
+        (None, Some(_)) => (None, Some(false)),
+        (a, None) => (a, None),
+    }
+}
+
 /// The bytes in a subscription's queue, shared by its callback (which waits for room)
 /// and the driver (which frees them as it reads).
 struct ByteGate {
@@ -416,6 +433,8 @@ impl Driver {
                     .payload()
                     .map(|p| p.to_bytes().to_vec())
                     .unwrap_or_default();
+                let attachment = q.attachment().map(|a| a.to_bytes().to_vec());
+                let (source, tag_valid) = checked(q.key_expr().as_str(), attachment, &payload);
                 self.queries.insert(query, q);
                 let payload = &payload;
                 core.handle(
@@ -424,6 +443,8 @@ impl Driver {
                         queryable,
                         query,
                         payload,
+                        source: source.as_deref(),
+                        tag_valid,
                     },
                 );
             }

@@ -162,6 +162,11 @@ pub enum Event<'a> {
         queryable: Id,
         query: u64,
         payload: &'a [u8],
+        /// The querier's session id (its attachment), when it sent one.
+        source: Option<&'a [u8]>,
+        /// Whether the query's run-key tag is valid: `None` when this process holds
+        /// no run key, `Some(false)` for a missing or wrong tag.
+        tag_valid: Option<bool>,
     },
     /// The replies to request `request` ([`Action::Get`]), all of them.
     Replies { request: Id, replies: Vec<Reply> },

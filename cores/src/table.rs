@@ -320,7 +320,14 @@ impl TableCore {
 
     /// A command (command mode): applied and announced as the next revision, and
     /// answered either way.
-    fn on_command(&mut self, now: Now, query: u64, payload: &[u8]) {
+    fn on_command(
+        &mut self,
+        now: Now,
+        query: u64,
+        payload: &[u8],
+        source: Option<&[u8]>,
+        tag_valid: Option<bool>,
+    ) {
         if self.phase != Phase::Streaming {
             // Not running yet (waiting for its peers): no answer, so that the operator's
             // tool asks again rather than take a refusal for the table's word.
@@ -343,6 +350,7 @@ impl TableCore {
             let result = decode::<v1::RunControl>("RunControl", payload)
                 .map_err(|e| e.to_string())
                 .and_then(|cmd| {
+                    command_admitted(&cmd, before, source, tag_valid)?;
                     self.run
                         .apply(&cmd, &self.cfg.plan, now_s, self.cfg.run.start_delay_s)
                 });
@@ -376,10 +384,12 @@ impl TableCore {
                 }
             }
         };
+        // Signed with our id under a run key, so that the controller can tell the
+        // table's answer from a forger's.
         self.out.push_back(Action::Reply {
             query,
             payload: reply.encode_to_vec(),
-            attachment: None,
+            attachment: Some(self.cfg.zid.clone().into_bytes()),
         });
     }
 
@@ -555,7 +565,9 @@ impl Core for TableCore {
                 queryable: Q_CONTROL,
                 query,
                 payload,
-            } => self.on_command(now, query, payload),
+                source,
+                tag_valid,
+            } => self.on_command(now, query, payload, source, tag_valid),
             Event::PutFailed { publisher, error } => {
                 self.failed.get_or_insert(TableError::Put {
                     what: PUB_NAMES.get(publisher).copied().unwrap_or("message"),
@@ -652,6 +664,36 @@ impl Core for TableCore {
                 }
             }
         }
+    }
+}
+
+/// Whether a command may change the plan now (docs/protocol.md, "Run keys"): under a
+/// run key only with a valid tag and the revision it follows (`after_revision`), so a
+/// forged or replayed command changes nothing; without one, `after_revision` is still
+/// held when given. `Err` names what is missing, for the reply.
+fn command_admitted(
+    cmd: &v1::RunControl,
+    revision: u32,
+    source: Option<&[u8]>,
+    tag_valid: Option<bool>,
+) -> Result<(), String> {
+    if tag_valid == Some(false) {
+        let from = source.map_or_else(
+            || "a query without a session id".to_string(),
+            |s| format!("session {}", sinsbench_stream::quoted(&String::from_utf8_lossy(s))),
+        );
+        return Err(format!(
+            "not signed with the run key: the table holds one, and takes commands only with its tag (from {from})"
+        ));
+    }
+    match cmd.after_revision {
+        Some(r) if r != revision => Err(format!(
+            "RunControl.after_revision = {r}: the plan is at revision {revision} (another command came first, or this one was sent before)"
+        )),
+        None if tag_valid.is_some() && cmd.command.is_some() => Err(format!(
+            "RunControl.after_revision: missing; under a run key every command names the plan revision it follows (now {revision})"
+        )),
+        _ => Ok(()),
     }
 }
 
@@ -855,6 +897,7 @@ pub(crate) mod tests {
         );
         let start = v1::RunControl {
             command: Some(v1::run_control::Command::Start(true)),
+            after_revision: None,
         };
         h.query(Q_CONTROL, 7, &start.encode_to_vec());
         let acts = h.run_until_wait();
@@ -884,6 +927,89 @@ pub(crate) mod tests {
             }
             other => panic!("{other:?}"),
         }
+    }
+
+    /// The reply to query `query` among `acts`, decoded.
+    fn reply_to(acts: &[Action], query: u64) -> v1::ControlReply {
+        acts.iter()
+            .find_map(|a| match a {
+                Action::Reply {
+                    query: q, payload, ..
+                } if *q == query => Some(v1::ControlReply::decode(&payload[..]).unwrap()),
+                _ => None,
+            })
+            .unwrap_or_else(|| panic!("query {query} unanswered: {acts:?}"))
+    }
+
+    #[test]
+    fn under_a_run_key_only_a_tagged_command_that_follows_the_revision_changes_the_plan() {
+        // docs/protocol.md, "Run keys": a forged command (no valid tag), a tagged one
+        // that names no revision, and a tagged one replayed after the plan moved on are
+        // refused and leave the plan as it was; the replies carry the table's id (the
+        // driver signs it).
+        let mut h = started(Pacing::Fast, Control::Command);
+        h.run_until_wait();
+        let hold = |after: Option<u32>| {
+            v1::RunControl {
+                command: Some(v1::run_control::Command::RunSegmentToml(
+                    "kind = \"hold\"\nduration_s = 1".into(),
+                )),
+                after_revision: after,
+            }
+            .encode_to_vec()
+        };
+        let forger = b"ab (a wrong run-key tag)".as_slice();
+        h.signed_query(Q_CONTROL, 1, &hold(Some(0)), Some(forger), Some(false));
+        let r = reply_to(&h.run_until_wait(), 1);
+        assert!(!r.accepted && r.revision == 0, "{r:?}");
+        assert!(r.message.contains("not signed with the run key"), "{r:?}");
+        h.signed_query(Q_CONTROL, 2, &hold(None), Some(b"c0"), Some(true));
+        let r = reply_to(&h.run_until_wait(), 2);
+        assert!(!r.accepted, "{r:?}");
+        assert!(r.message.contains("after_revision: missing"), "{r:?}");
+        // A query without a command tells the revision.
+        let probe = v1::RunControl::default().encode_to_vec();
+        h.signed_query(Q_CONTROL, 3, &probe, Some(b"c0"), Some(true));
+        assert_eq!(reply_to(&h.run_until_wait(), 3).revision, 0);
+        h.signed_query(Q_CONTROL, 4, &hold(Some(0)), Some(b"c0"), Some(true));
+        let acts = h.run_until_wait();
+        let r = reply_to(&acts, 4);
+        assert!(r.accepted && r.revision == 1, "{r:?}");
+        assert!(acts.iter().any(|a| matches!(
+            a,
+            Action::Reply { query: 4, attachment: Some(id), .. } if id == b"ab"
+        )));
+        // The same tagged command again (a replay): the plan is at revision 1 now.
+        h.signed_query(Q_CONTROL, 5, &hold(Some(0)), Some(b"c0"), Some(true));
+        let acts = h.run_until_wait();
+        let r = reply_to(&acts, 5);
+        assert!(!r.accepted && r.revision == 1, "{r:?}");
+        assert!(r.message.contains("after_revision = 0"), "{r:?}");
+        assert_eq!(count(&acts, PUB_PLAN), 0, "a refused command announces nothing");
+    }
+
+    #[test]
+    fn without_a_run_key_a_command_that_names_a_past_revision_is_refused() {
+        // Two controllers appending after the same revision: the second is refused.
+        let mut h = started(Pacing::Fast, Control::Command);
+        h.run_until_wait();
+        let hold = |after: Option<u32>| {
+            v1::RunControl {
+                command: Some(v1::run_control::Command::RunSegmentToml(
+                    "kind = \"hold\"\nduration_s = 1".into(),
+                )),
+                after_revision: after,
+            }
+            .encode_to_vec()
+        };
+        h.query(Q_CONTROL, 1, &hold(Some(0)));
+        assert!(reply_to(&h.run_until_wait(), 1).accepted);
+        h.query(Q_CONTROL, 2, &hold(Some(0)));
+        let r = reply_to(&h.run_until_wait(), 2);
+        assert!(!r.accepted && r.revision == 1, "{r:?}");
+        h.query(Q_CONTROL, 3, &hold(None));
+        let r = reply_to(&h.run_until_wait(), 3);
+        assert!(r.accepted && r.revision == 2, "{r:?}");
     }
 
     #[test]

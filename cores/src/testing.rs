@@ -203,10 +203,24 @@ where
     }
 
     pub fn query(&mut self, queryable: Id, query: u64, payload: &[u8]) {
+        self.signed_query(queryable, query, payload, None, None);
+    }
+
+    /// A query from `source` whose run-key tag is `tag_valid` (`None`: no run key).
+    pub fn signed_query(
+        &mut self,
+        queryable: Id,
+        query: u64,
+        payload: &[u8],
+        source: Option<&[u8]>,
+        tag_valid: Option<bool>,
+    ) {
         self.event(Event::Query {
             queryable,
             query,
             payload,
+            source,
+            tag_valid,
         });
     }
 

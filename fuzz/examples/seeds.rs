@@ -43,6 +43,7 @@ fn main() {
         for (i, _) in plan.segments.iter().enumerate().take(4) {
             let cmd = v1::RunControl {
                 command: Some(v1::run_control::Command::RunSegment(segment_to_wire(&plan, i))),
+                after_revision: None,
             };
             write("control", &format!("{stem}-{i}"), &cmd.encode_to_vec());
         }
@@ -78,6 +79,10 @@ fn main() {
             ),
         ),
     ] {
-        write("control", name, &v1::RunControl { command: Some(c) }.encode_to_vec());
+        write("control", name, &v1::RunControl {
+                command: Some(c),
+                after_revision: None,
+            }
+            .encode_to_vec());
     }
 }

@@ -145,7 +145,10 @@ mod tests {
     }
 
     fn cmd(c: Command) -> v1::RunControl {
-        v1::RunControl { command: Some(c) }
+        v1::RunControl {
+            command: Some(c),
+            after_revision: None,
+        }
     }
 
     const ROLL: &str = "kind = \"roll\"\naxis = 1\nturns = 1\nrate_deg_s = 30.0";
@@ -185,7 +188,7 @@ mod tests {
             .unwrap_err();
         assert!(e.contains("stopping"), "{e}");
         let e = empty(&l)
-            .apply(&v1::RunControl { command: None }, &l, None, 0.5)
+            .apply(&v1::RunControl::default(), &l, None, 0.5)
             .unwrap_err();
         assert!(e.contains("RunControl.command: missing"), "{e}");
     }

@@ -24,9 +24,13 @@ pub enum CommandError {
     #[error("zenoh: {0}")]
     Zenoh(String),
     #[error(
-        "no table answered on {key} within {timeout_s} s (is table-sim running with [run] control = \"command\", on this --prefix/--run-id and a reachable endpoint?)"
+        "no table answered on {key} within {timeout_s} s (is table-sim running with [run] control = \"command\", on this --prefix/--run-id and a reachable endpoint?); {unsigned} replies without the run key's valid tag were ignored"
     )]
-    NoController { key: String, timeout_s: f64 },
+    NoController {
+        key: String,
+        timeout_s: f64,
+        unsigned: u64,
+    },
 }
 
 fn z<E: std::fmt::Display>(e: E) -> CommandError {
@@ -34,7 +38,10 @@ fn z<E: std::fmt::Display>(e: E) -> CommandError {
 }
 
 /// Sends `cmd` to the table of the run `keys` (in command mode) and returns its reply,
-/// retrying until a table answers or `timeout` passes.
+/// retrying until a table answers or `timeout` passes. Under a run key the query is
+/// signed, only a reply with the table's valid tag is taken, and a command that names
+/// no revision first learns the plan's (a query without a command is refused with the
+/// current revision) and follows it (`after_revision`).
 pub async fn send_command(
     session: &zenoh::Session,
     keys: &Keys,
@@ -42,24 +49,52 @@ pub async fn send_command(
     timeout: Duration,
 ) -> Result<v1::ControlReply, CommandError> {
     let deadline = Instant::now() + timeout;
+    let mut cmd = cmd.clone();
+    if sinsbench_bus::auth::run_key().is_some()
+        && cmd.after_revision.is_none()
+        && cmd.command.is_some()
+    {
+        let probe = ask(session, keys, &v1::RunControl::default(), deadline, timeout).await?;
+        cmd.after_revision = Some(probe.revision);
+    }
+    ask(session, keys, &cmd, deadline, timeout).await
+}
+
+/// One command, asked again every 100 ms until a table's reply comes or `deadline`.
+async fn ask(
+    session: &zenoh::Session,
+    keys: &Keys,
+    cmd: &v1::RunControl,
+    deadline: Instant,
+    timeout: Duration,
+) -> Result<v1::ControlReply, CommandError> {
+    let key = keys.control();
     let payload = cmd.encode_to_vec();
+    let zid = session.zid().to_string();
+    let attachment = sinsbench_bus::auth::attachment(&key, zid.as_bytes(), &payload);
+    let mut unsigned = 0u64;
     loop {
         let left = deadline.saturating_duration_since(Instant::now());
         let replies = session
-            .get(keys.control())
+            .get(&key)
             .payload(payload.clone())
+            .attachment(attachment.clone())
+            .consolidation(zenoh::query::ConsolidationMode::None)
+            .target(zenoh::query::QueryTarget::All)
             .timeout(left.max(Duration::from_millis(100)))
             .await
             .map_err(z)?;
-        // The first reply decides (there is one table per run).
-        if let Ok(reply) = replies.recv_async().await {
-            match reply.result() {
-                Ok(sample) => {
-                    return decode::<v1::ControlReply>(
-                        "ControlReply",
-                        &sample.payload().to_bytes(),
-                    )
-                    .map_err(|e| CommandError::Zenoh(e.to_string()));
+        while let Ok(reply) = replies.recv_async().await {
+            let sample = match reply.result() {
+                Ok(sample) => sample,
+                // An error reply carries no tag: under a run key it is nobody's word.
+                Err(e) if sinsbench_bus::auth::run_key().is_some() => {
+                    unsigned += 1;
+                    tracing::warn!(
+                        "table-ctl: an error reply without a run-key tag ignored: {}",
+                        String::from_utf8_lossy(&e.payload().to_bytes())
+                    );
+                    continue;
                 }
                 Err(e) => {
                     return Err(CommandError::Zenoh(format!(
@@ -67,12 +102,31 @@ pub async fn send_command(
                         String::from_utf8_lossy(&e.payload().to_bytes())
                     )));
                 }
+            };
+            let body = sample.payload().to_bytes();
+            if let Some(k) = sinsbench_bus::auth::run_key() {
+                let a = sample
+                    .attachment()
+                    .map(|a| a.to_bytes().to_vec())
+                    .unwrap_or_default();
+                if let Err(from) = k.verify(sample.key_expr().as_str(), &a, &body) {
+                    unsigned += 1;
+                    tracing::warn!(
+                        "table-ctl: a reply from {} ignored",
+                        String::from_utf8_lossy(&from)
+                    );
+                    continue;
+                }
             }
+            // The first (valid) reply decides: there is one table per run.
+            return decode::<v1::ControlReply>("ControlReply", &body)
+                .map_err(|e| CommandError::Zenoh(e.to_string()));
         }
         if Instant::now() >= deadline {
             return Err(CommandError::NoController {
-                key: keys.control(),
+                key,
                 timeout_s: timeout.as_secs_f64(),
+                unsigned,
             });
         }
         tokio::time::sleep(Duration::from_millis(100)).await;

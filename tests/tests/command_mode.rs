@@ -1,9 +1,11 @@
 //! The table driven segment by segment on remote command (`[run] control = "command"`),
 //! and several runs sharing one Zenoh network, all as separate processes on localhost.
 
+use prost::Message;
+use sinsbench_proto::v1;
 use sinsbench_tests::{
-    bin_dir, free_port, report, root, start_services, start_services_on, temp_dir, wait_bounded,
-    write_scenario,
+    bin_dir, free_port, report, root, start_services, start_services_on, start_services_with,
+    temp_dir, wait_bounded, write_scenario,
 };
 use std::f64::consts::TAU;
 use std::process::Command;
@@ -17,6 +19,11 @@ fn g_site() -> f64 {
 
 /// Runs `table-ctl` against the table listening on `port`; returns (exit code, output).
 fn ctl(port: u16, run_id: &str, args: &[&str]) -> (i32, String) {
+    ctl_with(port, run_id, &[], args)
+}
+
+/// [`ctl`] with table-ctl's own `flags` before the command.
+fn ctl_with(port: u16, run_id: &str, flags: &[&str], args: &[&str]) -> (i32, String) {
     let out = Command::new(bin_dir().join("table-ctl"))
         .args([
             "--connect",
@@ -25,6 +32,7 @@ fn ctl(port: u16, run_id: &str, args: &[&str]) -> (i32, String) {
             run_id,
         ])
         .args(["--timeout-s", "20"])
+        .args(flags)
         .args(args)
         .output()
         .expect("run table-ctl");
@@ -205,4 +213,83 @@ fn two_runs_share_one_zenoh_network_without_crosstalk() {
             dir.display()
         );
     }
+}
+
+#[test]
+fn under_a_run_key_only_the_keyed_controller_changes_the_plan() {
+    // docs/protocol.md, "Run keys": with a run key the table takes a command only with
+    // a valid tag and the revision it follows, and the controller takes only the
+    // table's tagged reply. A controller without the key is refused, a keyed command
+    // naming a past revision (what a replayed one does) is refused, a forger answering
+    // every command "accepted" beside the table is ignored, and the run holds exactly
+    // the keyed controller's one segment.
+    let dir = temp_dir("cmd-keyed");
+    let key = dir.join("run.key");
+    std::fs::write(&key, b"a run key of thirty-two bytes!!!").unwrap();
+    let key_flag = ["--auth-key", key.to_str().unwrap()];
+    let sc = root().join("scenarios/command_mode_roll.toml");
+    let args: Vec<String> = key_flag.iter().map(|s| s.to_string()).collect();
+    let (mut procs, ports) = start_services_with(&sc, &dir, "cmd-keyed", &args);
+    let table = ports[2];
+    // A forger's queryable on the control key, answering every command "accepted",
+    // listening where the controller also connects.
+    let forger_port = free_port();
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let forger = rt.block_on(async {
+        let bus = sinsbench_bus::BusArgs {
+            auth_key: None,
+            connect: Vec::new(),
+            listen: vec![format!("tcp/127.0.0.1:{forger_port}")],
+            zenoh_config: None,
+            mode: "peer".into(),
+            prefix: "sinsbench".into(),
+            run_id: "cmd-keyed".into(),
+        };
+        let keys = bus.keys().unwrap();
+        let s = bus.open().await.unwrap();
+        let q = s
+            .declare_queryable(keys.control())
+            .callback(|q| {
+                let forged = v1::ControlReply {
+                    accepted: true,
+                    message: "forged: accepted".into(),
+                    revision: 99,
+                    ..Default::default()
+                };
+                let key = q.key_expr().clone();
+                let _ = zenoh::Wait::wait(
+                    q.reply(key, forged.encode_to_vec())
+                        .attachment(b"ab:00".to_vec()),
+                );
+            })
+            .await
+            .unwrap();
+        (s, q)
+    });
+    let forger_flags = ["--connect", &format!("tcp/127.0.0.1:{forger_port}")];
+    let hold = r#"kind = "hold", duration_s = 2"#;
+    let (c, out) = ctl(table, "cmd-keyed", &["segment", hold]);
+    assert_eq!(c, 1, "{out}");
+    assert!(out.contains("not signed with the run key"), "{out}");
+    let keyed: Vec<&str> = key_flag.iter().chain(&forger_flags).copied().collect();
+    let (c, out) = ctl_with(table, "cmd-keyed", &keyed, &["segment", hold]);
+    assert_eq!(c, 0, "{out}");
+    assert!(out.contains("plan revision 1"), "the table's reply, not the forger's: {out}");
+    let past: Vec<&str> = keyed.iter().copied().chain(["--after-revision", "0"]).collect();
+    let (c, out) = ctl_with(table, "cmd-keyed", &past, &["segment", hold]);
+    assert_eq!(c, 1, "{out}");
+    assert!(out.contains("after_revision = 0"), "{out}");
+    let (c, out) = ctl_with(table, "cmd-keyed", &keyed, &["stop"]);
+    assert_eq!(c, 0, "{out}");
+    let status = wait_bounded(procs.get("nav-client"), Duration::from_secs(60));
+    drop(forger);
+    let r = report(&dir);
+    assert!(status.success(), "{} (stream: {})", r["status"], r["stream"]);
+    let kinds: Vec<String> = segments(&r)
+        .iter()
+        .map(|s| s["kind"].as_str().unwrap().to_string())
+        .collect();
+    assert_eq!(kinds, ["hold"]);
+    // 2 s of plan and the scenario's 2 s tail, at 1 kHz.
+    assert_eq!(r["imu"]["samples"], 4_000);
 }

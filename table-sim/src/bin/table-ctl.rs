@@ -20,6 +20,11 @@ use std::time::Duration;
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// Apply the command only while the plan is at this revision (refused otherwise).
+    /// Under a run key (`--auth-key`) it is required; without it table-ctl first asks
+    /// the table for its revision.
+    #[arg(long, value_name = "REVISION")]
+    after_revision: Option<u32>,
     /// Give up when no table has answered after this many seconds.
     #[arg(long, default_value_t = 10.0, value_name = "SECONDS")]
     timeout_s: f64,
@@ -72,6 +77,7 @@ async fn send(cli: &Cli) -> Result<v1::ControlReply> {
         &cli.bus.keys()?,
         &v1::RunControl {
             command: Some(command),
+            after_revision: cli.after_revision,
         },
         Duration::from_secs_f64(cli.timeout_s),
     )
