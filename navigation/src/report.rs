@@ -145,7 +145,12 @@ pub struct SessionSeen {
     /// It was the role's announced session (its messages were judged as the role's;
     /// the others were foreign).
     pub announced: bool,
+    /// Its messages heard.
     pub messages: u64,
+    /// Of those, the ones not taken: foreign (every message of a session not
+    /// announced), malformed, refused by a rule, or out of order.
+    #[serde(default)]
+    pub refused: u64,
 }
 
 /// Transport-level counts of the run (nav-client's view).

@@ -173,6 +173,9 @@ pub struct Pipeline {
     last_batch: Duration,
     /// Every session heard on the streams' keys.
     sessions: Vec<SessionSeen>,
+    /// The role whose announced session sent the message being judged now, to count
+    /// its refusal against that session (at most once per message).
+    judging: Option<Role>,
     /// The consumer's own clock at its last step, and its longest gap.
     own_last: Option<Duration>,
     own_worst: Duration,
@@ -229,6 +232,7 @@ impl Pipeline {
             own_last: None,
             own_worst: Duration::ZERO,
             sessions: Vec::new(),
+            judging: None,
         }
     }
 
@@ -393,9 +397,14 @@ impl Pipeline {
     }
 
     fn check_truth(&mut self, plan: &Plan, from: Option<&[u8]>, t: v1::TruthState) {
-        if self.check_sources && !self.is_source(Role::Table, from) {
-            self.stream.foreign_messages += 1;
-            return;
+        if self.check_sources {
+            let announced = self.is_source(Role::Table, from);
+            let i = self.count_session(Role::Table, from, announced);
+            if !announced {
+                self.sessions[i].refused += 1;
+                self.stream.foreign_messages += 1;
+                return;
+            }
         }
         if self.held_truth.len() >= MAX_TRUTH_INBOX {
             self.stream.truth_dropped += 1;
@@ -455,10 +464,12 @@ impl Pipeline {
     /// own, e.g. an algorithm's end-of-run that does not decode): counted, the first
     /// reason kept.
     pub fn count_malformed(&mut self, key: &str, e: &dyn std::fmt::Display) {
+        self.judging = None;
         self.malformed(key, e);
     }
 
     fn malformed(&mut self, key: &str, e: &dyn std::fmt::Display) {
+        self.blame();
         self.stream.malformed_messages += 1;
         tracing::warn!("{}: dropped a message on {key}: {e}", self.program);
         self.stream
@@ -469,6 +480,7 @@ impl Pipeline {
     /// A message of the run that does not fit it: counted and dropped, the first
     /// reason kept for the report.
     fn refuse(&mut self, why: String) {
+        self.blame();
         self.stream.refused_messages += 1;
         tracing::warn!("{}: refused a message: {why}", self.program);
         self.stream.first_refusal.get_or_insert(why);
@@ -539,6 +551,7 @@ impl Pipeline {
             return None;
         }
         if h.seq < self.expected_seq {
+            self.blame();
             self.stream.out_of_order_batches += 1;
             self.samples_out_of_order += n;
             return None;
@@ -666,6 +679,8 @@ impl Pipeline {
                 {
                     let b = self.held_batches.pop_front().expect("checked");
                     self.held_samples -= b.samples.len();
+                    // A held batch is the announced IMU's, not the plan's.
+                    self.judging = Some(Role::Imu);
                     released.extend(self.account(b));
                 }
                 let plan = self.plan().clone();
@@ -736,6 +751,7 @@ impl Pipeline {
     /// ignored. The source's token going away is the process's loss (before its
     /// end-of-run); returns the role whose source changed (came, went or came back).
     pub fn on_alive(&mut self, key: &str, put: bool) -> Option<Role> {
+        self.judging = None;
         let (process, Some(zid)) = self.keys.alive_of(key)? else {
             return None;
         };
@@ -853,10 +869,13 @@ impl Pipeline {
             return true;
         }
         let announced = self.is_source(role, msg.source);
-        self.count_session(role, msg.source, announced);
+        let i = self.count_session(role, msg.source, announced);
         if announced {
+            self.judging = Some(role);
             return true;
         }
+        self.judging = None;
+        self.sessions[i].refused += 1;
         self.stream.foreign_messages += 1;
         if self.stream.first_foreign.is_none() {
             let from = msg
@@ -883,35 +902,58 @@ impl Pipeline {
     }
 
     /// One more message on `role`'s keys from `source`, per session (at most
-    /// [`MAX_SESSIONS`] named, the rest counted together).
-    fn count_session(&mut self, role: Role, source: Option<&[u8]>, announced: bool) {
+    /// [`MAX_SESSIONS`] named, the rest counted together); the index of its entry.
+    fn count_session(&mut self, role: Role, source: Option<&[u8]>, announced: bool) -> usize {
         let id = source.unwrap_or(b"");
-        let hit = self
-            .sessions
-            .iter_mut()
-            .find(|s| s.role == role.process() && s.session.as_bytes() == id);
-        if let Some(s) = hit {
+        if let Some(i) = self.session_entry(role, id) {
+            let s = &mut self.sessions[i];
             s.messages += 1;
             s.announced |= announced;
-            return;
+            return i;
         }
         let session = if self.sessions.len() < MAX_SESSIONS {
             String::from_utf8_lossy(id).into_owned()
         } else {
             OTHER_SESSIONS.to_string()
         };
-        match self
-            .sessions
-            .iter_mut()
-            .find(|s| s.session == session && s.role == role.process())
-        {
-            Some(s) => s.messages += 1,
-            None => self.sessions.push(SessionSeen {
-                session,
-                role: role.process().to_string(),
-                announced,
-                messages: 1,
-            }),
+        match self.session_entry(role, session.as_bytes()) {
+            Some(i) => {
+                self.sessions[i].messages += 1;
+                i
+            }
+            None => {
+                self.sessions.push(SessionSeen {
+                    session,
+                    role: role.process().to_string(),
+                    announced,
+                    messages: 1,
+                    refused: 0,
+                });
+                self.sessions.len() - 1
+            }
+        }
+    }
+
+    fn session_entry(&self, role: Role, id: &[u8]) -> Option<usize> {
+        self.sessions
+            .iter()
+            .position(|s| s.role == role.process() && s.session.as_bytes() == id)
+    }
+
+    /// The message being judged is not taken: counted against the announced session
+    /// that sent it (once; nothing when no role's message is being judged).
+    fn blame(&mut self) {
+        let Some(role) = self.judging.take() else {
+            return;
+        };
+        let Some(zid) = self.sources[role as usize].as_ref().map(|s| s.zid.clone()) else {
+            return;
+        };
+        let entry = self
+            .session_entry(role, zid.as_bytes())
+            .or_else(|| self.session_entry(role, OTHER_SESSIONS.as_bytes()));
+        if let Some(i) = entry {
+            self.sessions[i].refused += 1;
         }
     }
 
@@ -927,6 +969,7 @@ impl Pipeline {
     /// never came (`count_truth`: the run was not cut short), batches the IMU announced
     /// that never came, and the last sample the run needed.
     pub fn close(&mut self, count_truth: bool) -> Closing {
+        self.judging = None;
         self.stream.sessions = self.sessions.clone();
         self.stream.held_batches = self.held_batches.len() as u64;
         // Truth that came with no plan after it matches no plan.
@@ -1460,5 +1503,50 @@ mod tests {
         let other = s.iter().find(|x| x.session == OTHER_SESSIONS).unwrap();
         let named = s.iter().filter(|x| x.session.starts_with('z')).count() as u64;
         assert_eq!(other.messages + named, 200);
+        // Every message of a session not announced is refused; the IMU's one was taken.
+        assert!(s.iter().all(|x| x.refused == if x.announced { 0 } else { x.messages }));
+    }
+
+    #[test]
+    fn each_sessions_refusals_are_counted_against_it() {
+        // The announced IMU's repeated and malformed batches count against it, a
+        // forger's against the forger, and the table's plan and truth against neither.
+        let mut f = fixture();
+        let all = f.batches.clone();
+        assert!(f.send(&all[0], Some(IMU)));
+        assert!(f.send(&all[1], Some(IMU)));
+        assert!(!f.send(&all[1], Some(IMU)), "a repeat is out of order");
+        let key = f.keys.imu_batch();
+        let junk = Msg {
+            key: &key,
+            payload: &[0xff, 0xff],
+            source: Some(IMU),
+        };
+        assert!(f.p.on_batch(&junk, Duration::ZERO).is_none());
+        assert!(!f.send(&all[2], Some(b"cc")));
+        assert!(f.send(&all[2], Some(IMU)));
+        let truth = f.keys.truth();
+        let t = v1::TruthState::default().encode_to_vec();
+        for source in [Some(b"dd".as_slice()), Some(TABLE)] {
+            f.p.on_truth(&Msg {
+                key: &truth,
+                payload: &t,
+                source,
+            });
+        }
+        f.p.close(false);
+        let s = &f.p.stream.sessions;
+        let find = |id: &[u8]| {
+            s.iter()
+                .find(|x| x.session.as_bytes() == id)
+                .unwrap_or_else(|| panic!("{s:?}"))
+        };
+        let imu = find(IMU);
+        assert_eq!((imu.messages, imu.refused), (5, 2), "{imu:?}");
+        assert_eq!((find(b"cc").messages, find(b"cc").refused), (1, 1));
+        let forger = find(b"dd");
+        assert_eq!((forger.role.as_str(), forger.messages, forger.refused), ("table-sim", 1, 1));
+        let table = find(TABLE);
+        assert_eq!(table.refused, 0, "{table:?}");
     }
 }
