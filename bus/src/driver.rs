@@ -208,6 +208,8 @@ struct Driver {
     rx: Receiver<Incoming>,
     queries: HashMap<u64, Query>,
     origin: Instant,
+    /// Messages dropped for size already handed to the core ([`crate::oversize`]).
+    oversized: u64,
 }
 
 impl Driver {
@@ -238,6 +240,7 @@ impl Driver {
             rx,
             queries: HashMap::new(),
             origin: Instant::now(),
+            oversized: 0,
         };
         for (id, s) in w.subscriptions.iter().enumerate() {
             d.subscribe(id, &s.key, s.kind).await?;
@@ -384,6 +387,16 @@ impl Driver {
                 };
                 core.handle(self.now(), event);
             }
+        }
+        let oversized = crate::oversize::dropped();
+        if oversized > self.oversized {
+            let n = oversized - self.oversized;
+            self.oversized = oversized;
+            tracing::warn!(
+                "Zenoh dropped {n} message(s) larger than the session accepts (transport/link/rx/max_message_size: {} MiB unless --zenoh-config sets it), {oversized} in all; none of ours is that large",
+                crate::session::MAX_MESSAGE_BYTES >> 20
+            );
+            core.handle(self.now(), Event::Oversized { n });
         }
         for (sub, key, inbox) in &self.inboxes {
             let (messages, dropped) = inbox.take();

@@ -5,6 +5,7 @@ pub use sinsbench_proto::keys;
 pub mod auth;
 pub mod driver;
 pub mod inbox;
+pub mod oversize;
 pub mod ports;
 pub mod run;
 pub mod session;
@@ -17,10 +18,19 @@ pub use session::{BusArgs, BusError};
 /// `warn`). Zenoh's warning that gossip is disabled is left out unless `RUST_LOG` names
 /// a zenoh target: our sessions disable gossip on purpose (explicit endpoints,
 /// [`session`]), so at the default level it is noise in every container's output.
+/// Beside it, [`oversize::layer`] counts the messages Zenoh drops for size.
 pub fn init_tracing() {
-    tracing_subscriber::fmt()
-        .with_env_filter(log_filter(std::env::var("RUST_LOG").ok().as_deref()))
-        .with_writer(std::io::stderr)
+    use tracing_subscriber::Layer as _;
+    use tracing_subscriber::layer::SubscriberExt as _;
+    use tracing_subscriber::util::SubscriberInitExt as _;
+    let filter = log_filter(std::env::var("RUST_LOG").ok().as_deref());
+    tracing_subscriber::registry()
+        .with(
+            tracing_subscriber::fmt::layer()
+                .with_writer(std::io::stderr)
+                .with_filter(filter),
+        )
+        .with(oversize::layer())
         .init();
 }
 

@@ -641,6 +641,7 @@ impl Core for EvalCore {
                 }
             }
             Event::Dropped { n, .. } => self.pipeline.on_truth_dropped(n),
+            Event::Oversized { n } => self.pipeline.on_oversized(n),
             Event::PutFailed { publisher, error } => {
                 let what = if publisher == PUB_EOR {
                     "end-of-run".to_string()

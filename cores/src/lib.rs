@@ -152,6 +152,10 @@ pub enum Event<'a> {
     },
     /// Messages a [`SubKind::Inbox`] subscription dropped (its inbox stayed full).
     Dropped { sub: Id, n: u64 },
+    /// Messages the transport dropped since the last such event because they were
+    /// larger than the session accepts (on no key that can be known: the transport
+    /// drops them before reading one).
+    Oversized { n: u64 },
     /// A liveliness token appeared (`put`) or went away.
     Alive { key: &'a str, put: bool },
     /// Whether publisher `publisher` has a matching subscriber now.

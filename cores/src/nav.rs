@@ -528,6 +528,7 @@ impl Core for NavCore {
                 }
             }
             Event::Dropped { n, .. } => self.pipeline.on_truth_dropped(n),
+            Event::Oversized { n } => self.pipeline.on_oversized(n),
             Event::Matched { publisher, matched } => match publisher {
                 PUB_ERRORS => self.live = matched,
                 PUB_SOLUTION => self.solution_matched = matched,

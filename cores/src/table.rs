@@ -680,7 +680,12 @@ fn command_admitted(
     if tag_valid == Some(false) {
         let from = source.map_or_else(
             || "a query without a session id".to_string(),
-            |s| format!("session {}", sinsbench_stream::quoted(&String::from_utf8_lossy(s))),
+            |s| {
+                format!(
+                    "session {}",
+                    sinsbench_stream::quoted(&String::from_utf8_lossy(s))
+                )
+            },
         );
         return Err(format!(
             "not signed with the run key: the table holds one, and takes commands only with its tag (from {from})"
@@ -985,7 +990,11 @@ pub(crate) mod tests {
         let r = reply_to(&acts, 5);
         assert!(!r.accepted && r.revision == 1, "{r:?}");
         assert!(r.message.contains("after_revision = 0"), "{r:?}");
-        assert_eq!(count(&acts, PUB_PLAN), 0, "a refused command announces nothing");
+        assert_eq!(
+            count(&acts, PUB_PLAN),
+            0,
+            "a refused command announces nothing"
+        );
     }
 
     #[test]

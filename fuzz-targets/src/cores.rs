@@ -353,6 +353,8 @@ pub fn check(data: &[u8]) {
                             queryable: q,
                             query: 1,
                             payload,
+                            source: None,
+                            tag_valid: None,
                         },
                     );
                 }
@@ -363,6 +365,8 @@ pub fn check(data: &[u8]) {
                             queryable: q,
                             query: 2,
                             payload,
+                            source: None,
+                            tag_valid: None,
                         },
                     );
                 }

@@ -196,6 +196,12 @@ pub struct StreamStats {
     /// Where the first foreign message came from.
     #[serde(default)]
     pub first_foreign: Option<String>,
+    /// Messages the transport dropped because they were larger than our sessions
+    /// accept (64 MiB): none of ours is, so they came from another peer, on a key that
+    /// cannot be known (Zenoh drops them before reading it). The stream is judged by
+    /// what arrived.
+    #[serde(default)]
+    pub dropped_for_size: u64,
     pub truth_messages: u64,
     /// Truth messages the table sent (per its announced `truth_rate_hz`) that never
     /// arrived.

@@ -396,6 +396,12 @@ impl Pipeline {
         self.stream.truth_dropped = self.stream.truth_dropped.saturating_add(n);
     }
 
+    /// Messages the transport dropped for size (from no session that can be known):
+    /// counted, and the stream judged by what arrived.
+    pub fn on_oversized(&mut self, n: u64) {
+        self.stream.dropped_for_size = self.stream.dropped_for_size.saturating_add(n);
+    }
+
     fn check_truth(&mut self, plan: &Plan, from: Option<&[u8]>, t: v1::TruthState) {
         if self.check_sources {
             let announced = self.is_source(Role::Table, from);
@@ -1504,7 +1510,10 @@ mod tests {
         let named = s.iter().filter(|x| x.session.starts_with('z')).count() as u64;
         assert_eq!(other.messages + named, 200);
         // Every message of a session not announced is refused; the IMU's one was taken.
-        assert!(s.iter().all(|x| x.refused == if x.announced { 0 } else { x.messages }));
+        assert!(
+            s.iter()
+                .all(|x| x.refused == if x.announced { 0 } else { x.messages })
+        );
     }
 
     #[test]
@@ -1545,7 +1554,10 @@ mod tests {
         assert_eq!((imu.messages, imu.refused), (5, 2), "{imu:?}");
         assert_eq!((find(b"cc").messages, find(b"cc").refused), (1, 1));
         let forger = find(b"dd");
-        assert_eq!((forger.role.as_str(), forger.messages, forger.refused), ("table-sim", 1, 1));
+        assert_eq!(
+            (forger.role.as_str(), forger.messages, forger.refused),
+            ("table-sim", 1, 1)
+        );
         let table = find(TABLE);
         assert_eq!(table.refused, 0, "{table:?}");
     }

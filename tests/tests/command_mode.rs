@@ -274,8 +274,15 @@ fn under_a_run_key_only_the_keyed_controller_changes_the_plan() {
     let keyed: Vec<&str> = key_flag.iter().chain(&forger_flags).copied().collect();
     let (c, out) = ctl_with(table, "cmd-keyed", &keyed, &["segment", hold]);
     assert_eq!(c, 0, "{out}");
-    assert!(out.contains("plan revision 1"), "the table's reply, not the forger's: {out}");
-    let past: Vec<&str> = keyed.iter().copied().chain(["--after-revision", "0"]).collect();
+    assert!(
+        out.contains("plan revision 1"),
+        "the table's reply, not the forger's: {out}"
+    );
+    let past: Vec<&str> = keyed
+        .iter()
+        .copied()
+        .chain(["--after-revision", "0"])
+        .collect();
     let (c, out) = ctl_with(table, "cmd-keyed", &past, &["segment", hold]);
     assert_eq!(c, 1, "{out}");
     assert!(out.contains("after_revision = 0"), "{out}");
@@ -284,7 +291,12 @@ fn under_a_run_key_only_the_keyed_controller_changes_the_plan() {
     let status = wait_bounded(procs.get("nav-client"), Duration::from_secs(60));
     drop(forger);
     let r = report(&dir);
-    assert!(status.success(), "{} (stream: {})", r["status"], r["stream"]);
+    assert!(
+        status.success(),
+        "{} (stream: {})",
+        r["status"],
+        r["stream"]
+    );
     let kinds: Vec<String> = segments(&r)
         .iter()
         .map(|s| s["kind"].as_str().unwrap().to_string())

@@ -860,6 +860,139 @@ fn forged_stream_positions_from_a_foreign_session_are_ignored() {
     assert!(logs.contains("which holds no consumer's token"), "{logs}");
 }
 
+/// Under a run key, a forger that copies nav-client's session id (from its token) and
+/// answers the table's and the IMU's `ack/*` query with the scenario's own plan and a
+/// position inside it, the most believable forgery there is, is ignored: its reply has
+/// no valid tag (docs/protocol.md, "Run keys"). Without a key the rules would have to
+/// take it; with one, nothing is resumed and the run is ok from its first sample.
+#[test]
+fn with_a_run_key_forged_positions_under_a_copied_consumer_id_are_ignored() {
+    let run_id = "hostile-keyed-ack";
+    let dir = temp_dir(run_id);
+    let sc = write_scenario(&dir, "a.toml", &plan_waiting_for_forger());
+    let scenario = sinsbench_scenario::Scenario::load(&sc).unwrap();
+    let own = sinsbench_motion::wire::plan_to_wire(&scenario.plan().unwrap());
+    let forger_port = sinsbench_tests::free_port();
+    let ports = [
+        sinsbench_tests::free_port(),
+        sinsbench_tests::free_port(),
+        sinsbench_tests::free_port(),
+    ];
+    let keyed = run_key_args(&dir, true);
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let mut b = bus(&[forger_port; 3], run_id);
+    b.connect.clear();
+    b.listen = vec![format!("tcp/127.0.0.1:{forger_port}")];
+    let keys = b.keys().unwrap();
+    // Listening before the services start, so that they connect to it.
+    let s = rt.block_on(b.open()).unwrap();
+    let mut children: Vec<_> = (0..3)
+        .map(|i| {
+            sinsbench_tests::spawn_service_with(i, &sc, &dir, run_id, ports, &[forger_port], &keyed)
+        })
+        .collect();
+    let (session, queryable, token) = rt.block_on(async move {
+        // nav-client's id, copied from its token.
+        let nav_zid = loop {
+            let replies = s
+                .liveliness()
+                .get(keys.alive_source("nav-client", "*"))
+                .await
+                .unwrap();
+            let found = replies.recv_async().await.ok().and_then(|r| {
+                let key = r.result().ok()?.key_expr().as_str().to_string();
+                Some(key.rsplit('/').next()?.to_string())
+            });
+            if let Some(z) = found {
+                break z;
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        };
+        let q = s
+            .declare_queryable(keys.ack("nav-client"))
+            .callback(move |query| {
+                let pos = v1::StreamPosition {
+                    process: "nav-client".into(),
+                    next_seq: 3,
+                    next_index: 301,
+                    truth_received: 4,
+                    plan: Some(own.clone()),
+                };
+                let _ = zenoh::Wait::wait(
+                    query
+                        .reply(query.key_expr().clone(), pos.encode_to_vec())
+                        .attachment(nav_zid.clone().into_bytes()),
+                );
+            })
+            .await
+            .unwrap();
+        let token = s
+            .liveliness()
+            .declare_token(keys.alive("forger"))
+            .await
+            .unwrap();
+        (s, q, token)
+    });
+    let status = wait_bounded(&mut children[0].1, Duration::from_secs(40));
+    drop((queryable, token));
+    rt.block_on(async { session.close().await }).unwrap();
+    let mut logs = String::new();
+    for (_, c) in &mut children[1..] {
+        let _ = wait_bounded(c, Duration::from_secs(20));
+        std::io::Read::read_to_string(c.stderr.as_mut().unwrap(), &mut logs).unwrap();
+    }
+    let r = report(&dir);
+    assert!(status.success(), "{}\n{logs}", r["status"]);
+    assert_complete(&r);
+    assert!(!logs.contains("resuming"), "{logs}");
+    assert!(
+        logs.contains("no run-key tag"),
+        "the forged reply named: {logs}"
+    );
+}
+
+/// A message larger than our sessions accept (64 MiB, docs/protocol.md's bounds table)
+/// is dropped by Zenoh's transport before its key is read: nothing of it reaches a
+/// core, so only a count can show it. A foreign session sends one of 70 MiB on the
+/// batches' key mid-run: the run is ok and complete, and nav-client's report counts
+/// exactly that one message in `stream.dropped_for_size`.
+#[test]
+fn a_message_zenoh_drops_for_size_is_counted_in_the_report() {
+    let run_id = "hostile-oversized";
+    let dir = temp_dir(run_id);
+    let sc = write_scenario(&dir, "a.toml", &plan());
+    let (mut procs, ports) = sinsbench_tests::start_services(&sc, &dir, run_id);
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        let (s, keys) = attacker(&ports, run_id, &["nav-client"]).await;
+        let sub = s.declare_subscriber(keys.imu_batch()).await.unwrap();
+        let mut seen = 0;
+        let deadline = tokio::time::Instant::now() + Duration::from_secs(15);
+        while let Ok(Ok(_)) = tokio::time::timeout_at(deadline, sub.recv_async()).await {
+            seen += 1;
+            if seen == 5 {
+                // Blocking: under the drop policy (a put's default) the sender's own
+                // queue would drop a message this large before it left.
+                let big = vec![0x5a_u8; 70 << 20];
+                s.put(keys.imu_batch(), big)
+                    .congestion_control(zenoh::qos::CongestionControl::Block)
+                    .await
+                    .unwrap();
+                break;
+            }
+        }
+        assert_eq!(seen, 5, "the run's batches seen by the attacker");
+        // The put returns once the message is queued: the session stays open until
+        // the run is over, so that all of it is sent.
+        let _ = wait_bounded(&mut procs.children[0].1, Duration::from_secs(30));
+        s.close().await.unwrap();
+    });
+    let r = report(&dir);
+    assert_complete(&r);
+    assert_eq!(r["stream"]["dropped_for_size"], 1, "{}", r["stream"]);
+    assert_eq!(r["stream"]["malformed_messages"], 0, "{}", r["stream"]);
+}
+
 #[test]
 fn a_killed_table_is_named_in_the_verdict() {
     // table-sim is killed (SIGKILL) 2 s into the run; the IMU has the plan and goes
@@ -1126,4 +1259,100 @@ fn a_flood_of_the_largest_messages_before_the_plan_keeps_memory_bounded() {
         peak < 512 * 1024,
         "nav-client's peak RSS {peak} KiB after {sent} puts of 60 MiB"
     );
+}
+
+/// The largest scenario the limits accept, as far as memory goes: 100 000 segments
+/// (`sinsbench_motion::plan::MAX_SEGMENTS`, 6.9 days of holds, under the 7-day
+/// `MAX_PLAN_DURATION_S`), the IMU at 200 kHz (`RATE_RANGE_HZ`) with every instrument
+/// error on, batches of 100 000 samples (`MAX_BATCH_SAMPLES`), the truth at 10 kHz,
+/// both tails at a day (`MAX_TAIL_S`), the model fit on with the shortest epoch
+/// (1 ms: its record is capped at `MAX_EPOCHS`, 64 MiB, whatever the run's length),
+/// fast pacing. Each process's peak resident set, sampled every 20 ms for 20 s of the
+/// run (millions of samples through every stage), stays under the bound
+/// docs/protocol.md states for any accepted scenario: 1 GiB. What grows with a run's
+/// length is capped (the fit's record, the latency histogram) or streamed to disk
+/// (the series), so the first 20 s hold the plan, the queues and the windows at their
+/// largest.
+#[test]
+fn the_largest_accepted_scenario_stays_within_the_stated_memory_bound() {
+    use std::fmt::Write as _;
+    const BOUND_KIB: u64 = 1 << 20;
+    let run_id = "hostile-largest";
+    let dir = temp_dir(run_id);
+    let site_and_table = sinsbench_tests::ROTATE_90_PLAN
+        .split("[[plan.segment]]")
+        .next()
+        .unwrap();
+    let mut text = site_and_table.to_string();
+    for _ in 0..sinsbench_motion::plan::MAX_SEGMENTS {
+        text.push_str("[[plan.segment]]\nkind = \"hold\"\nduration_s = 6.0\n");
+    }
+    write!(
+        text,
+        r#"
+[imu]
+rate_hz = 200000
+form = "increments"
+gyro_delay_ns = [1000, -2000, 3000]
+accel_delay_ns = [500, 0, -500]
+seed = 7
+[imu.accel_errors]
+bias_mps2 = [1e-4, -1e-4, 5e-5]
+vrw_mps_sqrt_h = [0.003, 0.003, 0.003]
+[imu.gyro_errors]
+bias_deg_h = [0.01, -0.01, 0.005]
+arw_deg_sqrt_h = [0.002, 0.002, 0.002]
+[nav]
+tail_s = 86400.0
+[nav.estimate]
+epoch_s = 0.001
+[run]
+pacing = "fast"
+batch_samples = 100000
+truth_rate_hz = 10000.0
+tail_s = 86400.0
+ready_timeout_s = 60.0
+silence_timeout_s = 60.0
+"#
+    )
+    .unwrap();
+    let sc = write_scenario(&dir, "largest.toml", &text);
+    let (mut procs, _ports) = start_services(&sc, &dir, run_id);
+    let pids: Vec<(String, u32)> = procs
+        .children
+        .iter()
+        .map(|(name, c)| (name.to_string(), c.id()))
+        .collect();
+    let mut peaks = vec![0u64; pids.len()];
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(20) {
+        for (peak, (_, pid)) in peaks.iter_mut().zip(&pids) {
+            *peak = (*peak).max(peak_rss_kib(*pid).unwrap_or(0));
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // Still running: the bound is of a run in progress, not of one that failed early.
+    let running: Vec<bool> = procs
+        .children
+        .iter_mut()
+        .map(|(_, c)| c.try_wait().unwrap().is_none())
+        .collect();
+    for (_, c) in &procs.children {
+        kill(c, "-INT");
+    }
+    let mut logs = String::new();
+    for (_, c) in &mut procs.children {
+        let _ = wait_bounded(c, Duration::from_secs(60));
+        let _ = std::io::Read::read_to_string(c.stderr.as_mut().unwrap(), &mut logs);
+    }
+    for ((name, _), peak) in pids.iter().zip(&peaks) {
+        eprintln!("{name}: peak RSS {} MiB", peak / 1024);
+    }
+    assert!(running.iter().all(|r| *r), "a process ended early: {logs}");
+    for ((name, _), peak) in pids.iter().zip(&peaks) {
+        assert!(
+            *peak > 0 && *peak < BOUND_KIB,
+            "{name}: peak RSS {peak} KiB, the bound is {BOUND_KIB} KiB"
+        );
+    }
 }
