@@ -926,6 +926,21 @@ fn with_a_run_key_forged_positions_under_a_copied_consumer_id_are_ignored() {
             })
             .await
             .unwrap();
+        // The table waits for our token, then asks `ack/*`. Our token goes out only once
+        // the table's is seen here (over its own connection to us: peers do not relay),
+        // so on that connection it follows our queryable: a token sent at connection
+        // time may come before the queryable, and the table would ask too early.
+        while s
+            .liveliness()
+            .get(keys.alive_source("table-sim", "*"))
+            .await
+            .unwrap()
+            .recv_async()
+            .await
+            .is_err()
+        {
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
         let token = s
             .liveliness()
             .declare_token(keys.alive("forger"))
@@ -1269,14 +1284,15 @@ fn a_flood_of_the_largest_messages_before_the_plan_keeps_memory_bounded() {
 /// (1 ms: its record is capped at `MAX_EPOCHS`, 64 MiB, whatever the run's length),
 /// fast pacing. Each process's peak resident set, sampled every 20 ms for 20 s of the
 /// run (millions of samples through every stage), stays under the bound
-/// docs/protocol.md states for any accepted scenario: 1 GiB. What grows with a run's
+/// docs/protocol.md states for any accepted scenario: 512 MiB. What grows with a run's
 /// length is capped (the fit's record, the latency histogram) or streamed to disk
 /// (the series), so the first 20 s hold the plan, the queues and the windows at their
 /// largest.
 #[test]
 fn the_largest_accepted_scenario_stays_within_the_stated_memory_bound() {
     use std::fmt::Write as _;
-    const BOUND_KIB: u64 = 1 << 20;
+    // The bound docs/protocol.md#what-a-consumer-accepts states.
+    const BOUND_KIB: u64 = 512 << 10;
     let run_id = "hostile-largest";
     let dir = temp_dir(run_id);
     let site_and_table = sinsbench_tests::ROTATE_90_PLAN
