@@ -268,7 +268,7 @@ impl Driver {
         let s = &self.session;
         let what = || format!("subscribing to {key}");
         let sub = match kind {
-            SubKind::Queue => {
+            SubKind::Queue | SubKind::Others => {
                 let (queue, rx) = sync_channel(SUB_QUEUE);
                 let (wake, gate) = (self.tx.wake.clone(), ByteGate::new(SUB_QUEUE_BYTES));
                 self.queues.push(SubQueue {
@@ -276,7 +276,12 @@ impl Driver {
                     rx,
                     gate: gate.clone(),
                 });
+                let origin = match kind {
+                    SubKind::Others => zenoh::sample::Locality::Remote,
+                    _ => zenoh::sample::Locality::Any,
+                };
                 s.declare_subscriber(key.to_string())
+                    .allowed_origin(origin)
                     .callback(move |sample| {
                         let n = sample.payload().len();
                         if !gate.acquire(n) {

@@ -193,40 +193,11 @@ impl FlowGate {
         source: Option<&[u8]>,
         tokens: &BTreeSet<String>,
     ) {
-        let Some(process) = self
-            .keys
-            .relative(key)
-            .and_then(|r| r.strip_prefix("flow/"))
-            .map(str::to_string)
-        else {
-            return self.refuse(format!("a report on {key}, not a flow key of the run"));
-        };
-        if !self.consumers.contains(&process) {
-            return self.refuse(format!("a report for {process}, not a required consumer"));
-        }
-        let zid = source.map(|s| String::from_utf8_lossy(s).into_owned());
-        let announced = zid
-            .as_deref()
-            .is_some_and(|z| tokens.contains(&self.keys.alive_source(&process, z)));
-        if !announced {
-            let from = zid.as_deref().unwrap_or("an unnamed session");
-            return self.refuse(format!(
-                "a report for {process} from {}, which holds no token of it",
-                sinsbench_stream::quoted(from)
-            ));
-        }
-        if payload.len() > MAX_REPORT_BYTES {
-            return self.refuse(format!(
-                "a report of {} bytes from {process} (at most {MAX_REPORT_BYTES})",
-                payload.len()
-            ));
-        }
-        let p = match v1::StreamPosition::decode(payload) {
-            Ok(p) => p,
-            Err(e) => {
-                return self.refuse(format!("a report from {process} that does not decode: {e}"));
-            }
-        };
+        let (process, zid, p) =
+            match accept_report(&self.keys, &self.consumers, key, payload, source, tokens) {
+                Ok(r) => r,
+                Err(why) => return self.refuse(why),
+            };
         let mark = self.stream.mark(&p);
         if mark > self.published_mark {
             return self.refuse(format!(
@@ -234,18 +205,7 @@ impl FlowGate {
                 self.published_mark
             ));
         }
-        let zid = zid.expect("announced");
-        let s = self.standings.entry(process.clone()).or_insert(Standing {
-            process,
-            zid: zid.clone(),
-            mark,
-        });
-        if s.zid != zid {
-            // A restarted consumer: its own position from now on.
-            s.zid = zid;
-            s.mark = mark;
-        }
-        s.mark = s.mark.max(mark);
+        stand(&mut self.standings, process, zid, mark);
         self.release();
     }
 
@@ -347,6 +307,149 @@ impl FlowGate {
             self.in_flight_bytes -= b;
             self.forgotten = true;
         }
+    }
+}
+
+/// A flow report on `key` taken apart: the required consumer it is for (one of
+/// `consumers`, from the key), its announced session (the report's source, whose token
+/// `alive/{process}/{zid}` is in `tokens`) and its position (at most
+/// [`MAX_REPORT_BYTES`], decoded only then). `Err` says why it is not taken.
+fn accept_report(
+    keys: &Keys,
+    consumers: &[String],
+    key: &str,
+    payload: &[u8],
+    source: Option<&[u8]>,
+    tokens: &BTreeSet<String>,
+) -> Result<(String, String, v1::StreamPosition), String> {
+    let Some(process) = keys
+        .relative(key)
+        .and_then(|r| r.strip_prefix("flow/"))
+        .map(str::to_string)
+    else {
+        return Err(format!("a report on {key}, not a flow key of the run"));
+    };
+    if !consumers.contains(&process) {
+        return Err(format!("a report for {process}, not a required consumer"));
+    }
+    let zid = source.map(|s| String::from_utf8_lossy(s).into_owned());
+    let Some(zid) = zid.filter(|z| tokens.contains(&keys.alive_source(&process, z))) else {
+        let from = source.map_or_else(
+            || "an unnamed session".to_string(),
+            |s| sinsbench_stream::quoted(&String::from_utf8_lossy(s)),
+        );
+        return Err(format!(
+            "a report for {process} from {from}, which holds no token of it"
+        ));
+    };
+    if payload.len() > MAX_REPORT_BYTES {
+        return Err(format!(
+            "a report of {} bytes from {process} (at most {MAX_REPORT_BYTES})",
+            payload.len()
+        ));
+    }
+    let p = v1::StreamPosition::decode(payload)
+        .map_err(|e| format!("a report from {process} that does not decode: {e}"))?;
+    Ok((process, zid, p))
+}
+
+/// `process`'s standing moves to `mark` (never back, unless a new session took over:
+/// a restarted consumer stands where it says).
+fn stand(standings: &mut BTreeMap<String, Standing>, process: String, zid: String, mark: u64) {
+    let s = standings.entry(process.clone()).or_insert(Standing {
+        process,
+        zid: zid.clone(),
+        mark,
+    });
+    if s.zid != zid {
+        s.zid = zid;
+        s.mark = mark;
+    }
+    s.mark = s.mark.max(mark);
+}
+
+/// A required consumer that holds the IMU's stream back, as another consumer sees it
+/// (docs/protocol.md#flow): the publisher keeps no more than a window ahead of the
+/// slowest required consumer's report, so when the stream falls silent at a consumer
+/// that has taken all of it, a required consumer whose report stands behind, or that
+/// is up and never reported (then the IMU's puts to it block), is what holds it.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Holder {
+    pub process: String,
+    pub zid: String,
+    /// The next sample index its last report gave; `None`: it never reported.
+    pub next_index: Option<u64>,
+}
+
+/// The flow reports of the other required consumers, as a consumer (nav-client) reads
+/// them, to name which of them holds the stream when it falls silent.
+#[derive(Debug)]
+pub struct FlowWatch {
+    keys: Keys,
+    consumers: Vec<String>,
+    standings: BTreeMap<String, Standing>,
+    /// Flow reports not taken (another session, another key, malformed).
+    pub refused: u64,
+}
+
+impl FlowWatch {
+    /// A watch of `consumers` (the run's required consumers but `own`).
+    pub fn new(keys: &Keys, consumers: &[String], own: &str) -> Self {
+        Self {
+            keys: keys.clone(),
+            consumers: consumers.iter().filter(|c| *c != own).cloned().collect(),
+            standings: BTreeMap::new(),
+            refused: 0,
+        }
+    }
+
+    /// A message on `flow/*` (one of our own reports is not for us: ignored).
+    pub fn on_report(
+        &mut self,
+        key: &str,
+        payload: &[u8],
+        source: Option<&[u8]>,
+        tokens: &BTreeSet<String>,
+    ) {
+        match accept_report(&self.keys, &self.consumers, key, payload, source, tokens) {
+            Ok((process, zid, p)) => stand(&mut self.standings, process, zid, p.next_index),
+            Err(_) => self.refused = self.refused.saturating_add(1),
+        }
+    }
+
+    /// What holds a stream that this consumer has taken to `next_index`: the required
+    /// consumer up now (its token in `tokens`) whose report stands furthest behind, or
+    /// one up that never reported; `None` when every one is level with us (the
+    /// silence is then not theirs).
+    pub fn holder(&self, tokens: &BTreeSet<String>, next_index: u64) -> Option<Holder> {
+        let up = |process: &str| {
+            tokens.iter().find_map(|t| match self.keys.alive_of(t) {
+                Some((p, Some(z))) if p == process => Some(z.to_string()),
+                _ => None,
+            })
+        };
+        let mut behind: Option<Holder> = None;
+        for c in &self.consumers {
+            let Some(zid) = up(c) else { continue };
+            let standing = self.standings.get(c).filter(|s| s.zid == zid);
+            let next = standing.map(|s| s.mark);
+            if next.is_some_and(|n| n >= next_index) {
+                continue;
+            }
+            let worse = match (&behind, next) {
+                (None, _) => true,
+                (Some(b), None) => b.next_index.is_some(),
+                (Some(b), Some(n)) => b.next_index.is_some_and(|m| n < m),
+            };
+            if worse {
+                behind = Some(Holder {
+                    process: c.clone(),
+                    zid,
+                    next_index: next,
+                });
+            }
+        }
+        behind
     }
 }
 

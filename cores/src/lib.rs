@@ -82,6 +82,10 @@ pub enum SubKind {
     /// while the core takes this subscription ([`Core::accepts`]); a full queue holds
     /// the publisher's transport back (nothing is dropped).
     Queue,
+    /// A [`SubKind::Queue`] of other sessions' messages only: this session's own puts
+    /// on the key are not delivered back to it (a blocking put of the core's must
+    /// never wait for room in its own queue, which only its driver frees).
+    Others,
     /// Through a bounded inbox the driver empties at every step: its callback waits
     /// (at most the inbox's wait) for room, then drops and counts
     /// ([`Event::Dropped`]). For a stream a fast publisher sends far ahead (the truth).

@@ -20,7 +20,7 @@ use sinsbench_nav::strapdown::NavState;
 use sinsbench_proto::keys::{self, Keys};
 use sinsbench_proto::v1;
 use sinsbench_stream::{ExpectedPlan, Msg, Pipeline};
-use std::collections::VecDeque;
+use std::collections::{BTreeSet, VecDeque};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -47,6 +47,10 @@ pub struct NavConfig {
     pub zid: String,
     /// The scenario's plan: no other is taken.
     pub expected: ExpectedPlan,
+    /// The run's required consumers (`[run] wait_for` but the publishers), this one
+    /// among them: the others' flow reports are read, to name the one that holds the
+    /// stream when it falls silent.
+    pub consumers: Vec<String>,
 }
 
 /// The run's result.
@@ -78,6 +82,11 @@ pub const SUB_BATCH: Id = 2;
 pub const SUB_IMU_EOR: Id = 3;
 pub const SUB_TABLE_EOR: Id = 4;
 pub const SUB_TRUTH: Id = 5;
+/// The other required consumers' flow reports ([`crate::flow::FlowWatch`]).
+pub const SUB_FLOW: Id = 6;
+/// The most tokens of required consumers remembered (a flood of forged ones beyond
+/// it is not kept).
+const MAX_CONSUMER_TOKENS: usize = 4096;
 pub const PUB_STATUS: Id = 0;
 pub const PUB_REPORT: Id = 1;
 pub const PUB_ERRORS: Id = 2;
@@ -141,6 +150,10 @@ pub struct NavCore {
     publish_error: Option<String>,
     /// When to tell the publishers where the streams stand.
     flow: FlowReport,
+    /// Where the other required consumers stand, by their flow reports.
+    watch: crate::flow::FlowWatch,
+    /// The tokens of required consumers that are up.
+    consumer_tokens: BTreeSet<String>,
     report: Option<Report>,
     /// The series handed out as it came, waiting for the next output step.
     pending_series: Vec<SeriesPoint>,
@@ -164,6 +177,8 @@ impl NavCore {
             last_status: None,
             publish_error: None,
             flow: FlowReport::default(),
+            watch: crate::flow::FlowWatch::new(&cfg.keys, &cfg.consumers, keys::NAV),
+            consumer_tokens: BTreeSet::new(),
             report: None,
             pending_series: Vec::new(),
             cfg,
@@ -349,6 +364,16 @@ impl NavCore {
         self.end = rules.check(now.mono, &self.pipeline, idle, true);
         if self.end == Some(End::Silent) {
             self.pipeline.on_silence();
+            let ours = self.pipeline.position(keys::NAV).next_index;
+            self.pipeline.stream.silent_behind = self
+                .watch
+                .holder(&self.consumer_tokens, ours)
+                .map(|h| sinsbench_nav::report::ConsumerBehind {
+                    process: h.process,
+                    session: sinsbench_stream::quoted(&h.zid),
+                    next_index: h.next_index,
+                    ours,
+                });
         }
     }
 
@@ -470,6 +495,9 @@ impl Core for NavCore {
                 // The table's transport is back-pressured rather than truth lost when
                 // it sends faster than the navigator checks.
                 sub(k.truth(), SubKind::Inbox),
+                // Not our own reports: a blocking put of ours must not wait on our
+                // own queue.
+                sub(k.flow_all(), SubKind::Others),
             ],
             publishers: vec![
                 publication(k.status(keys::NAV), Congestion::Drop, false),
@@ -496,7 +524,7 @@ impl Core for NavCore {
         if self.out.len() >= crate::MAX_PENDING_ACTIONS {
             return false;
         }
-        !matches!(self.phase, Phase::Plan(_)) || sub == SUB_PLAN
+        !matches!(self.phase, Phase::Plan(_)) || sub == SUB_PLAN || sub == SUB_FLOW
     }
 
     fn handle(&mut self, now: Now, event: Event<'_>) {
@@ -504,7 +532,24 @@ impl Core for NavCore {
         match event {
             Event::Alive { key, put } => {
                 self.pipeline.on_alive(key, put);
+                let consumer =
+                    self.cfg.keys.alive_of(key).is_some_and(|(p, z)| {
+                        z.is_some() && self.cfg.consumers.iter().any(|c| c == p)
+                    });
+                if !put {
+                    self.consumer_tokens.remove(key);
+                } else if consumer && self.consumer_tokens.len() < MAX_CONSUMER_TOKENS {
+                    self.consumer_tokens.insert(key.to_string());
+                }
             }
+            Event::Message {
+                sub: SUB_FLOW,
+                key,
+                payload,
+                source,
+            } => self
+                .watch
+                .on_report(key, payload, source, &self.consumer_tokens),
             Event::Message {
                 sub,
                 key,
@@ -754,6 +799,7 @@ mod tests {
             stream_series: false,
             zid: "ee".into(),
             expected: ExpectedPlan::of(&hold_plan(1.0), false),
+            consumers: vec!["nav-client".into(), "recorder".into()],
         }
     }
 
@@ -1005,6 +1051,58 @@ mod tests {
             "{}",
             out.report.status.reason
         );
+        // No other required consumer was up: none is named.
+        assert_eq!(out.report.stream.silent_behind, None);
+    }
+
+    /// docs/protocol.md#flow: the IMU keeps at most a window ahead of its slowest
+    /// required consumer's report. When the stream falls silent here, a required
+    /// consumer up whose own report stands behind (only from its announced session,
+    /// never a forged one) is named; one that never reported is named as such.
+    #[test]
+    fn a_silent_stream_names_the_required_consumer_that_stood_behind() {
+        let recorder = |next_index: u64| {
+            v1::StreamPosition {
+                process: "recorder".into(),
+                next_index,
+                ..Default::default()
+            }
+            .encode_to_vec()
+        };
+        for (reports, expected) in [
+            (vec![(b"ab".as_slice(), 21)], Some(Some(21))),
+            (vec![], Some(None)),
+            // A report under another session than the token's is not the recorder's.
+            (vec![(b"ff".as_slice(), 1)], Some(None)),
+            // Level with us: not what held the stream.
+            (vec![(b"ab".as_slice(), 41)], None),
+        ] {
+            let mut r = Run::new(config());
+            let token = r.k.alive_source("recorder", "ab");
+            r.h.alive(&token, true);
+            for (source, n) in reports {
+                let key = r.k.flow("recorder");
+                r.h.message(SUB_FLOW, &key, &recorder(n), Some(source));
+            }
+            r.plan();
+            r.truth();
+            r.batches(0..4);
+            r.tick_for(Duration::from_secs(8));
+            let out = r.report();
+            let why = &out.report.status.reason;
+            let behind = out.report.stream.silent_behind.clone();
+            assert_eq!(behind.as_ref().map(|b| b.next_index), expected, "{why}");
+            if let Some(b) = behind {
+                assert_eq!(
+                    (b.process.as_str(), b.session.as_str(), b.ours),
+                    ("recorder", "\"ab\"", 41)
+                );
+                assert!(
+                    why.contains("the required consumer recorder (session \"ab\")"),
+                    "{why}"
+                );
+            }
+        }
     }
 
     #[test]
@@ -1169,6 +1267,7 @@ mod tests {
     fn an_idle_open_plan_is_not_silence() {
         let mut r = Run::new(NavConfig {
             expected: ExpectedPlan::of(&hold_plan(1.0), true),
+            consumers: vec!["nav-client".into()],
             ..config()
         });
         r.plan.open = true;

@@ -200,6 +200,7 @@ pub fn check(data: &[u8]) {
         zid: "44".into(),
         // Command mode (below): the setup is the scenario's, the segments the commands'.
         expected: sinsbench_cores::ExpectedPlan::of(&r.plan, true),
+        consumers: vec!["nav-client".into(), "recorder".into()],
     };
     let run_cfg = RunConfig {
         pacing: Pacing::Fast,

@@ -152,6 +152,7 @@ async fn serve(
         stream_series: true,
         zid: session.zid().to_string(),
         expected: sinsbench_cores::expected_plan(scenario)?,
+        consumers: scenario.run.consumers().map(str::to_string).collect(),
     };
     let series_csv = report_dir.join("series.csv");
     let (out, series_written) =

@@ -67,8 +67,24 @@ pub fn verdict(c: &RunCounts) -> Status {
     } else if c.interrupted {
         "interrupted by a signal".to_string()
     } else if s.imu_silent {
+        let behind = s.silent_behind.as_ref().map_or(String::new(), |b| {
+            let session = &b.session;
+            match b.next_index {
+                Some(n) => format!(
+                    "; the required consumer {} (session {session}) had taken it only to \
+                     sample {n} of {} (the IMU keeps at most a window ahead of its slowest \
+                     required consumer)",
+                    b.process, b.ours
+                ),
+                None => format!(
+                    "; the required consumer {} (session {session}) sent no flow report \
+                     (the IMU's puts then wait for it)",
+                    b.process
+                ),
+            }
+        });
         format!(
-            "the IMU stream fell silent for more than {} s",
+            "the IMU stream fell silent for more than {} s{behind}",
             c.silence_timeout_s
         )
     } else if c.imu.lost > 0 {
@@ -131,6 +147,20 @@ pub fn verdict(c: &RunCounts) -> Status {
         ok: reason == "ok",
         reason,
     }
+}
+
+/// A required consumer that stood behind when the stream fell silent.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ConsumerBehind {
+    /// Its process name (one of `[run] wait_for`).
+    pub process: String,
+    /// Its session id, from its token (quoted when it is not a plain id).
+    pub session: String,
+    /// The next sample index its last flow report gave; absent: it never sent one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub next_index: Option<u64>,
+    /// The next sample index this consumer expected when the stream fell silent.
+    pub ours: u64,
 }
 
 /// A session heard on a role's keys (the plan, the truth, the batches, the end-of-run),
@@ -202,6 +232,13 @@ pub struct StreamStats {
     /// what arrived.
     #[serde(default)]
     pub dropped_for_size: u64,
+    /// When the IMU stream fell silent here: a required consumer (`[run] wait_for`)
+    /// up at that moment that had not taken the stream as far as this consumer had,
+    /// by its own flow reports, or that never reported one (docs/protocol.md#flow). The
+    /// IMU keeps no more than a window ahead of its slowest required consumer, so that
+    /// consumer holds the stream; named in the verdict.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub silent_behind: Option<ConsumerBehind>,
     pub truth_messages: u64,
     /// Truth messages the table sent (per its announced `truth_rate_hz`) that never
     /// arrived.

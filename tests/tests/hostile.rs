@@ -1201,6 +1201,91 @@ fn a_subscriber_that_never_reads_cannot_hold_a_fast_run() {
     assert!(wall_s < 45.0, "{wall_s:.1} s");
 }
 
+/// A required consumer (`[run] wait_for`) that reports once where it stands and then
+/// never takes more: imu-emu keeps at most a window ahead of it (docs/protocol.md#flow),
+/// so the fast run is held, and nav-client, whose stream falls silent, names that
+/// consumer and its session in the verdict (its flow reports, read by nav-client too),
+/// within the silence timeout (5 s) of the hold: the slow peer is in the report, not
+/// only in imu-emu's log.
+#[test]
+fn a_required_consumer_that_stops_taking_the_stream_is_named_in_the_verdict() {
+    let (dir, run_id) = (temp_dir("hostile-slow-required"), "hostile-slow-required");
+    let text = long_fast_plan().replace(
+        "[run]\n",
+        "[run]\nwait_for = [\"imu-emu\", \"nav-client\", \"slowpoke\"]\n",
+    );
+    let sc = write_scenario(&dir, "slow.toml", &text);
+    let peer_port = sinsbench_tests::free_port();
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let (peer, zid, _token, reporting) = rt.block_on(async {
+        let bus = sinsbench_bus::BusArgs {
+            connect: Vec::new(),
+            listen: vec![format!("tcp/127.0.0.1:{peer_port}")],
+            ..bus(&[0, 0, 0], run_id)
+        };
+        let keys = bus.keys().unwrap();
+        let s = bus.open().await.unwrap();
+        let zid = s.zid().to_string();
+        let token = s
+            .liveliness()
+            .declare_token(keys.alive_source("slowpoke", &zid))
+            .await
+            .unwrap();
+        // Where it stands (the first sample, nothing taken), again and again: the
+        // publishers take a report only once they know its token.
+        let (s2, z2) = (s.clone(), zid.clone());
+        let reporting = tokio::spawn(async move {
+            let stand = v1::StreamPosition {
+                process: "slowpoke".into(),
+                next_index: 1,
+                ..Default::default()
+            }
+            .encode_to_vec();
+            loop {
+                let _ = s2
+                    .put(keys.flow("slowpoke"), stand.clone())
+                    .attachment(z2.clone().into_bytes())
+                    .await;
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+        });
+        (s, zid, token, reporting)
+    });
+    let ports = [
+        sinsbench_tests::free_port(),
+        sinsbench_tests::free_port(),
+        sinsbench_tests::free_port(),
+    ];
+    let t0 = Instant::now();
+    let mut procs = sinsbench_tests::Procs {
+        children: (0..3)
+            .map(|i| sinsbench_tests::spawn_service(i, &sc, &dir, run_id, ports, &[peer_port]))
+            .collect(),
+    };
+    let status = wait_bounded(&mut procs.children[0].1, Duration::from_secs(60));
+    let wall_s = t0.elapsed().as_secs_f64();
+    reporting.abort();
+    rt.block_on(async { peer.close().await.unwrap() });
+    let r = report(&dir);
+    let why = r["status"]["reason"]
+        .as_str()
+        .unwrap_or_default()
+        .to_string();
+    assert!(!status.success(), "{why}");
+    assert!(why.contains("fell silent"), "{why}");
+    assert!(
+        why.contains(&format!(
+            "the required consumer slowpoke (session \"{zid}\") had taken it only to sample 1 of"
+        )),
+        "{why}"
+    );
+    assert_eq!(r["stream"]["silent_behind"]["process"], "slowpoke");
+    assert_eq!(r["stream"]["silent_behind"]["next_index"], 1);
+    // Start-up, the window's worth of the stream, then the 5 s silence timeout: far
+    // from the 60 s a held publisher waited before Zenoh closed a blocked link.
+    assert!(wall_s < 30.0, "{wall_s:.1} s");
+}
+
 /// The peak resident set size of process `pid` so far (KiB), while it runs.
 fn peak_rss_kib(pid: u32) -> Option<u64> {
     let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
