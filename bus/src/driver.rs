@@ -54,6 +54,10 @@ pub const MAX_REPLIES: usize = 1024;
 /// listener did not report is then told to the core all the same.
 pub const MATCH_RECHECK: std::time::Duration = std::time::Duration::from_millis(250);
 
+/// Dropped incoming connections are said at most this often (a flood of them would
+/// fill the log).
+pub const DROPPED_LINKS_EVERY: std::time::Duration = std::time::Duration::from_secs(10);
+
 /// A declaration the driver could not make.
 #[derive(Debug, thiserror::Error)]
 #[error("zenoh: {what}: {error}")]
@@ -208,8 +212,12 @@ struct Driver {
     rx: Receiver<Incoming>,
     queries: HashMap<u64, Query>,
     origin: Instant,
-    /// Messages dropped for size already handed to the core ([`crate::oversize`]).
+    /// Messages dropped for size already handed to the core ([`crate::transport_log`]).
     oversized: u64,
+    /// Incoming connections Zenoh dropped in their handshake, as last said (timed
+    /// out, refused at the accept limit), and when.
+    dropped_links: (u64, u64),
+    dropped_links_said: Option<std::time::Instant>,
 }
 
 impl Driver {
@@ -241,6 +249,8 @@ impl Driver {
             queries: HashMap::new(),
             origin: Instant::now(),
             oversized: 0,
+            dropped_links: (0, 0),
+            dropped_links_said: None,
         };
         for (id, s) in w.subscriptions.iter().enumerate() {
             d.subscribe(id, &s.key, s.kind).await?;
@@ -393,7 +403,8 @@ impl Driver {
                 core.handle(self.now(), event);
             }
         }
-        let oversized = crate::oversize::dropped();
+        self.say_dropped_links();
+        let oversized = crate::transport_log::dropped_for_size();
         if oversized > self.oversized {
             let n = oversized - self.oversized;
             self.oversized = oversized;
@@ -555,6 +566,34 @@ impl Driver {
 
     /// A get in the background: its replies (at most [`MAX_REPLIES`], with the source
     /// id each carries) come back as one [`Event::Replies`].
+    /// Says, when it happens (at most every [`DROPPED_LINKS_EVERY`]), that Zenoh
+    /// dropped incoming connections in their handshake: idle or half-open ones (a
+    /// flood, a scanner) cost the start at most the accept timeout each and never hold
+    /// it (docs/protocol.md, "What a consumer accepts").
+    fn say_dropped_links(&mut self) {
+        let now = (
+            crate::transport_log::handshakes_timed_out(),
+            crate::transport_log::links_refused(),
+        );
+        if now == self.dropped_links
+            || self
+                .dropped_links_said
+                .is_some_and(|t| t.elapsed() < DROPPED_LINKS_EVERY)
+        {
+            return;
+        }
+        let (timed_out, refused) = (now.0 - self.dropped_links.0, now.1 - self.dropped_links.1);
+        self.dropped_links = now;
+        self.dropped_links_said = Some(std::time::Instant::now());
+        tracing::warn!(
+            "Zenoh dropped {timed_out} incoming connection(s) that did not complete their handshake within {} ms (idle or half-open) and closed {refused} at once ({} were in their handshake already; both limits unless --zenoh-config sets them), {} and {} in all: they do not hold the start, and a peer that speaks still gets in",
+            crate::session::ACCEPT_TIMEOUT_MS,
+            crate::session::ACCEPT_PENDING,
+            now.0,
+            now.1
+        );
+    }
+
     fn get(&self, request: Id, key: String, timeout: std::time::Duration) {
         let (session, tx) = (self.session.clone(), self.tx.clone());
         tokio::spawn(async move {

@@ -5,10 +5,10 @@ pub use sinsbench_proto::keys;
 pub mod auth;
 pub mod driver;
 pub mod inbox;
-pub mod oversize;
 pub mod ports;
 pub mod run;
 pub mod session;
+pub mod transport_log;
 
 pub use keys::Keys;
 pub use run::{exit_code, serve};
@@ -18,7 +18,8 @@ pub use session::{BusArgs, BusError};
 /// `warn`). Zenoh's warning that gossip is disabled is left out unless `RUST_LOG` names
 /// a zenoh target: our sessions disable gossip on purpose (explicit endpoints,
 /// [`session`]), so at the default level it is noise in every container's output.
-/// Beside it, [`oversize::layer`] counts the messages Zenoh drops for size.
+/// Beside it, [`transport_log::layer`] counts what Zenoh drops before a key is known
+/// (messages too large, connections that never complete their handshake).
 pub fn init_tracing() {
     use tracing_subscriber::Layer as _;
     use tracing_subscriber::layer::SubscriberExt as _;
@@ -30,7 +31,7 @@ pub fn init_tracing() {
                 .with_writer(std::io::stderr)
                 .with_filter(filter),
         )
-        .with(oversize::layer())
+        .with(transport_log::layer())
         .init();
 }
 

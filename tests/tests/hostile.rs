@@ -716,7 +716,7 @@ fn idle_flood(
 /// `ACCEPT_TIMEOUT_MS` (2 s) and holds up to `ACCEPT_PENDING` at once
 /// (sinsbench_bus::session), so imu-emu still connects and the run ends ok in its
 /// usual time. With Zenoh's defaults (10 s, 100) the flood holds every accept slot and
-/// imu-emu never gets in.
+/// imu-emu never gets in. nav-client's log says that it dropped them, and why.
 #[test]
 fn idle_connections_do_not_keep_a_peer_out() {
     use sinsbench_tests::spawn_service;
@@ -766,6 +766,13 @@ fn idle_connections_do_not_keep_a_peer_out() {
     // few seconds on a loaded 2-core machine: 20 s from imu-emu's start is well inside
     // the 30 s ready timeout that the flood ran the old defaults into.
     assert!(wall_s < 20.0, "{wall_s:.1} s ({opened} idle connections)");
+    // And it is said when it happens, with the limit that dropped them.
+    let mut logs = String::new();
+    std::io::Read::read_to_string(procs.children[0].1.stderr.as_mut().unwrap(), &mut logs).unwrap();
+    assert!(
+        logs.contains("that did not complete their handshake within 2000 ms (idle or half-open)"),
+        "{logs}"
+    );
 }
 
 /// A foreign session, up before the table and the IMU start, answers their `ack/*`
