@@ -1380,7 +1380,8 @@ fn a_flood_of_the_largest_messages_before_the_plan_keeps_memory_bounded() {
 /// any accepted scenario: 512 MiB. What grows with a run's
 /// length is capped (the fit's record, the latency histogram) or streamed to disk
 /// (the series), so the first 20 s hold the plan, the queues and the windows at their
-/// largest.
+/// largest; the fit's record is not at its cap (1 000 000 epochs, 1000 s of plan at
+/// 1 ms) after 20 s, so its share at the cap is not what this measures.
 #[test]
 fn the_largest_accepted_scenario_stays_within_the_stated_memory_bound() {
     use std::fmt::Write as _;
