@@ -388,8 +388,8 @@ pub struct FlowWatch {
     keys: Keys,
     consumers: Vec<String>,
     standings: BTreeMap<String, Standing>,
-    /// Flow reports not taken (another session, another key, malformed).
-    pub refused: u64,
+    /// A report was not taken and said so (the first only: a flood stays one line).
+    warned: bool,
 }
 
 impl FlowWatch {
@@ -399,11 +399,13 @@ impl FlowWatch {
             keys: keys.clone(),
             consumers: consumers.iter().filter(|c| *c != own).cloned().collect(),
             standings: BTreeMap::new(),
-            refused: 0,
+            warned: false,
         }
     }
 
-    /// A message on `flow/*` (one of our own reports is not for us: ignored).
+    /// A message on `flow/*`, taken as [`FlowGate::on_report`] takes one (from the
+    /// announced session of a required consumer, decoded within its bound); the first
+    /// one not taken is said in the log.
     pub fn on_report(
         &mut self,
         key: &str,
@@ -413,7 +415,11 @@ impl FlowWatch {
     ) {
         match accept_report(&self.keys, &self.consumers, key, payload, source, tokens) {
             Ok((process, zid, p)) => stand(&mut self.standings, process, zid, p.next_index),
-            Err(_) => self.refused = self.refused.saturating_add(1),
+            Err(why) if !self.warned => {
+                self.warned = true;
+                tracing::warn!("ignored a flow report: {why}");
+            }
+            Err(_) => {}
         }
     }
 

@@ -364,15 +364,15 @@ impl NavCore {
         self.end = rules.check(now.mono, &self.pipeline, idle, true);
         if self.end == Some(End::Silent) {
             self.pipeline.on_silence();
-            let ours = self.pipeline.position(keys::NAV).next_index;
+            let our_next_index = self.pipeline.position(keys::NAV).next_index;
             self.pipeline.stream.silent_behind = self
                 .watch
-                .holder(&self.consumer_tokens, ours)
+                .holder(&self.consumer_tokens, our_next_index)
                 .map(|h| sinsbench_nav::report::ConsumerBehind {
                     process: h.process,
                     session: sinsbench_stream::quoted(&h.zid),
                     next_index: h.next_index,
-                    ours,
+                    our_next_index,
                 });
         }
     }
@@ -1094,7 +1094,7 @@ mod tests {
             assert_eq!(behind.as_ref().map(|b| b.next_index), expected, "{why}");
             if let Some(b) = behind {
                 assert_eq!(
-                    (b.process.as_str(), b.session.as_str(), b.ours),
+                    (b.process.as_str(), b.session.as_str(), b.our_next_index),
                     ("recorder", "\"ab\"", 41)
                 );
                 assert!(

@@ -946,6 +946,17 @@ pub(crate) mod tests {
             .unwrap_or_else(|| panic!("query {query} unanswered: {acts:?}"))
     }
 
+    /// A command appending a 1 s hold after plan revision `after`.
+    fn hold(after: Option<u32>) -> Vec<u8> {
+        v1::RunControl {
+            command: Some(v1::run_control::Command::RunSegmentToml(
+                "kind = \"hold\"\nduration_s = 1".into(),
+            )),
+            after_revision: after,
+        }
+        .encode_to_vec()
+    }
+
     #[test]
     fn under_a_run_key_only_a_tagged_command_that_follows_the_revision_changes_the_plan() {
         // docs/protocol.md, "Run keys": a forged command (no valid tag), a tagged one
@@ -954,15 +965,6 @@ pub(crate) mod tests {
         // driver signs it).
         let mut h = started(Pacing::Fast, Control::Command);
         h.run_until_wait();
-        let hold = |after: Option<u32>| {
-            v1::RunControl {
-                command: Some(v1::run_control::Command::RunSegmentToml(
-                    "kind = \"hold\"\nduration_s = 1".into(),
-                )),
-                after_revision: after,
-            }
-            .encode_to_vec()
-        };
         let forger = b"ab (a wrong run-key tag)".as_slice();
         h.signed_query(Q_CONTROL, 1, &hold(Some(0)), Some(forger), Some(false));
         let r = reply_to(&h.run_until_wait(), 1);
@@ -1002,15 +1004,6 @@ pub(crate) mod tests {
         // Two controllers appending after the same revision: the second is refused.
         let mut h = started(Pacing::Fast, Control::Command);
         h.run_until_wait();
-        let hold = |after: Option<u32>| {
-            v1::RunControl {
-                command: Some(v1::run_control::Command::RunSegmentToml(
-                    "kind = \"hold\"\nduration_s = 1".into(),
-                )),
-                after_revision: after,
-            }
-            .encode_to_vec()
-        };
         h.query(Q_CONTROL, 1, &hold(Some(0)));
         assert!(reply_to(&h.run_until_wait(), 1).accepted);
         h.query(Q_CONTROL, 2, &hold(Some(0)));

@@ -74,7 +74,7 @@ pub fn verdict(c: &RunCounts) -> Status {
                     "; the required consumer {} (session {session}) had taken it only to \
                      sample {n} of {} (the IMU keeps at most a window ahead of its slowest \
                      required consumer)",
-                    b.process, b.ours
+                    b.process, b.our_next_index
                 ),
                 None => format!(
                     "; the required consumer {} (session {session}) sent no flow report \
@@ -160,7 +160,7 @@ pub struct ConsumerBehind {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub next_index: Option<u64>,
     /// The next sample index this consumer expected when the stream fell silent.
-    pub ours: u64,
+    pub our_next_index: u64,
 }
 
 /// A session heard on a role's keys (the plan, the truth, the batches, the end-of-run),

@@ -48,6 +48,17 @@ fn run_key_args(dir: &Path, keyed: bool) -> Vec<String> {
     vec!["--auth-key".to_string(), key.display().to_string()]
 }
 
+/// The logs of `children` once each has exited (each given 20 s: the table and the IMU
+/// stay until the run's consumers are gone).
+fn exit_logs(children: &mut [(String, std::process::Child)]) -> String {
+    let mut logs = String::new();
+    for (_, c) in children {
+        let _ = wait_bounded(c, Duration::from_secs(20));
+        std::io::Read::read_to_string(c.stderr.as_mut().unwrap(), &mut logs).unwrap();
+    }
+    logs
+}
+
 /// An attacker's session on the run's network (connected to every service, no run
 /// key), once `peers` are reachable from it. Peers do not relay (peer mode, no
 /// gossip): a forgery reaches a service only over a connection of ours to it, which a
@@ -770,7 +781,10 @@ fn idle_connections_do_not_keep_a_peer_out() {
     let mut logs = String::new();
     std::io::Read::read_to_string(procs.children[0].1.stderr.as_mut().unwrap(), &mut logs).unwrap();
     assert!(
-        logs.contains("that did not complete their handshake within 2000 ms (idle or half-open)"),
+        logs.contains(&format!(
+            "that did not complete their handshake within {} ms (idle or half-open)",
+            sinsbench_bus::session::ACCEPT_TIMEOUT_MS
+        )),
         "{logs}"
     );
 }
@@ -846,11 +860,7 @@ fn forged_stream_positions_from_a_foreign_session_are_ignored() {
     // are gone.
     drop((queryable, token));
     rt.block_on(async { session.close().await }).unwrap();
-    let mut logs = String::new();
-    for (_, c) in &mut procs.children[1..] {
-        let _ = wait_bounded(c, Duration::from_secs(20));
-        std::io::Read::read_to_string(c.stderr.as_mut().unwrap(), &mut logs).unwrap();
-    }
+    let logs = exit_logs(&mut procs.children[1..]);
     let r = report(&dir);
     assert!(status.success(), "{}\n{logs}", r["status"]);
     assert_complete(&r);
@@ -958,11 +968,7 @@ fn with_a_run_key_forged_positions_under_a_copied_consumer_id_are_ignored() {
     let status = wait_bounded(&mut children[0].1, Duration::from_secs(40));
     drop((queryable, token));
     rt.block_on(async { session.close().await }).unwrap();
-    let mut logs = String::new();
-    for (_, c) in &mut children[1..] {
-        let _ = wait_bounded(c, Duration::from_secs(20));
-        std::io::Read::read_to_string(c.stderr.as_mut().unwrap(), &mut logs).unwrap();
-    }
+    let logs = exit_logs(&mut children[1..]);
     let r = report(&dir);
     assert!(status.success(), "{}\n{logs}", r["status"]);
     assert_complete(&r);
