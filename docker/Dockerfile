@@ -1,14 +1,14 @@
 # The bench image for machines with a container registry: builds the binaries from this
 # checkout, then copies them into a small runtime image. `docker compose build` uses it
 # by default. Runtime layout (shared with docker/Dockerfile.local, the no-pull path):
-#   /usr/local/bin/{table-sim,imu-emu,nav-client,nav-eval,table-ctl,zenoh-router}
+#   /usr/local/bin/{table-sim,imu-emu,nav-client,nav-eval,table-ctl,zenoh-router,zenoh-put,sinsbench-experiments}
 #   /scenarios (the shipped scenarios; compose mounts ./scenarios over it)
 #   /reports   (nav-client writes here; compose mounts a host folder)
 #   user sinsbench, uid/gid 10001, no shell needed
 FROM rust:1-bookworm AS build
 WORKDIR /src
 COPY . .
-RUN cargo build --release --bins -p table-sim -p imu-emu -p nav-client -p nav-eval -p sinsbench-bus -p sinsbench-experiments \
+RUN cargo build --release --bins -p table-sim -p imu-emu -p nav-client -p nav-eval -p sinsbench-tools -p sinsbench-experiments \
  && mkdir /out \
  && for b in table-sim imu-emu nav-client nav-eval table-ctl zenoh-router zenoh-put sinsbench-experiments; do \
       objcopy --strip-debug target/release/$b /out/$b; done

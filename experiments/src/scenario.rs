@@ -154,22 +154,3 @@ impl Scenario {
         s
     }
 }
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn a_built_scenario_parses_and_validates_as_the_services_read_it() {
-        let text = Scenario::north_roll_table("test")
-            .hold(1.0)
-            .roll(1, 1, "roll")
-            .move_to(1, 90.0)
-            .toml();
-        let sc = sinsbench_scenario::Scenario::parse("test.toml", &text).expect("parses");
-        let plan = sc.plan().expect("within the table's limits");
-        assert_eq!(plan.segments.len(), 3);
-        // Gravity at the site as the table computes it.
-        assert!((plan.table.gravity_mps2 - site_gravity_mps2()).abs() < 1e-12);
-    }
-}

@@ -112,7 +112,7 @@ impl SweepOptions {
 }
 
 /// A Zenoh key chunk from a run name (keys may not hold `*`, `$`, `#`, `?`, spaces).
-fn key_chunk(name: &str) -> String {
+pub fn key_chunk(name: &str) -> String {
     name.chars()
         .map(|c| {
             if c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.' {
@@ -255,14 +255,4 @@ pub fn write_table(out: &Path, runs: &[RunOutput]) -> Result<()> {
         .collect();
     std::fs::write(out.join("sweep.json"), serde_json::to_string_pretty(&all)?)?;
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn run_names_become_valid_key_chunks() {
-        assert_eq!(key_chunk("psi0=45 deg/a*b"), "psi0_45_deg_a_b");
-    }
 }

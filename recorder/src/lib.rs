@@ -71,16 +71,3 @@ pub fn write_view<W: Write + Seek>(
     rec.write_display(shown.topic(), &schema, &payload, log_time_ns)?;
     Ok(())
 }
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn every_view_topic_is_a_display_topic_of_the_layout() {
-        // The layout skips topics starting with '/' when the run is read back.
-        for t in view::TOPICS {
-            assert!(t.starts_with('/') && message_type(t).is_none(), "{t}");
-        }
-    }
-}

@@ -109,3 +109,27 @@ fn a_designed_plan_gives_the_predicted_sigma_and_its_delays_compensate() {
     // compensation leaves within 5σ of the fit's error.
     assert_eq!(o.checks.len(), 12 + 2);
 }
+
+#[test]
+fn run_names_become_valid_key_chunks() {
+    assert_eq!(
+        sinsbench_experiments::sweep::key_chunk("psi0=45 deg/a*b"),
+        "psi0_45_deg_a_b"
+    );
+}
+
+#[test]
+fn a_built_scenario_parses_and_validates_as_the_services_read_it() {
+    use sinsbench_experiments::scenario::{Scenario, site_gravity_mps2};
+    let text = Scenario::north_roll_table("test")
+        .hold(1.0)
+        .roll(1, 1, "roll")
+        .move_to(1, 90.0)
+        .toml();
+    let sc = sinsbench_scenario::Scenario::parse("test.toml", &text).expect("parses");
+    let plan = sc.plan().expect("within the table's limits");
+    assert_eq!(plan.segments.len(), 3);
+    // Gravity at the site as the table computes it (the same formula, so to the
+    // rounding of one evaluation: 1e-12 m/s²).
+    assert!((plan.table.gravity_mps2 - site_gravity_mps2()).abs() < 1e-12);
+}

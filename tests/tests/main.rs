@@ -22,6 +22,7 @@ mod physics_doc;
 mod precession_resonance;
 mod python_client;
 mod record_replay;
+mod recorder_view;
 mod report_folders;
 mod resume;
 mod ros2_imu;

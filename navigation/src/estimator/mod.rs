@@ -1379,9 +1379,13 @@ mod tests {
             max_iterations: 20,
             ..EstimatorOptions::default()
         };
-        for case in 0..20 {
-            let ((ta, tg, ba, bg, ka, kg), mut ma, mut mg) =
-                strategy.new_tree(&mut runner).unwrap().current();
+        // The cases drawn in order from the one seed, then fitted on every core (each fit
+        // is independent; a failing case panics its thread with the case named).
+        let cases: Vec<_> = (0..20)
+            .map(|_| strategy.new_tree(&mut runner).unwrap().current())
+            .collect();
+        let check = |case: usize| {
+            let ((ta, tg, ba, bg, ka, kg), mut ma, mut mg) = cases[case];
             for i in 0..3 {
                 ma[i][i] = 0.0;
                 mg[i][i] = 0.0;
@@ -1431,7 +1435,18 @@ mod tests {
                     "case {case}: {name} = {v} ± {s} against {t}\n{imu}"
                 );
             }
-        }
+        };
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        std::thread::scope(|scope| {
+            for first in 0..threads {
+                let (check, n) = (&check, cases.len());
+                scope.spawn(move || {
+                    for case in (first..n).step_by(threads) {
+                        check(case);
+                    }
+                });
+            }
+        });
     }
 
     #[test]
