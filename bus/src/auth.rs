@@ -152,36 +152,3 @@ pub fn attachment(key_expr: &str, id: &[u8], payload: &[u8]) -> Vec<u8> {
 pub fn run_key() -> Option<&'static RunKey> {
     RUN_KEY.get()
 }
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn a_signed_message_verifies_and_any_change_makes_it_foreign() {
-        let k = RunKey::new(b"0123456789abcdef-run-key".to_vec()).unwrap();
-        let a = k.sign("p/r/imu/batch", b"1b2c", b"payload");
-        assert_eq!(
-            k.verify("p/r/imu/batch", &a, b"payload"),
-            Ok(b"1b2c".to_vec())
-        );
-        // Another payload, key or id under the same tag; another key; no tag.
-        let other = |r: Result<Vec<u8>, Vec<u8>>| String::from_utf8(r.unwrap_err()).unwrap();
-        assert!(other(k.verify("p/r/imu/batch", &a, b"payloaD")).starts_with("1b2c (a wrong"));
-        assert!(other(k.verify("p/r/table/plan", &a, b"payload")).contains("wrong"));
-        let mut copied = b"ffff".to_vec();
-        copied.extend_from_slice(&a[4..]);
-        assert!(other(k.verify("p/r/imu/batch", &copied, b"payload")).starts_with("ffff ("));
-        let k2 = RunKey::new(b"another key of 16+ bytes".to_vec()).unwrap();
-        assert!(k2.verify("p/r/imu/batch", &a, b"payload").is_err());
-        assert!(other(k.verify("p/r/imu/batch", b"1b2c", b"payload")).contains("no run-key tag"));
-        assert!(other(k.verify("p/r/imu/batch", b"1b2c:zz", b"payload")).contains("malformed"));
-    }
-
-    #[test]
-    fn keys_outside_their_bounds_are_refused_naming_the_limit() {
-        assert!(RunKey::new(vec![1; 15]).unwrap_err().contains("16 to 1024"));
-        assert!(RunKey::new(vec![1; 1025]).is_err());
-        assert!(RunKey::new(vec![1; 16]).is_ok());
-    }
-}

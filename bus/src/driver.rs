@@ -109,7 +109,7 @@ fn checked(
 
 /// The bytes in a subscription's queue, shared by its callback (which waits for room)
 /// and the driver (which frees them as it reads).
-struct ByteGate {
+pub struct ByteGate {
     /// The bytes held, and whether the driver is gone.
     used: Mutex<(usize, bool)>,
     freed: Condvar,
@@ -117,7 +117,8 @@ struct ByteGate {
 }
 
 impl ByteGate {
-    fn new(limit: usize) -> Arc<Self> {
+    /// A gate of `limit` bytes, shared.
+    pub fn new(limit: usize) -> Arc<Self> {
         Arc::new(Self {
             used: Mutex::new((0, false)),
             freed: Condvar::new(),
@@ -127,7 +128,7 @@ impl ByteGate {
 
     /// Room for `n` more bytes: waits while the queue holds something and `n` more
     /// would pass the limit; false when the driver is gone.
-    fn acquire(&self, n: usize) -> bool {
+    pub fn acquire(&self, n: usize) -> bool {
         let g = self.used.lock().unwrap_or_else(|e| e.into_inner());
         let mut g = self
             .freed
@@ -142,14 +143,16 @@ impl ByteGate {
         true
     }
 
-    fn release(&self, n: usize) {
+    /// Frees `n` bytes (the driver has read a message) and wakes a waiting callback.
+    pub fn release(&self, n: usize) {
         let mut g = self.used.lock().unwrap_or_else(|e| e.into_inner());
         g.0 = g.0.saturating_sub(n);
         drop(g);
         self.freed.notify_all();
     }
 
-    fn close(&self) {
+    /// The driver is gone: every waiting and later [`acquire`](Self::acquire) is false.
+    pub fn close(&self) {
         self.used.lock().unwrap_or_else(|e| e.into_inner()).1 = true;
         self.freed.notify_all();
     }
@@ -769,190 +772,5 @@ pub async fn run_with<C: Core>(
                 }
             }
         }
-    }
-}
-
-/// The driver itself, with a small core over an in-process session.
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use sinsbench_cores::{Publication, Subscription};
-    use std::time::Duration;
-
-    /// A core that publishes `n` messages on its own key once someone subscribes, reads
-    /// them back, and is done when it has all of them (or at the deadline).
-    struct Echo {
-        key: String,
-        n: u64,
-        sent: u64,
-        got: Vec<u64>,
-        matched: bool,
-        deadline: Duration,
-    }
-
-    impl Core for Echo {
-        type Outcome = Vec<u64>;
-        type Output = std::convert::Infallible;
-        fn wiring(&self) -> Wiring {
-            Wiring {
-                subscriptions: vec![Subscription {
-                    key: self.key.clone(),
-                    kind: SubKind::Queue,
-                }],
-                publishers: vec![Publication {
-                    key: self.key.clone(),
-                    congestion: Congestion::Block,
-                    express: false,
-                    watch_matching: true,
-                }],
-                queryables: Vec::new(),
-                tick: None,
-            }
-        }
-        fn handle(&mut self, _now: Now, e: Event<'_>) {
-            match e {
-                Event::Matched { matched, .. } => self.matched = matched,
-                Event::Message {
-                    payload, source, ..
-                } => {
-                    assert_eq!(source, Some(&b"me"[..]));
-                    self.got
-                        .push(u64::from_le_bytes(payload.try_into().unwrap()));
-                }
-                _ => {}
-            }
-        }
-        fn step(&mut self, now: Now) -> Step<Vec<u64>> {
-            // (Echo hands nothing to a service.)
-            if self.got.len() as u64 == self.n || now.mono > self.deadline {
-                return Step::Done(std::mem::take(&mut self.got));
-            }
-            if self.matched && self.sent < self.n {
-                self.sent += 1;
-                return Step::Act(Action::Publish {
-                    publisher: 0,
-                    payload: self.sent.to_le_bytes().to_vec(),
-                    attachment: Some(b"me".to_vec()),
-                });
-            }
-            Step::Wait {
-                until: Some(Deadline::coarse(self.deadline)),
-            }
-        }
-    }
-
-    /// A session of its own on `tcp/127.0.0.1:0`, no scouting.
-    async fn local_session() -> zenoh::Session {
-        let mut c = zenoh::Config::default();
-        c.insert_json5("listen/endpoints", r#"["tcp/127.0.0.1:0"]"#)
-            .unwrap();
-        c.insert_json5("scouting/multicast/enabled", "false")
-            .unwrap();
-        zenoh::open(c).await.unwrap()
-    }
-
-    /// A core that only waits and counts what comes, until `n` or its deadline.
-    struct Count {
-        key: String,
-        n: usize,
-        got: usize,
-        deadline: Duration,
-    }
-
-    impl Core for Count {
-        type Outcome = usize;
-        type Output = std::convert::Infallible;
-        fn wiring(&self) -> Wiring {
-            Wiring {
-                subscriptions: vec![Subscription {
-                    key: self.key.clone(),
-                    kind: SubKind::Queue,
-                }],
-                ..Wiring::default()
-            }
-        }
-        fn handle(&mut self, _now: Now, e: Event<'_>) {
-            if matches!(e, Event::Message { .. }) {
-                self.got += 1;
-            }
-        }
-        fn step(&mut self, now: Now) -> Step<usize> {
-            if self.got == self.n || now.mono > self.deadline {
-                return Step::Done(self.got);
-            }
-            Step::Wait {
-                until: Some(Deadline::coarse(self.deadline)),
-            }
-        }
-    }
-
-    /// A burst that comes while the core waits is read to its end, though the driver
-    /// reads a queue [`FEED_CHUNK`] messages at a time and the burst's wake-ups
-    /// collapse into one: it does not sleep while a queue may hold more.
-    #[test]
-    fn a_burst_that_comes_while_the_core_waits_is_read_to_its_end() {
-        let rt = tokio::runtime::Runtime::new().unwrap();
-        rt.block_on(async {
-            let session = local_session().await;
-            let key = "driver-test/burst";
-            let (_tx, rx) = watch::channel(false);
-            let core = Count {
-                key: key.into(),
-                n: 200,
-                got: 0,
-                deadline: Duration::from_secs(5),
-            };
-            let publisher = session.clone();
-            let burst = tokio::spawn(async move {
-                tokio::time::sleep(Duration::from_millis(300)).await;
-                for _ in 0..200 {
-                    publisher.put(key, vec![0u8; 8]).await.unwrap();
-                }
-            });
-            let got = run(&session, core, rx).await.unwrap();
-            burst.await.unwrap();
-            assert_eq!(got, 200);
-            session.close().await.unwrap();
-        });
-    }
-
-    #[test]
-    fn a_queue_holds_at_most_its_bytes_but_always_one_message() {
-        let gate = ByteGate::new(100);
-        assert!(gate.acquire(1000), "one message always fits");
-        gate.release(1000);
-        assert!(gate.acquire(60) && gate.acquire(40));
-        // Full: a callback waits until the driver reads, or is gone.
-        let (g, t0) = (gate.clone(), std::time::Instant::now());
-        let waiting = std::thread::spawn(move || (g.acquire(1), t0.elapsed()));
-        std::thread::sleep(Duration::from_millis(100));
-        gate.release(60);
-        let (got, waited) = waiting.join().unwrap();
-        assert!(got && waited >= Duration::from_millis(100));
-        let g = gate.clone();
-        let waiting = std::thread::spawn(move || g.acquire(100));
-        std::thread::sleep(Duration::from_millis(50));
-        gate.close();
-        assert!(!waiting.join().unwrap(), "the driver is gone");
-    }
-
-    #[test]
-    fn a_core_publishes_and_hears_its_own_messages_in_order_over_zenoh() {
-        let rt = tokio::runtime::Runtime::new().unwrap();
-        rt.block_on(async {
-            let session = local_session().await;
-            let (_tx, rx) = watch::channel(false);
-            let core = Echo {
-                key: "driver-test/echo".into(),
-                n: 2000,
-                sent: 0,
-                got: Vec::new(),
-                matched: false,
-                deadline: Duration::from_secs(20),
-            };
-            let got = run(&session, core, rx).await.unwrap();
-            assert_eq!(got, (1..=2000).collect::<Vec<_>>());
-            session.close().await.unwrap();
-        });
     }
 }

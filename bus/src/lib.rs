@@ -36,7 +36,7 @@ pub fn init_tracing() {
 }
 
 /// The filter [`init_tracing`] installs for a `RUST_LOG` value.
-fn log_filter(rust_log: Option<&str>) -> tracing_subscriber::EnvFilter {
+pub fn log_filter(rust_log: Option<&str>) -> tracing_subscriber::EnvFilter {
     let user = rust_log.map(str::trim).filter(|s| !s.is_empty());
     let mut directives = user.unwrap_or("warn").to_string();
     if !directives.contains("zenoh") {
@@ -46,24 +46,6 @@ fn log_filter(rust_log: Option<&str>) -> tracing_subscriber::EnvFilter {
         .parse(&directives)
         // A malformed RUST_LOG must not silence the services: keep what parses.
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::builder().parse_lossy(&directives))
-}
-
-#[cfg(test)]
-mod log_filter_tests {
-    use super::log_filter;
-
-    #[test]
-    fn the_gossip_warning_is_quiet_unless_zenoh_is_asked_for() {
-        assert_eq!(
-            log_filter(None).to_string(),
-            "zenoh::net::routing::hat::peer=error,warn"
-        );
-        assert_eq!(
-            log_filter(Some("info")).to_string(),
-            "zenoh::net::routing::hat::peer=error,info"
-        );
-        assert_eq!(log_filter(Some("zenoh=debug")).to_string(), "zenoh=debug");
-    }
 }
 
 /// A watch channel that turns true on SIGINT or SIGTERM (and stays true).

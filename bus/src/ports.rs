@@ -21,7 +21,7 @@ const FALLBACK: (u32, u32) = (20_000, 32_768);
 const FLOOR: u32 = 10_000;
 
 /// The kernel's ephemeral range, `(first, last)` inclusive, where it can be read.
-fn ephemeral_range() -> Option<(u32, u32)> {
+pub fn ephemeral_range() -> Option<(u32, u32)> {
     let text = std::fs::read_to_string("/proc/sys/net/ipv4/ip_local_port_range").ok()?;
     let mut it = text.split_whitespace().map(|s| s.parse::<u32>().ok());
     Some((it.next()??, it.next()??))
@@ -68,28 +68,4 @@ pub fn free_local_port() -> Result<u16, NoFreePort> {
         hi,
         tried: tries,
     })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn ports_are_distinct_bindable_and_outside_the_ephemeral_range() {
-        let ports: Vec<u16> = (0..50).map(|_| free_local_port().unwrap()).collect();
-        let mut sorted = ports.clone();
-        sorted.sort_unstable();
-        sorted.dedup();
-        assert_eq!(sorted.len(), ports.len(), "a port handed out twice");
-        if let Some((first, last)) = ephemeral_range() {
-            for p in &ports {
-                assert!(
-                    !(first..=last).contains(&u32::from(*p)),
-                    "{p} is in the ephemeral range {first}-{last}"
-                );
-            }
-        }
-        let l = TcpListener::bind(("127.0.0.1", ports[0])).expect("bindable");
-        drop(l);
-    }
 }

@@ -5,6 +5,7 @@
 
 mod architecture;
 mod bench_log;
+mod bus;
 mod campaign_k8s;
 mod command_mode;
 mod design;
