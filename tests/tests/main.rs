@@ -19,6 +19,7 @@ mod imu_samples;
 mod live_view;
 mod misalignment;
 mod navigation;
+mod perf_report;
 mod physics_doc;
 mod precession_resonance;
 mod python_client;
