@@ -1,4 +1,4 @@
-//! Per-item time of a [`Work`](crate::workloads::Work), as `perf-report` measures it:
+//! Per-item time of a [`crate::workloads::Work`], as `perf-report` measures it:
 //! the median over repeated runs (a run preempted by the machine's other work lands in
 //! the tail, not in the figure).
 use crate::workloads::Work;
