@@ -43,10 +43,11 @@ fn imu_of(toml: &str) -> ImuParams {
 }
 
 /// One strapdown step from increments with coning and sculling on, 1000 steps a run of a
-/// coning-and-sculling input (rates and specific force rotating in the body).
+/// coning-and-sculling input (rates and specific force rotating in the body). Every run
+/// starts from the same state: a navigator carried on from run to run drifts (velocity,
+/// position) into values whose arithmetic costs more, and the figure with it.
 pub struct StrapdownWork {
-    nav: Strapdown,
-    t_s: f64,
+    start: Strapdown,
     inputs: Vec<(Vector3<f64>, Vector3<f64>)>,
 }
 
@@ -80,8 +81,7 @@ impl StrapdownWork {
             })
             .collect();
         Self {
-            nav: Strapdown::new(initial, opts),
-            t_s: 0.0,
+            start: Strapdown::new(initial, opts),
             inputs,
         }
     }
@@ -101,10 +101,12 @@ impl Work for StrapdownWork {
         self.inputs.len() as u64
     }
     fn run_timed(&mut self) -> Duration {
+        let mut nav = self.start.clone();
+        let mut t_s = 0.0;
         let t0 = Instant::now();
         for (dth, dv) in &self.inputs {
-            self.t_s += STEP_S;
-            black_box(self.nav.step_increments(self.t_s, *dth, *dv, STEP_S));
+            t_s += STEP_S;
+            black_box(nav.step_increments(t_s, *dth, *dv, STEP_S));
         }
         t0.elapsed()
     }
