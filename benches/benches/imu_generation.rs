@@ -1,18 +1,14 @@
 //! IMU generation throughput: increments, all six channels delayed differently, every
 //! instrument error on (target and figures: docs/benchmarks.md#imu-generation).
 //! (The workloads: `sinsbench_benches::workloads`, which `perf-report` times too.)
-use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use sinsbench_benches::workloads::{ImuWork, Work};
+mod common;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use sinsbench_benches::workloads::ImuWork;
 
 fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("imu_generation");
-    for mut w in ImuWork::all() {
-        group.throughput(Throughput::Elements(w.items()));
-        let name = w.name().to_string();
-        group.bench_function(name, |b| {
-            b.iter_custom(|iters| (0..iters).map(|_| w.run_timed()).sum())
-        });
-    }
+    common::bench_each(&mut group, ImuWork::all());
     group.finish();
 }
 

@@ -7,19 +7,15 @@
 //! (the sensed values' time derivative analytic), and the same with a lever arm (the
 //! derivative by central differences, two plan evaluations more per delay).
 //! (The workloads: `sinsbench_benches::workloads`, which `perf-report` times too.)
-use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use sinsbench_benches::workloads::{FitWork, Work};
+mod common;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use sinsbench_benches::workloads::FitWork;
 
 fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("model_fit");
     group.sample_size(10);
-    for mut w in FitWork::all() {
-        group.throughput(Throughput::Elements(w.items()));
-        let name = w.name().to_string();
-        group.bench_function(name, |b| {
-            b.iter_custom(|iters| (0..iters).map(|_| w.run_timed()).sum())
-        });
-    }
+    common::bench_each(&mut group, FitWork::all());
     group.finish();
 }
 

@@ -6,18 +6,14 @@
 //! end-to-end benchmark's load), a 1-axis roll with a lever arm and six different
 //! delays, and a 3-axis 1:2 precession with six different delays.
 //! (The workloads: `sinsbench_benches::workloads`, which `perf-report` times too.)
-use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use sinsbench_benches::workloads::{ScoringWork, Work};
+mod common;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use sinsbench_benches::workloads::ScoringWork;
 
 fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("scoring");
-    for mut w in ScoringWork::all() {
-        group.throughput(Throughput::Elements(w.items()));
-        let name = w.name().to_string();
-        group.bench_function(name, |b| {
-            b.iter_custom(|iters| (0..iters).map(|_| w.run_timed()).sum())
-        });
-    }
+    common::bench_each(&mut group, ScoringWork::all());
     group.finish();
 }
 

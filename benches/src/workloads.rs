@@ -125,27 +125,39 @@ form = "increments"
 accel_delay_ns = [1000000, 1000000, 1000000]
 "#;
 
-const BENCH_ROLL: &str = r#"
+/// A roll about a horizontal North axis between two holds (2 s before, `hold_after_s`
+/// after), at `rate_deg_s` with an acceleration of as many °/s², the table's limits
+/// there too; `extra_table` adds lines to `[table]` (a lever arm).
+fn roll_between_holds(rate_deg_s: f64, turns: u32, hold_after_s: f64, extra_table: &str) -> String {
+    format!(
+        r#"
 [table]
+{extra_table}
 [[table.axis]]
 direction_enu = [0.0, 1.0, 0.0]
-max_rate_deg_s = 100.0
-max_accel_deg_s2 = 100.0
+max_rate_deg_s = {rate_deg_s:?}
+max_accel_deg_s2 = {rate_deg_s:?}
 [[plan.segment]]
 kind = "hold"
 duration_s = 2.0
 [[plan.segment]]
 kind = "roll"
 axis = 1
-turns = 1
-rate_deg_s = 30.0
-accel_deg_s2 = 30.0
+turns = {turns}
+rate_deg_s = {rate_deg_s:?}
+accel_deg_s2 = {rate_deg_s:?}
 [[plan.segment]]
 kind = "hold"
-duration_s = 2.0
-"#;
+duration_s = {hold_after_s:?}
+"#
+    )
+}
 
-const LEVER_ROLL: &str = r#"
+/// Rolls about a horizontal North axis at the table's limits (90 °/s, 90 °/s²), the IMU
+/// off the axis by a lever arm (body frame, m).
+fn lever_roll(turns: u32) -> String {
+    format!(
+        r#"
 [table]
 lever_arm_body_m = [0.02, 0.01, -0.03]
 [[table.axis]]
@@ -155,8 +167,10 @@ max_accel_deg_s2 = 90.0
 [[plan.segment]]
 kind = "roll"
 axis = 1
-turns = 10
-"#;
+turns = {turns}
+"#
+    )
+}
 
 const PRECESSION: &str = r#"
 [table]
@@ -193,16 +207,21 @@ impl ScoringWork {
     /// 1:2 precession with six different delays, all at 2 kHz.
     pub fn all() -> Vec<Self> {
         [
-            ("bench_roll_2khz", BENCH_ROLL, BENCH_IMU_2KHZ, 3_000),
+            (
+                "bench_roll_2khz",
+                roll_between_holds(30.0, 1, 2.0, ""),
+                BENCH_IMU_2KHZ,
+                3_000,
+            ),
             (
                 "roll_lever_six_delays_2khz",
-                LEVER_ROLL,
+                lever_roll(10),
                 SIX_DELAYS_2KHZ,
                 5_000,
             ),
             (
                 "precession_six_delays_2khz",
-                PRECESSION,
+                PRECESSION.to_string(),
                 SIX_DELAYS_2KHZ,
                 5_000,
             ),
@@ -250,9 +269,8 @@ impl Work for ScoringWork {
             scorer.score(k, s);
         }
         black_box(scorer.errors().vel_err_enu_mps);
-        let t = t0.elapsed();
-        drop(scorer);
-        t
+        // (The clone is dropped after this, outside the time.)
+        t0.elapsed()
     }
 }
 
@@ -278,19 +296,6 @@ bias_rw_mps2_sqrt_h = [1e-4, 1e-4, 1e-4]
 quantum_mps = [1e-5, 1e-5, 1e-5]
 "#;
 
-const ONE_AXIS_ROLL: &str = r#"
-[table]
-lever_arm_body_m = [0.02, 0.01, -0.03]
-[[table.axis]]
-direction_enu = [0.0, 1.0, 0.0]
-max_rate_deg_s = 90.0
-max_accel_deg_s2 = 90.0
-[[plan.segment]]
-kind = "roll"
-axis = 1
-turns = 100
-"#;
-
 /// IMU generation at 1 kHz with six different delays and every instrument error on,
 /// 10 000 samples a run from a generator started inside the motion.
 pub struct ImuWork {
@@ -304,7 +309,7 @@ impl ImuWork {
         let params = imu_of(EVERY_ERROR_1KHZ);
         let long_precession = PRECESSION.replace("duration_s = 60.0", "duration_s = 600.0");
         [
-            ("roll_1axis_1khz", ONE_AXIS_ROLL.to_string()),
+            ("roll_1axis_1khz", lever_roll(100)),
             ("precession_3axis_1khz", long_precession),
         ]
         .into_iter()
@@ -344,27 +349,6 @@ accel_delay_ns = [640000, -180000, 1250000]
 gyro_delay_ns = [-90000, 270000, 40000]
 "#;
 
-const FIT_ROLL: &str = r#"
-[table]
-LEVER
-[[table.axis]]
-direction_enu = [0.0, 1.0, 0.0]
-max_rate_deg_s = 60.0
-max_accel_deg_s2 = 60.0
-[[plan.segment]]
-kind = "hold"
-duration_s = 2.0
-[[plan.segment]]
-kind = "roll"
-axis = 1
-turns = 2
-rate_deg_s = 60.0
-accel_deg_s2 = 60.0
-[[plan.segment]]
-kind = "hold"
-duration_s = 4.0
-"#;
-
 /// One pass of the model fit (the predicted covariance of a record) over a two-turn
 /// roll at 1 kHz with white noise: per IMU interval of the record.
 pub struct FitWork {
@@ -396,7 +380,10 @@ impl FitWork {
         ]
         .into_iter()
         .map(|(name, lever)| {
-            let plan = plan_of(&format!("{SITE}{}", FIT_ROLL.replace("LEVER", lever)));
+            let plan = plan_of(&format!(
+                "{SITE}{}",
+                roll_between_holds(60.0, 2, 4.0, lever)
+            ));
             let last = params.clock().last_index_at(plan.duration_s());
             Self {
                 name,

@@ -6,7 +6,10 @@
 
 use prost::Message;
 use sinsbench_proto::v1;
-use sinsbench_tests::{bin_dir, report, start_services, temp_dir, wait_bounded, write_scenario};
+use sinsbench_tests::{
+    bin_dir, free_port, report, start_services, start_services_on, temp_dir, wait_bounded,
+    write_scenario,
+};
 use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
@@ -1182,17 +1185,9 @@ fn a_subscriber_that_never_reads_cannot_hold_a_fast_run() {
             .unwrap();
         (s, sub)
     });
-    let ports = [
-        sinsbench_tests::free_port(),
-        sinsbench_tests::free_port(),
-        sinsbench_tests::free_port(),
-    ];
+    let ports = [free_port(), free_port(), free_port()];
     let t0 = Instant::now();
-    let mut procs = sinsbench_tests::Procs {
-        children: (0..3)
-            .map(|i| sinsbench_tests::spawn_service(i, &sc, &dir, run_id, ports, &[peer_port]))
-            .collect(),
-    };
+    let mut procs = start_services_on(&sc, &dir, run_id, ports, &[peer_port]);
     // The run takes a few seconds on a loaded 2-core machine; held by the peer, it
     // took over 60 s (Zenoh's close of the blocked link) and failed.
     let status = wait_bounded(&mut procs.children[0].1, Duration::from_secs(120));
@@ -1264,17 +1259,9 @@ fn a_required_consumer_that_stops_taking_the_stream_is_named_in_the_verdict() {
         });
         (s, zid, token, reporting)
     });
-    let ports = [
-        sinsbench_tests::free_port(),
-        sinsbench_tests::free_port(),
-        sinsbench_tests::free_port(),
-    ];
+    let ports = [free_port(), free_port(), free_port()];
     let t0 = Instant::now();
-    let mut procs = sinsbench_tests::Procs {
-        children: (0..3)
-            .map(|i| sinsbench_tests::spawn_service(i, &sc, &dir, run_id, ports, &[peer_port]))
-            .collect(),
-    };
+    let mut procs = start_services_on(&sc, &dir, run_id, ports, &[peer_port]);
     let status = wait_bounded(&mut procs.children[0].1, Duration::from_secs(60));
     let wall_s = t0.elapsed().as_secs_f64();
     reporting.abort();

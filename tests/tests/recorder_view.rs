@@ -124,7 +124,9 @@ fn an_increment_stream_is_shown_as_mean_rates_decimated() {
         samples,
     };
     let (v, next) = imu_views(&batch, 0.0, 0.02);
-    // 0.001, 0.021, 0.041, 0.061, 0.081: one every 20 ms of plan time.
+    // 0.001, 0.021, 0.041, 0.061, 0.081: one every 20 ms of plan time. The mean rates
+    // are increments over the 1 ms interval (1e-3 rad → 1 rad/s, 9.8e-3 m/s → 9.8
+    // m/s²): 1e-12 leaves room for the rounding of that division and of the sums.
     assert_eq!(v.len(), 5);
     assert!((next - 0.101).abs() < 1e-12);
     assert!((v[0].omega_body_x_rad_s - 1.0).abs() < 1e-12);
