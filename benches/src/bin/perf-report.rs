@@ -25,6 +25,10 @@ struct Cli {
     /// Seconds of the pacing probe of this machine's timer at 2 kHz (0 to 600; 0 skips it).
     #[arg(long, default_value_t = 10.0)]
     probe_s: f64,
+    /// Time only the figures whose name contains this text (the step beside each is
+    /// always timed); for profiling one workload.
+    #[arg(long)]
+    only: Option<String>,
 }
 
 /// The targets, as ratios to a strapdown step per item.
@@ -65,7 +69,11 @@ fn run(cli: &Cli) -> Result<bool> {
     );
     let mut step = StrapdownWork::new();
     let mut all_met = true;
+    let only = cli.only.clone();
     let mut row = |what: String, work: &mut dyn Work, target: Option<f64>| {
+        if only.as_ref().is_some_and(|o| !what.contains(o.as_str())) {
+            return;
+        }
         // The step timed right before each figure: a drift of the machine's speed
         // during the report moves both.
         let step_ns = median_ns_per_item(&mut step, budget);
