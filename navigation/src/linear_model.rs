@@ -145,6 +145,11 @@ impl DelayForcing {
         self.groups.len()
     }
 
+    /// The channels of group `g`: which gyro and which accelerometer axes it delays.
+    pub fn group_channels(&self, g: usize) -> ([bool; 3], [bool; 3]) {
+        (self.groups[g].gyro, self.groups[g].accel)
+    }
+
     /// The delay of group `g` (s).
     pub fn group_delay_s(&self, g: usize) -> f64 {
         self.groups[g].delay_s
@@ -249,6 +254,37 @@ impl LagStencil {
             omega_ib_body_rad_s: dw,
             f_axis_mps2: df,
         }
+    }
+
+    /// [`LagStencil::lag`] of only the components asked for (`gyro`, `accel` per
+    /// axis; the others zero), node `i` being `nodes(i)`: each component is the same
+    /// sum in the same order, so bit for bit the same value.
+    #[inline]
+    pub fn lag_of(
+        &self,
+        now: &Sensed,
+        gyro: [bool; 3],
+        accel: [bool; 3],
+        nodes: impl Fn(usize) -> Sensed,
+    ) -> Sensed {
+        let mut out = Sensed::default();
+        for c in 0..3 {
+            if gyro[c] {
+                let mut sum = 0.0;
+                for (i, w) in self.weights.iter().enumerate() {
+                    sum += (nodes(i).omega_ib_body_rad_s[c] - now.omega_ib_body_rad_s[c]) * *w;
+                }
+                out.omega_ib_body_rad_s[c] = sum;
+            }
+            if accel[c] {
+                let mut sum = 0.0;
+                for (i, w) in self.weights.iter().enumerate() {
+                    sum += (nodes(i).f_axis_mps2[c] - now.f_axis_mps2[c]) * *w;
+                }
+                out.f_axis_mps2[c] = sum;
+            }
+        }
+        out
     }
 }
 

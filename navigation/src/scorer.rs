@@ -55,10 +55,17 @@ pub struct Scorer {
     /// The truth and the delay forcing at the latest sample times evaluated, slot
     /// `index % RING` (the score and the linear model share them).
     ring: Box<[Option<Slot>; RING]>,
+    /// The sensed values of the ring's slots, alone (the stencils read only them).
+    sensed: Box<[Sensed; RING]>,
     /// Latest plan time read so far (truth and delayed forcing).
     read_until_s: f64,
     /// Per delay group, the stencil of its delayed values (`None`: evaluated).
     stencils: Vec<Option<LagStencil>>,
+    /// The nodes' span of every stencil together, first and last offset from the
+    /// sample (`None` when a group has no stencil).
+    stencil_span: Option<(i64, i64)>,
+    /// Per delay group, the gyro and accelerometer axes it delays.
+    channels: Vec<([bool; 3], [bool; 3])>,
     /// Forcing midpoints interpolated and evaluated directly (near phase changes).
     midpoints: (u64, u64),
     /// Delayed values interpolated and evaluated directly.
@@ -135,8 +142,16 @@ impl Scorer {
         let gyro_delay_s = imu.delays.gyro_s();
         let lin = opts.linear_model.then(|| LinearErrorModel::new(&plan));
         let forcing = DelayForcing::new(&accel_delay_s, &gyro_delay_s);
-        let stencils = (0..forcing.group_count())
+        let stencils: Vec<Option<LagStencil>> = (0..forcing.group_count())
             .map(|g| LagStencil::new(forcing.group_delay_s(g), imu.interval_s()))
+            .collect();
+        let stencil_span = stencils
+            .iter()
+            .try_fold((i64::MAX, i64::MIN), |(lo, hi), st| {
+                st.map(|st| (lo.min(st.first_offset), hi.max(st.first_offset + 7)))
+            });
+        let channels = (0..forcing.group_count())
+            .map(|g| forcing.group_channels(g))
             .collect();
         let mut boundaries_s: Vec<f64> = plan.segments.iter().map(|s| s.start_s).collect();
         boundaries_s.push(plan.duration_s());
@@ -161,8 +176,11 @@ impl Scorer {
             lin,
             lin_index: start_index,
             stencils,
+            stencil_span,
+            channels,
             forcing,
             ring: Box::new([None; RING]),
+            sensed: Box::new([Sensed::default(); RING]),
             lagged: (0, 0),
             span: (0.0, 0.0, 0.0, false),
             still: None,
@@ -260,23 +278,78 @@ impl Scorer {
     }
 
     /// The ring position of sample `j`, with its truth evaluated unless it is there.
+    #[inline(always)]
     fn truth_slot(&mut self, j: u64) -> usize {
         let k = (j % RING as u64) as usize;
         if self.ring[k].as_ref().is_none_or(|s| s.index != j) {
-            let t = j as f64 * self.imu.interval_s();
-            let truth = self.truth_of(t);
-            self.read_until_s = self.read_until_s.max(t);
-            self.ring[k] = Some(Slot {
-                index: j,
-                sensed: Sensed {
-                    omega_ib_body_rad_s: truth.omega_ib_body_rad_s,
-                    f_axis_mps2: truth.f_axis_mps2,
-                },
-                truth,
-                forcing: None,
-            });
+            self.fill_slot(j, k);
         }
         k
+    }
+
+    #[inline(never)]
+    fn fill_slot(&mut self, j: u64, k: usize) {
+        let t = j as f64 * self.imu.interval_s();
+        let truth = self.truth_of(t);
+        self.read_until_s = self.read_until_s.max(t);
+        let sensed = Sensed {
+            omega_ib_body_rad_s: truth.omega_ib_body_rad_s,
+            f_axis_mps2: truth.f_axis_mps2,
+        };
+        self.sensed[k] = sensed;
+        self.ring[k] = Some(Slot {
+            index: j,
+            sensed,
+            truth,
+            forcing: None,
+        });
+    }
+
+    /// The delay forcing at sample `j` (ring slot `k`) when every delay group has its
+    /// stencil and the nodes of all of them, with the sample, lie on one piece of the
+    /// motion slow enough for the rule: the decision [`Scorer::forcing_at`] takes per
+    /// group then falls the same way for each, and each delayed component is the same
+    /// sum ([`LagStencil::lag_of`]), so the forcing is bit for bit that of the per-group
+    /// path. `None` otherwise.
+    #[inline]
+    fn forcing_by_stencils(&mut self, j: u64, k: usize) -> Option<Forcing> {
+        let (lo_off, hi_off) = self.stencil_span?;
+        let first = j.checked_add_signed(lo_off)?;
+        let last = j.checked_add_signed(hi_off)?;
+        let h = self.imu.interval_s();
+        let clock = self.imu.clock();
+        let t = clock.t_s(j);
+        let (lo, hi) = (clock.t_s(first).min(t), clock.t_s(last).max(t));
+        let (w, still) = self.smooth_piece(lo, hi)?;
+        if w * h > LAG_MAX_CONTENT_STEP {
+            return None;
+        }
+        let groups = self.forcing.group_count();
+        self.lagged.0 += groups as u64;
+        let mut lags = [Sensed::default(); 6];
+        if !still {
+            for i in first..=last {
+                self.truth_slot(i);
+            }
+            let now = self.sensed[k];
+            for (g, lag) in lags.iter_mut().enumerate().take(groups) {
+                let st = self.stencils[g].expect("every group has its stencil");
+                let (gyro, accel) = self.channels[g];
+                let node0 = j.wrapping_add_signed(st.first_offset);
+                let sensed = &self.sensed;
+                *lag = st.lag_of(&now, gyro, accel, |i| {
+                    sensed[((node0 + i as u64) % RING as u64) as usize]
+                });
+            }
+        }
+        let b = self.forcing.combine(|g| lags[g]);
+        let c = self.ring[k]
+            .as_ref()
+            .expect("filled")
+            .truth
+            .kin
+            .nav_from_body;
+        Some((c * b.df_b, c * b.nu_b))
     }
 
     /// The truth of the plan at `t`. On a still piece (a hold, the rest) it is the same
@@ -335,6 +408,11 @@ impl Scorer {
         if self.lin.is_none() || self.forcing.is_zero() {
             return (Vector3::zeros(), Vector3::zeros());
         }
+        if let Some(f) = self.forcing_by_stencils(j, k) {
+            self.ring[k].as_mut().expect("filled").forcing = Some(f);
+            return f;
+        }
+        let slot = self.ring[k].as_ref().expect("filled");
         let (now_c, now_sensed) = (slot.truth.kin.nav_from_body, slot.sensed);
         let h = self.imu.interval_s();
         let clock = self.imu.clock();
@@ -740,5 +818,92 @@ impl Scorer {
                 .map(rad_s_to_deg_h)
                 .into(),
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::errors::{initial_state, true_point};
+    use sinsbench_imu::ImuConfig;
+    use sinsbench_motion::BenchConfig;
+
+    /// A 3-axis 1:2 precession between holds, six different delays at 2 kHz: the
+    /// stencils' shared span is smooth inside the precession and not around its ramps.
+    fn precession_with_six_delays() -> (Arc<Plan>, ImuParams) {
+        let plan = BenchConfig::from_toml(
+            r#"
+            [site]
+            latitude_deg = 55.75
+            longitude_deg = 37.62
+            [table]
+            [[table.axis]]
+            direction_enu = [0.0, 0.0, 1.0]
+            max_accel_deg_s2 = 100.0
+            [[table.axis]]
+            direction_enu = [1.0, 0.0, 0.0]
+            initial_angle_deg = 30.0
+            [[table.axis]]
+            direction_enu = [0.0, 0.0, 1.0]
+            max_accel_deg_s2 = 100.0
+            [[plan.segment]]
+            kind = "hold"
+            duration_s = 0.5
+            [[plan.segment]]
+            kind = "precession"
+            outer_rate_deg_s = 60.0
+            preset = "one_to_two"
+            cone_angle_deg = 30.0
+            duration_s = 3.0
+            "#,
+        )
+        .and_then(|c| c.to_plan())
+        .unwrap();
+        let imu = ImuConfig::from_toml(
+            r#"
+            rate_hz = 2000
+            form = "increments"
+            accel_delay_ns = [1000000, 500000, -250000]
+            gyro_delay_ns = [1000, -2000, 3000]
+            "#,
+        )
+        .and_then(|c| c.to_params())
+        .unwrap();
+        (Arc::new(plan), imu)
+    }
+
+    /// The forcing of all stencils at once ([`Scorer::forcing_by_stencils`]) is the
+    /// per-group path's, bit for bit: the linear model stepped by each gives the same
+    /// bits at every sample, through the holds, the ramps and the precession.
+    #[test]
+    fn stencils_together_give_the_per_group_forcing_bit_for_bit() {
+        let (plan, imu) = precession_with_six_delays();
+        let clock = imu.clock();
+        let mut together = Scorer::new(plan.clone(), imu.clone(), NavOptions::default());
+        let mut per_group = together.clone();
+        per_group.stencil_span = None;
+        assert!(together.stencil_span.is_some());
+        for k in 1..=7_000 {
+            let state = initial_state(&true_point(&plan, clock.t_s(k)));
+            together.score(k, &state);
+            per_group.score(k, &state);
+            let (a, b) = (together.last_lin.unwrap(), per_group.last_lin.unwrap());
+            for (x, y) in a
+                .vel_err_enu_mps
+                .iter()
+                .chain(a.att_err_enu_rad.iter())
+                .zip(b.vel_err_enu_mps.iter().chain(b.att_err_enu_rad.iter()))
+            {
+                assert_eq!(x.to_bits(), y.to_bits(), "sample {k}");
+            }
+        }
+        // Both paths met both cases: interpolated (inside the motion) and evaluated
+        // (around the phase changes).
+        let (interpolated, evaluated) = together.lag_counts();
+        assert!(
+            interpolated > 30_000 && evaluated > 100,
+            "{interpolated} / {evaluated}"
+        );
+        assert_eq!(together.lag_counts(), per_group.lag_counts());
     }
 }
