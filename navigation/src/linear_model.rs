@@ -27,7 +27,7 @@
 
 use nalgebra::{Rotation3, SVector, Vector3};
 use sins_core::earth::{self, EARTH_RATE_RAD_S};
-use sins_core::rotation::rotation_vector;
+use sins_core::rotation::{compose_rotation_vectors, rotation_vector};
 use sinsbench_motion::truth::Sensed;
 use sinsbench_motion::{Plan, Truth};
 
@@ -442,7 +442,7 @@ impl LinearErrorModel {
     pub fn att_err_enu_rad(&self) -> Vector3<f64> {
         let dth = self.position_angle_rad(self.x[0], self.x[1]);
         let psi = Vector3::new(self.x[4], self.x[5], self.x[6]);
-        rotation_vector((Rotation3::new(dth) * Rotation3::new(psi)).matrix())
+        compose_rotation_vectors(&dth, &psi)
     }
 }
 

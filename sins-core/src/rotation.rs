@@ -93,6 +93,40 @@ pub fn rotation_vector(r: &Matrix3<f64>) -> Vector3<f64> {
     axis * angle
 }
 
+/// The rotation vector of `exp([a x]) exp([b x])` (a turn by `b`, then by `a`, in the
+/// frame both are given in), composed through unit quaternions: the same rotation as
+/// [`rotation_vector`] of the product of the two matrices, to rounding, for less work
+/// (no matrices). Total angle up to pi.
+pub fn compose_rotation_vectors(a: &Vector3<f64>, b: &Vector3<f64>) -> Vector3<f64> {
+    // exp of a rotation vector as a unit quaternion (scalar, vector part); below 1e-8
+    // rad the series' next terms are under 1e-33 relative.
+    let half_turn = |v: &Vector3<f64>| {
+        let n = v.norm();
+        if n < 1e-8 {
+            (1.0 - n * n / 8.0, v * (0.5 - n * n / 48.0))
+        } else {
+            let (s, c) = (0.5 * n).sin_cos();
+            (c, v * (s / n))
+        }
+    };
+    let (aw, av) = half_turn(a);
+    let (bw, bv) = half_turn(b);
+    let mut w = aw * bw - av.dot(&bv);
+    let mut v = bv * aw + av * bw + av.cross(&bv);
+    if w < 0.0 {
+        // The same rotation with the angle within pi.
+        (w, v) = (-w, -v);
+    }
+    let s = v.norm();
+    // angle = 2 atan2(s, w); below 1e-8 atan2(s, w) / s = (1 - s^2 / 3w^2 + ...) / w.
+    let k = if s < 1e-8 {
+        2.0 / w
+    } else {
+        2.0 * s.atan2(w) / s
+    };
+    v * k
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -132,6 +166,36 @@ mod tests {
                 prop_assert!((phi - axis * angle).norm() < 1e-14 * (1.0 + angle.abs()),
                     "{phi} vs {}", axis * angle);
             }
+        }
+    }
+
+    proptest! {
+        /// [`compose_rotation_vectors`] is the rotation vector of the matrix product
+        /// (docs/physics.md#model-fit composes the attitude error so): within rounding, a few
+        /// ulps of the angle, at small angles (attitude errors) and up to near pi.
+        #[test]
+        fn composing_through_quaternions_is_the_matrix_product(
+            a in prop::array::uniform3(prop_oneof![-1.0f64..1.0, -1e-5f64..1e-5, -1e-10f64..1e-10]),
+            b in prop::array::uniform3(prop_oneof![-1.0f64..1.0, -1e-3f64..1e-3, -1e-10f64..1e-10]),
+        ) {
+            let (a, b) = (Vector3::from(a), Vector3::from(b));
+            let quat = compose_rotation_vectors(&a, &b);
+            let mat = rotation_vector(&(about_axis_vec(&a) * about_axis_vec(&b)));
+            let angle = mat.norm();
+            prop_assume!(angle < 3.0);
+            // Each path rounds to ~1e-16 per operation on unit-size quantities: 1e-15
+            // absolute covers both at every size, and relative 1e-14 the larger angles.
+            prop_assert!((quat - mat).norm() <= 1e-15 + 1e-14 * angle,
+                "{quat} vs {mat}");
+        }
+    }
+
+    fn about_axis_vec(v: &Vector3<f64>) -> Matrix3<f64> {
+        let n = v.norm();
+        if n == 0.0 {
+            Matrix3::identity()
+        } else {
+            about_axis(&(v / n), n)
         }
     }
 
