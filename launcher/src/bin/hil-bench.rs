@@ -4,6 +4,11 @@
 //! foreign subscriber in this process on the same bus: for every sample, the time from
 //! its wall-clock instant (the plan's start plus its nominal time) to its arrival in
 //! nav-client (from its report) and here; the received rate against the nominal one.
+//!
+//! Before the run, the floor this machine gives such a stream: raw Zenoh, one message of
+//! a one-sample batch's size put at each instant with the same pacing and flags as
+//! imu-emu (`sleep_until_precise`, express), from a child process to a subscriber here
+//! over localhost TCP, nothing else. `--json` writes every figure for `perf-report`.
 use anyhow::{Context, Result, bail};
 use clap::Parser;
 use prost::Message;
@@ -25,6 +30,151 @@ struct Cli {
     /// Samples per batch.
     #[arg(long, default_value_t = 1)]
     batch_samples: u32,
+    /// Seconds of the raw Zenoh floor before the run (0 to 600; 0 skips it).
+    #[arg(long, default_value_t = 10.0)]
+    raw_s: f64,
+    /// Write the figures as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// (The floor's publisher, run as a child of this bench: endpoint, start, samples.)
+    #[arg(long, hide = true, num_args = 3, value_names = ["ENDPOINT", "START_UNIX_NS", "SAMPLES"])]
+    raw_publish: Option<Vec<String>>,
+}
+
+/// The figures `--json` writes.
+#[derive(serde::Serialize)]
+struct Figures {
+    rate_hz: u32,
+    batch_samples: u32,
+    raw_zenoh: Option<LatencyStats>,
+    nav_client: Option<LatencyStats>,
+    foreign_subscriber: Option<LatencyStats>,
+    samples: u64,
+    lost: u64,
+    received_rate_hz: Option<f64>,
+}
+
+/// The key of the raw floor's messages (on the bench's own session, not a run's key).
+const RAW_KEY: &str = "hil-bench/raw";
+
+/// The floor's publisher (a child process): one message per sample instant from
+/// `start_unix_ns`, paced and flagged as imu-emu paces and flags a realtime batch, the
+/// sample's index in its first 8 bytes.
+async fn raw_publish(args: &[String], rate_hz: u32) -> Result<()> {
+    let [endpoint, start, samples] = args else {
+        bail!("--raw-publish takes ENDPOINT START_UNIX_NS SAMPLES");
+    };
+    let start_ns: i64 = start.parse().context("--raw-publish START_UNIX_NS")?;
+    let samples: u64 = samples.parse().context("--raw-publish SAMPLES")?;
+    if samples > 600 * u64::from(rate_hz) {
+        bail!("--raw-publish SAMPLES = {samples}: at most 600 s of samples");
+    }
+    let bus = sinsbench_bus::BusArgs {
+        auth_key: None,
+        connect: vec![endpoint.clone()],
+        listen: vec![],
+        zenoh_config: None,
+        mode: "peer".into(),
+        prefix: "sinsbench".into(),
+        run_id: "hil-bench-raw".into(),
+    };
+    let session = bus.open().await.context("the floor's publisher session")?;
+    let publisher = session
+        .declare_publisher(RAW_KEY)
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .express(true)
+        .await
+        .map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
+    let mut payload = one_sample_batch_size();
+    let clock = sins_core::clock::SampleClock::new(rate_hz);
+    let origin = std::time::Instant::now();
+    let origin_unix = sinsbench_bus::unix_now_ns();
+    for k in 1..=samples {
+        let due_ns = start_ns
+            .saturating_add(clock.t_ns(k))
+            .saturating_sub(origin_unix);
+        let due = origin + std::time::Duration::from_nanos(u64::try_from(due_ns).unwrap_or(0));
+        sinsbench_bus::sleep_until_precise(due).await;
+        payload[..8].copy_from_slice(&k.to_le_bytes());
+        publisher
+            .put(payload.clone())
+            .await
+            .map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
+    }
+    let _ = session.close().await;
+    Ok(())
+}
+
+/// Bytes of a one-sample increments batch as imu-emu encodes it (for the floor's
+/// messages).
+fn one_sample_batch_size() -> Vec<u8> {
+    let n = v1::ImuBatch {
+        seq: 1,
+        first_index: 1,
+        count: 1,
+        sample_rate_hz: 2000,
+        t_first_ns: 500_000,
+        form: 1,
+        accel_delay_ns: vec![1_000_000; 3],
+        gyro_delay_ns: vec![0; 3],
+        dtheta_body_rad: vec![1.234_567e-6; 3],
+        dv_body_mps: vec![4.9e-3; 3],
+        plan_revision: 1,
+        ..Default::default()
+    }
+    .encoded_len();
+    vec![0; n.max(8)]
+}
+
+/// The raw floor: a child process publishes `seconds` of samples to a subscriber on
+/// `session` (listening on `endpoint`); their latencies.
+async fn raw_floor(
+    session: &zenoh::Session,
+    endpoint: &str,
+    rate_hz: u32,
+    seconds: f64,
+) -> Result<Option<LatencyStats>> {
+    let samples = (seconds * f64::from(rate_hz)).round() as u64;
+    // The child's session needs about a second to open and connect.
+    let start_ns = sinsbench_bus::unix_now_ns().saturating_add(1_500_000_000);
+    let hist = Arc::new(Mutex::new(LatencyHistogram::default()));
+    let h = hist.clone();
+    let clock = sins_core::clock::SampleClock::new(rate_hz);
+    let _sub = session
+        .declare_subscriber(RAW_KEY)
+        .callback(move |s| {
+            let arrival = sinsbench_bus::unix_now_ns();
+            let bytes = s.payload().to_bytes();
+            if let Some(k) = bytes.get(..8).and_then(|b| <[u8; 8]>::try_from(b).ok()) {
+                let k = u64::from_le_bytes(k);
+                let mut h = h.lock().unwrap_or_else(|e| e.into_inner());
+                h.record_ns(arrival.saturating_sub(start_ns.saturating_add(clock.t_ns(k))));
+            }
+        })
+        .await
+        .map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
+    let status = tokio::process::Command::new(std::env::current_exe()?)
+        .args(["--rate-hz", &rate_hz.to_string(), "--raw-publish", endpoint])
+        .arg(start_ns.to_string())
+        .arg(samples.to_string())
+        .status()
+        .await
+        .context("the floor's publisher")?;
+    if !status.success() {
+        bail!("the floor's publisher failed: {status}");
+    }
+    // The last messages' way here.
+    tokio::time::sleep(std::time::Duration::from_millis(200)).await;
+    let stats = hist.lock().unwrap_or_else(|e| e.into_inner()).stats();
+    if let Some(st) = &stats
+        && st.samples + st.early != samples
+    {
+        bail!(
+            "the floor lost samples: {} of {samples} arrived",
+            st.samples + st.early
+        );
+    }
+    Ok(stats)
 }
 
 fn scenario(cli: &Cli) -> String {
@@ -83,6 +233,12 @@ fn print(who: &str, s: &Option<LatencyStats>) {
 #[tokio::main]
 async fn main() -> Result<()> {
     let cli = Cli::parse();
+    if let Some(args) = &cli.raw_publish {
+        return raw_publish(args, cli.rate_hz).await;
+    }
+    if !(cli.raw_s.is_finite() && (0.0..=600.0).contains(&cli.raw_s)) {
+        bail!("--raw-s = {}: must be within 0 to 600 s", cli.raw_s);
+    }
     let dir = sinsbench::bin_dir()?;
     sinsbench::ensure_binaries(&dir, &[])?;
     let tmp = std::env::temp_dir().join(format!("hil-bench-{}", std::process::id()));
@@ -105,6 +261,19 @@ async fn main() -> Result<()> {
         .open()
         .await
         .context("cannot open the bench's session")?;
+    let raw = if cli.raw_s > 0.0 {
+        let raw = raw_floor(
+            &session,
+            &format!("tcp/127.0.0.1:{port}"),
+            cli.rate_hz,
+            cli.raw_s,
+        )
+        .await?;
+        print(&format!("raw Zenoh ({:.0} s)", cli.raw_s), &raw);
+        raw
+    } else {
+        None
+    };
 
     // The foreign subscriber: the plan's wall-clock start, then every batch's samples.
     let start_ns = Arc::new(AtomicI64::new(0));
@@ -169,6 +338,20 @@ async fn main() -> Result<()> {
     print("nav-client", &r.stream.latency);
     let foreign = here.lock().unwrap_or_else(|e| e.into_inner()).stats();
     print("foreign subscriber", &foreign);
+    if let Some(path) = &cli.json {
+        let figures = Figures {
+            rate_hz: cli.rate_hz,
+            batch_samples: cli.batch_samples,
+            raw_zenoh: raw,
+            nav_client: r.stream.latency.clone(),
+            foreign_subscriber: foreign.clone(),
+            samples: r.imu.samples,
+            lost: r.imu.lost,
+            received_rate_hz: r.stream.received_rate_hz,
+        };
+        std::fs::write(path, serde_json::to_string_pretty(&figures)?)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
     let _ = session.close().await;
     let _ = std::fs::remove_dir_all(&tmp);
     if !result.ok {
