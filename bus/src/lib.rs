@@ -40,7 +40,11 @@ pub fn log_filter(rust_log: Option<&str>) -> tracing_subscriber::EnvFilter {
     let user = rust_log.map(str::trim).filter(|s| !s.is_empty());
     let mut directives = user.unwrap_or("warn").to_string();
     if !directives.contains("zenoh") {
-        directives.push_str(",zenoh::net::routing::hat::peer=error");
+        // Two warnings that say nothing about a bench: gossip is off on purpose, and a
+        // session opens without waiting for its peers (`session::STARTUP_WAIT_MS`).
+        directives.push_str(
+            ",zenoh::net::routing::hat::peer=error,zenoh::net::runtime::orchestrator=error",
+        );
     }
     tracing_subscriber::EnvFilter::builder()
         .parse(&directives)

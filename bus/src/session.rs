@@ -83,6 +83,13 @@ pub const ACCEPT_TIMEOUT_MS: u64 = 2_000;
 /// is 100, so that many idle connections shut a session off for 10 s at a time).
 pub const ACCEPT_PENDING: usize = 4_096;
 
+/// How long opening a session waits for the peers it connects to (ms): Zenoh's
+/// default, 500 ms, is most of a short run's wall time when a peer's listener is not up
+/// yet (its open then waits the whole delay out). Our services need no such wait: each
+/// run waits for its peers in its own protocol (the table for its consumers' readiness,
+/// the consumers for the plan).
+pub const STARTUP_WAIT_MS: u64 = 0;
+
 /// Sets `key` to `ours` where the configuration still holds Zenoh's default
 /// (`zenoh_default`, as JSON); a config file that sets its own value keeps it.
 fn replace_default(
@@ -200,6 +207,8 @@ impl BusArgs {
             "100",
             ACCEPT_PENDING,
         )?;
+        // (Unset, it reads as null: Zenoh applies its 500 ms then.)
+        replace_default(&mut config, "scouting/delay", "null", STARTUP_WAIT_MS)?;
         check_config_files(&config)?;
         let list = |v: &[String]| serde_json::to_string(v).expect("strings serialise");
         if !self.listen.is_empty() {

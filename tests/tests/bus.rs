@@ -404,6 +404,11 @@ mod session {
             c.get_json("transport/unicast/accept_pending").unwrap(),
             ACCEPT_PENDING.to_string()
         );
+        // A session opens without Zenoh's half-second wait for its peers.
+        assert_eq!(
+            c.get_json("scouting/delay").unwrap(),
+            STARTUP_WAIT_MS.to_string()
+        );
         // A config file's own value is kept.
         let dir = std::env::temp_dir().join(format!("sinsbench-bus-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
@@ -458,11 +463,11 @@ mod log_filter {
     fn the_gossip_warning_is_quiet_unless_zenoh_is_asked_for() {
         assert_eq!(
             log_filter(None).to_string(),
-            "zenoh::net::routing::hat::peer=error,warn"
+            "zenoh::net::runtime::orchestrator=error,zenoh::net::routing::hat::peer=error,warn"
         );
         assert_eq!(
             log_filter(Some("info")).to_string(),
-            "zenoh::net::routing::hat::peer=error,info"
+            "zenoh::net::runtime::orchestrator=error,zenoh::net::routing::hat::peer=error,info"
         );
         assert_eq!(log_filter(Some("zenoh=debug")).to_string(), "zenoh=debug");
     }

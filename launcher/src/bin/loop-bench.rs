@@ -3,7 +3,9 @@
 //! docs/benchmarks.md#end-to-end), beside the same scenario in-process (`nav-client
 //! --in-process`: no network) and the raw Zenoh publish/subscribe rate of one IMU
 //! batch message between two sessions over localhost TCP, all measured in the same run,
-//! with the ratios.
+//! with the ratios; and the start-up: the whole loop's wall time for a run of almost no
+//! work (a 0.1 s hold at 1 kHz), which bounds how short a run can be and still be
+//! dominated by its motion. `--json` writes every figure for `perf-report`.
 use anyhow::{Context, Result, bail};
 use clap::Parser;
 use prost::Message;
@@ -20,6 +22,65 @@ struct Cli {
     /// Seconds of raw Zenoh publishing.
     #[arg(long, default_value_t = 3.0)]
     raw_s: f64,
+    /// Write the figures as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+/// The figures `--json` writes.
+#[derive(serde::Serialize)]
+struct Figures {
+    samples: u64,
+    lost: u64,
+    end_to_end_s: f64,
+    in_process_s: f64,
+    end_to_end_over_in_process: f64,
+    raw_zenoh_samples_per_s: f64,
+    /// The whole loop's wall time for a 0.1 s hold at 1 kHz, the median of
+    /// [`STARTUP_RUNS`] runs (s).
+    startup_s: f64,
+}
+
+/// Runs behind the start-up figure (their median).
+const STARTUP_RUNS: usize = 5;
+
+/// A run of almost no work: 100 samples of a hold.
+const STARTUP_SCENARIO: &str = r#"# loop-bench: the start-up of the whole loop.
+[site]
+latitude_deg = 55.75
+longitude_deg = 37.62
+[table]
+[[table.axis]]
+direction_enu = [0.0, 1.0, 0.0]
+[[plan.segment]]
+kind = "hold"
+duration_s = 0.1
+[imu]
+rate_hz = 1000
+form = "increments"
+"#;
+
+/// The wall time of the launcher running `scenario` (fast pacing), its report, and
+/// whether it exited successfully.
+fn loop_run(
+    dir: &std::path::Path,
+    scenario: &std::path::Path,
+    report_dir: &std::path::Path,
+) -> Result<(f64, serde_json::Value, bool)> {
+    let t0 = Instant::now();
+    let status = std::process::Command::new(dir.join("sinsbench"))
+        // Built above: no nested `cargo build` inside the measured run.
+        .env_remove("CARGO")
+        .arg(scenario)
+        .args(["--quiet", "--report-dir"])
+        .arg(report_dir)
+        .stdout(std::process::Stdio::null())
+        .status()
+        .context("cannot start sinsbench")?;
+    let wall = t0.elapsed().as_secs_f64();
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(report_dir.join("report.json"))?)?;
+    Ok((wall, report, status.success()))
 }
 
 /// A batch message like the IMU's: `n` increment samples.
@@ -126,19 +187,7 @@ fn main() -> Result<()> {
     sinsbench::ensure_binaries(&dir, &["sinsbench"])?;
     let run = sinsbench_scenario::Scenario::load(&cli.scenario)?.run;
     let report_dir = std::env::temp_dir().join(format!("loop-bench-{}", std::process::id()));
-    let t0 = Instant::now();
-    let status = std::process::Command::new(dir.join("sinsbench"))
-        // Built above: no nested `cargo build` inside the measured run.
-        .env_remove("CARGO")
-        .arg(&cli.scenario)
-        .args(["--quiet", "--report-dir"])
-        .arg(&report_dir)
-        .stdout(std::process::Stdio::null())
-        .status()
-        .context("cannot start sinsbench")?;
-    let wall = t0.elapsed().as_secs_f64();
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(report_dir.join("report.json"))?)?;
+    let (wall, report, ok) = loop_run(&dir, &cli.scenario, &report_dir)?;
     let samples = report["imu"]["samples"].as_u64().unwrap_or(0);
     let lost = report["imu"]["lost"].as_u64().unwrap_or(u64::MAX);
     println!(
@@ -183,8 +232,38 @@ fn main() -> Result<()> {
         e2e_rate / in_rate,
         e2e_rate / raw_rate
     );
+    let short = report_dir.join("startup.toml");
+    std::fs::write(&short, STARTUP_SCENARIO)?;
+    let mut startup = Vec::new();
+    for k in 0..STARTUP_RUNS {
+        let (w, r, ok) = loop_run(&dir, &short, &report_dir.join(format!("startup-{k}")))?;
+        if !ok || r["imu"]["samples"].as_u64() != Some(100) {
+            bail!("the start-up run failed: {}", r["status"]["reason"]);
+        }
+        startup.push(w);
+    }
+    startup.sort_by(f64::total_cmp);
+    let startup_s = startup[STARTUP_RUNS / 2];
+    println!(
+        "start-up:   a 0.1 s hold at 1 kHz end to end in {startup_s:.3} s (median of {STARTUP_RUNS}; {:.3} to {:.3} s)",
+        startup[0],
+        startup[STARTUP_RUNS - 1]
+    );
+    if let Some(path) = &cli.json {
+        let figures = Figures {
+            samples,
+            lost,
+            end_to_end_s: wall,
+            in_process_s: in_wall,
+            end_to_end_over_in_process: e2e_rate / in_rate,
+            raw_zenoh_samples_per_s: raw_rate,
+            startup_s,
+        };
+        std::fs::write(path, serde_json::to_string_pretty(&figures)?)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
     let _ = std::fs::remove_dir_all(&report_dir);
-    if !status.success() || lost != 0 || !in_status.success() || in_samples != samples {
+    if !ok || lost != 0 || !in_status.success() || in_samples != samples {
         bail!("the loop run failed");
     }
     Ok(())
