@@ -10,6 +10,13 @@
 //! the motion is analytic (split at every phase change of the plan), with the node count
 //! chosen from the motion's frequency content for a relative error below 1e-15
 //! ([`sins_core::quadrature`]). Channels that share a delay share their evaluations.
+//!
+//! Where a block of [`BLOCK_SAMPLES`] samples (aligned on the sample index, so that a
+//! sample's value does not depend on where a run started or resumed) reads only one
+//! moving piece of the motion, all six signals are interpolated once for the block by
+//! Chebyshev points chosen for the same bound, and each sample's windows are integrated
+//! exactly from the interpolant: a fraction of a truth evaluation per sample instead of
+//! several (docs/physics.md#imu-exactness).
 
 use crate::config::{ImuParams, OutputForm};
 use crate::errors::ChannelState;
@@ -86,6 +93,51 @@ impl DelayGroup {
     }
 }
 
+/// Samples per interpolation block.
+pub const BLOCK_SAMPLES: u64 = 32;
+
+/// The longest span (in sample intervals) a block's interpolant may cover: the
+/// integral over one interval is a difference of antiderivatives across the span,
+/// whose rounding grows with the span's ratio to the interval (about `span / h` ulps).
+const MAX_BLOCK_SPAN_INTERVALS: f64 = 2.0 * BLOCK_SAMPLES as f64;
+
+/// One block's interpolant of the six sensed signals, as the Chebyshev series of its
+/// antiderivative.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Block {
+    /// Terms of the antiderivative's series (the interpolant's points plus one).
+    terms: usize,
+    mid_s: f64,
+    half_s: f64,
+    /// `b_k` of `S(x) = sum_k b_k T_k(x)`, an antiderivative (on [-1, 1]) of the
+    /// interpolant `sum_n c_n T_n(x)`: `b_k = (c'_{k-1} - c_{k+1}) / 2k` with
+    /// `c'_0 = 2 c_0` (the integral of `T_n` is `T_{n+1}/2(n+1) - T_{n-1}/2(n-1)`,
+    /// of `T_0` it is `T_1`), and `b_0 = 0`.
+    anti: [[f64; 6]; MAX_NODES + 1],
+    /// Per delay group, `S` at the end of the latest sample's window (its index, and
+    /// the value per channel): the start of the next one's, the same number computed
+    /// from the same time.
+    edges: [(u64, [f64; 6]); 6],
+}
+
+impl Block {
+    /// `S(x)` of the channels asked for (Clenshaw's recurrence).
+    #[inline]
+    fn antiderivative(&self, x: f64, channels: &[bool; 6]) -> [f64; 6] {
+        let mut out = [0.0; 6];
+        for (c, used) in channels.iter().enumerate() {
+            if *used {
+                let (mut u1, mut u2) = (0.0, 0.0);
+                for b in self.anti[1..self.terms].iter().rev() {
+                    (u1, u2) = (b[c] + 2.0 * x * u1 - u2, u1);
+                }
+                out[c] = self.anti[0][c] + x * u1 - u2;
+            }
+        }
+        out
+    }
+}
+
 /// A plan revision the IMU cannot take.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum PlanUpdateError {
@@ -116,6 +168,9 @@ pub struct Imu {
     /// The sensed values on the latest still piece (all six channels), which are the
     /// same at every time in it: evaluated once per hold.
     still: std::cell::Cell<Option<(StillKey, Six)>>,
+    /// The latest block looked at (its number) and its interpolant, `None` where the
+    /// block cannot be interpolated.
+    block: std::cell::RefCell<Option<(u64, Option<Block>)>>,
 }
 
 fn delay_groups(gyro_ns: [i64; 3], accel_ns: [i64; 3]) -> Vec<DelayGroup> {
@@ -154,6 +209,7 @@ impl Imu {
             gyro_rate: ChannelState::new(e.gyro.clone(), e.seed, 2),
             accel_rate: ChannelState::new(e.accel.clone(), e.seed, 3),
             still: std::cell::Cell::new(None),
+            block: std::cell::RefCell::new(None),
             plan,
             params,
         }
@@ -235,6 +291,9 @@ impl Imu {
     /// over each window. Both keep the error below [`sins_core::quadrature::REL_TOL`].
     pub fn exact_increments(&self, k: u64) -> Increments {
         let (t0, t1) = (self.nominal_time_s(k - 1), self.nominal_time_s(k));
+        if let Some(x) = self.increments_by_block(k, t0, t1) {
+            return x;
+        }
         if self.groups.len() > 1
             && let Some(x) = self.increments_by_interpolation(t0, t1)
         {
@@ -264,6 +323,83 @@ impl Imu {
             dtheta_body_rad: Vector3::new(out[0], out[1], out[2]),
             dv_body_mps: Vector3::new(out[3], out[4], out[5]),
         }
+    }
+
+    /// The interpolant of block `b` (samples `b B + 1 ..= (b + 1) B`): `None` where the
+    /// block's delayed windows cross a phase change or a still piece (a hold costs one
+    /// evaluation anyway), or need more points than [`MAX_NODES`].
+    fn block_interpolant(&self, b: u64) -> Option<Block> {
+        let clock = self.params.clock();
+        let first = b.checked_mul(BLOCK_SAMPLES)?;
+        let last = first.checked_add(BLOCK_SAMPLES)?;
+        let (lo, hi) = (
+            clock.t_s(first) - self.max_delay_s,
+            clock.t_s(last) - self.min_delay_s,
+        );
+        if !(hi - lo <= MAX_BLOCK_SPAN_INTERVALS * self.h_s) {
+            return None;
+        }
+        let piece = self.plan.single_piece(lo, hi)?;
+        if piece.still {
+            return None;
+        }
+        let m = chebyshev::points_for(piece.content_rad_s, hi - lo)?;
+        let rule = chebyshev::rule(m);
+        let (mid_s, half_s) = (0.5 * (lo + hi), 0.5 * (hi - lo));
+        let mut values = [[0.0; 6]; MAX_NODES];
+        for (v, x) in values.iter_mut().zip(&rule.nodes) {
+            *v = self.sensed_now(piece, mid_s + half_s * x, true, true).0;
+        }
+        let mut coef = [[0.0; 6]; MAX_NODES + 2];
+        chebyshev::coefficients_into(rule, &values[..m], &mut coef[..m]);
+        let mut anti = [[0.0; 6]; MAX_NODES + 1];
+        for k in 1..=m {
+            for c in 0..6 {
+                let before = if k == 1 {
+                    2.0 * coef[0][c]
+                } else {
+                    coef[k - 1][c]
+                };
+                anti[k][c] = (before - coef[k + 1][c]) / (2 * k) as f64;
+            }
+        }
+        Some(Block {
+            terms: m + 1,
+            mid_s,
+            half_s,
+            anti,
+            edges: [(u64::MAX, [0.0; 6]); 6],
+        })
+    }
+
+    /// The block method of [`Self::exact_increments`] for sample `k` (its interval
+    /// `[t0, t1]`), or `None` where its block cannot be interpolated.
+    fn increments_by_block(&self, k: u64, t0: f64, t1: f64) -> Option<Increments> {
+        let b = (k - 1) / BLOCK_SAMPLES;
+        let mut cache = self.block.borrow_mut();
+        if cache.as_ref().is_none_or(|(n, _)| *n != b) {
+            *cache = Some((b, self.block_interpolant(b)));
+        }
+        let blk = cache.as_mut().and_then(|(_, blk)| blk.as_mut())?;
+        let to_x = |t: f64| (t - blk.mid_s) / blk.half_s;
+        let mut out = [0.0; 6];
+        for (g, grp) in self.groups.iter().enumerate() {
+            let start = match blk.edges[g] {
+                (i, s) if i == k - 1 => s,
+                _ => blk.antiderivative(to_x(t0 - grp.delay_s), &grp.channels),
+            };
+            let end = blk.antiderivative(to_x(t1 - grp.delay_s), &grp.channels);
+            blk.edges[g] = (k, end);
+            for (c, used) in grp.channels.iter().enumerate() {
+                if *used {
+                    out[c] = blk.half_s * (end[c] - start[c]);
+                }
+            }
+        }
+        Some(Increments {
+            dtheta_body_rad: Vector3::new(out[0], out[1], out[2]),
+            dv_body_mps: Vector3::new(out[3], out[4], out[5]),
+        })
     }
 
     /// The interpolation method of [`Self::exact_increments`], or `None` when the union
@@ -395,6 +531,9 @@ impl Imu {
         // A hold that was the last segment may now be followed by others; its values
         // stay the same, but the rest after the plan is another pose.
         self.still.set(None);
+        // A block is looked at again with the new plan (the samples produced so far
+        // read only the motion the two plans share).
+        self.block.replace(None);
         Ok(())
     }
 
@@ -431,6 +570,108 @@ mod tests {
                 .and_then(|c| c.to_plan())
                 .unwrap(),
         )
+    }
+
+    /// A 3-axis 1:2 precession (a moving piece well past its ramps) sampled at 1 kHz
+    /// with six different delays, and no instrument error.
+    fn precession_and_six_delays() -> (Arc<Plan>, ImuParams) {
+        let plan = BenchConfig::from_toml(
+            r#"
+            [site]
+            latitude_deg = 55.75
+            longitude_deg = 37.62
+            [table]
+            lever_arm_body_m = [0.02, 0.01, -0.03]
+            [[table.axis]]
+            direction_enu = [0.0, 0.0, 1.0]
+            max_accel_deg_s2 = 100.0
+            [[table.axis]]
+            direction_enu = [1.0, 0.0, 0.0]
+            initial_angle_deg = 30.0
+            [[table.axis]]
+            direction_enu = [0.0, 0.0, 1.0]
+            max_accel_deg_s2 = 100.0
+            [[plan.segment]]
+            kind = "precession"
+            outer_rate_deg_s = 60.0
+            preset = "one_to_two"
+            cone_angle_deg = 30.0
+            duration_s = 10.0
+            "#,
+        )
+        .and_then(|c| c.to_plan())
+        .unwrap();
+        let imu = ImuConfig::from_toml(
+            r#"
+            rate_hz = 1000
+            form = "increments"
+            accel_delay_ns = [1000000, 500000, -250000]
+            gyro_delay_ns = [1000, -2000, 3000]
+            "#,
+        )
+        .unwrap()
+        .to_params()
+        .unwrap();
+        (Arc::new(plan), imu)
+    }
+
+    /// The block interpolant's increments equal Gauss–Legendre's per delay group within
+    /// the bound both keep (docs/physics.md#imu-exactness: 1e-13 relative to the
+    /// signal's amplitude over the window; here 2e-13 of `|signal| h`, the two methods'
+    /// errors added), and are the same bits whether the block was entered at its first
+    /// sample or in its middle (a resumed IMU).
+    #[test]
+    fn block_interpolation_keeps_the_quadrature_bound_and_does_not_depend_on_history() {
+        let (plan, params) = precession_and_six_delays();
+        let imu = Imu::new(plan.clone(), params.clone());
+        let h = imu.h_s;
+        let mut blocks_used = 0;
+        for k in 4_001..4_200u64 {
+            let (t0, t1) = (imu.nominal_time_s(k - 1), imu.nominal_time_s(k));
+            let by_block = imu.increments_by_block(k, t0, t1);
+            let Some(x) = by_block else { continue };
+            blocks_used += 1;
+            let got = [x.dtheta_body_rad, x.dv_body_mps];
+            for g in &imu.groups {
+                let (a, b) = (t0 - g.delay_s, t1 - g.delay_s);
+                let mut sum = Six::default();
+                plan.for_each_smooth_piece(a, b, |lo, hi, piece| {
+                    sum = sum
+                        + integrate(
+                            |t| imu.sensed_now(piece, t, true, true),
+                            lo,
+                            hi,
+                            piece.content_rad_s,
+                        );
+                });
+                let amp = imu.sensed_now(plan.piece_at(b), b, true, true);
+                for (c, used) in g.channels.iter().enumerate() {
+                    if *used {
+                        let v = got[c / 3][c % 3];
+                        // The triad's amplitude: a component may pass through zero.
+                        let scale = amp.0[3 * (c / 3)..3 * (c / 3) + 3]
+                            .iter()
+                            .fold(0.0f64, |m, x| m.max(x.abs()));
+                        assert!(
+                            (v - sum.0[c]).abs() <= 2e-13 * scale * h,
+                            "sample {k}, channel {c}: {v:e} vs {:e}",
+                            sum.0[c]
+                        );
+                    }
+                }
+            }
+            // A fresh IMU that starts at this sample, in the block's middle.
+            let fresh = Imu::new(plan.clone(), params.clone());
+            assert_eq!(
+                fresh.exact_increments(k),
+                imu.exact_increments(k),
+                "sample {k}"
+            );
+        }
+        assert!(
+            blocks_used > 190,
+            "the block method took {blocks_used} of 199 samples"
+        );
     }
 
     #[test]

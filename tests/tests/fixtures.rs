@@ -2,11 +2,24 @@
 //! whole table, IMU and navigator in this process, the same code path as
 //! `nav-client --in-process`), gives the report and the series kept under
 //! `tests/fixtures/in-process/<scenario>/`, produced by the code before the crates were
-//! restructured. Identical means identical: every number outside the linear model's
-//! prediction compares equal as text (the JSON is written with the shortest
-//! representation that reads back to the same f64, so equal text is equal bits). Only
-//! the run id and the wall-clock fields may differ; an in-process run has neither (run
-//! id "in-process", no arrival rate), so nothing is masked.
+//! restructured. Every text and integer compares equal; every number within
+//! [`REL`] relative or the floor of its unit ([`floor`]), below. Only the run id and the
+//! wall-clock fields may differ; an in-process run has neither (run id "in-process", no
+//! arrival rate), so nothing is masked.
+//!
+//! The floors. The emulated IMU's increments are exact to their quadrature bound
+//! (1e-13 relative per sample, docs/physics.md#imu-exactness), not to the bit: a change
+//! of method within that bound (the interpolant per block of samples) moves every
+//! navigation number by what the navigator accumulates of it, as it accumulates its own
+//! rounding. Measured when that method came in, the largest moves over the shipped
+//! scenarios were 9.8e-11 m/s (the 1 h run's velocity error, 0.08 m/s), 7.4e-8 m (its
+//! position error, 103 m), 1.8e-14 rad, 1.3e-10 deg/h (a heading drift of 0.008 deg/h),
+//! 7e-6 ns (a delay difference), 1.8e-9 of chi²/dof (0.011), 2.5e-5 of its sigma for a
+//! fitted parameter and 1e-15 of `sqrt(C_ii C_jj)` for a covariance entry. Each floor
+//! is 40 to 150 times the largest move, and far below the smallest effect a scenario
+//! shows (a 1 µs delay moves a roll step by ~5e-6 m/s, 500 times the velocity floor; a
+//! fitted parameter is known to its sigma, 1000 times its floor): a change of
+//! behaviour still fails, rounding does not.
 //!
 //! Six changes of behaviour were made on purpose since, and the fixtures' fields they
 //! touch were updated then and nothing else: each segment's `heading_drift_deg_h` is
@@ -118,8 +131,41 @@ fn close(name: &str, a: f64, b: f64) -> bool {
     (a - b).abs() <= LINEAR_REL * a.abs().max(b.abs()) + linear_floor(name)
 }
 
-/// Compares two reports: exactly, except under `predicted.linear_model` (within the
-/// tolerance above). Returns the differing paths.
+/// Relative agreement of every other number: 1e-12, above the rounding of a few
+/// operations and exact for every integer the reports hold (sample counts below 1e12).
+const REL: f64 = 1e-12;
+
+/// The absolute floor of a number's agreement by its unit (the field name's suffix;
+/// see the module docs for how each was set): `None` for a field without one, which
+/// must agree within [`REL`] alone.
+fn floor(name: &str) -> Option<f64> {
+    if name.ends_with("_mps") {
+        Some(1e-8)
+    } else if name.ends_with("_m") {
+        Some(1e-5)
+    } else if name.ends_with("_rad") {
+        Some(2e-12)
+    } else if name.ends_with("_deg_h") {
+        Some(1e-8)
+    } else if name.ends_with("_ns") {
+        Some(1e-3)
+    } else if name == "chi2_per_dof" {
+        // Dimensionless: its consistency gate is of order 1.
+        Some(1e-7)
+    } else {
+        None
+    }
+}
+
+/// A number of the report or the series against the fixture's.
+fn within(name: &str, a: f64, b: f64, floor_of: Option<f64>) -> bool {
+    let floor = floor_of.or(floor(name)).unwrap_or(0.0);
+    a == b || (a - b).abs() <= REL * a.abs().max(b.abs()) + floor
+}
+
+/// Compares two reports: texts and integers exactly, the linear model's prediction
+/// within its tolerance above, every other number [`within`] its floor. Returns the
+/// differing paths.
 fn report_diff(
     got: &serde_json::Value,
     want: &serde_json::Value,
@@ -135,8 +181,19 @@ fn report_diff(
                 out.push(format!("{path}: keys differ"));
                 return;
             }
+            // A fitted parameter's value is known to its sigma: within a thousandth of it.
+            let sigma = b.get("sigma").and_then(Value::as_f64);
             for (k, v) in a {
-                report_diff(v, &b[k], &format!("{path}.{k}"), k, out);
+                let p = format!("{path}.{k}");
+                match (k.as_str(), v.as_f64(), b[k].as_f64(), sigma) {
+                    ("value", Some(x), Some(y), Some(sd)) if !linear => {
+                        if !within(k, x, y, Some(1e-3 * sd)) {
+                            out.push(format!("{p}: {x:e} vs {y:e} (sigma {sd:e})"));
+                        }
+                    }
+                    ("covariance", ..) if !linear => covariance_diff(v, &b[k], &p, out),
+                    _ => report_diff(v, &b[k], &p, k, out),
+                }
             }
         }
         (Value::Array(a), Value::Array(b)) if a.len() == b.len() => {
@@ -150,12 +207,54 @@ fn report_diff(
                 out.push(format!("{path}: {a:e} vs {b:e}"));
             }
         }
+        (Value::Number(x), Value::Number(y)) if x.is_f64() || y.is_f64() => {
+            let (a, b) = (x.as_f64().unwrap(), y.as_f64().unwrap());
+            if !within(field, a, b, None) {
+                out.push(format!("{path}: {a:e} vs {b:e}"));
+            }
+        }
         _ if got != want => out.push(format!("{path}: {got} vs {want}")),
         _ => {}
     }
 }
 
-/// Compares two series: every column exactly as text, the linear model's within the
+/// Compares two covariance matrices: entry `(i, j)` within 1e-13 of
+/// `sqrt(C_ii C_jj)` of the fixture's (its correlation to 1e-13).
+fn covariance_diff(
+    got: &serde_json::Value,
+    want: &serde_json::Value,
+    path: &str,
+    out: &mut Vec<String>,
+) {
+    let rows = |m: &serde_json::Value| -> Option<Vec<Vec<f64>>> {
+        m.as_array()?
+            .iter()
+            .map(|r| r.as_array()?.iter().map(|x| x.as_f64()).collect())
+            .collect()
+    };
+    let (Some(a), Some(b)) = (rows(got), rows(want)) else {
+        out.push(format!("{path}: not a matrix"));
+        return;
+    };
+    if a.len() != b.len()
+        || a.iter()
+            .zip(&b)
+            .any(|(x, y)| x.len() != y.len() || x.len() != b.len())
+    {
+        out.push(format!("{path}: shapes differ"));
+        return;
+    }
+    for i in 0..b.len() {
+        for j in 0..b.len() {
+            let scale = (b[i][i] * b[j][j]).abs().sqrt();
+            if !within("covariance", a[i][j], b[i][j], Some(1e-13 * scale)) {
+                out.push(format!("{path}[{i}][{j}]: {:e} vs {:e}", a[i][j], b[i][j]));
+            }
+        }
+    }
+}
+
+/// Compares two series: every column [`within`] its floor, the linear model's within the
 /// tolerance above, relative to the column's largest value: an error of the effective
 /// delay scales the whole history of the prediction (the steps it accumulated), so a
 /// value passing through zero keeps the error of the steps before it.
@@ -189,7 +288,7 @@ fn series_diff(got: &str, want: &str) -> Vec<String> {
         {
             let same = match name.starts_with("lin_") {
                 true => (num(x) - num(y)).abs() <= LINEAR_REL * scale[c] + linear_floor(name),
-                false => x == y,
+                false => x == y || within(name, num(x), num(y), None),
             };
             if !same {
                 out.push(format!("line {n}, {name}: {x} vs {y}"));
