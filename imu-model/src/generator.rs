@@ -336,7 +336,8 @@ impl Imu {
             clock.t_s(first) - self.max_delay_s,
             clock.t_s(last) - self.min_delay_s,
         );
-        if !(hi - lo <= MAX_BLOCK_SPAN_INTERVALS * self.h_s) {
+        let span_s = hi - lo;
+        if span_s.is_nan() || span_s > MAX_BLOCK_SPAN_INTERVALS * self.h_s {
             return None;
         }
         let piece = self.plan.single_piece(lo, hi)?;
