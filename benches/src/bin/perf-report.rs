@@ -75,8 +75,9 @@ fn run_bench(name: &str, args: &[String]) -> Result<serde_json::Value, String> {
         .args(args)
         .arg("--json")
         .arg(&json)
-        // Run from the workspace root: loop-bench's default scenario is a path there.
-        .current_dir(dir.join("../.."))
+        // From the workspace root (where the shipped scenarios are), wherever the
+        // target directory is.
+        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
         .stderr(std::process::Stdio::null())
         .output()
         .map_err(|e| format!("cannot start {name}: {e}"))?;
