@@ -480,9 +480,6 @@ pub(super) fn pass(
         pairs: 0,
     };
     let mut prev_z: Option<ErrorState> = None;
-    let a = DMatrix::from_column_slice(N_STATE, N_STATE, lti.a.as_slice());
-    let b = [lti.b0, lti.bm, lti.b1]
-        .map(|m| DMatrix::from_column_slice(N_STATE, N_INPUT, m.as_slice()));
     let rounding = PositionRounding::at(model.plan);
     let kin = PositionKinematics::at(model.plan);
     let mut x = DMatrix::zeros(N_STATE, 1 + np);
@@ -510,10 +507,7 @@ pub(super) fn pass(
             let t1 = clock.t_s(j);
             model.inputs_into(t1 - 0.5 * h, theta, &mut um);
             model.inputs_into(t1, theta, &mut u1);
-            next.gemm(1.0, &a, &x, 0.0);
-            next.gemm(1.0, &b[0], &u0.u, 1.0);
-            next.gemm(1.0, &b[1], &um.u, 1.0);
-            next.gemm(1.0, &b[2], &u1.u, 1.0);
+            first_order_step(lti, &x, [&u0.u, &um.u, &u1.u], &mut next);
             // The second-order terms of the predicted errors themselves, each input
             // with the attitude error at its own time: at the step's start, at its end
             // as the first-order step predicts it, and their mean in the middle (the
@@ -629,6 +623,21 @@ pub(super) fn pass(
         normal.chi2 += r.dot(&wr);
     }
     normal
+}
+
+/// The first-order step of the state and of every Jacobian column,
+/// `next = A x + B0 u0 + Bm um + B1 u1`, column by column in the fixed sizes (a general
+/// matrix product of these small sizes spends more on packing and allocating than on
+/// the arithmetic).
+fn first_order_step(lti: &Lti, x: &DMatrix<f64>, u: [&DMatrix<f64>; 3], next: &mut DMatrix<f64>) {
+    for c in 0..x.ncols() {
+        let xc: SVector<f64, N_STATE> = x.fixed_view::<N_STATE, 1>(0, c).into_owned();
+        let ui = |m: &DMatrix<f64>| -> SVector<f64, N_INPUT> {
+            m.fixed_view::<N_INPUT, 1>(0, c).into_owned()
+        };
+        let v = lti.a * xc + lti.b0 * ui(u[0]) + lti.bm * ui(u[1]) + lti.b1 * ui(u[2]);
+        next.fixed_view_mut::<N_STATE, 1>(0, c).copy_from(&v);
+    }
 }
 
 /// The navigator's own rounding of its position: it keeps latitude and longitude in
