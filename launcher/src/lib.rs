@@ -286,3 +286,28 @@ fn log_tail(path: &Path) -> String {
 }
 
 pub use sinsbench_bus::exit_code;
+
+/// An encoded batch message like the IMU's, of `n` increment samples (for the
+/// benches' raw Zenoh figures: its size is what they send).
+pub fn batch_message(n: u32) -> Vec<u8> {
+    let v = |k: usize| {
+        (0..3 * n as usize)
+            .map(|i| (i + k) as f64 * 1.234_567e-6)
+            .collect::<Vec<_>>()
+    };
+    use prost::Message as _;
+    sinsbench_proto::v1::ImuBatch {
+        seq: 1,
+        first_index: 1,
+        count: n,
+        sample_rate_hz: 2000,
+        t_first_ns: 500_000,
+        form: 1,
+        accel_delay_ns: vec![1_000_000; 3],
+        gyro_delay_ns: vec![0; 3],
+        dtheta_body_rad: v(0),
+        dv_body_mps: v(1),
+        ..Default::default()
+    }
+    .encode_to_vec()
+}

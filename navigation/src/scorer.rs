@@ -120,12 +120,12 @@ pub struct Scorer {
 const RING: usize = 256;
 const _: () = assert!(RING as f64 > 2.0 * (MAX_STENCIL_LAG_SAMPLES + 5.0) + 6.0);
 
-/// The truth, the sensed values and (once needed) the delay forcing at one sample.
+/// The truth and (once needed) the delay forcing at one sample (its sensed values are
+/// in [`Scorer::sensed`], at the same ring position).
 #[derive(Clone, Copy, Debug)]
 struct Slot {
     index: u64,
     truth: Truth,
-    sensed: Sensed,
     forcing: Option<Forcing>,
 }
 
@@ -289,17 +289,16 @@ impl Scorer {
 
     #[inline(never)]
     fn fill_slot(&mut self, j: u64, k: usize) {
-        let t = j as f64 * self.imu.interval_s();
+        // The sample's time as everything else takes it (`SampleClock::t_s`).
+        let t = self.imu.clock().t_s(j);
         let truth = self.truth_of(t);
         self.read_until_s = self.read_until_s.max(t);
-        let sensed = Sensed {
+        self.sensed[k] = Sensed {
             omega_ib_body_rad_s: truth.omega_ib_body_rad_s,
             f_axis_mps2: truth.f_axis_mps2,
         };
-        self.sensed[k] = sensed;
         self.ring[k] = Some(Slot {
             index: j,
-            sensed,
             truth,
             forcing: None,
         });
@@ -413,7 +412,7 @@ impl Scorer {
             return f;
         }
         let slot = self.ring[k].as_ref().expect("filled");
-        let (now_c, now_sensed) = (slot.truth.kin.nav_from_body, slot.sensed);
+        let (now_c, now_sensed) = (slot.truth.kin.nav_from_body, self.sensed[k]);
         let h = self.imu.interval_s();
         let clock = self.imu.clock();
         let t = clock.t_s(j);
@@ -448,7 +447,7 @@ impl Scorer {
                     let first = (j as i64 + st.first_offset) as u64;
                     let nodes: [Sensed; 8] = std::array::from_fn(|i| {
                         let p = self.truth_slot(first + i as u64);
-                        self.ring[p].as_ref().expect("filled").sensed
+                        self.sensed[p]
                     });
                     self.lagged.0 += 1;
                     st.lag(&now_sensed, std::array::from_fn(|i| &nodes[i]))

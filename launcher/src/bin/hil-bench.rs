@@ -105,25 +105,9 @@ async fn raw_publish(args: &[String], rate_hz: u32) -> Result<()> {
     Ok(())
 }
 
-/// Bytes of a one-sample increments batch as imu-emu encodes it (for the floor's
-/// messages).
+/// Bytes of a one-sample increments batch (for the floor's messages).
 fn one_sample_batch_size() -> Vec<u8> {
-    let n = v1::ImuBatch {
-        seq: 1,
-        first_index: 1,
-        count: 1,
-        sample_rate_hz: 2000,
-        t_first_ns: 500_000,
-        form: 1,
-        accel_delay_ns: vec![1_000_000; 3],
-        gyro_delay_ns: vec![0; 3],
-        dtheta_body_rad: vec![1.234_567e-6; 3],
-        dv_body_mps: vec![4.9e-3; 3],
-        plan_revision: 1,
-        ..Default::default()
-    }
-    .encoded_len();
-    vec![0; n.max(8)]
+    vec![0; sinsbench::batch_message(1).len().max(8)]
 }
 
 /// The raw floor: a child process publishes `seconds` of samples to a subscriber on

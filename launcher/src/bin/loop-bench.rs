@@ -8,7 +8,6 @@
 //! dominated by its motion. `--json` writes every figure for `perf-report`.
 use anyhow::{Context, Result, bail};
 use clap::Parser;
-use prost::Message;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 use zenoh::qos::CongestionControl;
@@ -81,29 +80,6 @@ fn loop_run(
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(report_dir.join("report.json"))?)?;
     Ok((wall, report, status.success()))
-}
-
-/// A batch message like the IMU's: `n` increment samples.
-fn batch_message(n: u32) -> Vec<u8> {
-    let v = |k: usize| {
-        (0..3 * n as usize)
-            .map(|i| (i + k) as f64 * 1.234_567e-6)
-            .collect::<Vec<_>>()
-    };
-    sinsbench_proto::v1::ImuBatch {
-        seq: 1,
-        first_index: 1,
-        count: n,
-        sample_rate_hz: 2000,
-        t_first_ns: 500_000,
-        form: 1,
-        accel_delay_ns: vec![1_000_000; 3],
-        gyro_delay_ns: vec![0; 3],
-        dtheta_body_rad: v(0),
-        dv_body_mps: v(1),
-        ..Default::default()
-    }
-    .encode_to_vec()
 }
 
 async fn raw_zenoh(batch: Vec<u8>, seconds: f64) -> Result<(u64, f64)> {
@@ -218,7 +194,7 @@ fn main() -> Result<()> {
         in_report["status"]["reason"]
     );
 
-    let batch = batch_message(run.batch_samples);
+    let batch = sinsbench::batch_message(run.batch_samples);
     let rt = tokio::runtime::Runtime::new()?;
     let (n, rate) = rt.block_on(raw_zenoh(batch.clone(), cli.raw_s))?;
     let raw_rate = rate * f64::from(run.batch_samples);
