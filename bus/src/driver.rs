@@ -350,7 +350,6 @@ impl Driver {
                 Congestion::Block => CongestionControl::Block,
                 Congestion::Drop => CongestionControl::Drop,
             })
-            .express(p.express)
             .await
             .map_err(err(format!("publishing on {}", p.key)))?;
         if p.watch_matching {

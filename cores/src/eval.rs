@@ -576,7 +576,6 @@ impl Core for EvalCore {
         let block = |key: String| Publication {
             key,
             congestion: Congestion::Block,
-            express: false,
             watch_matching: false,
         };
         let mut subscriptions = vec![

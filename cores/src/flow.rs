@@ -14,9 +14,10 @@
 //!   policy, holding each message until it fits in the window beside what the slowest
 //!   of them has not taken yet. The window is half of the publisher's own transmission
 //!   queue in bytes, so what is in flight fits in the queue: nothing is dropped towards
-//!   a consumer that reports, except express messages (realtime pacing), each of which
-//!   takes a whole batch of the queue: 16 of them fill it, whatever the window says. A required consumer that does not report (a
-//!   foreign navigator) keeps the blocking policy for the whole stream.
+//!   a consumer that reports. This holds for messages Zenoh batches, so the paced
+//!   streams never use its express flag (an express message takes a whole batch of the
+//!   queue). A required consumer that does not report (a foreign navigator) keeps the
+//!   blocking policy for the whole stream.
 
 use prost::Message;
 use sinsbench_proto::keys::Keys;

@@ -80,21 +80,22 @@ pub enum ImuError {
 pub const SUB_ALIVE: Id = 0;
 pub const SUB_PLAN: Id = 1;
 pub const SUB_FLOW: Id = 2;
+/// The batches, in every pacing. Never with Zenoh's express flag: an express message
+/// takes a transmission batch of its own, so a realtime IMU that falls behind and
+/// publishes what it owes at once would fill a link's queue with a few of them and
+/// the drop policy would lose the rest; batched, what is in flight is bounded by the
+/// flow window in bytes (docs/protocol.md#flow-the-publishers-windows). A message that finds the link idle
+/// leaves at once either way (measured: docs/benchmarks.md#realtime-latency).
 pub const PUB_BATCH: Id = 0;
-/// The same key, express (realtime: each batch leaves at its instant).
-pub const PUB_BATCH_EXPRESS: Id = 1;
-pub const PUB_EOR: Id = 2;
+pub const PUB_EOR: Id = 1;
 /// The batches once paced by the consumers' reports ([`crate::flow`]): a subscriber
 /// that is not a consumer cannot hold them.
-pub const PUB_BATCH_DROP: Id = 3;
-pub const PUB_BATCH_EXPRESS_DROP: Id = 4;
-pub const PUB_ROS2: Id = 5;
-pub const PUB_ROS2_DROP: Id = 6;
-const PUB_NAMES: [&str; 7] = [
-    "IMU batches",
+pub const PUB_BATCH_DROP: Id = 2;
+pub const PUB_ROS2: Id = 3;
+pub const PUB_ROS2_DROP: Id = 4;
+const PUB_NAMES: [&str; 5] = [
     "IMU batches",
     "end-of-run",
-    "IMU batches",
     "IMU batches",
     "ROS 2 IMU messages",
     "ROS 2 IMU messages",
@@ -436,12 +437,7 @@ impl ImuCore {
         self.header.seq += 1;
         self.batch.clear();
         Step::Act(Action::Publish {
-            publisher: match (self.realtime, paced) {
-                (true, false) => PUB_BATCH_EXPRESS,
-                (false, false) => PUB_BATCH,
-                (true, true) => PUB_BATCH_EXPRESS_DROP,
-                (false, true) => PUB_BATCH_DROP,
-            },
+            publisher: if paced { PUB_BATCH_DROP } else { PUB_BATCH },
             payload,
             attachment: Some(self.source()),
         })
@@ -471,24 +467,20 @@ impl Core for ImuCore {
 
     fn wiring(&self) -> Wiring {
         let k = &self.cfg.keys;
-        let publication =
-            |key: String, congestion, express: bool, watch_matching: bool| Publication {
-                key,
-                congestion,
-                express,
-                watch_matching,
-            };
+        let publication = |key: String, congestion, watch_matching: bool| Publication {
+            key,
+            congestion,
+            watch_matching,
+        };
         let (block, drop) = (Congestion::Block, Congestion::Drop);
         let mut publishers = vec![
-            publication(k.imu_batch(), block, false, true),
-            publication(k.imu_batch(), block, true, false),
-            publication(k.end_of_run(keys::IMU), block, false, false),
-            publication(k.imu_batch(), drop, false, false),
-            publication(k.imu_batch(), drop, true, false),
+            publication(k.imu_batch(), block, true),
+            publication(k.end_of_run(keys::IMU), block, false),
+            publication(k.imu_batch(), drop, false),
         ];
         if let Some((t, _)) = &self.cfg.ros2 {
-            publishers.push(publication(t.imu_key(), block, false, false));
-            publishers.push(publication(t.imu_key(), drop, false, false));
+            publishers.push(publication(t.imu_key(), block, false));
+            publishers.push(publication(t.imu_key(), drop, false));
         }
         Wiring {
             subscriptions: vec![
@@ -937,7 +929,7 @@ mod tests {
         );
         h.advance(Duration::from_millis(1100));
         let acts = h.run_until_wait();
-        assert_eq!(shapes(&acts), vec![published(PUB_BATCH_EXPRESS)]);
+        assert_eq!(shapes(&acts), vec![published(PUB_BATCH)]);
     }
 
     /// A 1 s hold then a roll about the table's axis.
@@ -1008,7 +1000,7 @@ mod tests {
         let start = h.now.unix_ns;
         send_plan(&mut h, &plan_msg(true, start), TABLE);
         h.advance(Duration::from_secs(2));
-        assert_eq!(count(&h.run_until_wait(), PUB_BATCH_EXPRESS), 20);
+        assert_eq!(count(&h.run_until_wait(), PUB_BATCH), 20);
         let mut r = plan_to_wire(&hold_then_roll());
         (r.revision, r.open, r.pacing, r.start_unix_ns) =
             (1, true, v1::Pacing::Realtime as i32, h.now.unix_ns);

@@ -117,8 +117,6 @@ pub enum Congestion {
 pub struct Publication {
     pub key: String,
     pub congestion: Congestion,
-    /// Sent at once, not batched with the next message (realtime streams).
-    pub express: bool,
     pub watch_matching: bool,
 }
 

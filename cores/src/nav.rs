@@ -481,7 +481,6 @@ impl Core for NavCore {
         let publication = |key: String, congestion, watch_matching| Publication {
             key,
             congestion,
-            express: false,
             watch_matching,
         };
         let alg = &self.cfg.algorithm;

@@ -503,7 +503,6 @@ impl Core for TableCore {
         let block = |key: String, watch_matching: bool| Publication {
             key,
             congestion: Congestion::Block,
-            express: false,
             watch_matching,
         };
         Wiring {

@@ -37,7 +37,6 @@ mod driver {
                 publishers: vec![Publication {
                     key: self.key.clone(),
                     congestion: Congestion::Block,
-                    express: false,
                     watch_matching: true,
                 }],
                 queryables: Vec::new(),

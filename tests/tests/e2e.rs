@@ -154,6 +154,73 @@ fn killing_imu_emu_mid_run_is_reported_as_a_lost_stream() {
     assert!(r["status"]["reason"].as_str().unwrap().contains("imu-emu"));
 }
 
+/// Sends `signal` to `child`.
+fn signal(child: &std::process::Child, signal: &str) {
+    let ok = Command::new("kill")
+        .args([signal, &child.id().to_string()])
+        .status()
+        .expect("run kill")
+        .success();
+    assert!(ok, "kill {signal} {}", child.id());
+}
+
+#[test]
+fn a_realtime_imu_that_falls_behind_catches_up_without_losing_samples() {
+    // docs/protocol.md#flow-the-publishers-windows: a realtime IMU at 2 kHz with one sample per batch, stopped
+    // (SIGSTOP) three times for 0.3 s mid-stream. On waking it publishes the 600 batches it
+    // owes at once, far more than the 16 a link's queue holds one per Zenoh batch; the
+    // flow window, not the queue, must bound what is in flight, so the consumer that
+    // reports receives every sample, late but none lost, and the run passes.
+    let dir = temp_dir("e2e-rt-stall");
+    let plan = SHORT_PLAN
+        .replace("rate_hz = 1000", "rate_hz = 2000")
+        .replace("duration_s = 1.0", "duration_s = 3.0");
+    let sc = write_scenario(
+        &dir,
+        "stall.toml",
+        &format!("{plan}\n[run]\npacing = \"realtime\"\nbatch_samples = 1\n"),
+    );
+    let (mut procs, ports) = start_services(&sc, &dir, "e2e-rt-stall");
+    // Foreign subscribers beside nav-client (live views, loggers): more links the IMU
+    // transmits on.
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let _watchers: Vec<_> = (0..3)
+        .map(|_| {
+            rt.block_on(async {
+                let bus = sinsbench_bus::BusArgs {
+                    auth_key: None,
+                    connect: ports.iter().map(|p| format!("tcp/127.0.0.1:{p}")).collect(),
+                    listen: vec!["tcp/127.0.0.1:0".into()],
+                    zenoh_config: None,
+                    mode: "peer".into(),
+                    prefix: "sinsbench".into(),
+                    run_id: "e2e-rt-stall".into(),
+                };
+                let keys = bus.keys().unwrap();
+                let s = bus.open().await.unwrap();
+                let sub = s
+                    .declare_subscriber(keys.imu_batch())
+                    .callback(|_| {})
+                    .await
+                    .unwrap();
+                (s, sub)
+            })
+        })
+        .collect();
+    // Mid-stream: once nav-client has 0.5 s of samples.
+    sinsbench_tests::wait_for_batches(&ports, "e2e-rt-stall", 1000);
+    for _ in 0..3 {
+        signal(&procs.children[1].1, "-STOP");
+        std::thread::sleep(Duration::from_millis(300));
+        signal(&procs.children[1].1, "-CONT");
+        std::thread::sleep(Duration::from_millis(500));
+    }
+    let status = wait_bounded(&mut procs.children[0].1, Duration::from_secs(30));
+    let r = report(&dir);
+    assert_eq!(r["imu"]["lost"], 0, "{}", r["status"]);
+    assert!(status.success(), "{}", r["status"]);
+}
+
 const ACCEL: &str = "accel_delay_ns = [1000000, 1000000, 1000000]";
 
 #[test]

@@ -7,7 +7,7 @@
 //!
 //! Before the run, the floor this machine gives such a stream: raw Zenoh, one message of
 //! a one-sample batch's size put at each instant with the same pacing and flags as
-//! imu-emu (`sleep_until_precise`, express), from a child process to a subscriber here
+//! imu-emu (`sleep_until_precise`, not express), from a child process to a subscriber here
 //! over localhost TCP, nothing else. `--json` writes every figure for `perf-report`.
 use anyhow::{Context, Result, bail};
 use clap::Parser;
@@ -82,7 +82,6 @@ async fn raw_publish(args: &[String], rate_hz: u32) -> Result<()> {
     let publisher = session
         .declare_publisher(RAW_KEY)
         .congestion_control(zenoh::qos::CongestionControl::Block)
-        .express(true)
         .await
         .map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
     let mut payload = one_sample_batch_size();
