@@ -350,13 +350,17 @@ gyro_delay_ns = [-90000, 270000, 40000]
 "#;
 
 /// One pass of the model fit (the predicted covariance of a record) over a two-turn
-/// roll at 1 kHz with white noise: per IMU interval of the record.
+/// roll at 1 kHz with white noise: per IMU interval of the record. Linearised at zero
+/// delays (a fit's first pass, a design's prediction) or at the IMU's six delays (every
+/// later pass of a fit).
 pub struct FitWork {
     name: &'static str,
     plan: Plan,
     params: ImuParams,
     last: u64,
     opts: EstimatorOptions,
+    /// Gyros 1–3, then accelerometers 1–3 (s).
+    at_delays_s: [f64; 6],
 }
 
 impl FitWork {
@@ -371,15 +375,21 @@ impl FitWork {
             }),
             ..EstimatorOptions::default()
         };
+        let delays_s = {
+            let (g, a) = (params.delays.gyro_delay_ns, params.delays.accel_delay_ns);
+            std::array::from_fn(|k| if k < 3 { g[k] } else { a[k - 3] } as f64 * 1e-9)
+        };
         [
-            ("predict_roll_analytic_derivative", ""),
+            ("predict_roll_analytic_derivative", "", [0.0; 6]),
             (
                 "predict_roll_lever_arm_central_difference",
                 "lever_arm_body_m = [0.02, 0.01, -0.03]",
+                [0.0; 6],
             ),
+            ("pass_roll_at_six_delays", "", delays_s),
         ]
         .into_iter()
-        .map(|(name, lever)| {
+        .map(|(name, lever, at_delays_s)| {
             let plan = plan_of(&format!(
                 "{SITE}{}",
                 roll_between_holds(60.0, 2, 4.0, lever)
@@ -391,6 +401,7 @@ impl FitWork {
                 params: params.clone(),
                 last,
                 opts,
+                at_delays_s,
             }
         })
         .collect()
@@ -406,8 +417,15 @@ impl Work for FitWork {
     }
     fn run_timed(&mut self) -> Duration {
         let t0 = Instant::now();
-        let e = estimator::predict(&self.plan, &self.params, 1, self.last, &self.opts)
-            .unwrap_or_else(|e| panic!("{}: {e}", self.name));
+        let e = estimator::predict_at_delays(
+            &self.plan,
+            &self.params,
+            1,
+            self.last,
+            &self.opts,
+            self.at_delays_s,
+        )
+        .unwrap_or_else(|e| panic!("{}: {e}", self.name));
         black_box(e.rank);
         t0.elapsed()
     }

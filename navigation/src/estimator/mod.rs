@@ -537,6 +537,20 @@ pub fn predict(
     last_index: u64,
     opts: &EstimatorOptions,
 ) -> Result<Estimate, EstimateError> {
+    predict_at_delays(plan, imu, start_index, last_index, opts, [0.0; 6])
+}
+
+/// [`predict`] with the model linearised at the delays `delay_s` (s; gyros 1–3, then
+/// accelerometers 1–3) instead of at zero: the covariance of a run whose delays are
+/// near these, and the cost of one pass of a fit once its delays are found.
+pub fn predict_at_delays(
+    plan: &Plan,
+    imu: &ImuParams,
+    start_index: u64,
+    last_index: u64,
+    opts: &EstimatorOptions,
+    delay_s: [f64; 6],
+) -> Result<Estimate, EstimateError> {
     let every = (opts.epoch_s / imu.interval_s()).round().max(1.0) as u64;
     let mut record = ErrorRecord::new(start_index, every);
     let mut k = start_index;
@@ -548,7 +562,11 @@ pub fn predict(
         max_iterations: 1,
         ..*opts
     };
-    fit(plan, imu, &record, &once)
+    let start = Theta {
+        delay_s,
+        ..Theta::default()
+    };
+    fit_from(plan, imu, &record, &once, start)
 }
 
 /// Fits the parameters `opts` asks for to `record`, a run of an IMU with `imu`'s rate
@@ -558,6 +576,17 @@ pub fn fit(
     imu: &ImuParams,
     record: &ErrorRecord,
     opts: &EstimatorOptions,
+) -> Result<Estimate, EstimateError> {
+    fit_from(plan, imu, record, opts, Theta::default())
+}
+
+/// [`fit`] from the parameters `start` instead of zero.
+fn fit_from(
+    plan: &Plan,
+    imu: &ImuParams,
+    record: &ErrorRecord,
+    opts: &EstimatorOptions,
+    start: Theta,
 ) -> Result<Estimate, EstimateError> {
     if record.overflowed() {
         return Err(EstimateError::Overflow);
@@ -585,7 +614,7 @@ pub fn fit(
             .any(|p| matches!(p.kind, ParamKind::Misalignment(_))),
     };
     let prior_var = DVector::from_fn(np, |i, _| params[i].prior_sigma().powi(2));
-    let mut theta = Theta::default();
+    let mut theta = start;
     let mut iterations = 0;
     let mut converged = false;
     let (mut cov, mut null, mut scale, mut rank, mut cond, mut chi2) = (
@@ -960,6 +989,118 @@ mod tests {
             ..NavOptions::default()
         };
         run_in_process(plan, imu, opts, 0.0, &Identity::default()).0
+    }
+
+    /// docs/physics.md#model-fit: a delayed channel read from its block's interpolant
+    /// is the plan's own value and rate at the delayed time within the bound
+    /// `sins_core::quadrature::chebyshev` guarantees (1e-13 of the signal's amplitude
+    /// on the block) plus the rounding of a 12-term series (1e-14 of it), on a 1:2
+    /// precession (three axes moving, the richest content) and on the roll of
+    /// [`ROLL`], with six different delays, negative ones among them; and a block is
+    /// used at most of the moving times (the bound is met with few points there).
+    #[test]
+    fn delayed_channels_from_a_block_are_the_plans_own_within_the_bound() {
+        const PRECESSION: &str = r#"
+            [site]
+            latitude_deg = 55.75
+            longitude_deg = 37.62
+            height_m = 150.0
+            [table]
+            [[table.axis]]
+            direction_enu = [0.0, 0.0, 1.0]
+            max_rate_deg_s = 200.0
+            max_accel_deg_s2 = 100.0
+            [[table.axis]]
+            direction_enu = [1.0, 0.0, 0.0]
+            max_rate_deg_s = 50.0
+            max_accel_deg_s2 = 50.0
+            [[table.axis]]
+            direction_enu = [0.0, 0.0, 1.0]
+            max_rate_deg_s = 200.0
+            max_accel_deg_s2 = 100.0
+            [[plan.segment]]
+            kind = "move_to"
+            axis = 2
+            angle_deg = 30.0
+            [[plan.segment]]
+            kind = "precession"
+            outer_rate_deg_s = 36.0
+            preset = "one_to_two"
+            cone_angle_deg = 30.0
+            duration_s = 4.0
+        "#;
+        let theta = Theta {
+            delay_s: [-120e-6, 340e-6, 55e-6, 730e-6, -260e-6, 1410e-6],
+            ..Theta::default()
+        };
+        for (name, toml, rate_hz) in [("precession", PRECESSION, 1000.0), ("roll", ROLL, 500.0)] {
+            let plan = BenchConfig::from_toml(toml).unwrap().to_plan().unwrap();
+            let h = 1.0 / rate_hz;
+            let mut blocks = model::DelayedBlocks::new(h, &theta);
+            let (mut used, mut moving) = (0, 0);
+            let n = (plan.duration_s() * rate_hz) as usize;
+            // A channel's value and rate at `td`, from the plan itself.
+            let exact = |td: f64, ch: usize| -> (f64, f64) {
+                let kin = plan.kinematics(td);
+                let s = plan.sensed_of(&kin, true, true);
+                let rate = match plan.sensed_rate_of(&kin, &s, true, true) {
+                    Some(r) => model::six(&r)[ch],
+                    None => {
+                        let d = DERIVATIVE_STEP_S;
+                        (model::six(&plan.sensed(td + 0.5 * d, true, true))[ch]
+                            - model::six(&plan.sensed(td - 0.5 * d, true, true))[ch])
+                            / d
+                    }
+                };
+                (model::six(&s)[ch], rate)
+            };
+            for j in 1..=2 * n {
+                let t = 0.5 * h * j as f64;
+                if !plan.piece_at(t).still {
+                    moving += 1;
+                }
+                let Some(block) = blocks.covering(&plan, t, true) else {
+                    continue;
+                };
+                used += 1;
+                if j % 7 != 0 {
+                    continue;
+                }
+                for ch in 0..6 {
+                    let td = t - theta.delay_s[ch];
+                    let (value, rate) = exact(td, ch);
+                    let (v, r) = block.at(td, ch);
+                    // The amplitudes on the block: the largest magnitudes over 40
+                    // intervals either side of `td`, which hold the block's span (32
+                    // intervals and the delays' spread of 1.7 ms), of the channel's
+                    // triad (the plan turns whole vectors, so each component rounds
+                    // at the scale of its triad's vector).
+                    let (mut amp_v, mut amp_r) = (0.0_f64, 0.0_f64);
+                    let triad = if ch < 3 { 0..3 } else { 3..6 };
+                    for i in (-40..=40).step_by(4) {
+                        for c in triad.clone() {
+                            let (a, b) = exact(td + f64::from(i) * h, c);
+                            (amp_v, amp_r) = (amp_v.max(a.abs()), amp_r.max(b.abs()));
+                        }
+                    }
+                    // The bound is relative to the `A` of `|f^(m)| <= A w^m` (w the
+                    // piece's content): for a rate, the values' amplitude times w.
+                    let amp_r = amp_r.max(amp_v * plan.piece_at(td).content_rad_s);
+                    assert!(
+                        (v - value).abs() <= 1.1e-13 * amp_v,
+                        "{name}: channel {ch} at {td}: {v} against {value} (amplitude {amp_v})"
+                    );
+                    assert!(
+                        (r - rate).abs() <= 1.1e-13 * amp_r,
+                        "{name}: channel {ch}'s rate at {td}: {r} against {rate} (amplitude {amp_r})"
+                    );
+                }
+            }
+            assert!(
+                used as f64 >= 0.9 * moving as f64,
+                "{name}: a block at {used} of {moving} moving times"
+            );
+        }
     }
 
     /// White noise of a navigation-grade IMU on [`ROLL`]'s delays (seeded).

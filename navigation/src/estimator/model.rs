@@ -5,6 +5,7 @@
 
 use super::*;
 use crate::linear_model::local_frame_turn;
+use sins_core::quadrature::{MAX_NODES, chebyshev};
 /// The linear model's Runge–Kutta step as matrices:
 /// `x1 = A x + B0 u0 + Bm um + B1 u1` (the model is time-invariant).
 pub(super) struct Lti {
@@ -85,6 +86,122 @@ impl Inputs {
     }
 }
 
+/// Intervals of the record per block of [`DelayedBlocks`].
+const DELAYED_BLOCK_INTERVALS: f64 = 32.0;
+
+/// The six sensed values of the plan and their time rates, each block of
+/// [`DELAYED_BLOCK_INTERVALS`] IMU intervals (blocks aligned on the record's time)
+/// interpolated by one Chebyshev series on the times its delayed channels read
+/// (docs/physics.md#model-fit): [`Model::inputs_into`] reads a delayed channel from it
+/// instead of evaluating the plan at each channel's delayed time, where the block's
+/// span lies on one moving piece of the plan and needs at most `MAX_NODES` points for
+/// the interpolation bound of `sins_core::quadrature::chebyshev` (1e-13 of each
+/// signal's amplitude); elsewhere, and with alignment angles fitted (which need the
+/// delayed kinematics themselves), the plan is evaluated.
+pub(super) struct DelayedBlocks {
+    block_s: f64,
+    max_delay_s: f64,
+    min_delay_s: f64,
+    /// The block in hand: its index, and its interpolant where it has one.
+    current: Option<(f64, Option<Interpolant>)>,
+}
+
+pub(super) struct Interpolant {
+    lo: f64,
+    hi: f64,
+    mid: f64,
+    half: f64,
+    terms: usize,
+    /// Chebyshev coefficients: the six sensed values, then their six time rates.
+    coef: [[f64; 12]; MAX_NODES],
+}
+
+impl Interpolant {
+    /// Channel `ch`'s value and time rate at `t` (Clenshaw's recurrence).
+    #[inline]
+    pub(super) fn at(&self, t: f64, ch: usize) -> (f64, f64) {
+        let x = (t - self.mid) / self.half;
+        let (mut a1, mut a2, mut b1, mut b2) = (0.0, 0.0, 0.0, 0.0);
+        for c in self.coef[1..self.terms].iter().rev() {
+            (a1, a2) = (c[ch] + 2.0 * x * a1 - a2, a1);
+            (b1, b2) = (c[6 + ch] + 2.0 * x * b1 - b2, b1);
+        }
+        (
+            self.coef[0][ch] + x * a1 - a2,
+            self.coef[0][6 + ch] + x * b1 - b2,
+        )
+    }
+}
+
+impl DelayedBlocks {
+    /// Blocks of a record at `h_s` intervals for the delays of `theta`.
+    pub(super) fn new(h_s: f64, theta: &Theta) -> Self {
+        let d = theta.delay_s;
+        Self {
+            block_s: DELAYED_BLOCK_INTERVALS * h_s,
+            max_delay_s: d.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            min_delay_s: d.iter().copied().fold(f64::INFINITY, f64::min),
+            current: None,
+        }
+    }
+
+    /// The interpolant that holds every delayed time of `t`, if there is one.
+    pub(super) fn covering(&mut self, plan: &Plan, t: f64, delays: bool) -> Option<&Interpolant> {
+        let b = (t / self.block_s).floor();
+        if self.current.as_ref().is_none_or(|(n, _)| *n != b) {
+            let built = self.build(plan, b, delays);
+            self.current = Some((b, built));
+        }
+        let i = self.current.as_ref()?.1.as_ref()?;
+        (t - self.max_delay_s >= i.lo && t - self.min_delay_s <= i.hi).then_some(i)
+    }
+
+    fn build(&self, plan: &Plan, b: f64, delays: bool) -> Option<Interpolant> {
+        let start = b * self.block_s;
+        let (lo, hi) = (
+            start - self.max_delay_s,
+            start + self.block_s - self.min_delay_s,
+        );
+        if !(hi - lo).is_finite() {
+            return None;
+        }
+        let piece = plan.single_piece(lo, hi)?;
+        if piece.still {
+            return None;
+        }
+        let m = chebyshev::points_for(piece.content_rad_s, hi - lo)?;
+        let rule = chebyshev::rule(m);
+        let (mid, half) = (0.5 * (lo + hi), 0.5 * (hi - lo));
+        let mut values = [[0.0; 12]; MAX_NODES];
+        for (v, x) in values.iter_mut().zip(&rule.nodes) {
+            let t = mid + half * x;
+            let kin = plan.kinematics_on(piece, t);
+            let sensed = plan.sensed_of(&kin, true, true);
+            let r = if !delays {
+                [0.0; 6]
+            } else if let Some(r) = plan.sensed_rate_of(&kin, &sensed, true, true) {
+                six(&r)
+            } else {
+                let hi = six(&plan.sensed(t + 0.5 * DERIVATIVE_STEP_S, true, true));
+                let lo = six(&plan.sensed(t - 0.5 * DERIVATIVE_STEP_S, true, true));
+                std::array::from_fn(|k| (hi[k] - lo[k]) / DERIVATIVE_STEP_S)
+            };
+            v[..6].copy_from_slice(&six(&sensed));
+            v[6..].copy_from_slice(&r);
+        }
+        let mut coef = [[0.0; 12]; MAX_NODES];
+        chebyshev::coefficients_into(rule, &values[..m], &mut coef[..m]);
+        Some(Interpolant {
+            lo,
+            hi,
+            mid,
+            half,
+            terms: m,
+            coef,
+        })
+    }
+}
+
 pub(super) struct Model<'a> {
     pub(super) plan: &'a Plan,
     /// With the alignment fitted, the plan as the IMU runs it at the current angles
@@ -100,8 +217,15 @@ pub(super) struct Model<'a> {
 
 impl Model<'_> {
     /// Sensor errors and their sensitivities at `t` for parameters `theta` (SI), into
-    /// `out` (the buffers are reused: this runs three times per IMU interval).
-    pub(super) fn inputs_into(&self, t: f64, theta: &Theta, out: &mut Inputs) {
+    /// `out` (the buffers are reused: this runs three times per IMU interval); the
+    /// delayed channels from `blocks` where it covers them.
+    pub(super) fn inputs_into(
+        &self,
+        t: f64,
+        theta: &Theta,
+        out: &mut Inputs,
+        blocks: &mut DelayedBlocks,
+    ) {
         // docs/physics.md#alignment: the sensor errors are the IMU's own, from its own
         // motion, and reach ENU through its own attitude.
         let plan = self.imu.as_ref().unwrap_or(self.plan);
@@ -115,6 +239,15 @@ impl Model<'_> {
         let mut delayed = [0.0; 6];
         let mut rate = [0.0; 6];
         let mut done = [false; 6];
+        if !self.aligned
+            && theta.delay_s.iter().any(|&tau| tau != 0.0)
+            && let Some(block) = blocks.covering(plan, t, self.delays)
+        {
+            for ch in (0..6).filter(|&ch| theta.delay_s[ch] != 0.0) {
+                (delayed[ch], rate[ch]) = block.at(t - theta.delay_s[ch], ch);
+                done[ch] = true;
+            }
+        }
         for ch in 0..6 {
             if done[ch] {
                 continue;
@@ -487,8 +620,9 @@ pub(super) fn pass(
     // The inputs at the start, middle and end of an interval; the end's are the next
     // interval's start (the epochs follow each other).
     let (mut u0, mut um, mut u1) = (Inputs::new(np), Inputs::new(np), Inputs::new(np));
+    let mut blocks = DelayedBlocks::new(h, theta);
     if let Some((k, _)) = points.first() {
-        model.inputs_into(clock.t_s(*k), theta, &mut u0);
+        model.inputs_into(clock.t_s(*k), theta, &mut u0, &mut blocks);
     }
     let aligned = model.aligned;
     let mut turns = Vec::with_capacity(np);
@@ -505,8 +639,8 @@ pub(super) fn pass(
         let mut p = Mat7::zeros();
         for j in k0 + 1..=k1 {
             let t1 = clock.t_s(j);
-            model.inputs_into(t1 - 0.5 * h, theta, &mut um);
-            model.inputs_into(t1, theta, &mut u1);
+            model.inputs_into(t1 - 0.5 * h, theta, &mut um, &mut blocks);
+            model.inputs_into(t1, theta, &mut u1, &mut blocks);
             first_order_step(lti, &x, [&u0.u, &um.u, &u1.u], &mut next);
             // The second-order terms of the predicted errors themselves, each input
             // with the attitude error at its own time: at the step's start, at its end
