@@ -996,8 +996,9 @@ mod tests {
     /// `sins_core::quadrature::chebyshev` guarantees (1e-13 of the signal's amplitude
     /// on the block) plus the rounding of a 12-term series (1e-14 of it), on a 1:2
     /// precession (three axes moving, the richest content) and on the roll of
-    /// [`ROLL`], with six different delays, negative ones among them; and a block is
-    /// used at most of the moving times (the bound is met with few points there).
+    /// [`ROLL`], with six different delays, negative ones among them; the attitude at
+    /// the current time likewise; and a block is used at most of the times (the bound
+    /// is met with few points there).
     #[test]
     fn delayed_channels_from_a_block_are_the_plans_own_within_the_bound() {
         const PRECESSION: &str = r#"
@@ -1037,7 +1038,7 @@ mod tests {
             let plan = BenchConfig::from_toml(toml).unwrap().to_plan().unwrap();
             let h = 1.0 / rate_hz;
             let mut blocks = model::DelayedBlocks::new(h, &theta);
-            let (mut used, mut moving) = (0, 0);
+            let (mut used, mut all) = (0, 0);
             let n = (plan.duration_s() * rate_hz) as usize;
             // A channel's value and rate at `td`, from the plan itself.
             let exact = |td: f64, ch: usize| -> (f64, f64) {
@@ -1056,9 +1057,7 @@ mod tests {
             };
             for j in 1..=2 * n {
                 let t = 0.5 * h * j as f64;
-                if !plan.piece_at(t).still {
-                    moving += 1;
-                }
+                all += 1;
                 let Some(block) = blocks.covering(&plan, t, true) else {
                     continue;
                 };
@@ -1066,6 +1065,15 @@ mod tests {
                 if j % 7 != 0 {
                     continue;
                 }
+                // The attitude at `t` itself, from the same series (entries of a
+                // rotation: amplitude 1).
+                let (_, _, c) = block.now(t);
+                let truth = plan.truth(t);
+                assert!(
+                    (c - truth.kin.nav_from_body).abs().max() <= 1.1e-13,
+                    "{name}: nav_from_body at {t}: {c} against {}",
+                    truth.kin.nav_from_body
+                );
                 for ch in 0..6 {
                     let td = t - theta.delay_s[ch];
                     let (value, rate) = exact(td, ch);
@@ -1097,8 +1105,8 @@ mod tests {
                 }
             }
             assert!(
-                used as f64 >= 0.9 * moving as f64,
-                "{name}: a block at {used} of {moving} moving times"
+                used as f64 >= 0.9 * all as f64,
+                "{name}: a block at {used} of {all} times"
             );
         }
     }

@@ -89,15 +89,17 @@ impl Inputs {
 /// Intervals of the record per block of [`DelayedBlocks`].
 const DELAYED_BLOCK_INTERVALS: f64 = 32.0;
 
-/// The six sensed values of the plan and their time rates, each block of
+/// The six sensed values of the plan, their time rates and its attitude, each block of
 /// [`DELAYED_BLOCK_INTERVALS`] IMU intervals (blocks aligned on the record's time)
 /// interpolated by one Chebyshev series on the times its delayed channels read
 /// (docs/physics.md#model-fit): [`Model::inputs_into`] reads a delayed channel from it
 /// instead of evaluating the plan at each channel's delayed time, where the block's
-/// span lies on one moving piece of the plan and needs at most `MAX_NODES` points for
-/// the interpolation bound of `sins_core::quadrature::chebyshev` (1e-13 of each
-/// signal's amplitude); elsewhere, and with alignment angles fitted (which need the
-/// delayed kinematics themselves), the plan is evaluated.
+/// span lies on one piece of the plan and needs at most `MAX_NODES` points for the
+/// interpolation bound of `sins_core::quadrature::chebyshev` (1e-13 of each signal's
+/// amplitude; one point on a still piece, where the truth is the same at every time);
+/// elsewhere, and with alignment angles fitted (which need the delayed kinematics
+/// themselves), the plan is evaluated. The current values and attitude come from the
+/// same series.
 pub(super) struct DelayedBlocks {
     block_s: f64,
     max_delay_s: f64,
@@ -112,11 +114,33 @@ pub(super) struct Interpolant {
     mid: f64,
     half: f64,
     terms: usize,
-    /// Chebyshev coefficients: the six sensed values, then their six time rates.
-    coef: [[f64; 12]; MAX_NODES],
+    /// Chebyshev coefficients: the six sensed values, their six time rates, then the
+    /// nine entries of `nav_from_body` (column by column).
+    coef: [[f64; CHANNELS]; MAX_NODES],
 }
 
+/// What a block interpolates: six values, six rates, nine attitude entries.
+const CHANNELS: usize = 21;
+
 impl Interpolant {
+    /// Every channel at `t` (Clenshaw's recurrence): the six values, their rates and
+    /// `nav_from_body`.
+    #[inline]
+    pub(super) fn now(&self, t: f64) -> ([f64; 6], [f64; 6], Matrix3<f64>) {
+        let x = (t - self.mid) / self.half;
+        let (mut b1, mut b2) = ([0.0; CHANNELS], [0.0; CHANNELS]);
+        for c in self.coef[1..self.terms].iter().rev() {
+            let b0: [f64; CHANNELS] = std::array::from_fn(|k| c[k] + 2.0 * x * b1[k] - b2[k]);
+            (b1, b2) = (b0, b1);
+        }
+        let v: [f64; CHANNELS] = std::array::from_fn(|k| self.coef[0][k] + x * b1[k] - b2[k]);
+        (
+            std::array::from_fn(|k| v[k]),
+            std::array::from_fn(|k| v[6 + k]),
+            Matrix3::from_column_slice(&v[12..]),
+        )
+    }
+
     /// Channel `ch`'s value and time rate at `t` (Clenshaw's recurrence).
     #[inline]
     pub(super) fn at(&self, t: f64, ch: usize) -> (f64, f64) {
@@ -134,13 +158,14 @@ impl Interpolant {
 }
 
 impl DelayedBlocks {
-    /// Blocks of a record at `h_s` intervals for the delays of `theta`.
+    /// Blocks of a record at `h_s` intervals for the delays of `theta` (the current
+    /// time among the times each block reads: a zero delay).
     pub(super) fn new(h_s: f64, theta: &Theta) -> Self {
         let d = theta.delay_s;
         Self {
             block_s: DELAYED_BLOCK_INTERVALS * h_s,
-            max_delay_s: d.iter().copied().fold(f64::NEG_INFINITY, f64::max),
-            min_delay_s: d.iter().copied().fold(f64::INFINITY, f64::min),
+            max_delay_s: d.iter().copied().fold(0.0, f64::max),
+            min_delay_s: d.iter().copied().fold(0.0, f64::min),
             current: None,
         }
     }
@@ -166,13 +191,15 @@ impl DelayedBlocks {
             return None;
         }
         let piece = plan.single_piece(lo, hi)?;
-        if piece.still {
-            return None;
-        }
-        let m = chebyshev::points_for(piece.content_rad_s, hi - lo)?;
+        // On a still piece the truth is the same at every time: one point.
+        let m = if piece.still {
+            1
+        } else {
+            chebyshev::points_for(piece.content_rad_s, hi - lo)?
+        };
         let rule = chebyshev::rule(m);
         let (mid, half) = (0.5 * (lo + hi), 0.5 * (hi - lo));
-        let mut values = [[0.0; 12]; MAX_NODES];
+        let mut values = [[0.0; CHANNELS]; MAX_NODES];
         for (v, x) in values.iter_mut().zip(&rule.nodes) {
             let t = mid + half * x;
             let kin = plan.kinematics_on(piece, t);
@@ -187,9 +214,10 @@ impl DelayedBlocks {
                 std::array::from_fn(|k| (hi[k] - lo[k]) / DERIVATIVE_STEP_S)
             };
             v[..6].copy_from_slice(&six(&sensed));
-            v[6..].copy_from_slice(&r);
+            v[6..12].copy_from_slice(&r);
+            v[12..].copy_from_slice(kin.nav_from_body.as_slice());
         }
-        let mut coef = [[0.0; 12]; MAX_NODES];
+        let mut coef = [[0.0; CHANNELS]; MAX_NODES];
         chebyshev::coefficients_into(rule, &values[..m], &mut coef[..m]);
         Some(Interpolant {
             lo,
@@ -229,71 +257,80 @@ impl Model<'_> {
         // docs/physics.md#alignment: the sensor errors are the IMU's own, from its own
         // motion, and reach ENU through its own attitude.
         let plan = self.imu.as_ref().unwrap_or(self.plan);
-        let truth = plan.truth(t);
-        let c = truth.kin.nav_from_body;
-        let now = six(&Sensed {
-            omega_ib_body_rad_s: truth.omega_ib_body_rad_s,
-            f_axis_mps2: truth.f_axis_mps2,
-        });
-        // Delayed values and their time derivatives, one evaluation per distinct delay.
+        // The current and the delayed values and their time derivatives: from the
+        // block's interpolant where it covers them, else from the plan, one evaluation
+        // per distinct delay.
         let mut delayed = [0.0; 6];
         let mut rate = [0.0; 6];
-        let mut done = [false; 6];
-        if !self.aligned
-            && theta.delay_s.iter().any(|&tau| tau != 0.0)
-            && let Some(block) = blocks.covering(plan, t, self.delays)
-        {
-            for ch in (0..6).filter(|&ch| theta.delay_s[ch] != 0.0) {
-                (delayed[ch], rate[ch]) = block.at(t - theta.delay_s[ch], ch);
-                done[ch] = true;
+        let block = if self.aligned {
+            None
+        } else {
+            blocks.covering(plan, t, self.delays)
+        };
+        let (c, now, truth) = if let Some(block) = block {
+            let (now, now_rate, c) = block.now(t);
+            for ch in 0..6 {
+                (delayed[ch], rate[ch]) = match theta.delay_s[ch] {
+                    0.0 => (now[ch], now_rate[ch]),
+                    tau => block.at(t - tau, ch),
+                };
             }
-        }
-        for ch in 0..6 {
-            if done[ch] {
-                continue;
-            }
-            let tau = theta.delay_s[ch];
-            let same: [bool; 6] = std::array::from_fn(|k| !done[k] && theta.delay_s[k] == tau);
-            let gyro = same[..3].contains(&true);
-            let accel = same[3..].contains(&true);
-            let (kin, sensed) = if tau == 0.0 {
-                (
-                    truth.kin,
-                    Sensed {
-                        omega_ib_body_rad_s: truth.omega_ib_body_rad_s,
-                        f_axis_mps2: truth.f_axis_mps2,
-                    },
-                )
-            } else {
-                let kin = plan.kinematics(t - tau);
-                (kin, plan.sensed_of(&kin, gyro, accel))
-            };
-            let d = six(&sensed);
-            if self.aligned {
-                self.sensed_turn_into(plan, &kin, &d, &mut out.sens_tmp);
-                for (dst, src) in out.sens_delayed.iter_mut().zip(&out.sens_tmp) {
-                    for k in (0..6).filter(|&k| same[k]) {
-                        dst[k] = src[k];
+            (c, now, None)
+        } else {
+            let truth = plan.truth(t);
+            let now = six(&Sensed {
+                omega_ib_body_rad_s: truth.omega_ib_body_rad_s,
+                f_axis_mps2: truth.f_axis_mps2,
+            });
+            let mut done = [false; 6];
+            for ch in 0..6 {
+                if done[ch] {
+                    continue;
+                }
+                let tau = theta.delay_s[ch];
+                let same: [bool; 6] = std::array::from_fn(|k| !done[k] && theta.delay_s[k] == tau);
+                let gyro = same[..3].contains(&true);
+                let accel = same[3..].contains(&true);
+                let (kin, sensed) = if tau == 0.0 {
+                    (
+                        truth.kin,
+                        Sensed {
+                            omega_ib_body_rad_s: truth.omega_ib_body_rad_s,
+                            f_axis_mps2: truth.f_axis_mps2,
+                        },
+                    )
+                } else {
+                    let kin = plan.kinematics(t - tau);
+                    (kin, plan.sensed_of(&kin, gyro, accel))
+                };
+                let d = six(&sensed);
+                if self.aligned {
+                    self.sensed_turn_into(plan, &kin, &d, &mut out.sens_tmp);
+                    for (dst, src) in out.sens_delayed.iter_mut().zip(&out.sens_tmp) {
+                        for k in (0..6).filter(|&k| same[k]) {
+                            dst[k] = src[k];
+                        }
                     }
                 }
+                // The time derivative, analytically where the plan has it, else a central
+                // difference over `DERIVATIVE_STEP_S`.
+                let r = if !self.delays {
+                    [0.0; 6]
+                } else if let Some(r) = plan.sensed_rate_of(&kin, &sensed, gyro, accel) {
+                    six(&r)
+                } else {
+                    let hi = six(&plan.sensed(t - tau + 0.5 * DERIVATIVE_STEP_S, gyro, accel));
+                    let lo = six(&plan.sensed(t - tau - 0.5 * DERIVATIVE_STEP_S, gyro, accel));
+                    std::array::from_fn(|k| (hi[k] - lo[k]) / DERIVATIVE_STEP_S)
+                };
+                for k in (0..6).filter(|&k| same[k]) {
+                    delayed[k] = d[k];
+                    rate[k] = r[k];
+                    done[k] = true;
+                }
             }
-            // The time derivative, analytically where the plan has it, else a central
-            // difference over `DERIVATIVE_STEP_S`.
-            let r = if !self.delays {
-                [0.0; 6]
-            } else if let Some(r) = plan.sensed_rate_of(&kin, &sensed, gyro, accel) {
-                six(&r)
-            } else {
-                let hi = six(&plan.sensed(t - tau + 0.5 * DERIVATIVE_STEP_S, gyro, accel));
-                let lo = six(&plan.sensed(t - tau - 0.5 * DERIVATIVE_STEP_S, gyro, accel));
-                std::array::from_fn(|k| (hi[k] - lo[k]) / DERIVATIVE_STEP_S)
-            };
-            for k in (0..6).filter(|&k| same[k]) {
-                delayed[k] = d[k];
-                rate[k] = r[k];
-                done[k] = true;
-            }
-        }
+            (truth.kin.nav_from_body, now, Some(truth))
+        };
         let u = &mut out.u;
         let up = &mut out.df_up;
         // The errors in body axes: gyro 0..3, accelerometer 3..6; the sensor matrix
@@ -306,7 +343,9 @@ impl Model<'_> {
         });
         let nu_b = Vector3::new(err[0], err[1], err[2]);
         let df_b = Vector3::new(err[3], err[4], err[5]);
-        if self.aligned {
+        if self.aligned
+            && let Some(truth) = &truth
+        {
             self.turns_into(&truth.kin, &mut out.turns);
             self.sensed_turn_into(plan, &truth.kin, &now, &mut out.sens_now);
         }
