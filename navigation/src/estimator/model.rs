@@ -681,77 +681,90 @@ pub(super) fn pass(
             model.inputs_into(t1 - 0.5 * h, theta, &mut um, &mut blocks);
             model.inputs_into(t1, theta, &mut u1, &mut blocks);
             first_order_step(lti, &x, [&u0.u, &um.u, &u1.u], &mut next);
-            // The second-order terms of the predicted errors themselves, each input
-            // with the attitude error at its own time: at the step's start, at its end
-            // as the first-order step predicts it, and their mean in the middle (the
-            // attitude error moves by `nu h`, 2e-7 rad a step at 30 deg/s and 300 ppm;
-            // taken at the start, `psi x (psi x g)` would be off by 2e-9 m/s² a step).
-            let psi_at =
-                |m: &DMatrix<f64>, col: usize| Vector3::new(m[(4, col)], m[(5, col)], m[(6, col)]);
-            let (psi0, psi1) = (psi_at(&x, 0), psi_at(&next, 0));
-            let psim = 0.5 * (psi0 + psi1);
-            let (th0, th1) = (
-                kin.position_angle_rad(&x, 0),
-                kin.position_angle_rad(&next, 0),
-            );
-            let thm = 0.5 * (th0 + th1);
-            let extra = lti.b0 * second_order(&u0, &psi0, &th0, g)
-                + lti.bm * second_order(&um, &psim, &thm, g)
-                + lti.b1 * second_order(&u1, &psi1, &th1, g);
-            for r in 0..N_STATE {
-                next[(r, 0)] += extra[r];
-            }
-            // The position error's own second-order kinematics (docs/physics.md#model-fit):
-            // the navigation moves in longitude at its own latitude's radius; and the
-            // computed frame turns at the transport rate of the velocity error,
-            // `rho = [-dv_N / R_N, dv_E / R_E, dv_E tan(lat) / R_E]`, which adds
-            // `-rho x dv` to the velocity and `-rho x psi` to the attitude error.
-            let (dve, dvn, drn) = (x[(2, 0)], x[(3, 0)], x[(1, 0)]);
-            let rho = kin.transport_rate_rad_s(dve, dvn);
-            for col in 0..=model.params.len() {
-                let psi_c = psi_at(&x, col);
-                let (d, dv, dpsi) = if col == 0 {
-                    (
-                        (dve * drn, dvn * drn),
-                        (rho.z * dvn, -rho.z * dve),
-                        -rho.cross(&psi_c),
-                    )
-                } else {
-                    let (e, n) = (x[(2, col)], x[(3, col)]);
-                    let drho = kin.transport_rate_rad_s(e, n);
-                    (
-                        (dve * x[(1, col)] + drn * e, dvn * x[(1, col)] + drn * n),
-                        (drho.z * dvn + rho.z * n, -drho.z * dve - rho.z * e),
-                        -drho.cross(&psi0) - rho.cross(&psi_c),
-                    )
+            // Every second-order term below, and its derivative along each parameter,
+            // is a product with the predicted errors or the sensor errors: where both
+            // are exactly zero (a design's prediction, without a record or errors)
+            // they are exactly zero and are not computed.
+            let zero = |m: &DMatrix<f64>| m.column(0).iter().all(|v| *v == 0.0);
+            let second_order_zero = zero(&x)
+                && zero(&next)
+                && [&u0, &um, &u1]
+                    .iter()
+                    .all(|i| i.df_up[0] == 0.0 && zero(&i.u));
+            if !second_order_zero {
+                // The second-order terms of the predicted errors themselves, each input
+                // with the attitude error at its own time: at the step's start, at its end
+                // as the first-order step predicts it, and their mean in the middle (the
+                // attitude error moves by `nu h`, 2e-7 rad a step at 30 deg/s and 300 ppm;
+                // taken at the start, `psi x (psi x g)` would be off by 2e-9 m/s² a step).
+                let psi_at = |m: &DMatrix<f64>, col: usize| {
+                    Vector3::new(m[(4, col)], m[(5, col)], m[(6, col)])
                 };
-                next[(0, col)] += h * kin.east * d.0;
-                next[(1, col)] += h * kin.north * d.1;
-                next[(2, col)] += h * dv.0;
-                next[(3, col)] += h * dv.1;
-                for r in 0..3 {
-                    next[(4 + r, col)] += h * dpsi[r];
-                }
-            }
-            // The second-order terms' derivative along every parameter: through the
-            // attitude error it moves (`dpsi`, the column's own) and through the sensor
-            // errors it moves (the inputs' column). Without it a combination seen only
-            // at second order (a scale factor common to the three accelerometers puts
-            // its error on the vertical, which reaches the horizontal channels only
-            // through `psi`) would look unobservable while the prediction carries it.
-            for j in 0..model.params.len() {
-                let (d0, d1) = (psi_at(&x, 1 + j), psi_at(&next, 1 + j));
-                let dm = 0.5 * (d0 + d1);
-                let (e0, e1) = (
-                    kin.position_angle_rad(&x, 1 + j),
-                    kin.position_angle_rad(&next, 1 + j),
+                let (psi0, psi1) = (psi_at(&x, 0), psi_at(&next, 0));
+                let psim = 0.5 * (psi0 + psi1);
+                let (th0, th1) = (
+                    kin.position_angle_rad(&x, 0),
+                    kin.position_angle_rad(&next, 0),
                 );
-                let em = 0.5 * (e0 + e1);
-                let d = lti.b0 * second_order_along(&u0, 1 + j, (&psi0, &d0), (&th0, &e0), g)
-                    + lti.bm * second_order_along(&um, 1 + j, (&psim, &dm), (&thm, &em), g)
-                    + lti.b1 * second_order_along(&u1, 1 + j, (&psi1, &d1), (&th1, &e1), g);
+                let thm = 0.5 * (th0 + th1);
+                let extra = lti.b0 * second_order(&u0, &psi0, &th0, g)
+                    + lti.bm * second_order(&um, &psim, &thm, g)
+                    + lti.b1 * second_order(&u1, &psi1, &th1, g);
                 for r in 0..N_STATE {
-                    next[(r, 1 + j)] += d[r];
+                    next[(r, 0)] += extra[r];
+                }
+                // The position error's own second-order kinematics (docs/physics.md#model-fit):
+                // the navigation moves in longitude at its own latitude's radius; and the
+                // computed frame turns at the transport rate of the velocity error,
+                // `rho = [-dv_N / R_N, dv_E / R_E, dv_E tan(lat) / R_E]`, which adds
+                // `-rho x dv` to the velocity and `-rho x psi` to the attitude error.
+                let (dve, dvn, drn) = (x[(2, 0)], x[(3, 0)], x[(1, 0)]);
+                let rho = kin.transport_rate_rad_s(dve, dvn);
+                for col in 0..=model.params.len() {
+                    let psi_c = psi_at(&x, col);
+                    let (d, dv, dpsi) = if col == 0 {
+                        (
+                            (dve * drn, dvn * drn),
+                            (rho.z * dvn, -rho.z * dve),
+                            -rho.cross(&psi_c),
+                        )
+                    } else {
+                        let (e, n) = (x[(2, col)], x[(3, col)]);
+                        let drho = kin.transport_rate_rad_s(e, n);
+                        (
+                            (dve * x[(1, col)] + drn * e, dvn * x[(1, col)] + drn * n),
+                            (drho.z * dvn + rho.z * n, -drho.z * dve - rho.z * e),
+                            -drho.cross(&psi0) - rho.cross(&psi_c),
+                        )
+                    };
+                    next[(0, col)] += h * kin.east * d.0;
+                    next[(1, col)] += h * kin.north * d.1;
+                    next[(2, col)] += h * dv.0;
+                    next[(3, col)] += h * dv.1;
+                    for r in 0..3 {
+                        next[(4 + r, col)] += h * dpsi[r];
+                    }
+                }
+                // The second-order terms' derivative along every parameter: through the
+                // attitude error it moves (`dpsi`, the column's own) and through the sensor
+                // errors it moves (the inputs' column). Without it a combination seen only
+                // at second order (a scale factor common to the three accelerometers puts
+                // its error on the vertical, which reaches the horizontal channels only
+                // through `psi`) would look unobservable while the prediction carries it.
+                for j in 0..model.params.len() {
+                    let (d0, d1) = (psi_at(&x, 1 + j), psi_at(&next, 1 + j));
+                    let dm = 0.5 * (d0 + d1);
+                    let (e0, e1) = (
+                        kin.position_angle_rad(&x, 1 + j),
+                        kin.position_angle_rad(&next, 1 + j),
+                    );
+                    let em = 0.5 * (e0 + e1);
+                    let d = lti.b0 * second_order_along(&u0, 1 + j, (&psi0, &d0), (&th0, &e0), g)
+                        + lti.bm * second_order_along(&um, 1 + j, (&psim, &dm), (&thm, &em), g)
+                        + lti.b1 * second_order_along(&u1, 1 + j, (&psi1, &d1), (&th1, &e1), g);
+                    for r in 0..N_STATE {
+                        next[(r, 1 + j)] += d[r];
+                    }
                 }
             }
             std::mem::swap(&mut x, &mut next);
