@@ -114,27 +114,25 @@ struct Block {
     /// `c'_0 = 2 c_0` (the integral of `T_n` is `T_{n+1}/2(n+1) - T_{n-1}/2(n-1)`,
     /// of `T_0` it is `T_1`), and `b_0 = 0`.
     anti: [[f64; 6]; MAX_NODES + 1],
-    /// Per delay group, `S` at the end of the latest sample's window (its index, and
-    /// the value per channel): the start of the next one's, the same number computed
-    /// from the same time.
-    edges: [(u64, [f64; 6]); 6],
+    /// `S` at the end of the latest sample's windows (its index, and the value per
+    /// channel at that channel's delayed time): the start of the next one's, the same
+    /// number computed from the same time.
+    edge: (u64, [f64; 6]),
 }
 
 impl Block {
-    /// `S(x)` of the channels asked for (Clenshaw's recurrence).
+    /// `S(x_c)` of every channel `c` at its own `x_c` (Clenshaw's recurrence, the six
+    /// independent recurrences stepped together: each lane's arithmetic is the
+    /// one-channel recurrence's, in the same order).
     #[inline]
-    fn antiderivative(&self, x: f64, channels: &[bool; 6]) -> [f64; 6] {
-        let mut out = [0.0; 6];
-        for (c, used) in channels.iter().enumerate() {
-            if *used {
-                let (mut u1, mut u2) = (0.0, 0.0);
-                for b in self.anti[1..self.terms].iter().rev() {
-                    (u1, u2) = (b[c] + 2.0 * x * u1 - u2, u1);
-                }
-                out[c] = self.anti[0][c] + x * u1 - u2;
+    fn antiderivative(&self, x: &[f64; 6]) -> [f64; 6] {
+        let (mut u1, mut u2) = ([0.0; 6], [0.0; 6]);
+        for b in self.anti[1..self.terms].iter().rev() {
+            for c in 0..6 {
+                (u1[c], u2[c]) = (b[c] + 2.0 * x[c] * u1[c] - u2[c], u1[c]);
             }
         }
-        out
+        std::array::from_fn(|c| self.anti[0][c] + x[c] * u1[c] - u2[c])
     }
 }
 
@@ -158,6 +156,8 @@ pub struct Imu {
     h_s: f64,
     next_index: u64,
     groups: Vec<DelayGroup>,
+    /// Each channel's delay (gyro 1-3, accel 1-3), s: its group's.
+    channel_delay_s: [f64; 6],
     min_delay_s: f64,
     max_delay_s: f64,
     accel_centres_body_m: [Vector3<f64>; 3],
@@ -197,7 +197,14 @@ impl Imu {
         let table = &plan.table;
         let groups = delay_groups(params.delays.gyro_delay_ns, params.delays.accel_delay_ns);
         let delays = groups.iter().map(|g| g.delay_s);
+        let channel_delay_s = std::array::from_fn(|c| {
+            groups
+                .iter()
+                .find(|g| g.channels[c])
+                .map_or(0.0, |g| g.delay_s)
+        });
         Self {
+            channel_delay_s,
             min_delay_s: delays.clone().fold(f64::INFINITY, f64::min),
             max_delay_s: delays.fold(f64::NEG_INFINITY, f64::max),
             groups,
@@ -369,7 +376,7 @@ impl Imu {
             mid_s,
             half_s,
             anti,
-            edges: [(u64::MAX, [0.0; 6]); 6],
+            edge: (u64::MAX, [0.0; 6]),
         })
     }
 
@@ -383,20 +390,13 @@ impl Imu {
         }
         let blk = cache.as_mut().and_then(|(_, blk)| blk.as_mut())?;
         let to_x = |t: f64| (t - blk.mid_s) / blk.half_s;
-        let mut out = [0.0; 6];
-        for (g, grp) in self.groups.iter().enumerate() {
-            let start = match blk.edges[g] {
-                (i, s) if i == k - 1 => s,
-                _ => blk.antiderivative(to_x(t0 - grp.delay_s), &grp.channels),
-            };
-            let end = blk.antiderivative(to_x(t1 - grp.delay_s), &grp.channels);
-            blk.edges[g] = (k, end);
-            for (c, used) in grp.channels.iter().enumerate() {
-                if *used {
-                    out[c] = blk.half_s * (end[c] - start[c]);
-                }
-            }
-        }
+        let start = match blk.edge {
+            (i, s) if i == k - 1 => s,
+            _ => blk.antiderivative(&self.channel_delay_s.map(|d| to_x(t0 - d))),
+        };
+        let end = blk.antiderivative(&self.channel_delay_s.map(|d| to_x(t1 - d)));
+        blk.edge = (k, end);
+        let out: [f64; 6] = std::array::from_fn(|c| blk.half_s * (end[c] - start[c]));
         Some(Increments {
             dtheta_body_rad: Vector3::new(out[0], out[1], out[2]),
             dv_body_mps: Vector3::new(out[3], out[4], out[5]),
