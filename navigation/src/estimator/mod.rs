@@ -1074,10 +1074,11 @@ mod tests {
                     "{name}: nav_from_body at {t}: {c} against {}",
                     truth.kin.nav_from_body
                 );
+                let (values, rates) = block.delayed(t, &theta.delay_s);
                 for ch in 0..6 {
                     let td = t - theta.delay_s[ch];
                     let (value, rate) = exact(td, ch);
-                    let (v, r) = block.at(td, ch);
+                    let (v, r) = (values[ch], rates[ch]);
                     // The amplitudes on the block: the largest magnitudes over 40
                     // intervals either side of `td`, which hold the block's span (32
                     // intervals and the delays' spread of 1.7 ms), of the channel's

@@ -141,18 +141,23 @@ impl Interpolant {
         )
     }
 
-    /// Channel `ch`'s value and time rate at `t` (Clenshaw's recurrence).
+    /// The six values and their time rates, each channel `ch` at `t - delay_s[ch]`
+    /// (Clenshaw's recurrence, the twelve recurrences stepped together: each lane's
+    /// arithmetic is the one-channel recurrence's, in the same order, so a zero delay
+    /// gives [`Self::now`]'s numbers).
     #[inline]
-    pub(super) fn at(&self, t: f64, ch: usize) -> (f64, f64) {
-        let x = (t - self.mid) / self.half;
-        let (mut a1, mut a2, mut b1, mut b2) = (0.0, 0.0, 0.0, 0.0);
+    pub(super) fn delayed(&self, t: f64, delay_s: &[f64; 6]) -> ([f64; 6], [f64; 6]) {
+        let x: [f64; 6] = delay_s.map(|tau| (t - tau - self.mid) / self.half);
+        let (mut a1, mut a2, mut b1, mut b2) = ([0.0; 6], [0.0; 6], [0.0; 6], [0.0; 6]);
         for c in self.coef[1..self.terms].iter().rev() {
-            (a1, a2) = (c[ch] + 2.0 * x * a1 - a2, a1);
-            (b1, b2) = (c[6 + ch] + 2.0 * x * b1 - b2, b1);
+            for ch in 0..6 {
+                (a1[ch], a2[ch]) = (c[ch] + 2.0 * x[ch] * a1[ch] - a2[ch], a1[ch]);
+                (b1[ch], b2[ch]) = (c[6 + ch] + 2.0 * x[ch] * b1[ch] - b2[ch], b1[ch]);
+            }
         }
         (
-            self.coef[0][ch] + x * a1 - a2,
-            self.coef[0][6 + ch] + x * b1 - b2,
+            std::array::from_fn(|ch| self.coef[0][ch] + x[ch] * a1[ch] - a2[ch]),
+            std::array::from_fn(|ch| self.coef[0][6 + ch] + x[ch] * b1[ch] - b2[ch]),
         )
     }
 }
@@ -269,12 +274,11 @@ impl Model<'_> {
         };
         let (c, now, truth) = if let Some(block) = block {
             let (now, now_rate, c) = block.now(t);
-            for ch in 0..6 {
-                (delayed[ch], rate[ch]) = match theta.delay_s[ch] {
-                    0.0 => (now[ch], now_rate[ch]),
-                    tau => block.at(t - tau, ch),
-                };
-            }
+            (delayed, rate) = if theta.delay_s == [0.0; 6] {
+                (now, now_rate)
+            } else {
+                block.delayed(t, &theta.delay_s)
+            };
             (c, now, None)
         } else {
             let truth = plan.truth(t);
