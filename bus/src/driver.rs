@@ -161,7 +161,8 @@ impl ByteGate {
 /// A subscription's queue on the driver's side; dropped, it lets a waiting callback go.
 struct SubQueue {
     id: Id,
-    rx: Receiver<Sample>,
+    /// Each sample with the time its callback ran (Unix ns).
+    rx: Receiver<(Sample, i64)>,
     gate: Arc<ByteGate>,
 }
 
@@ -300,7 +301,7 @@ impl Driver {
                         if !gate.acquire(n) {
                             return; // the driver is gone
                         }
-                        if queue.send(sample).is_ok() {
+                        if queue.send((sample, crate::unix_now_ns())).is_ok() {
                             wake.notify_one();
                         } else {
                             gate.release(n);
@@ -389,7 +390,9 @@ impl Driver {
                 if !core.accepts(*sub) {
                     break;
                 }
-                let Ok(s) = q.rx.try_recv() else { break };
+                let Ok((s, received_ns)) = q.rx.try_recv() else {
+                    break;
+                };
                 // The chunk's last: more may wait behind it.
                 more |= i + 1 == FEED_CHUNK;
                 q.gate.release(s.payload().len());
@@ -401,6 +404,7 @@ impl Driver {
                     key: s.key_expr().as_str(),
                     payload: &payload,
                     source: source.as_deref(),
+                    received_unix_ns: Some(received_ns),
                 };
                 core.handle(self.now(), event);
             }
@@ -424,6 +428,7 @@ impl Driver {
                     key,
                     payload: &payload,
                     source: source.as_deref(),
+                    received_unix_ns: None,
                 };
                 core.handle(self.now(), event);
             }

@@ -622,6 +622,7 @@ impl Core for EvalCore {
                 key,
                 payload,
                 source,
+                ..
             } => {
                 let msg = Msg {
                     key,

@@ -519,6 +519,7 @@ impl Core for ImuCore {
                 key,
                 payload,
                 source,
+                ..
             } => self.flow.on_report(key, payload, source, &self.tokens),
             Event::Matched {
                 publisher: PUB_BATCH,
@@ -529,6 +530,7 @@ impl Core for ImuCore {
                 key,
                 payload,
                 source,
+                ..
             } => self.on_plan_message(
                 now,
                 &Msg {

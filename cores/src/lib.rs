@@ -151,6 +151,10 @@ pub enum Event<'a> {
         payload: &'a [u8],
         /// The source id it carries (its attachment), when it has one.
         source: Option<&'a [u8]>,
+        /// When the transport handed it to this process (the subscription's callback),
+        /// Unix ns: before it waited in the driver's queue for the core. `None` where
+        /// nothing stamped it.
+        received_unix_ns: Option<i64>,
     },
     /// Messages a [`SubKind::Inbox`] subscription dropped (its inbox stayed full).
     Dropped { sub: Id, n: u64 },

@@ -128,6 +128,16 @@ enum Phase {
     Draining(Duration),
 }
 
+/// A realtime run's sample latencies: from each sample's wall-clock instant (the plan's
+/// start plus its nominal time) to the transport handing its batch to this process, and
+/// to its batch reaching the navigator (after the driver's queue; for a batch held until
+/// the plan reached it, when it was released).
+struct Latencies {
+    start_ns: i64,
+    received: LatencyHistogram,
+    navigated: LatencyHistogram,
+}
+
 /// The navigator's run.
 pub struct NavCore {
     cfg: NavConfig,
@@ -139,9 +149,8 @@ pub struct NavCore {
     rules: Option<StreamEnd>,
     end: Option<End>,
     nav: Option<NavSession>,
-    /// Realtime pacing: the plan's wall-clock start (Unix ns) and the samples'
-    /// latencies from their instants to their arrival here.
-    latency: Option<(i64, LatencyHistogram)>,
+    /// Realtime pacing: the samples' latencies from their instants.
+    latency: Option<Latencies>,
     /// Series points handed out or published so far (when they stay in the session).
     published: usize,
     live: bool,
@@ -204,7 +213,11 @@ impl NavCore {
         }
         let m = self.pipeline.first.clone().expect("just taken");
         if m.pacing == v1::Pacing::Realtime as i32 && m.start_unix_ns > 0 {
-            self.latency = Some((m.start_unix_ns, LatencyHistogram::default()));
+            self.latency = Some(Latencies {
+                start_ns: m.start_unix_ns,
+                navigated: LatencyHistogram::default(),
+                received: LatencyHistogram::default(),
+            });
         }
         let s = Duration::from_secs_f64;
         self.rules = Some(StreamEnd::new(
@@ -217,19 +230,20 @@ impl NavCore {
     }
 
     /// A message on one of the streams while a plan is known.
-    fn on_stream(&mut self, now: Now, sub: Id, msg: &Msg) {
+    fn on_stream(&mut self, now: Now, sub: Id, msg: &Msg, received_unix_ns: Option<i64>) {
         match sub {
             SUB_PLAN => {
                 let before = self.pipeline.plan().clone();
                 let nav = &mut self.nav;
                 let released = self.pipeline.on_plan(msg, |p| extend(nav, p, &before));
+                // Held until the plan reached them: usable from now on.
                 for b in &released {
-                    self.navigate(b, now.unix_ns);
+                    self.navigate(b, now.unix_ns, now.unix_ns);
                 }
             }
             SUB_BATCH => {
                 if let Some(b) = self.pipeline.on_batch(msg, now.mono) {
-                    self.navigate(&b, now.unix_ns);
+                    self.navigate(&b, received_unix_ns.unwrap_or(now.unix_ns), now.unix_ns);
                     self.status(now);
                 }
                 self.flow.consumed(msg.payload.len());
@@ -260,12 +274,15 @@ impl NavCore {
         }
     }
 
-    /// Navigates one batch the pipeline released in order, which arrived (or was
-    /// released, when it had been held) at `arrival_ns` (Unix ns).
-    fn navigate(&mut self, batch: &ImuBatch, arrival_ns: i64) {
-        if let Some((start_ns, h)) = &mut self.latency {
+    /// Navigates one batch the pipeline released in order, which the transport handed
+    /// over at `received_ns` and which reached the navigator at `arrival_ns` (or was
+    /// released, when it had been held; Unix ns, both).
+    fn navigate(&mut self, batch: &ImuBatch, received_ns: i64, arrival_ns: i64) {
+        if let Some(l) = &mut self.latency {
             for s in &batch.samples {
-                h.record_ns(arrival_ns.saturating_sub(start_ns.saturating_add(s.t_ns)));
+                let instant_ns = l.start_ns.saturating_add(s.t_ns);
+                l.navigated.record_ns(arrival_ns.saturating_sub(instant_ns));
+                l.received.record_ns(received_ns.saturating_sub(instant_ns));
             }
         }
         let h0 = self
@@ -413,7 +430,10 @@ impl NavCore {
                 solution_problem: None,
             },
         );
-        report.stream.latency = self.latency.as_ref().and_then(|(_, h)| h.stats());
+        if let Some(l) = &self.latency {
+            report.stream.latency = l.navigated.stats();
+            report.stream.latency_at_receipt = l.received.stats();
+        }
         self.put(PUB_REPORT, report.to_wire().encode_to_vec());
         let t_end_ns = sins_core::units::s_to_ns(report.final_errors.t_s);
         let eor = v1::EndOfRun {
@@ -546,6 +566,7 @@ impl Core for NavCore {
                 key,
                 payload,
                 source,
+                ..
             } => self
                 .watch
                 .on_report(key, payload, source, &self.consumer_tokens),
@@ -554,6 +575,7 @@ impl Core for NavCore {
                 key,
                 payload,
                 source,
+                received_unix_ns,
             } => {
                 let msg = Msg {
                     key,
@@ -568,7 +590,7 @@ impl Core for NavCore {
                     Phase::Plan(_) => self
                         .pipeline
                         .count_malformed(key, &"a message before the plan"),
-                    _ => self.on_stream(now, sub, &msg),
+                    _ => self.on_stream(now, sub, &msg, received_unix_ns),
                 }
             }
             Event::Dropped { n, .. } => self.pipeline.on_truth_dropped(n),
@@ -948,6 +970,44 @@ mod tests {
         assert_eq!(out.report.stream.truth_mismatches, 0);
         assert!(out.publish_error.is_none());
         assert!(!out.series.is_empty());
+    }
+
+    #[test]
+    fn a_realtime_run_reports_latency_at_receipt_and_at_the_navigator_apart() {
+        let mut r = Run::new(config());
+        let start_ns = r.h.now.unix_ns;
+        r.plan.pacing = v1::Pacing::Realtime as i32;
+        r.plan.start_unix_ns = start_ns;
+        r.plan();
+        r.truth();
+        // Each batch of ten 10 ms samples handed over 1 ms after its last sample's
+        // instant, and fed to the core 2 ms after that (it waited in the driver's queue).
+        for i in 0..10 {
+            let last_ns = start_ns + (10 * i + 10) * 10_000_000;
+            let fed_ns = last_ns + 3_000_000;
+            r.h.advance(Duration::from_nanos((fed_ns - r.h.now.unix_ns) as u64));
+            let (key, b) = (r.k.imu_batch(), r.batches[i as usize].clone());
+            r.h.message_received_at(SUB_BATCH, &key, &b, Some(IMU), Some(fed_ns - 2_000_000));
+        }
+        r.imu_end(9, "plan complete");
+        r.table_end();
+        r.h.run_until_wait();
+        let out = r.report();
+        assert!(out.report.status.ok, "{}", out.report.status.reason);
+        let st = &out.report.stream;
+        let (nav, got) = (
+            st.latency.clone().unwrap(),
+            st.latency_at_receipt.clone().unwrap(),
+        );
+        assert_eq!((nav.samples, got.samples), (100, 100));
+        // A batch's samples are 3 to 93 ms late at the navigator, 1 to 91 ms at receipt
+        // (the histogram's buckets are 1 µs wide).
+        assert!((nav.max_us - 93_000.0).abs() <= 1.0, "{nav:?}");
+        assert!((got.max_us - 91_000.0).abs() <= 1.0, "{got:?}");
+        assert!(
+            (nav.mean_us - got.mean_us - 2_000.0).abs() <= 1.0,
+            "{nav:?} {got:?}"
+        );
     }
 
     #[test]

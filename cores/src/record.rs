@@ -312,6 +312,7 @@ mod tests {
                     key: "t/r/imu/batch",
                     payload: &[i as u8],
                     source: None,
+                    received_unix_ns: None,
                 },
             );
         }

@@ -550,6 +550,7 @@ impl Core for TableCore {
                 key,
                 payload,
                 source,
+                ..
             } => self.flow.on_report(key, payload, source, &self.tokens),
             Event::Matched { publisher, matched } => {
                 if let Some(m) = self.matched.get_mut(publisher) {

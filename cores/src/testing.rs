@@ -110,6 +110,7 @@ where
                     key: &key,
                     payload: &payload,
                     source: source.as_deref(),
+                    received_unix_ns: None,
                 },
             );
         }
@@ -225,6 +226,19 @@ where
     }
 
     pub fn message(&mut self, sub: Id, key: &str, payload: &[u8], source: Option<&[u8]>) {
+        self.message_received_at(sub, key, payload, source, None);
+    }
+
+    /// A message whose subscription's callback ran at `received_unix_ns` (Unix ns),
+    /// before the driver fed it at the clock's time.
+    pub fn message_received_at(
+        &mut self,
+        sub: Id,
+        key: &str,
+        payload: &[u8],
+        source: Option<&[u8]>,
+        received_unix_ns: Option<i64>,
+    ) {
         if !self.core.accepts(sub) {
             let source = source.map(<[u8]>::to_vec);
             self.waiting
@@ -236,6 +250,7 @@ where
             key,
             payload,
             source,
+            received_unix_ns,
         });
     }
 }

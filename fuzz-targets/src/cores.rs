@@ -272,6 +272,7 @@ pub fn check(data: &[u8]) {
                             key: &keys_of[1],
                             payload: &r.batches[i],
                             source: Src::Imu.id(),
+                            received_unix_ns: Some(now.unix_ns),
                         },
                     );
                 }
@@ -286,6 +287,7 @@ pub fn check(data: &[u8]) {
                             key,
                             payload: &r.plan_msg,
                             source: src.id(),
+                            received_unix_ns: Some(now.unix_ns),
                         },
                     );
                 }
@@ -297,6 +299,7 @@ pub fn check(data: &[u8]) {
                             key,
                             payload: &r.plan_msg,
                             source: src.id(),
+                            received_unix_ns: Some(now.unix_ns),
                         },
                     );
                 }
@@ -312,6 +315,7 @@ pub fn check(data: &[u8]) {
                             key,
                             payload: bytes,
                             source: src.id(),
+                            received_unix_ns: Some(now.unix_ns),
                         },
                     );
                 }
@@ -323,6 +327,7 @@ pub fn check(data: &[u8]) {
                             key,
                             payload: bytes,
                             source: src.id(),
+                            received_unix_ns: Some(now.unix_ns),
                         },
                     );
                 }

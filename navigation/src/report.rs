@@ -287,6 +287,12 @@ pub struct StreamStats {
     /// plan's start plus its nominal time) to its arrival in the navigator.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub latency: Option<crate::latency::LatencyStats>,
+    /// Realtime pacing only: the same from each sample's instant to the moment the
+    /// transport handed its batch to the navigator's process (its subscription's
+    /// callback), before the process's own queue: `latency` less this is the time a
+    /// batch waited inside the navigator's process.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub latency_at_receipt: Option<crate::latency::LatencyStats>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

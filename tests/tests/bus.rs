@@ -43,13 +43,22 @@ mod driver {
                 tick: None,
             }
         }
-        fn handle(&mut self, _now: Now, e: Event<'_>) {
+        fn handle(&mut self, now: Now, e: Event<'_>) {
             match e {
                 Event::Matched { matched, .. } => self.matched = matched,
                 Event::Message {
-                    payload, source, ..
+                    payload,
+                    source,
+                    received_unix_ns,
+                    ..
                 } => {
                     assert_eq!(source, Some(&b"me"[..]));
+                    // Stamped in the subscription's callback, before the driver fed it.
+                    assert!(
+                        received_unix_ns.is_some_and(|r| r > 0 && r <= now.unix_ns),
+                        "received at {received_unix_ns:?}, fed at {}",
+                        now.unix_ns
+                    );
                     self.got
                         .push(u64::from_le_bytes(payload.try_into().unwrap()));
                 }

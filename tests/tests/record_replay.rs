@@ -65,6 +65,7 @@ fn physics(r: &serde_json::Value) -> serde_json::Value {
     // replay at full speed delivers them long after the recorded run's instants).
     stream.as_object_mut().unwrap().remove("received_rate_hz");
     stream.as_object_mut().unwrap().remove("latency");
+    stream.as_object_mut().unwrap().remove("latency_at_receipt");
     // Identities, not results: a replay's streams come from the replay's session.
     stream.as_object_mut().unwrap().remove("imu_session");
     stream.as_object_mut().unwrap().remove("table_session");

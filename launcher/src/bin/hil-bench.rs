@@ -3,7 +3,8 @@
 //! 2 kHz with batches of one sample through table-sim, imu-emu and nav-client, and a
 //! foreign subscriber in this process on the same bus: for every sample, the time from
 //! its wall-clock instant (the plan's start plus its nominal time) to its arrival in
-//! nav-client (from its report) and here; the received rate against the nominal one.
+//! nav-client's navigator and at nav-client's subscription callback before that (both
+//! from its report), and here; the received rate against the nominal one.
 //!
 //! Before the run, the floor this machine gives such a stream: raw Zenoh, one message of
 //! a one-sample batch's size put at each instant with the same pacing and flags as
@@ -48,6 +49,8 @@ struct Figures {
     batch_samples: u32,
     raw_zenoh: Option<LatencyStats>,
     nav_client: Option<LatencyStats>,
+    /// nav-client's at its subscription's callback, before its own queue.
+    nav_client_at_receipt: Option<LatencyStats>,
     foreign_subscriber: Option<LatencyStats>,
     samples: u64,
     lost: u64,
@@ -319,6 +322,7 @@ async fn main() -> Result<()> {
         (rate / f64::from(cli.rate_hz) - 1.0) * 100.0
     );
     print("nav-client", &r.stream.latency);
+    print("  at its receipt", &r.stream.latency_at_receipt);
     let foreign = here.lock().unwrap_or_else(|e| e.into_inner()).stats();
     print("foreign subscriber", &foreign);
     if let Some(path) = &cli.json {
@@ -327,6 +331,7 @@ async fn main() -> Result<()> {
             batch_samples: cli.batch_samples,
             raw_zenoh: raw,
             nav_client: r.stream.latency.clone(),
+            nav_client_at_receipt: r.stream.latency_at_receipt.clone(),
             foreign_subscriber: foreign.clone(),
             samples: r.imu.samples,
             lost: r.imu.lost,
