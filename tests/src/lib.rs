@@ -288,20 +288,26 @@ pub fn service(name: &str, scenario: &Path, run_id: &str) -> Command {
     cmd
 }
 
+/// A peer session's arguments for the run `run_id` whose services listen on `ports`
+/// (as a test's own subscriber or publisher beside them joins it), without a run key.
+pub fn peer_bus(ports: &[u16; 3], run_id: &str) -> sinsbench_bus::BusArgs {
+    sinsbench_bus::BusArgs {
+        auth_key: None,
+        connect: ports.iter().map(|p| format!("tcp/127.0.0.1:{p}")).collect(),
+        listen: vec!["tcp/127.0.0.1:0".into()],
+        zenoh_config: None,
+        mode: "peer".into(),
+        prefix: "sinsbench".into(),
+        run_id: run_id.into(),
+    }
+}
+
 /// Waits (at most 20 s) until nav-client says, on `ack/nav-client`, that it has taken
 /// `batches` batches of the run on `ports`; returns how many it has.
 pub fn wait_for_batches(ports: &[u16; 3], run_id: &str, batches: u64) -> u64 {
     let rt = tokio::runtime::Runtime::new().unwrap();
     rt.block_on(async {
-        let bus = sinsbench_bus::BusArgs {
-            auth_key: None,
-            connect: ports.iter().map(|p| format!("tcp/127.0.0.1:{p}")).collect(),
-            listen: vec!["tcp/127.0.0.1:0".into()],
-            zenoh_config: None,
-            mode: "peer".into(),
-            prefix: "sinsbench".into(),
-            run_id: run_id.into(),
-        };
+        let bus = peer_bus(ports, run_id);
         let k = bus.keys().unwrap();
         let s = bus.open().await.unwrap();
         let t0 = std::time::Instant::now();

@@ -1,7 +1,7 @@
 //! The three services as separate processes over Zenoh on localhost.
 
 use sinsbench_tests::{
-    bin_dir, report, root, start_services, temp_dir, wait_bounded, write_scenario,
+    bin_dir, peer_bus, report, root, start_services, temp_dir, wait_bounded, write_scenario,
 };
 use std::f64::consts::TAU;
 use std::path::Path;
@@ -187,15 +187,7 @@ fn a_realtime_imu_that_falls_behind_catches_up_without_losing_samples() {
     let _watchers: Vec<_> = (0..3)
         .map(|_| {
             rt.block_on(async {
-                let bus = sinsbench_bus::BusArgs {
-                    auth_key: None,
-                    connect: ports.iter().map(|p| format!("tcp/127.0.0.1:{p}")).collect(),
-                    listen: vec!["tcp/127.0.0.1:0".into()],
-                    zenoh_config: None,
-                    mode: "peer".into(),
-                    prefix: "sinsbench".into(),
-                    run_id: "e2e-rt-stall".into(),
-                };
+                let bus = peer_bus(&ports, "e2e-rt-stall");
                 let keys = bus.keys().unwrap();
                 let s = bus.open().await.unwrap();
                 let sub = s
@@ -291,15 +283,7 @@ fn foreign_and_malformed_messages_on_our_keys_are_counted_and_dropped() {
     let (mut procs, ports) = start_services(&sc, &dir, "e2e-foreign");
     let rt = tokio::runtime::Runtime::new().unwrap();
     let sent = rt.block_on(async {
-        let bus = sinsbench_bus::BusArgs {
-            auth_key: None,
-            connect: ports.iter().map(|p| format!("tcp/127.0.0.1:{p}")).collect(),
-            listen: vec!["tcp/127.0.0.1:0".into()],
-            zenoh_config: None,
-            mode: "peer".into(),
-            prefix: "sinsbench".into(),
-            run_id: "e2e-foreign".into(),
-        };
+        let bus = peer_bus(&ports, "e2e-foreign");
         let keys = bus.keys().unwrap();
         let s = bus.open().await.unwrap();
         tokio::time::sleep(Duration::from_millis(1200)).await;

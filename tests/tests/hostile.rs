@@ -7,8 +7,8 @@
 use prost::Message;
 use sinsbench_proto::v1;
 use sinsbench_tests::{
-    bin_dir, free_port, report, start_services, start_services_on, temp_dir, wait_bounded,
-    write_scenario,
+    bin_dir, free_port, peer_bus, report, start_services, start_services_on, temp_dir,
+    wait_bounded, write_scenario,
 };
 use std::path::Path;
 use std::process::Command;
@@ -71,7 +71,7 @@ async fn attacker(
     run_id: &str,
     peers: &[&str],
 ) -> (zenoh::Session, sinsbench_bus::Keys) {
-    let bus = bus(ports, run_id);
+    let bus = peer_bus(ports, run_id);
     let keys = bus.keys().unwrap();
     let s = bus.open().await.unwrap();
     let (_stop, never) = tokio::sync::watch::channel(false);
@@ -79,18 +79,6 @@ async fn attacker(
         .await
         .expect("the services reachable from the attacker's session");
     (s, keys)
-}
-
-fn bus(ports: &[u16; 3], run_id: &str) -> sinsbench_bus::BusArgs {
-    sinsbench_bus::BusArgs {
-        auth_key: None,
-        connect: ports.iter().map(|p| format!("tcp/127.0.0.1:{p}")).collect(),
-        listen: vec!["tcp/127.0.0.1:0".into()],
-        zenoh_config: None,
-        mode: "peer".into(),
-        prefix: "sinsbench".into(),
-        run_id: run_id.into(),
-    }
 }
 
 /// A forged copy of a real batch: `edit` changes it; `as_imu` puts the real IMU's
@@ -130,7 +118,7 @@ fn run_attacked_with(
     let t0 = Instant::now();
     let rt = tokio::runtime::Runtime::new().unwrap();
     rt.block_on(async {
-        let bus = bus(&ports, run_id);
+        let bus = peer_bus(&ports, run_id);
         let keys = bus.keys().unwrap();
         let s = bus.open().await.unwrap();
         // Peers do not relay (peer mode, no gossip): a forgery reaches nav-client only
@@ -819,7 +807,7 @@ fn forged_stream_positions_from_a_foreign_session_are_ignored() {
     let forger_port = sinsbench_tests::free_port();
     let rt = tokio::runtime::Runtime::new().unwrap();
     let (session, queryable, token) = rt.block_on(async {
-        let mut b = bus(&[forger_port; 3], run_id);
+        let mut b = peer_bus(&[forger_port; 3], run_id);
         b.connect.clear();
         b.listen = vec![format!("tcp/127.0.0.1:{forger_port}")];
         let keys = b.keys().unwrap();
@@ -900,7 +888,7 @@ fn with_a_run_key_forged_positions_under_a_copied_consumer_id_are_ignored() {
     ];
     let keyed = run_key_args(&dir, true);
     let rt = tokio::runtime::Runtime::new().unwrap();
-    let mut b = bus(&[forger_port; 3], run_id);
+    let mut b = peer_bus(&[forger_port; 3], run_id);
     b.connect.clear();
     b.listen = vec![format!("tcp/127.0.0.1:{forger_port}")];
     let keys = b.keys().unwrap();
@@ -1169,7 +1157,7 @@ fn a_subscriber_that_never_reads_cannot_hold_a_fast_run() {
         let bus = sinsbench_bus::BusArgs {
             connect: Vec::new(),
             listen: vec![format!("tcp/127.0.0.1:{peer_port}")],
-            ..bus(&[0, 0, 0], run_id)
+            ..peer_bus(&[0, 0, 0], run_id)
         };
         let keys = bus.keys().unwrap();
         let s = bus.open().await.unwrap();
@@ -1229,7 +1217,7 @@ fn a_required_consumer_that_stops_taking_the_stream_is_named_in_the_verdict() {
         let bus = sinsbench_bus::BusArgs {
             connect: Vec::new(),
             listen: vec![format!("tcp/127.0.0.1:{peer_port}")],
-            ..bus(&[0, 0, 0], run_id)
+            ..peer_bus(&[0, 0, 0], run_id)
         };
         let keys = bus.keys().unwrap();
         let s = bus.open().await.unwrap();
