@@ -821,15 +821,16 @@ impl Scorer {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::errors::{initial_state, true_point};
     use sinsbench_imu::ImuConfig;
     use sinsbench_motion::BenchConfig;
 
     /// A 3-axis 1:2 precession between holds, six different delays at 2 kHz: the
-    /// stencils' shared span is smooth inside the precession and not around its ramps.
-    fn precession_with_six_delays() -> (Arc<Plan>, ImuParams) {
+    /// stencils' shared span is smooth inside the precession and not around its ramps
+    /// (the model fit's tests read their precession from here too).
+    pub(crate) fn precession_with_six_delays() -> (Arc<Plan>, ImuParams) {
         let plan = BenchConfig::from_toml(
             r#"
             [site]

@@ -995,47 +995,19 @@ mod tests {
     /// is the plan's own value and rate at the delayed time within the bound
     /// `sins_core::quadrature::chebyshev` guarantees (1e-13 of the signal's amplitude
     /// on the block) plus the rounding of a 12-term series (1e-14 of it), on a 1:2
-    /// precession (three axes moving, the richest content) and on the roll of
-    /// [`ROLL`], with six different delays, negative ones among them; the attitude at
+    /// precession (three axes moving, the richest content: the scorer's tests' plan)
+    /// and on the roll of [`ROLL`], with six different delays, negative ones among them; the attitude at
     /// the current time likewise; and a block is used at most of the times (the bound
     /// is met with few points there).
     #[test]
     fn delayed_channels_from_a_block_are_the_plans_own_within_the_bound() {
-        const PRECESSION: &str = r#"
-            [site]
-            latitude_deg = 55.75
-            longitude_deg = 37.62
-            height_m = 150.0
-            [table]
-            [[table.axis]]
-            direction_enu = [0.0, 0.0, 1.0]
-            max_rate_deg_s = 200.0
-            max_accel_deg_s2 = 100.0
-            [[table.axis]]
-            direction_enu = [1.0, 0.0, 0.0]
-            max_rate_deg_s = 50.0
-            max_accel_deg_s2 = 50.0
-            [[table.axis]]
-            direction_enu = [0.0, 0.0, 1.0]
-            max_rate_deg_s = 200.0
-            max_accel_deg_s2 = 100.0
-            [[plan.segment]]
-            kind = "move_to"
-            axis = 2
-            angle_deg = 30.0
-            [[plan.segment]]
-            kind = "precession"
-            outer_rate_deg_s = 36.0
-            preset = "one_to_two"
-            cone_angle_deg = 30.0
-            duration_s = 4.0
-        "#;
         let theta = Theta {
             delay_s: [-120e-6, 340e-6, 55e-6, 730e-6, -260e-6, 1410e-6],
             ..Theta::default()
         };
-        for (name, toml, rate_hz) in [("precession", PRECESSION, 1000.0), ("roll", ROLL, 500.0)] {
-            let plan = BenchConfig::from_toml(toml).unwrap().to_plan().unwrap();
+        let precession = crate::scorer::tests::precession_with_six_delays().0;
+        let roll = Arc::new(BenchConfig::from_toml(ROLL).unwrap().to_plan().unwrap());
+        for (name, plan, rate_hz) in [("precession", precession, 1000.0), ("roll", roll, 500.0)] {
             let h = 1.0 / rate_hz;
             let mut blocks = model::DelayedBlocks::new(h, &theta);
             let (mut used, mut all) = (0, 0);
@@ -1044,16 +1016,8 @@ mod tests {
             let exact = |td: f64, ch: usize| -> (f64, f64) {
                 let kin = plan.kinematics(td);
                 let s = plan.sensed_of(&kin, true, true);
-                let rate = match plan.sensed_rate_of(&kin, &s, true, true) {
-                    Some(r) => model::six(&r)[ch],
-                    None => {
-                        let d = DERIVATIVE_STEP_S;
-                        (model::six(&plan.sensed(td + 0.5 * d, true, true))[ch]
-                            - model::six(&plan.sensed(td - 0.5 * d, true, true))[ch])
-                            / d
-                    }
-                };
-                (model::six(&s)[ch], rate)
+                let rate = model::sensed_rate(&plan, &kin, &s, td, true, true);
+                (model::six(&s)[ch], rate[ch])
             };
             for j in 1..=2 * n {
                 let t = 0.5 * h * j as f64;

@@ -86,6 +86,25 @@ impl Inputs {
     }
 }
 
+/// The time rate of the sensed values `sensed` (gyros, then accelerometers) at `t_s`,
+/// whose kinematics are `kin`: analytically where the plan has it, else a central
+/// difference over `DERIVATIVE_STEP_S` (the triads not asked for are zero).
+pub(super) fn sensed_rate(
+    plan: &Plan,
+    kin: &Kinematics,
+    sensed: &Sensed,
+    t_s: f64,
+    gyro: bool,
+    accel: bool,
+) -> [f64; 6] {
+    if let Some(r) = plan.sensed_rate_of(kin, sensed, gyro, accel) {
+        return six(&r);
+    }
+    let hi = six(&plan.sensed(t_s + 0.5 * DERIVATIVE_STEP_S, gyro, accel));
+    let lo = six(&plan.sensed(t_s - 0.5 * DERIVATIVE_STEP_S, gyro, accel));
+    std::array::from_fn(|k| (hi[k] - lo[k]) / DERIVATIVE_STEP_S)
+}
+
 /// Intervals of the record per block of [`DelayedBlocks`].
 const DELAYED_BLOCK_INTERVALS: f64 = 32.0;
 
@@ -209,14 +228,10 @@ impl DelayedBlocks {
             let t = mid + half * x;
             let kin = plan.kinematics_on(piece, t);
             let sensed = plan.sensed_of(&kin, true, true);
-            let r = if !delays {
-                [0.0; 6]
-            } else if let Some(r) = plan.sensed_rate_of(&kin, &sensed, true, true) {
-                six(&r)
+            let r = if delays {
+                sensed_rate(plan, &kin, &sensed, t, true, true)
             } else {
-                let hi = six(&plan.sensed(t + 0.5 * DERIVATIVE_STEP_S, true, true));
-                let lo = six(&plan.sensed(t - 0.5 * DERIVATIVE_STEP_S, true, true));
-                std::array::from_fn(|k| (hi[k] - lo[k]) / DERIVATIVE_STEP_S)
+                [0.0; 6]
             };
             v[..6].copy_from_slice(&six(&sensed));
             v[6..12].copy_from_slice(&r);
@@ -316,16 +331,10 @@ impl Model<'_> {
                         }
                     }
                 }
-                // The time derivative, analytically where the plan has it, else a central
-                // difference over `DERIVATIVE_STEP_S`.
-                let r = if !self.delays {
-                    [0.0; 6]
-                } else if let Some(r) = plan.sensed_rate_of(&kin, &sensed, gyro, accel) {
-                    six(&r)
+                let r = if self.delays {
+                    sensed_rate(plan, &kin, &sensed, t - tau, gyro, accel)
                 } else {
-                    let hi = six(&plan.sensed(t - tau + 0.5 * DERIVATIVE_STEP_S, gyro, accel));
-                    let lo = six(&plan.sensed(t - tau - 0.5 * DERIVATIVE_STEP_S, gyro, accel));
-                    std::array::from_fn(|k| (hi[k] - lo[k]) / DERIVATIVE_STEP_S)
+                    [0.0; 6]
                 };
                 for k in (0..6).filter(|&k| same[k]) {
                     delayed[k] = d[k];
