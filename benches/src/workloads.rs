@@ -376,8 +376,8 @@ impl FitWork {
             ..EstimatorOptions::default()
         };
         let delays_s = {
-            let (g, a) = (params.delays.gyro_delay_ns, params.delays.accel_delay_ns);
-            std::array::from_fn(|k| if k < 3 { g[k] } else { a[k - 3] } as f64 * 1e-9)
+            let (g, a) = (params.delays.gyro_s(), params.delays.accel_s());
+            std::array::from_fn(|k| if k < 3 { g[k] } else { a[k - 3] })
         };
         [
             ("predict_roll_analytic_derivative", "", [0.0; 6]),
