@@ -288,6 +288,16 @@ pub fn service(name: &str, scenario: &Path, run_id: &str) -> Command {
     cmd
 }
 
+/// Sends `signal` (as `kill` spells it: `-STOP`, `-CONT`, `-INT`, `-KILL`) to `child`.
+pub fn send_signal(child: &Child, signal: &str) {
+    let ok = Command::new("kill")
+        .args([signal, &child.id().to_string()])
+        .status()
+        .expect("run kill")
+        .success();
+    assert!(ok, "kill {signal} {}", child.id());
+}
+
 /// A peer session's arguments for the run `run_id` whose services listen on `ports`
 /// (as a test's own subscriber or publisher beside them joins it), without a run key.
 pub fn peer_bus(ports: &[u16; 3], run_id: &str) -> sinsbench_bus::BusArgs {

@@ -1,7 +1,8 @@
 //! The three services as separate processes over Zenoh on localhost.
 
 use sinsbench_tests::{
-    bin_dir, peer_bus, report, root, start_services, temp_dir, wait_bounded, write_scenario,
+    bin_dir, peer_bus, report, root, send_signal, start_services, temp_dir, wait_bounded,
+    write_scenario,
 };
 use std::f64::consts::TAU;
 use std::path::Path;
@@ -154,16 +155,6 @@ fn killing_imu_emu_mid_run_is_reported_as_a_lost_stream() {
     assert!(r["status"]["reason"].as_str().unwrap().contains("imu-emu"));
 }
 
-/// Sends `signal` to `child`.
-fn signal(child: &std::process::Child, signal: &str) {
-    let ok = Command::new("kill")
-        .args([signal, &child.id().to_string()])
-        .status()
-        .expect("run kill")
-        .success();
-    assert!(ok, "kill {signal} {}", child.id());
-}
-
 #[test]
 fn a_realtime_imu_that_falls_behind_catches_up_without_losing_samples() {
     // docs/protocol.md#flow-the-publishers-windows: a realtime IMU at 2 kHz with one sample per batch, stopped
@@ -202,9 +193,9 @@ fn a_realtime_imu_that_falls_behind_catches_up_without_losing_samples() {
     // Mid-stream: once nav-client has 0.5 s of samples.
     sinsbench_tests::wait_for_batches(&ports, "e2e-rt-stall", 1000);
     for _ in 0..3 {
-        signal(&procs.children[1].1, "-STOP");
+        send_signal(&procs.children[1].1, "-STOP");
         std::thread::sleep(Duration::from_millis(300));
-        signal(&procs.children[1].1, "-CONT");
+        send_signal(&procs.children[1].1, "-CONT");
         std::thread::sleep(Duration::from_millis(500));
     }
     let status = wait_bounded(&mut procs.children[0].1, Duration::from_secs(30));
@@ -354,12 +345,7 @@ fn sigint_ends_every_service_cleanly_and_the_report_is_still_written() {
     // Mid-run: start-up takes ~1 s (connections, 0.5 s start delay), the plan ~10 s.
     std::thread::sleep(Duration::from_millis(2500));
     for (_, c) in &procs.children {
-        let ok = Command::new("kill")
-            .args(["-INT", &c.id().to_string()])
-            .status()
-            .unwrap()
-            .success();
-        assert!(ok);
+        send_signal(c, "-INT");
     }
     for (name, c) in &mut procs.children {
         let status = wait_bounded(c, Duration::from_secs(10));

@@ -7,7 +7,7 @@
 use prost::Message;
 use sinsbench_proto::v1;
 use sinsbench_tests::{
-    bin_dir, free_port, peer_bus, report, start_services, start_services_on, temp_dir,
+    bin_dir, free_port, peer_bus, report, send_signal, start_services, start_services_on, temp_dir,
     wait_bounded, write_scenario,
 };
 use std::path::Path;
@@ -563,16 +563,6 @@ fn with_a_run_key_a_forged_first_plan_is_foreign() {
     );
 }
 
-fn kill(child: &std::process::Child, signal: &str) {
-    assert!(
-        Command::new("kill")
-            .args([signal, &child.id().to_string()])
-            .status()
-            .unwrap()
-            .success()
-    );
-}
-
 /// nav-client stopped (SIGSTOP) for 15 s mid-run, past Zenoh's 10 s lease: whatever
 /// its streams then show, its verdict says first that it did not run itself (a gap of
 /// its own clock), not that a publisher failed (docs/protocol.md, "Verdicts").
@@ -603,9 +593,9 @@ fn a_navigator_that_was_stopped_itself_says_so_first() {
         }
         (s, batches)
     });
-    kill(&procs.children[0].1, "-STOP");
+    send_signal(&procs.children[0].1, "-STOP");
     std::thread::sleep(Duration::from_secs(15));
-    kill(&procs.children[0].1, "-CONT");
+    send_signal(&procs.children[0].1, "-CONT");
     let status = wait_bounded(&mut procs.children[0].1, Duration::from_secs(40));
     let r = report(&dir);
     assert!(!status.success(), "{}", r["status"]);
@@ -1020,7 +1010,7 @@ fn a_killed_table_is_named_in_the_verdict() {
     let sc = write_scenario(&dir, "t.toml", &plan());
     let (mut procs, _) = start_services(&sc, &dir, "hostile-table");
     std::thread::sleep(Duration::from_millis(2000));
-    kill(&procs.children[2].1, "-KILL");
+    send_signal(&procs.children[2].1, "-KILL");
     let status = wait_bounded(&mut procs.children[0].1, Duration::from_secs(30));
     let r = report(&dir);
     assert!(!status.success());
@@ -1038,7 +1028,7 @@ fn a_consumer_dying_mid_run_is_named_by_the_publishers() {
     let sc = write_scenario(&dir, "c.toml", &plan());
     let (mut procs, _) = start_services(&sc, &dir, "hostile-consumer");
     std::thread::sleep(Duration::from_millis(2000));
-    kill(&procs.children[0].1, "-KILL");
+    send_signal(&procs.children[0].1, "-KILL");
     for i in [1, 2] {
         let c = &mut procs.children[i].1;
         let status = wait_bounded(c, Duration::from_secs(20));
